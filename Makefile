@@ -1,0 +1,89 @@
+# scanparse - one plain Makefile. Targets: all (default), test, test-asan, bench, models,
+# eval, install, uninstall, clean. Parallel-safe: every rule writes only its own target,
+# and objects of different build flavours live in different folders under build/.
+
+BUILD      ?= build
+PREFIX     ?= /usr/local
+DESTDIR    ?=
+CC         ?= gcc
+OPT        ?= -O2
+SAN_FLAGS  ?=
+
+PKG_CFLAGS := -I/usr/include/cjson -I/usr/include/x86_64-linux-gnu/openblas-pthread
+PKG_LIBS   := -lcjson -lopenblas
+
+CFLAGS   += -std=c11 $(OPT) -g -Wall -Wextra -Werror -fopenmp -D_POSIX_C_SOURCE=200809L -fno-math-errno \
+            -Icore $(PKG_CFLAGS) $(SAN_FLAGS)
+LDFLAGS  += -fopenmp $(SAN_FLAGS)
+LDLIBS   += $(PKG_LIBS) -lm
+
+CORE_SRC  := $(sort $(wildcard core/*.c))
+TEST_SRC  := $(sort $(wildcard tests/*.c))
+BENCH_SRC := $(sort $(wildcard bench/*.c))
+TOOL_SRC  := $(sort $(wildcard tools/*.c))
+
+CORE_OBJ  := $(CORE_SRC:%.c=$(BUILD)/%.o)
+TEST_OBJ  := $(TEST_SRC:%.c=$(BUILD)/%.o)
+BENCH_BIN := $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%)
+TOOL_BIN  := $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%)
+
+LIB        := $(BUILD)/libscanparse.a
+TEST_BIN   := $(BUILD)/tests/run_tests
+
+.PHONY: all test test-asan bench models eval install uninstall clean
+
+all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN)
+
+$(BUILD)/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
+
+# The energy kernel is the hot loop: -O3 lets gcc vectorise it (-O2's cost model does not).
+$(BUILD)/core/energy.o: OPT = -O3
+
+$(LIB): $(CORE_OBJ)
+	@mkdir -p $(dir $@)
+	rm -f $@
+	ar rcs $@ $^
+
+$(TEST_BIN): $(TEST_OBJ) $(LIB)
+	$(CC) $(LDFLAGS) $(TEST_OBJ) $(LIB) $(LDLIBS) -o $@
+
+$(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
+	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
+
+$(BUILD)/tools/%: $(BUILD)/tools/%.o $(LIB)
+	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
+
+# Tests run from the repository root so that models/ and tests/data/ resolve.
+test: $(TEST_BIN)
+	$(TEST_BIN)
+
+# The same tests under AddressSanitizer and UBSan, in their own build folder. The
+# statistical tests run fewer cases there (SP_TEST_QUICK), with the same assertions.
+test-asan:
+	$(MAKE) BUILD=build/asan OPT=-O1 \
+	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
+	    build/asan/tests/run_tests
+	SP_TEST_QUICK=1 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
+	    build/asan/tests/run_tests
+
+bench: $(BENCH_BIN)
+	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
+
+install: all
+	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \
+	    $(DESTDIR)$(PREFIX)/share/scanparse/templates
+	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
+	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
+	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/templates/
+
+uninstall:
+	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a
+	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse
+
+clean:
+	rm -rf build
+
+-include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
+         $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)

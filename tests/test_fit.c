@@ -1,0 +1,187 @@
+/* Fitting and selection: bad input, parameter recovery on complete and cut scans of
+ * every catalogue template, and template selection within each family (issue 2). */
+#include <stdlib.h>
+#include <string.h>
+
+#include <omp.h>
+
+#include "fit.h"
+#include "rng.h"
+#include "synth.h"
+#include "template.h"
+#include "test.h"
+
+#define SCAN_POINTS 4000
+
+static const char *box_json =
+    "{\"name\": \"t_table\", \"families\": [\"table\"], \"nodes\": ["
+    " {\"name\": \"top\", \"label\": \"top\","
+    "  \"size\": {\"x\": [0.3, 0.8], \"y\": [0.02, 0.1], \"z\": [0.3, 0.8]},"
+    "  \"centre\": {\"x\": [-0.1, 0.1], \"y\": [0.0, 0.4], \"z\": [-0.1, 0.1]}},"
+    " {\"name\": \"leg\", \"label\": \"leg\", \"parent\": \"top\", \"face\": \"bottom\","
+    "  \"size\": {\"x\": [0.02, 0.1], \"y\": [0.2, 0.6], \"z\": [0.02, 0.1]},"
+    "  \"offset\": {\"x\": [0, 0.3], \"z\": [0, 0.3]}},"
+    " {\"name\": \"leg2\", \"label\": \"leg\", \"parent\": \"top\", \"face\": \"bottom\"},"
+    " {\"name\": \"leg3\", \"label\": \"leg\", \"parent\": \"top\", \"face\": \"bottom\"},"
+    " {\"name\": \"leg4\", \"label\": \"leg\", \"parent\": \"top\", \"face\": \"bottom\"}"
+    "], \"groups\": [{\"type\": \"corners\", \"members\": [\"leg\", \"leg2\", \"leg3\", \"leg4\"]}]}";
+
+static int load_inline(sp_template *t)
+{
+    sp_error err = {0};
+    int rc = sp_template_parse(box_json, "inline", t, &err);
+    if (rc)
+        printf("    %s\n", err.msg);
+    return rc;
+}
+
+static size_t synth_scan(const sp_box *boxes, int n, uint64_t seed, double noise_frac,
+                         double cut_frac, float *xyz)
+{
+    return sp_synth_box_scan(boxes, n, SCAN_POINTS, seed, noise_frac, cut_frac, xyz);
+}
+
+static void random_instance(const sp_template *t, sp_rng *r, double *p, sp_box *boxes)
+{
+    for (int i = 0; i < t->n_params; i++)
+        p[i] = t->params[i].lo + (t->params[i].hi - t->params[i].lo) * sp_rng_uniform(r);
+    sp_template_instantiate(t, p, boxes);
+}
+
+/* ---------------------------------------------------------------- bad input */
+
+static void expect_cloud_error(const float *xyz, size_t n, const char *fragment)
+{
+    sp_template t;
+    if (load_inline(&t))
+        return;
+    sp_fit_result res;
+    sp_error err = {0};
+    int rc = sp_fit(&t, xyz, n, NULL, &res, &err);
+    if (rc != SP_EINVAL || !strstr(err.msg, fragment))
+        sp_test_failf(__FILE__, __LINE__, "n=%zu: rc %d, message '%s', expected '%s'", n, rc,
+                      err.msg, fragment);
+}
+
+TEST(fit_rejects_empty_tiny_nonfinite_and_coincident_clouds)
+{
+    float pts[3 * 32];
+    for (int i = 0; i < 3 * 32; i++)
+        pts[i] = (float)((i * 37) % 11) * 0.1f;
+    expect_cloud_error(NULL, 0, "empty");
+    expect_cloud_error(pts, 0, "empty");
+    expect_cloud_error(pts, 1, "1 point");
+    float nan_pts[3 * 32];
+    memcpy(nan_pts, pts, sizeof pts);
+    nan_pts[3 * 5 + 1] = NAN;
+    expect_cloud_error(nan_pts, 32, "point 5: coordinate y is NaN");
+    nan_pts[3 * 5 + 1] = 0;
+    nan_pts[3 * 9] = INFINITY;
+    expect_cloud_error(nan_pts, 32, "point 9: coordinate x is infinite");
+    float same[3 * 32];
+    for (int i = 0; i < 32; i++) {
+        same[3 * i] = 1;
+        same[3 * i + 1] = 2;
+        same[3 * i + 2] = 3;
+    }
+    expect_cloud_error(same, 32, "one spot");
+}
+
+TEST(select_rejects_no_templates)
+{
+    float pts[30] = {0, 0, 0, 1, 1, 1};
+    sp_error err = {0};
+    CHECK_INT(sp_select(NULL, 0, pts, 10, NULL, NULL, NULL, &err), SP_EINVAL);
+    CHECK(strstr(err.msg, "no templates") != NULL);
+}
+
+/* ---------------------------------------------------------------- basic behaviour */
+
+TEST(fit_recovers_a_table_and_reports_terms_and_frame)
+{
+    sp_template t;
+    REQUIRE(load_inline(&t) == 0);
+    sp_rng r;
+    sp_rng_seed(&r, 11);
+    double p[SP_TEMPLATE_MAX_PARAMS];
+    sp_box truth[SP_TEMPLATE_MAX_NODES];
+    random_instance(&t, &r, p, truth);
+    /* place it in metres, away from the origin, to exercise the frame round trip */
+    for (int i = 0; i < t.n_nodes; i++)
+        for (int k = 0; k < 3; k++) {
+            truth[i].c[k] = truth[i].c[k] * 1.7f + (k == 0 ? 3.0f : 0.5f);
+            truth[i].s[k] *= 1.7f;
+        }
+    float *xyz = malloc(3 * SCAN_POINTS * sizeof(float));
+    REQUIRE(xyz);
+    size_t n = synth_scan(truth, t.n_nodes, 5, 0.005, 0, xyz);
+    sp_fit_options o;
+    sp_fit_options_default(&o);
+    sp_fit_result res;
+    sp_error err = {0};
+    REQUIRE(sp_fit(&t, xyz, n, &o, &res, &err) == 0);
+    double iou = sp_boxes_iou(res.boxes, (size_t)res.n_boxes, truth, (size_t)t.n_nodes);
+    printf("    iou %.3f energy %.5f (proj %.5f bbox %.5f min %.5f disent %.5f) evals %ld\n",
+           iou, res.terms.total, res.terms.proj, res.terms.bbox, res.terms.min,
+           res.terms.disent, res.evaluations);
+    CHECK(iou > 0.85);
+    CHECK(res.evaluations > 0);
+    CHECK_NEAR(res.terms.total, o.energy.proj * res.terms.proj + o.energy.bbox * res.terms.bbox +
+                                    o.energy.min * res.terms.min + o.energy.disent * res.terms.disent,
+               1e-6);
+    CHECK(res.terms.proj < 0.02);
+    free(xyz);
+}
+
+TEST(fit_is_deterministic_from_the_seed_across_thread_counts)
+{
+    sp_template t;
+    REQUIRE(load_inline(&t) == 0);
+    sp_rng r;
+    sp_rng_seed(&r, 12);
+    double p[SP_TEMPLATE_MAX_PARAMS];
+    sp_box truth[SP_TEMPLATE_MAX_NODES];
+    random_instance(&t, &r, p, truth);
+    float *xyz = malloc(3 * SCAN_POINTS * sizeof(float));
+    REQUIRE(xyz);
+    size_t n = synth_scan(truth, t.n_nodes, 6, 0.005, 0, xyz);
+    sp_fit_options o;
+    sp_fit_options_default(&o);
+    o.max_points = 1000; /* exercise the subsampling as well */
+    sp_fit_result a, b, c;
+    sp_error err = {0};
+    int threads = omp_get_max_threads();
+    omp_set_num_threads(1);
+    REQUIRE(sp_fit(&t, xyz, n, &o, &a, &err) == 0);
+    omp_set_num_threads(2);
+    REQUIRE(sp_fit(&t, xyz, n, &o, &b, &err) == 0);
+    o.seed = 99;
+    REQUIRE(sp_fit(&t, xyz, n, &o, &c, &err) == 0);
+    omp_set_num_threads(threads);
+    CHECK(memcmp(a.params, b.params, sizeof a.params) == 0);
+    CHECK(a.terms.total == b.terms.total && a.evaluations == b.evaluations);
+    CHECK(memcmp(a.params, c.params, sizeof a.params) != 0);
+    free(xyz);
+}
+
+TEST(fit_stops_when_canceled)
+{
+    sp_template t;
+    REQUIRE(load_inline(&t) == 0);
+    float *xyz = malloc(3 * SCAN_POINTS * sizeof(float));
+    REQUIRE(xyz);
+    double p[SP_TEMPLATE_MAX_PARAMS];
+    sp_box truth[SP_TEMPLATE_MAX_NODES];
+    sp_template_start(&t, p);
+    sp_template_instantiate(&t, p, truth);
+    size_t n = synth_scan(truth, t.n_nodes, 7, 0.005, 0, xyz);
+    volatile int cancel = 1;
+    sp_fit_options o;
+    sp_fit_options_default(&o);
+    o.cancel = &cancel;
+    sp_fit_result res;
+    sp_error err = {0};
+    CHECK_INT(sp_fit(&t, xyz, n, &o, &res, &err), SP_ECANCELED);
+    CHECK(strstr(err.msg, "canceled") != NULL);
+    free(xyz);
+}

@@ -1,0 +1,124 @@
+/* Geometry: distances, volumes, bounds, exact union IoU and the surface sampler. */
+#include <stdlib.h>
+
+#include "geometry.h"
+#include "test.h"
+
+static const sp_box unit2 = {.c = {0, 0, 0}, .s = {2, 2, 2}};
+
+TEST(box_distance_inside_is_distance_to_nearest_face)
+{
+    float p[3] = {0.5f, 0, 0};
+    CHECK_NEAR(sp_box_surface_distance(&unit2, p), 0.5f, 1e-6f);
+    float q[3] = {0.9f, -0.2f, 0.3f};
+    CHECK_NEAR(sp_box_surface_distance(&unit2, q), 0.1f, 1e-6f);
+    float centre[3] = {0, 0, 0};
+    CHECK_NEAR(sp_box_surface_distance(&unit2, centre), 1.0f, 1e-6f);
+}
+
+TEST(box_distance_outside_is_euclidean_to_the_box)
+{
+    float p[3] = {2.0f, 0, 0};
+    CHECK_NEAR(sp_box_surface_distance(&unit2, p), 1.0f, 1e-6f);
+    float corner[3] = {2.0f, 2.0f, 1.0f};
+    CHECK_NEAR(sp_box_surface_distance(&unit2, corner), sqrtf(2.0f), 1e-6f);
+    CHECK_NEAR(sp_box_solid_distance(&unit2, corner), sqrtf(2.0f), 1e-6f);
+}
+
+TEST(box_solid_distance_is_zero_inside)
+{
+    float p[3] = {0.3f, -0.9f, 0.1f};
+    CHECK_NEAR(sp_box_solid_distance(&unit2, p), 0.0f, 0.0f);
+    float on_face[3] = {1.0f, 0.0f, 0.0f};
+    CHECK_NEAR(sp_box_surface_distance(&unit2, on_face), 0.0f, 1e-7f);
+}
+
+TEST(box_intersection_volume_of_overlapping_touching_and_apart_boxes)
+{
+    sp_box a = {.c = {0, 0, 0}, .s = {2, 2, 2}};
+    sp_box b = {.c = {1, 1, 1}, .s = {2, 2, 2}};
+    CHECK_NEAR(sp_box_intersection_volume(&a, &b), 1.0f, 1e-6f);
+    sp_box touching = {.c = {2, 0, 0}, .s = {2, 2, 2}};
+    CHECK_NEAR(sp_box_intersection_volume(&a, &touching), 0.0f, 0.0f);
+    sp_box apart = {.c = {5, 0, 0}, .s = {1, 1, 1}};
+    CHECK_NEAR(sp_box_intersection_volume(&a, &apart), 0.0f, 0.0f);
+    sp_box inner = {.c = {0.2f, 0, 0}, .s = {0.5f, 0.5f, 0.5f}};
+    CHECK_NEAR(sp_box_intersection_volume(&a, &inner), 0.125f, 1e-6f);
+}
+
+TEST(box_volume_of_degenerate_box_is_zero)
+{
+    sp_box flat = {.c = {0, 0, 0}, .s = {1, 0, 1}};
+    sp_box neg = {.c = {0, 0, 0}, .s = {1, -1, 1}};
+    CHECK_NEAR(sp_box_volume(&flat), 0.0f, 0.0f);
+    CHECK_NEAR(sp_box_volume(&neg), 0.0f, 0.0f);
+    CHECK_NEAR(sp_box_volume(&unit2), 8.0f, 1e-6f);
+}
+
+TEST(bounds_of_points_and_boxes)
+{
+    float pts[] = {1, 2, 3, -1, 0, 5, 0.5f, -2, 4};
+    sp_bounds r = sp_bounds_of_points(pts, 3);
+    CHECK_NEAR(r.lo[0], -1, 0);
+    CHECK_NEAR(r.hi[0], 1, 0);
+    CHECK_NEAR(r.lo[1], -2, 0);
+    CHECK_NEAR(r.hi[2], 5, 0);
+    CHECK_NEAR(sp_bounds_volume(&r), 2 * 4 * 2, 1e-5);
+    CHECK_NEAR(sp_bounds_diagonal(&r), sqrtf(4 + 16 + 4), 1e-5);
+    sp_box boxes[2] = {{.c = {0, 0, 0}, .s = {1, 1, 1}}, {.c = {3, 0, 0}, .s = {1, 3, 1}}};
+    sp_bounds b = sp_bounds_of_boxes(boxes, 2);
+    CHECK_NEAR(b.lo[0], -0.5f, 1e-6);
+    CHECK_NEAR(b.hi[0], 3.5f, 1e-6);
+    CHECK_NEAR(b.hi[1], 1.5f, 1e-6);
+    sp_bounds e = sp_bounds_empty();
+    CHECK(sp_bounds_is_empty(&e));
+    CHECK_NEAR(sp_bounds_volume(&e), 0, 0);
+}
+
+TEST(union_volume_counts_overlap_once)
+{
+    sp_box boxes[2] = {{.c = {0, 0, 0}, .s = {2, 2, 2}}, {.c = {1, 1, 1}, .s = {2, 2, 2}}};
+    CHECK_NEAR(sp_boxes_union_volume(boxes, 2), 8 + 8 - 1, 1e-9);
+    sp_box same[2] = {boxes[0], boxes[0]};
+    CHECK_NEAR(sp_boxes_union_volume(same, 2), 8, 1e-9);
+}
+
+TEST(iou_of_identical_shifted_and_disjoint_unions)
+{
+    sp_box a[1] = {{.c = {0, 0, 0}, .s = {2, 2, 2}}};
+    sp_box b[1] = {{.c = {1, 0, 0}, .s = {2, 2, 2}}};
+    sp_box far[1] = {{.c = {9, 0, 0}, .s = {1, 1, 1}}};
+    CHECK_NEAR(sp_boxes_iou(a, 1, a, 1), 1.0, 1e-12);
+    CHECK_NEAR(sp_boxes_iou(a, 1, b, 1), 4.0 / 12.0, 1e-9);
+    CHECK_NEAR(sp_boxes_iou(a, 1, far, 1), 0.0, 0);
+}
+
+TEST(surface_samples_lie_on_exposed_faces_only)
+{
+    sp_box boxes[2] = {{.c = {0, 0, 0}, .s = {2, 2, 2}}, {.c = {0, 1.25f, 0}, .s = {1, 1, 1}}};
+    size_t k = 4000;
+    float *xyz = malloc(3 * k * sizeof(float));
+    REQUIRE(xyz);
+    size_t n = sp_boxes_sample_surface(boxes, 2, k, 7, xyz);
+    CHECK(n > k * 8 / 10);
+    CHECK(n < k * 95 / 100); /* faces buried in the other box are dropped */
+    int bad = 0;
+    for (size_t i = 0; i < n; i++) {
+        float d0 = sp_box_surface_distance(&boxes[0], xyz + 3 * i);
+        float d1 = sp_box_surface_distance(&boxes[1], xyz + 3 * i);
+        float d = d0 < d1 ? d0 : d1;
+        bad += d > 1e-5f;
+        /* nothing strictly inside either box */
+        bad += sp_box_solid_distance(&boxes[0], xyz + 3 * i) == 0 && d0 > 1e-5f;
+    }
+    CHECK_INT(bad, 0);
+    float *again = malloc(3 * k * sizeof(float));
+    REQUIRE(again);
+    CHECK_INT(sp_boxes_sample_surface(boxes, 2, k, 7, again), n);
+    int same = 1;
+    for (size_t i = 0; i < 3 * n; i++)
+        same &= xyz[i] == again[i];
+    CHECK(same);
+    free(xyz);
+    free(again);
+}

@@ -1,0 +1,139 @@
+/* fitcheck - measures template fitting and selection on synthetic instances of every
+ * catalogue template (or those named), and prints a table and optionally a JSON report.
+ *
+ *   build/tools/fitcheck [--templates DIR] [--cases N] [--seed S] [--json FILE]
+ *                        [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W]
+ *                        [--bbox-mode symdiff|voldiff] [--box-cost C] [--starts N]
+ *                        [--sigma S] [--evals N] [--no-partial] [--no-selection] [NAME...]
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fitcheck.h"
+
+static void usage(void)
+{
+    fprintf(stderr, "usage: fitcheck [--templates DIR] [--cases N] [--seed S] [--json FILE]\n"
+                    "  [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W]\n"
+                    "  [--bbox-mode symdiff|voldiff] [--box-cost C] [--starts N] [--sigma S]\n"
+                    "  [--evals N] [--no-partial] [--no-selection] [TEMPLATE...]\n");
+}
+
+static int selected(const char *name, int argc, char **argv, int first)
+{
+    if (first >= argc)
+        return 1;
+    for (int i = first; i < argc; i++)
+        if (strcmp(argv[i], name) == 0)
+            return 1;
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    const char *dir = "models/templates", *json_path = NULL;
+    sp_fitcheck_options o;
+    sp_fitcheck_options_default(&o);
+    int i = 1;
+    for (; i < argc && strncmp(argv[i], "--", 2) == 0; i++) {
+        const char *a = argv[i];
+        const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+        int flag_only = !strcmp(a, "--no-partial") || !strcmp(a, "--no-selection") ||
+                        !strcmp(a, "--help");
+        if (!flag_only && !v) {
+            fprintf(stderr, "fitcheck: %s needs a value\n", a);
+            return 2;
+        }
+        if (!strcmp(a, "--help")) { usage(); return 0; }
+        else if (!strcmp(a, "--no-partial")) o.partial = 0;
+        else if (!strcmp(a, "--no-selection")) o.selection = 0;
+        else if (!strcmp(a, "--templates")) dir = v;
+        else if (!strcmp(a, "--json")) json_path = v;
+        else if (!strcmp(a, "--cases")) o.cases = atoi(v);
+        else if (!strcmp(a, "--seed")) o.seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--w-proj")) o.fit.energy.proj = strtof(v, NULL);
+        else if (!strcmp(a, "--w-bbox")) o.fit.energy.bbox = strtof(v, NULL);
+        else if (!strcmp(a, "--w-min")) o.fit.energy.min = strtof(v, NULL);
+        else if (!strcmp(a, "--w-disent")) o.fit.energy.disent = strtof(v, NULL);
+        else if (!strcmp(a, "--box-cost")) o.fit.box_cost = strtof(v, NULL);
+        else if (!strcmp(a, "--starts")) o.fit.starts = atoi(v);
+        else if (!strcmp(a, "--sigma")) o.fit.sigma0 = strtod(v, NULL);
+        else if (!strcmp(a, "--evals")) o.fit.max_evals = atol(v);
+        else if (!strcmp(a, "--bbox-mode")) {
+            if (!strcmp(v, "symdiff")) o.fit.energy.bbox_mode = SP_BBOX_SYMDIFF;
+            else if (!strcmp(v, "voldiff")) o.fit.energy.bbox_mode = SP_BBOX_VOLDIFF;
+            else { fprintf(stderr, "fitcheck: --bbox-mode is symdiff or voldiff\n"); return 2; }
+        } else {
+            fprintf(stderr, "fitcheck: unknown option %s\n", a);
+            usage();
+            return 2;
+        }
+        if (!flag_only)
+            i++;
+    }
+    if (o.cases < 1) {
+        fprintf(stderr, "fitcheck: --cases must be at least 1\n");
+        return 2;
+    }
+    sp_catalogue c;
+    sp_error err = {0};
+    if (sp_catalogue_load(dir, &c, &err)) {
+        fprintf(stderr, "fitcheck: %s\n", err.msg);
+        return 1;
+    }
+    FILE *js = NULL;
+    if (json_path && !(js = fopen(json_path, "w"))) {
+        perror(json_path);
+        sp_catalogue_clear(&c);
+        return 1;
+    }
+    printf("%-22s %-9s %5s %8s %6s %8s %6s %6s %8s  %s\n", "template", "family", "cases",
+           "iou", ">=.85", "iou_cut", ">=.75", "select", "fit_ms", "confused_with");
+    if (js)
+        fprintf(js, "{\"templates\": {");
+    int first = 1, rc = 0;
+    double all_full = 0, all_part = 0, all_sel = 0, all_ms = 0;
+    int n_done = 0;
+    for (int k = 0; k < c.n_templates; k++) {
+        const sp_template *t = &c.templates[k];
+        if (!selected(t->name, argc, argv, i))
+            continue;
+        const sp_family *f = sp_catalogue_family(&c, t->families[0]);
+        sp_fitcheck_stats s;
+        if ((rc = sp_fitcheck_template(&c, t, f, &o, &s, &err))) {
+            fprintf(stderr, "fitcheck: %s\n", err.msg);
+            break;
+        }
+        double fp = (double)s.full_pass / s.cases, pp = (double)s.partial_pass / s.cases;
+        double sel = (double)s.selected / s.cases;
+        printf("%-22s %-9s %5d %8.3f %6.2f %8.3f %6.2f %6.2f %8.1f  %s\n", t->name, f->name,
+               s.cases, s.full_iou_mean, fp, s.partial_iou_mean, pp, sel, s.fit_ms_mean,
+               s.confused_with);
+        fflush(stdout);
+        all_full += fp;
+        all_part += pp;
+        all_sel += sel;
+        all_ms += s.fit_ms_mean;
+        n_done++;
+        if (js)
+            fprintf(js, "%s\n  \"%s\": {\"family\": \"%s\", \"cases\": %d, \"iou_mean\": %.4f, "
+                    "\"pass_085\": %.4f, \"iou_cut_mean\": %.4f, \"pass_cut_075\": %.4f, "
+                    "\"selection\": %.4f, \"rivals\": %d, \"fit_ms\": %.2f, \"evaluations\": %ld}",
+                    first ? "" : ",", t->name, f->name, s.cases, s.full_iou_mean, fp,
+                    s.partial_iou_mean, pp, sel, s.rivals, s.fit_ms_mean, s.evaluations);
+        first = 0;
+    }
+    if (n_done)
+        printf("%-22s %-9s %5s %8s %6.2f %8s %6.2f %6.2f %8.1f\n", "mean", "", "", "",
+               all_full / n_done, "", all_part / n_done, all_sel / n_done, all_ms / n_done);
+    if (js) {
+        fprintf(js, "\n}, \"overall\": {\"pass_085\": %.4f, \"pass_cut_075\": %.4f, "
+                "\"selection\": %.4f, \"fit_ms\": %.2f}}\n", n_done ? all_full / n_done : 0,
+                n_done ? all_part / n_done : 0, n_done ? all_sel / n_done : 0,
+                n_done ? all_ms / n_done : 0);
+        fclose(js);
+    }
+    sp_catalogue_clear(&c);
+    return rc ? 1 : 0;
+}
