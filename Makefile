@@ -30,6 +30,8 @@ TOOL_BIN  := $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%)
 LIB        := $(BUILD)/libscanparse.a
 TEST_BIN   := $(BUILD)/tests/run_tests
 
+.SECONDARY:
+
 .PHONY: all test test-asan bench models eval install uninstall clean
 
 all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN)

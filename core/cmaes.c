@@ -1,6 +1,6 @@
 /* cmaes.c - (mu/mu_w, lambda)-CMA-ES after Hansen's tutorial, with the boundary
- * transformation, IPOP restarts and a Jacobi eigensolver. Equation names in comments
- * follow the tutorial ("The CMA Evolution Strategy: A Tutorial", 2016). */
+ * transformation, IPOP restarts and a Householder + QR eigensolver. Equation names in
+ * comments follow the tutorial ("The CMA Evolution Strategy: A Tutorial", 2016). */
 #include "cmaes.h"
 
 #include <float.h>
@@ -466,6 +466,8 @@ sp_cmaes *sp_cmaes_new(const sp_cmaes_options *opt, sp_error *err)
         sp_fail(err, SP_ENOMEM, "cmaes: out of memory");
         return NULL;
     }
+    /* Every buffer below belongs to s alone and is freed by sp_cmaes_destroy; the
+     * population's buffers are replaced whole on a restart (try_restart). */
     s->n = n;
     size_t nn = (size_t)n * n;
     long smin = stagnation_min_gens(n, lambda);
@@ -677,8 +679,11 @@ static void update_distribution(sp_cmaes *s)
     s->sigma *= exp(fmin(1.0, s->cs / s->ds * (psn / s->chin - 1.0)));
 
     /* Flat fitness: when the best quarter of the population has one f value, selection
-     * carries no information; a larger sigma looks for a slope. */
-    int q = (int)ceil(0.1 + p->lambda / 4.0) - 1;
+     * carries no information; a larger sigma looks for a slope. (The candidate compared
+     * with the best is at least the second, or lambda 2 and 3 would always look flat.) */
+    int q = (int)(0.1 + p->lambda / 4.0);
+    if (q < 1)
+        q = 1;
     if (p->f[p->order[0]] == p->f[p->order[q]])
         s->sigma *= exp(0.2 + s->cs / s->ds);
 }

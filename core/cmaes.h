@@ -13,6 +13,9 @@
  * rank-one and rank-mu covariance updates, cumulative step-size adaptation, and an
  * eigendecomposition of C refreshed whenever lambda/((c1+cmu)*dim*10) evaluations have
  * passed since the last one (the tutorial's schedule, O(dim^2) work per candidate).
+ * As in Hansen's reference code, one generation changes sigma by at most a factor e, and
+ * sigma grows by exp(0.2 + c_sigma/d_sigma) when the best quarter of a population shares
+ * one f value (flat fitness: selection then says nothing).
  *
  * Bounds are handled by a smooth transformation (Hansen's boundary transformation, as
  * in his reference code): CMA-ES runs unconstrained in a genotype space in which every
@@ -25,7 +28,8 @@
  * of x.
  *
  * Use either the ask/tell pair (the caller evaluates candidates, from any number of
- * threads) or sp_cmaes_minimize, which does the loop and evaluates with OpenMP. */
+ * threads) or sp_cmaes_minimize, which does the loop and evaluates with OpenMP. One
+ * sp_cmaes is called from one thread at a time; separate ones are independent. */
 #ifndef SP_CMAES_H
 #define SP_CMAES_H
 
@@ -115,7 +119,7 @@ const char *sp_cmaes_stop_name(int reason);      /* "running", "target", "tolfun
  * threads at once; worker is omp_get_thread_num() (in [0, omp_get_max_threads())) so
  * callers can index per-thread scratch. Returns 0 when the run ended on any reason but
  * cancel, SP_ECANCELED (with err filled) when the cancel flag stopped it, or the error
- * of sp_cmaes_new. Except on an error of sp_cmaes_new, x_best (dim values) and res receive
+ * of sp_cmaes_new (SP_EINVAL also for fn == NULL). Except on an error of sp_cmaes_new, x_best (dim values) and res receive
  * the best point found, even when canceled; either may be NULL. */
 typedef double (*sp_cmaes_fn)(const double *x, void *ctx, int worker);
 typedef struct { double f; long evaluations; int restarts; int stop; } sp_cmaes_result;

@@ -4,7 +4,7 @@
 
 sp_energy_config sp_energy_default_config(void)
 {
-    sp_energy_config c = {.proj = 1.0f, .bbox = 1.0f, .min = 0.05f, .disent = 0.4f,
+    sp_energy_config c = {.proj = 1.0f, .bbox = 0.03f, .min = 0.05f, .disent = 0.4f,
                           .bbox_mode = SP_BBOX_SYMDIFF};
     return c;
 }

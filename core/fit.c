@@ -17,7 +17,9 @@ void sp_fit_options_default(sp_fit_options *o)
     o->sigma0 = 0.2;
     o->max_points = SP_FIT_DEFAULT_MAX_POINTS;
     o->seed = 1;
-    o->box_cost = 0.002f;
+    o->param_cost = 0.004f;
+    o->support_weight = 0.03f;
+    o->support_samples = 512;
 }
 
 static int validate_points(const float *xyz, size_t n, sp_error *err)
@@ -89,6 +91,29 @@ static int robust_bounds(sp_cloud *c, sp_error *err)
     return 0;
 }
 
+/* Median distance from a deterministic subset of the points to their nearest neighbour:
+ * the scan's sampling spacing, below which a template surface counts as backed by points. */
+static float point_spacing(const sp_cloud *c)
+{
+    enum { PROBES = 128 };
+    float d[PROBES];
+    size_t step = c->n > PROBES ? c->n / PROBES : 1;
+    int m = 0;
+    for (size_t k = 0; k < c->n && m < PROBES; k += step) {
+        float best = INFINITY;
+        for (size_t i = 0; i < c->n; i++) {
+            if (i == k)
+                continue;
+            float dx = c->x[i] - c->x[k], dy = c->y[i] - c->y[k], dz = c->z[i] - c->z[k];
+            float d2 = dx * dx + dy * dy + dz * dz;
+            best = d2 < best ? d2 : best;
+        }
+        d[m++] = sqrtf(best);
+    }
+    qsort(d, (size_t)m, sizeof d[0], cmp_float);
+    return m ? d[m / 2] : 0.0f;
+}
+
 int sp_cloud_prepare(const float *xyz, size_t n, size_t max_points, uint64_t seed,
                      sp_cloud *out, sp_error *err)
 {
@@ -129,6 +154,7 @@ int sp_cloud_prepare(const float *xyz, size_t n, size_t max_points, uint64_t see
         out->z[i] = q[2];
     }
     free(idx);
+    out->spacing = point_spacing(out);
     if (robust_bounds(out, err) != 0) {
         sp_cloud_clear(out);
         return err ? err->code : SP_ENOMEM;
@@ -195,6 +221,34 @@ static int build_starts(const sp_template *t, const sp_fit_options *o, double *s
     return n;
 }
 
+float sp_fit_support(const sp_box *boxes, int n_boxes, const sp_cloud *cloud, int samples)
+{
+    if (samples <= 0 || cloud->n == 0)
+        return 0.0f;
+    float *xyz = malloc(3 * (size_t)samples * sizeof *xyz);
+    if (!xyz)
+        return -1.0f;
+    size_t m = sp_boxes_sample_surface(boxes, (size_t)n_boxes, (size_t)samples, 0x5eed, xyz);
+    /* A surface spot within a few point spacings of the scan is backed; beyond that its
+     * distance counts, up to the cap, so the term is the unsupported share of the surface. */
+    const float slack = SP_FIT_SUPPORT_SLACK * cloud->spacing;
+    double sum = 0.0;
+    for (size_t s = 0; s < m; s++) {
+        const float px = xyz[3 * s], py = xyz[3 * s + 1], pz = xyz[3 * s + 2];
+        float best = INFINITY;
+        for (size_t i = 0; i < cloud->n; i++) {
+            float dx = cloud->x[i] - px, dy = cloud->y[i] - py, dz = cloud->z[i] - pz;
+            float d2 = dx * dx + dy * dy + dz * dz;
+            best = d2 < best ? d2 : best;
+        }
+        float gap = sqrtf(best) - slack;
+        gap = gap < 0.0f ? 0.0f : gap > SP_FIT_SUPPORT_CAP ? SP_FIT_SUPPORT_CAP : gap;
+        sum += gap / SP_FIT_SUPPORT_CAP;
+    }
+    free(xyz);
+    return m ? (float)(sum / (double)m) : 0.0f;
+}
+
 static void finish_result(const sp_template *t, const sp_cloud *cloud, const double *best,
                           const sp_fit_options *o, float *scratch, sp_fit_result *out)
 {
@@ -208,7 +262,9 @@ static void finish_result(const sp_template *t, const sp_cloud *cloud, const dou
     sp_energy_eval(boxes, t->n_nodes, &pts, &cloud->bounds, &o->energy, scratch, &out->terms);
     for (int i = 0; i < t->n_nodes; i++)
         sp_frame_box_to_caller(&cloud->frame, &boxes[i], &out->boxes[i]);
-    out->score = out->terms.total + o->box_cost * t->n_nodes;
+    out->support = sp_fit_support(boxes, t->n_nodes, cloud, o->support_samples);
+    out->score = out->terms.total * (1.0 + o->param_cost * t->n_params) +
+                 o->support_weight * out->support;
     out->frame = cloud->frame;
 }
 

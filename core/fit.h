@@ -20,6 +20,8 @@
 #define SP_FIT_MIN_POINTS 8             /* fewer points carry no structure */
 #define SP_FIT_DEFAULT_MAX_POINTS 2000
 #define SP_FIT_MAX_STARTS 64
+#define SP_FIT_SUPPORT_CAP 0.05f        /* support: gaps counted up to this (of the diagonal) */
+#define SP_FIT_SUPPORT_SLACK 2.0f       /* support: gaps below this many point spacings are 0 */
 #define SP_FIT_BOUNDS_TRIM 0.005        /* share of points ignored per side for the bounds */
 
 typedef struct {
@@ -32,6 +34,7 @@ typedef struct {
     size_t n_input;   /* points given */
     float *x, *y, *z; /* normalised frame, owned by the cloud */
     sp_bounds bounds; /* of the kept points, normalised frame, trimmed (SP_FIT_BOUNDS_TRIM) */
+    float spacing;    /* median nearest-neighbour distance of the kept points */
     sp_frame frame;
 } sp_cloud;
 
@@ -58,7 +61,9 @@ typedef struct {
     int restarts;           /* IPOP restarts per start, default 0 */
     size_t max_points;      /* subsample budget (sp_fit only), default 2000 */
     uint64_t seed;
-    float box_cost;         /* selection: score = energy + box_cost * boxes */
+    float param_cost;       /* selection: score = energy * (1 + param_cost * parameters) */
+    float support_weight;   /*   + support_weight * support (below); see sp_fit_result */
+    int support_samples;    /* template surface samples for the support term, default 512 */
     const volatile int *cancel; /* optional: non-zero stops the fit (SP_ECANCELED) */
 } sp_fit_options;
 
@@ -71,7 +76,13 @@ typedef struct {
     int n_boxes;
     sp_box boxes[SP_TEMPLATE_MAX_NODES];   /* caller's frame, one per template node */
     sp_energy_terms terms;                 /* of the best start */
-    double score;                          /* terms.total + box_cost * n_boxes */
+    float support;                         /* unsupported share of the template's exposed
+                                              surface, in [0, 1] (sp_fit_support) */
+    double score;                          /* what selection ranks: terms.total *
+                                              (1 + param_cost * n_params) + support_weight
+                                              * support. The penalty is relative, as in
+                                              BIC's k log n: a richer template must lower
+                                              the energy by a share, not an amount. */
     long evaluations;                      /* over all starts */
     int best_start;                        /* 0: template start, then inits, then jitters */
     sp_frame frame;
@@ -91,6 +102,12 @@ int sp_fit(const sp_template *t, const float *xyz, size_t n, const sp_fit_option
 int sp_select(const sp_template *const *templates, int n_templates, const float *xyz,
               size_t n, const sp_fit_options *opt, sp_fit_result *results, int *order,
               sp_error *err);
+
+/* The support term of boxes (normalised frame) on a cloud: selection's evidence that
+ * every box face the template claims is backed by scan points (a plinth where a dresser
+ * stands on feet is not). Template surfaces are sampled deterministically; faces buried in
+ * other boxes are skipped. Returns -1 without memory. */
+float sp_fit_support(const sp_box *boxes, int n_boxes, const sp_cloud *cloud, int samples);
 
 /* The energy of given parameters on a prepared cloud (for inspection and tests). */
 int sp_fit_energy(const sp_template *t, const sp_cloud *cloud, const double *params,

@@ -131,6 +131,7 @@ typedef struct {
     int group_source; /* raw index of the member whose parameters it copies, else -1 */
     int flip[3];
     int in_group;
+    int mirror_axis; /* second member of a mirror group: its axis, else -1 */
 } raw_node;
 
 static int read_node_header(ctx *c, const cJSON *j, raw_node *r)
@@ -141,6 +142,7 @@ static int read_node_header(ctx *c, const cJSON *j, raw_node *r)
         return fail_at(c, NULL, "nodes", "each node must be an object");
     r->json = j;
     r->group_source = -1;
+    r->mirror_axis = -1;
     if (copy_name(c, NULL, "name", cJSON_GetObjectItemCaseSensitive(j, "name"), r->name, 1))
         return c->err->code;
     if (check_keys(c, j, r->name, allowed))
@@ -228,6 +230,26 @@ static int member_index(raw_node *raw, int n, const char *name)
     return -1;
 }
 
+/* Mirror members with different parents need parents that are themselves a mirror pair
+ * on the same axis, so that mirroring the child follows from mirroring the parent. */
+static int check_mirrored_parents(ctx *c, const raw_node *raw, int n)
+{
+    for (int i = 0; i < n; i++) {
+        const raw_node *b = &raw[i];
+        if (b->mirror_axis < 0)
+            continue;
+        const raw_node *a = &raw[b->group_source];
+        if (a->parent_index == b->parent_index)
+            continue;
+        const raw_node *pb = &raw[b->parent_index];
+        if (pb->group_source != a->parent_index || pb->mirror_axis != b->mirror_axis)
+            return fail_at(c, b->name, "parent", "mirrored with %s, so its parent %s must be "
+                           "the mirror of %s on the same axis, or the two must share a parent",
+                           a->name, pb->name, a->parent);
+    }
+    return 0;
+}
+
 static int read_group(ctx *c, const cJSON *g, int gi, raw_node *raw, int n)
 {
     static const char *const allowed[] = {"type", "axis", "members", NULL};
@@ -270,9 +292,11 @@ static int read_group(ctx *c, const cJSON *g, int gi, raw_node *raw, int n)
         if (r->in_group)
             return fail_at(c, r->name, field, "node is in two groups (or listed twice)");
         r->in_group = 1;
-        if (strcmp(r->parent, raw[idx[0]].parent) != 0)
-            return fail_at(c, r->name, field, "members must share a parent (%s has %s)",
-                           raw[idx[0]].name, raw[idx[0]].parent);
+        /* Mirror pairs may also hang from a mirrored pair of parents (engines under
+         * mirrored wings); that is checked once all groups are known. */
+        if (corners && strcmp(r->parent, raw[idx[0]].parent) != 0)
+            return fail_at(c, r->name, field, "corner members must share a parent (%s has "
+                           "%s)", raw[idx[0]].name, raw[idx[0]].parent);
         if (k > 0 && (cJSON_GetObjectItemCaseSensitive(r->json, "size") ||
                       cJSON_GetObjectItemCaseSensitive(r->json, "offset")))
             return fail_at(c, r->name, field, "size and offset come from the first member "
@@ -301,6 +325,7 @@ static int read_group(ctx *c, const cJSON *g, int gi, raw_node *raw, int n)
         return fail_at(c, NULL, field, "a mirror group needs axis \"x\", \"y\" or \"z\"");
     raw_node *second = &raw[idx[1]];
     second->group_source = idx[0];
+    second->mirror_axis = ax;
     if (first->normal_axis == ax) {
         if (second->normal_axis != ax || second->normal_sign != -first->normal_sign)
             return fail_at(c, second->name, "face", "mirrored across the face normal: "
@@ -315,9 +340,10 @@ static int read_group(ctx *c, const cJSON *g, int gi, raw_node *raw, int n)
     return 0;
 }
 
-/* A group copy reads its source's values, so the source must come first. Members share
- * a parent and siblings all precede their children in breadth-first order, so swapping two
- * siblings keeps every parent before its children. */
+/* A group copy reads its source's values, so the source must come first. Members sit at
+ * one depth of the tree (they share a parent, or their parents are a mirror pair), and in
+ * breadth-first order every node of one depth precedes all nodes of the next, so swapping
+ * two members keeps every parent before its children. */
 static void place_sources_first(const raw_node *raw, int n, int *order)
 {
     for (int k = 0; k < n; k++) {
@@ -494,6 +520,8 @@ static int build(ctx *c, const cJSON *root, sp_template *t)
     for (const cJSON *g = groups ? groups->child : NULL; g; g = g->next, gi++)
         if (read_group(c, g, gi, raw, n))
             return c->err->code;
+    if (check_mirrored_parents(c, raw, n))
+        return c->err->code;
     place_sources_first(raw, n, order);
     for (int k = 0; k < n; k++)
         rank[order[k]] = k;

@@ -58,15 +58,15 @@ static double rosenbrock(const double *x, void *ctx, int worker)
  * elsewhere (Rosenbrock's local optimum, without restarts). The loop is ask/tell on one
  * thread: the counts are the same for any thread count (see the determinism test), and
  * cheap functions under OpenMP slow down badly when the machine is shared. */
-static long evals_to_target(sp_cmaes_fn fn, int n, double x0_value, uint64_t seed,
-                            int max_restarts)
+static long evals_to_target(sp_cmaes_fn fn, int n, double x0_value, double sigma0,
+                            uint64_t seed, int max_restarts, int *restarts)
 {
     double x0[64];
     for (int i = 0; i < n; i++)
         x0[i] = x0_value;
     problem p = { n };
     sp_cmaes_options o = {
-        .dim = n, .x0 = x0, .sigma0 = 0.5, .seed = seed, .target_f = 1e-8,
+        .dim = n, .x0 = x0, .sigma0 = sigma0, .seed = seed, .target_f = 1e-8,
         .max_restarts = max_restarts,
     };
     sp_cmaes *s = sp_cmaes_new(&o, NULL);
@@ -87,6 +87,8 @@ static long evals_to_target(sp_cmaes_fn fn, int n, double x0_value, uint64_t see
     }
     long e = rc == SP_CMAES_TARGET && sp_cmaes_best(s, NULL) <= 1e-8 ? sp_cmaes_evaluations(s)
                                                                     : LONG_MAX;
+    if (restarts)
+        *restarts = sp_cmaes_restarts(s);
     free(f);
     sp_cmaes_destroy(&s);
     return e;
@@ -108,7 +110,7 @@ static long median_evals(sp_cmaes_fn fn, int n, double x0_value)
     long e[11];
     int k = n_seeds();
     for (int s = 0; s < k; s++)
-        e[s] = evals_to_target(fn, n, x0_value, 1000 + s, 0);
+        e[s] = evals_to_target(fn, n, x0_value, 0.5, 1000 + s, 0, NULL);
     qsort(e, k, sizeof e[0], compare_longs);
     return e[k / 2];
 }
@@ -144,17 +146,50 @@ TEST(cmaes_rosenbrock_median_evaluations_within_125pct_of_reference)
     check_median("rosenbrock", rosenbrock, 20, 0.0, 20700);
 }
 
+/* Runs n_seeds() IPOP runs (max_restarts 9); checks that every one reaches f < 1e-8 and
+ * prints how many restarts they took in all. Returns that number. */
+static int check_ipop(const char *name, sp_cmaes_fn fn, int n, double x0_value, double sigma0,
+                      uint64_t first_seed)
+{
+    int reached = 0, restarts = 0;
+    for (int s = 0; s < n_seeds(); s++) {
+        int r = 0;
+        reached += evals_to_target(fn, n, x0_value, sigma0, first_seed + s, 9, &r) != LONG_MAX;
+        restarts += r;
+    }
+    printf("    %s_ipop_n%d_runs_reaching_target: %d of %d\n", name, n, reached, n_seeds());
+    printf("    %s_ipop_n%d_restarts_in_all_runs: %d\n", name, n, restarts);
+    CHECK_INT(reached, n_seeds());
+    return restarts;
+}
+
+/* Seeds 3000.. : with the code as written, seed 3003 at N = 10 and 3001 at N = 20 end in
+ * the local optimum near (-1, 1, ..., 1) without restarts, so the restarts printed here
+ * are the rescue. (Should the code change, the assertion stays valid; the count shows
+ * whether it still exercises a restart.) */
 TEST(cmaes_rosenbrock_with_ipop_restarts_reaches_target_in_every_run)
 {
-    static const int dims[] = { 10, 20 };
-    for (int d = 0; d < 2; d++) {
-        int reached = 0;
-        for (int s = 0; s < n_seeds(); s++)
-            reached += evals_to_target(rosenbrock, dims[d], 0.0, 2000 + s, 9) != LONG_MAX;
-        printf("    rosenbrock_ipop_n%d_runs_reaching_target: %d of %d\n", dims[d], reached,
-               n_seeds());
-        CHECK_INT(reached, n_seeds());
-    }
+    check_ipop("rosenbrock", rosenbrock, 10, 0.0, 0.5, 3000);
+    check_ipop("rosenbrock", rosenbrock, 20, 0.0, 0.5, 3000);
+}
+
+static double rastrigin(const double *x, void *ctx, int worker)
+{
+    (void)worker;
+    const problem *p = ctx;
+    double f = 10.0 * p->n;
+    for (int i = 0; i < p->n; i++)
+        f += x[i] * x[i] - 10.0 * cos(6.283185307179586 * x[i]);
+    return f;
+}
+
+/* Rosenbrock's local optimum is rare (about 1 run in 60 from zeros): Rastrigin, with a
+ * local optimum in every unit cell, shows that restarts with growing populations are what
+ * finds the global one. */
+TEST(cmaes_ipop_restarts_take_rastrigin_to_its_global_optimum)
+{
+    int restarts = check_ipop("rastrigin", rastrigin, 5, 3.0, 2.0, 1000);
+    CHECK(restarts >= n_seeds());
 }
 
 /* ---- determinism ---------------------------------------------------------------- */
@@ -499,6 +534,67 @@ TEST(cmaes_ipop_restarts_double_lambda_until_restarts_are_used)
     CHECK_INT(sp_cmaes_restarts(s), 3);
     CHECK_INT(sp_cmaes_lambda(s), lambda0 * 8);
     sp_cmaes_destroy(&s);
+}
+
+/* ---- local stop criteria -------------------------------------------------------- */
+
+typedef struct {
+    int n;
+    sp_rng rng;
+} noise;
+
+static double first_coordinate_only(const double *x, void *ctx, int worker)
+{
+    (void)ctx, (void)worker;
+    return x[0] * x[0];
+}
+
+static double pure_noise(const double *x, void *ctx, int worker)
+{
+    (void)x, (void)worker;
+    return sp_rng_uniform(&((noise *)ctx)->rng);
+}
+
+/* Runs one ask/tell loop without restarts; returns the stop reason, and the generations. */
+static int stop_reason(sp_cmaes_fn fn, void *ctx, int n, double tol_fun, double tol_x,
+                       long *gens)
+{
+    double x0[8] = { 1, 1, 1, 1, 1, 1, 1, 1 }, f[64];
+    sp_cmaes_options o = { .dim = n, .x0 = x0, .sigma0 = 0.5, .seed = 21,
+                           .target_f = -INFINITY, .tol_fun = tol_fun, .tol_x = tol_x };
+    sp_cmaes *s = sp_cmaes_new(&o, NULL);
+    if (!s)
+        return -1;
+    int rc = SP_CMAES_RUNNING;
+    *gens = 0;
+    while (rc == SP_CMAES_RUNNING) {
+        const double *x = sp_cmaes_ask(s);
+        for (int k = 0; k < sp_cmaes_lambda(s); k++)
+            f[k] = fn(x + k * n, ctx, 0);
+        rc = sp_cmaes_tell(s, f);
+        ++*gens;
+    }
+    sp_cmaes_destroy(&s);
+    return rc;
+}
+
+TEST(cmaes_local_criteria_tolx_tolfun_condition_and_stagnation_each_end_a_run)
+{
+    problem p = { 4 };
+    long g;
+    /* sphere: f spans 1e-12 once x ~ 1e-6, so a tol_x of 1e-4 comes first, and the
+     * default tol_x (5e-13) comes after tol_fun */
+    CHECK_INT(stop_reason(sphere, &p, 4, 0, 1e-4, &g), SP_CMAES_TOLX);
+    CHECK_INT(stop_reason(sphere, &p, 4, 0, 0, &g), SP_CMAES_TOLFUN);
+    /* only x_0 matters: sigma shrinks on it while the x_1 spread stays, so C's condition
+     * grows past 1e14 before f (tol_fun 1e-300) stops changing */
+    CHECK_INT(stop_reason(first_coordinate_only, NULL, 2, 1e-300, 1e-300, &g),
+              SP_CMAES_CONDITION);
+    /* noise: nothing improves; not before the rule's 120 + 30 n / lambda generations */
+    noise nz = { .n = 4 };
+    sp_rng_seed(&nz.rng, 8);
+    CHECK_INT(stop_reason(pure_noise, &nz, 4, 0, 0, &g), SP_CMAES_STAGNATION);
+    CHECK(g >= 120 + 30 * 4 / 8);
 }
 
 /* ---- the eigensolver ------------------------------------------------------------ */

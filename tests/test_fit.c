@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include "fit.h"
+#include "fitcheck.h"
 #include "rng.h"
 #include "synth.h"
 #include "template.h"
@@ -184,4 +185,58 @@ TEST(fit_stops_when_canceled)
     CHECK_INT(sp_fit(&t, xyz, n, &o, &res, &err), SP_ECANCELED);
     CHECK(strstr(err.msg, "canceled") != NULL);
     free(xyz);
+}
+
+/* ---------------------------------------------------------------- the catalogue */
+
+/* Issue 2's acceptance figures, per template: 20 random instances, 4,000 points on the
+ * exposed surfaces, noise 0.5% of the diagonal, fitted from the template's own start.
+ * Complete scans: IoU >= 0.85 in at least 90% of cases; cut by a plane (30% removed):
+ * IoU >= 0.75 in at least 80%; selection among the family's templates: the generating one
+ * first in at least 90%. Under SP_TEST_QUICK (the sanitizer run) every template runs 3
+ * cases and the same shares are asserted over all cases pooled. */
+TEST(catalogue_fits_recover_boxes_and_select_the_generating_template)
+{
+    sp_catalogue c;
+    sp_error err = {0};
+    REQUIRE(sp_catalogue_load("models/templates", &c, &err) == 0);
+    sp_fitcheck_options o;
+    sp_fitcheck_options_default(&o);
+    int quick = sp_test_quick();
+    o.cases = quick ? 3 : 20;
+    int cases = 0, full = 0, part = 0, sel = 0;
+    printf("    %-22s %6s %6s %6s\n", "template", ">=.85", ">=.75", "select");
+    for (int k = 0; k < c.n_templates; k++) {
+        const sp_template *t = &c.templates[k];
+        const sp_family *f = sp_catalogue_family(&c, t->families[0]);
+        sp_fitcheck_stats s;
+        if (sp_fitcheck_template(&c, t, f, &o, &s, &err) != 0) {
+            sp_test_failf(__FILE__, __LINE__, "%s: %s", t->name, err.msg);
+            break;
+        }
+        printf("    %-22s %6.2f %6.2f %6.2f %s\n", t->name, (double)s.full_pass / s.cases,
+               (double)s.partial_pass / s.cases, (double)s.selected / s.cases,
+               s.confused_with);
+        cases += s.cases;
+        full += s.full_pass;
+        part += s.partial_pass;
+        sel += s.selected;
+        if (quick)
+            continue;
+        if (s.full_pass < 0.9 * s.cases)
+            sp_test_failf(__FILE__, __LINE__, "%s: complete-scan IoU >= 0.85 in %d of %d",
+                          t->name, s.full_pass, s.cases);
+        if (s.partial_pass < 0.8 * s.cases)
+            sp_test_failf(__FILE__, __LINE__, "%s: cut-scan IoU >= 0.75 in %d of %d", t->name,
+                          s.partial_pass, s.cases);
+        if (s.selected < 0.9 * s.cases)
+            sp_test_failf(__FILE__, __LINE__, "%s: selected in %d of %d (lost to %s)", t->name,
+                          s.selected, s.cases, s.confused_with);
+    }
+    printf("    pooled over %d cases: %.3f complete, %.3f cut, %.3f selection\n", cases,
+           (double)full / cases, (double)part / cases, (double)sel / cases);
+    CHECK(full >= 0.9 * cases);
+    CHECK(part >= 0.8 * cases);
+    CHECK(sel >= 0.9 * cases);
+    sp_catalogue_clear(&c);
 }

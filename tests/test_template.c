@@ -121,6 +121,54 @@ TEST(mirror_across_the_face_normal_uses_opposite_faces)
     CHECK_NEAR(b[1].c[1], b[2].c[1], 0);
 }
 
+TEST(mirror_pairs_may_hang_from_mirrored_parents)
+{
+    const char *plane =
+        "{\"name\": \"t_jet\", \"families\": [\"airplane\"], \"nodes\": ["
+        " {\"name\": \"body\", \"label\": \"body\","
+        "  \"size\": {\"x\": [0.05, 0.2], \"y\": [0.05, 0.2], \"z\": [0.5, 0.9]},"
+        "  \"centre\": {\"x\": [-0.1, 0.1], \"y\": [-0.1, 0.1], \"z\": [-0.1, 0.1]}},"
+        " {\"name\": \"eng_r\", \"label\": \"engine\", \"parent\": \"wing_r\", \"face\": \"bottom\"},"
+        " {\"name\": \"wing_l\", \"label\": \"wing\", \"parent\": \"body\", \"face\": \"left\","
+        "  \"size\": {\"x\": [0.2, 0.4], \"y\": [0.01, 0.03], \"z\": [0.05, 0.2]},"
+        "  \"offset\": {\"y\": [0, 1], \"z\": [0.3, 0.7]}},"
+        " {\"name\": \"wing_r\", \"label\": \"wing\", \"parent\": \"body\", \"face\": \"right\"},"
+        " {\"name\": \"eng_l\", \"label\": \"engine\", \"parent\": \"wing_l\", \"face\": \"bottom\","
+        "  \"size\": {\"x\": [0.02, 0.06], \"y\": [0.02, 0.06], \"z\": [0.05, 0.15]},"
+        "  \"offset\": {\"x\": [0.2, 0.8], \"z\": [0.2, 0.8]}}"
+        "], \"groups\": [{\"type\": \"mirror\", \"axis\": \"x\", \"members\": [\"eng_l\", \"eng_r\"]},"
+        " {\"type\": \"mirror\", \"axis\": \"x\", \"members\": [\"wing_l\", \"wing_r\"]}]}";
+    sp_template t;
+    sp_error err = {0};
+    int rc = sp_template_parse(plane, "inline", &t, &err);
+    if (rc)
+        printf("    %s\n", err.msg);
+    REQUIRE(rc == 0);
+    CHECK_INT(t.n_params, 6 + 5 + 5);
+    int body = sp_template_node_index(&t, "body");
+    int el = sp_template_node_index(&t, "eng_l"), er = sp_template_node_index(&t, "eng_r");
+    sp_rng r;
+    sp_rng_seed(&r, 9);
+    for (int trial = 0; trial < 20; trial++) {
+        double p[SP_TEMPLATE_MAX_PARAMS];
+        sp_box b[SP_TEMPLATE_MAX_NODES];
+        random_params(&t, &r, p);
+        sp_template_instantiate(&t, p, b);
+        CHECK_NEAR(b[er].c[0] - b[body].c[0], -(b[el].c[0] - b[body].c[0]), 1e-5);
+        CHECK_NEAR(b[er].c[1], b[el].c[1], 0);
+        CHECK_NEAR(b[er].c[2], b[el].c[2], 0);
+        CHECK_NEAR(b[er].s[0], b[el].s[0], 0);
+    }
+    /* engines under wings that are not a mirror pair are refused (the wing group removed) */
+    const char *from = "{\"type\": \"mirror\", \"axis\": \"x\", \"members\": [\"wing_l\", \"wing_r\"]}";
+    const char *at = strstr(plane, from);
+    REQUIRE(at);
+    char bad[4096];
+    snprintf(bad, sizeof bad, "%.*s%s", (int)(at - plane) - 2, plane, at + strlen(from));
+    CHECK_INT(sp_template_parse(bad, "bad.json", &t, &err), SP_EFORMAT);
+    CHECK(strstr(err.msg, "node eng_r") && strstr(err.msg, "mirror of wing_l"));
+}
+
 /* Replaces the first occurrence of `from` in chair_json by `to` and parses the result;
  * the parse must fail with SP_EFORMAT and a message containing every given fragment. */
 static void expect_error(const char *from, const char *to, const char *frag1, const char *frag2)

@@ -3,7 +3,8 @@
  *
  *   build/tools/fitcheck [--templates DIR] [--cases N] [--seed S] [--json FILE]
  *                        [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W]
- *                        [--bbox-mode symdiff|voldiff] [--box-cost C] [--starts N]
+ *                        [--bbox-mode symdiff|voldiff] [--param-cost C] [--w-support W]
+ *                        [--starts N]
  *                        [--sigma S] [--evals N] [--no-partial] [--no-selection] [NAME...]
  */
 #include <stdio.h>
@@ -16,7 +17,7 @@ static void usage(void)
 {
     fprintf(stderr, "usage: fitcheck [--templates DIR] [--cases N] [--seed S] [--json FILE]\n"
                     "  [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W]\n"
-                    "  [--bbox-mode symdiff|voldiff] [--box-cost C] [--starts N] [--sigma S]\n"
+                    "  [--bbox-mode symdiff|voldiff] [--param-cost C] [--starts N] [--sigma S]\n"
                     "  [--evals N] [--no-partial] [--no-selection] [TEMPLATE...]\n");
 }
 
@@ -56,7 +57,8 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--w-bbox")) o.fit.energy.bbox = strtof(v, NULL);
         else if (!strcmp(a, "--w-min")) o.fit.energy.min = strtof(v, NULL);
         else if (!strcmp(a, "--w-disent")) o.fit.energy.disent = strtof(v, NULL);
-        else if (!strcmp(a, "--box-cost")) o.fit.box_cost = strtof(v, NULL);
+        else if (!strcmp(a, "--param-cost")) o.fit.param_cost = strtof(v, NULL);
+        else if (!strcmp(a, "--w-support")) o.fit.support_weight = strtof(v, NULL);
         else if (!strcmp(a, "--starts")) o.fit.starts = atoi(v);
         else if (!strcmp(a, "--sigma")) o.fit.sigma0 = strtod(v, NULL);
         else if (!strcmp(a, "--evals")) o.fit.max_evals = atol(v);
