@@ -5,14 +5,14 @@
 sp_energy_config sp_energy_default_config(void)
 {
     sp_energy_config c = {.proj = 1.0f, .bbox = 0.03f, .min = 0.05f, .disent = 0.4f,
-                          .bbox_mode = SP_BBOX_SYMDIFF};
+                          .bbox_mode = SP_BBOX_SYMDIFF, .mirror = 1.0f};
     return c;
 }
 
 sp_energy_config sp_energy_paper_config(void)
 {
     sp_energy_config c = {.proj = 0.3f, .bbox = 1.0f, .min = 0.8f, .disent = 0.4f,
-                          .bbox_mode = SP_BBOX_VOLDIFF};
+                          .bbox_mode = SP_BBOX_VOLDIFF, .mirror = 0.0f};
     return c;
 }
 
@@ -81,11 +81,34 @@ static float overlap_term(const sp_box *boxes, int n_boxes)
     return 2.0f * sum; /* ordered pairs, as the paper writes the sum */
 }
 
-void sp_energy_eval(const sp_box *boxes, int n_boxes, const sp_points *pts,
-                    const sp_bounds *scan_bounds, const sp_energy_config *cfg, float *scratch,
-                    sp_energy_terms *out)
+/* Projection of the mirrored points, as the projection of the points on mirrored boxes. */
+static float mirrored_projection(const sp_box *boxes, int n_boxes, const sp_points *pts,
+                                 float mirror_x, float *scratch)
 {
+    sp_box m[SP_ENERGY_MAX_MIRROR_BOXES];
+    for (int j = 0; j < n_boxes; j++) {
+        m[j] = boxes[j];
+        m[j].c[0] = 2.0f * mirror_x - m[j].c[0];
+    }
+    return sp_energy_projection(m, n_boxes, pts, scratch);
+}
+
+void sp_energy_eval(const sp_box *boxes, int n_boxes, const sp_points *pts,
+                    const sp_bounds *scan_bounds, const sp_energy_config *cfg, float mirror_x,
+                    float *scratch, sp_energy_terms *out)
+{
+    int mirrored = isfinite(mirror_x) && cfg->mirror > 0.0f &&
+                   n_boxes <= SP_ENERGY_MAX_MIRROR_BOXES;
+    /* The scale comes from the scan as given: bounds grown by the mirror move with the
+     * parameters, and a scale that moved would let the optimiser shrink every term. */
     float d = sp_bounds_diagonal(scan_bounds);
+    sp_bounds grown;
+    if (mirrored) {
+        grown = *scan_bounds;
+        grown.lo[0] = fminf(scan_bounds->lo[0], 2.0f * mirror_x - scan_bounds->hi[0]);
+        grown.hi[0] = fmaxf(scan_bounds->hi[0], 2.0f * mirror_x - scan_bounds->lo[0]);
+        scan_bounds = &grown;
+    }
     /* A scan with no extent has no scale; 1 keeps the terms finite (callers reject it). */
     if (!(d > 0.0f))
         d = 1.0f;
@@ -93,7 +116,11 @@ void sp_energy_eval(const sp_box *boxes, int n_boxes, const sp_points *pts,
     float vol = 0.0f;
     for (int i = 0; i < n_boxes; i++)
         vol += sp_box_volume(&boxes[i]);
-    out->proj = sp_energy_projection(boxes, n_boxes, pts, scratch) / d;
+    float proj = sp_energy_projection(boxes, n_boxes, pts, scratch);
+    if (mirrored)
+        proj = (proj + cfg->mirror * mirrored_projection(boxes, n_boxes, pts, mirror_x, scratch)) /
+               (1.0f + cfg->mirror);
+    out->proj = proj / d;
     out->bbox = bbox_term(boxes, n_boxes, scan_bounds, cfg->bbox_mode) / d3;
     out->min = vol / d3;
     out->disent = overlap_term(boxes, n_boxes) / d3;

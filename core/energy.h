@@ -34,6 +34,7 @@ enum {
 typedef struct {
     float proj, bbox, min, disent; /* weights */
     int bbox_mode;                 /* SP_BBOX_SYMDIFF or SP_BBOX_VOLDIFF */
+    float mirror;                  /* weight of the mirrored projection (see sp_energy_eval) */
 } sp_energy_config;
 
 typedef struct {
@@ -54,10 +55,21 @@ sp_energy_config sp_energy_paper_config(void);
 float sp_energy_projection(const sp_box *boxes, int n_boxes, const sp_points *pts,
                            float *scratch);
 
-/* All four terms and the total. scan_bounds and the points describe the scan. */
+/* All four terms and the total. scan_bounds and the points describe the scan.
+ *
+ * Symmetric completion: when mirror_x is finite and cfg->mirror > 0, the scan is taken to
+ * be mirror-symmetric about the plane x = mirror_x (the root box's mid-plane of a
+ * left-right symmetric template), so the mirror images of the points must be explained
+ * too: E_proj becomes (P + mirror * P_m) / (1 + mirror) with P_m the projection term of
+ * the mirrored points, and the scan bounds grow by their mirror image. A scan that misses
+ * one side of a chair then still pulls the template out to the chair's full width.
+ * P_m is computed against the mirrored boxes, which is the same and needs no copy of
+ * the points. Pass NAN to fit without it. Only boxes sets of at most
+ * SP_ENERGY_MAX_MIRROR_BOXES are mirrored (templates have at most 32 boxes). */
+#define SP_ENERGY_MAX_MIRROR_BOXES 64
 void sp_energy_eval(const sp_box *boxes, int n_boxes, const sp_points *pts,
-                    const sp_bounds *scan_bounds, const sp_energy_config *cfg, float *scratch,
-                    sp_energy_terms *out);
+                    const sp_bounds *scan_bounds, const sp_energy_config *cfg, float mirror_x,
+                    float *scratch, sp_energy_terms *out);
 
 /* Floating-point operations the projection kernel counts per point-box pair (for the
  * benchmark's GFLOP/s). */

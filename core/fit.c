@@ -14,10 +14,10 @@ void sp_fit_options_default(sp_fit_options *o)
     o->energy = sp_energy_default_config();
     o->starts = 4;
     o->jitter = 0.15;
-    o->sigma0 = 0.2;
+    o->sigma0 = 0.12;
     o->max_points = SP_FIT_DEFAULT_MAX_POINTS;
     o->seed = 1;
-    o->param_cost = 0.004f;
+    o->param_cost = 0.008f;
     o->support_weight = 0.03f;
     o->support_samples = 512;
 }
@@ -132,7 +132,8 @@ int sp_cloud_prepare(const float *xyz, size_t n, size_t max_points, uint64_t see
     size_t k = n < max_points ? n : max_points;
     if (k < n && !(idx = choose_indices(n, k, seed)))
         return sp_fail(err, SP_ENOMEM, "no memory to subsample %zu points", n);
-    out->x = malloc(3 * k * sizeof(float));
+    size_t kc = k / SP_FIT_COARSE_STRIDE >= SP_FIT_COARSE_MIN_POINTS ? k / SP_FIT_COARSE_STRIDE : 0;
+    out->x = malloc(3 * (k + kc) * sizeof(float));
     if (!out->x) {
         free(idx);
         return sp_fail(err, SP_ENOMEM, "no memory for %zu points", k);
@@ -154,6 +155,17 @@ int sp_cloud_prepare(const float *xyz, size_t n, size_t max_points, uint64_t see
         out->z[i] = q[2];
     }
     free(idx);
+    if (kc) {
+        out->n_coarse = kc;
+        out->xc = out->z + k;
+        out->yc = out->xc + kc;
+        out->zc = out->yc + kc;
+        for (size_t i = 0; i < kc; i++) {
+            out->xc[i] = out->x[i * SP_FIT_COARSE_STRIDE];
+            out->yc[i] = out->y[i * SP_FIT_COARSE_STRIDE];
+            out->zc[i] = out->z[i * SP_FIT_COARSE_STRIDE];
+        }
+    }
     out->spacing = point_spacing(out);
     if (robust_bounds(out, err) != 0) {
         sp_cloud_clear(out);
@@ -164,7 +176,7 @@ int sp_cloud_prepare(const float *xyz, size_t n, size_t max_points, uint64_t see
 
 void sp_cloud_clear(sp_cloud *c)
 {
-    free(c->x); /* y and z live in the same block */
+    free(c->x); /* y, z and the coarse points live in the same block */
     memset(c, 0, sizeof *c);
 }
 
@@ -188,6 +200,12 @@ void sp_frame_box_to_normalised(const sp_frame *f, const sp_box *in, sp_box *out
         out->c[a] = (in->c[a] - f->centre[a]) / f->scale;
         out->s[a] = in->s[a] / f->scale;
     }
+}
+
+/* The plane a left-right symmetric template mirrors the scan about: its root's mid-plane. */
+static float mirror_plane(const sp_template *t, const sp_box *boxes)
+{
+    return t->symmetric_x ? boxes[0].c[0] : NAN;
 }
 
 /* What one energy evaluation needs. */
@@ -259,7 +277,8 @@ static void finish_result(const sp_template *t, const sp_cloud *cloud, const dou
     memcpy(out->params, best, (size_t)t->n_params * sizeof *best);
     out->n_boxes = t->n_nodes;
     sp_template_instantiate(t, best, boxes);
-    sp_energy_eval(boxes, t->n_nodes, &pts, &cloud->bounds, &o->energy, scratch, &out->terms);
+    sp_energy_eval(boxes, t->n_nodes, &pts, &cloud->bounds, &o->energy, mirror_plane(t, boxes),
+                   scratch, &out->terms);
     for (int i = 0; i < t->n_nodes; i++)
         sp_frame_box_to_caller(&cloud->frame, &boxes[i], &out->boxes[i]);
     out->support = sp_fit_support(boxes, t->n_nodes, cloud, o->support_samples);
@@ -271,8 +290,8 @@ static void finish_result(const sp_template *t, const sp_cloud *cloud, const dou
 /* One CMA-ES run from one start, evaluated serially: fits are small (a few thousand points
  * times a few boxes per evaluation, tens of microseconds), too small to pay for a parallel
  * region per generation, so parallelism comes from running the starts side by side. */
-static int run_start(const eval_ctx *ctx, const sp_cmaes_options *co, float *scratch,
-                     double *x, double *f, long *evals, int *stop, sp_error *err)
+static int run_stage(const eval_ctx *ctx, const sp_points *pts, const sp_cmaes_options *co,
+                     float *scratch, double *x, double *f, long *evals, int *stop, sp_error *err)
 {
     sp_cmaes *es = sp_cmaes_new(co, err);
     if (!es)
@@ -290,8 +309,8 @@ static int run_start(const eval_ctx *ctx, const sp_cmaes_options *co, float *scr
         for (int k = 0; k < lambda; k++) {
             sp_energy_terms terms;
             sp_template_instantiate(ctx->t, pop + (size_t)k * co->dim, boxes);
-            sp_energy_eval(boxes, ctx->t->n_nodes, &ctx->pts, &ctx->cloud->bounds, ctx->cfg,
-                           scratch, &terms);
+            sp_energy_eval(boxes, ctx->t->n_nodes, pts, &ctx->cloud->bounds, ctx->cfg,
+                           mirror_plane(ctx->t, boxes), scratch, &terms);
             fv[k] = terms.total;
         }
         st = sp_cmaes_tell(es, fv);
@@ -301,6 +320,33 @@ static int run_start(const eval_ctx *ctx, const sp_cmaes_options *co, float *scr
     *stop = st;
     sp_cmaes_destroy(&es);
     return 0;
+}
+
+/* One start: a coarse stage on the thinned-out points finds the basin cheaply, a fine stage
+ * on all points from its optimum, with a smaller step, settles the details. Clouds too small
+ * to thin out get the fine stage alone. */
+static int run_start(const eval_ctx *ctx, sp_cmaes_options co, float *scratch, double *x,
+                     double *f, long *evals, int *stop, sp_error *err)
+{
+    long budget = co.max_evals, coarse_evals = 0;
+    const sp_cloud *c = ctx->cloud;
+    if (c->n_coarse) {
+        sp_points coarse = {c->xc, c->yc, c->zc, c->n_coarse};
+        co.max_evals = (long)(SP_FIT_COARSE_SHARE * (double)budget);
+        int rc = run_stage(ctx, &coarse, &co, scratch, x, f, &coarse_evals, stop, err);
+        if (rc || *stop == SP_CMAES_CANCELED) {
+            *evals = coarse_evals;
+            return rc;
+        }
+        co.x0 = x;
+        co.sigma0 *= 0.25;
+        co.seed ^= 0xf1e2d3c4b5a69788ull;
+        co.max_evals = budget - coarse_evals;
+        co.max_restarts = 0;
+    }
+    int rc = run_stage(ctx, &ctx->pts, &co, scratch, x, f, evals, stop, err);
+    *evals += coarse_evals;
+    return rc;
 }
 
 int sp_fit_cloud(const sp_template *t, const sp_cloud *cloud, const sp_fit_options *opt,
@@ -340,12 +386,12 @@ int sp_fit_cloud(const sp_template *t, const sp_cloud *cloud, const sp_fit_optio
         sp_cmaes_options co = {
             .dim = np, .x0 = starts + (size_t)s * np, .sigma0 = opt->sigma0,
             .lower = lower, .upper = upper, .seed = opt->seed * 7919u + (uint64_t)s,
-            .max_evals = opt->max_evals > 0 ? opt->max_evals : 120L * np + 600,
+            .max_evals = opt->max_evals > 0 ? opt->max_evals : 250L * np + 1000,
             .target_f = -INFINITY, .tol_fun = 1e-7, .max_restarts = opt->restarts,
             .cancel = opt->cancel,
         };
         errs[s].code = 0;
-        rcs[s] = run_start(&ctx, &co, scratch + (size_t)s * cloud->n, xs + (size_t)s * np,
+        rcs[s] = run_start(&ctx, co, scratch + (size_t)s * cloud->n, xs + (size_t)s * np,
                            &fs[s], &evals[s], &stops[s], &errs[s]);
     }
     int best = -1;
@@ -434,7 +480,8 @@ int sp_fit_energy(const sp_template *t, const sp_cloud *cloud, const double *par
     sp_box boxes[SP_TEMPLATE_MAX_NODES];
     sp_points pts = sp_cloud_points(cloud);
     sp_template_instantiate(t, params, boxes);
-    sp_energy_eval(boxes, t->n_nodes, &pts, &cloud->bounds, cfg, scratch, out);
+    sp_energy_eval(boxes, t->n_nodes, &pts, &cloud->bounds, cfg, mirror_plane(t, boxes),
+                   scratch, out);
     free(scratch);
     return 0;
 }

@@ -20,6 +20,9 @@
 #define SP_FIT_MIN_POINTS 8             /* fewer points carry no structure */
 #define SP_FIT_DEFAULT_MAX_POINTS 2000
 #define SP_FIT_MAX_STARTS 64
+#define SP_FIT_COARSE_STRIDE 4
+#define SP_FIT_COARSE_MIN_POINTS 250    /* no coarse stage below this many coarse points */
+#define SP_FIT_COARSE_SHARE 0.6         /* of each start's evaluations spent coarse */
 #define SP_FIT_SUPPORT_CAP 0.05f        /* support: gaps counted up to this (of the diagonal) */
 #define SP_FIT_SUPPORT_SLACK 2.0f       /* support: gaps below this many point spacings are 0 */
 #define SP_FIT_BOUNDS_TRIM 0.005        /* share of points ignored per side for the bounds */
@@ -35,6 +38,8 @@ typedef struct {
     float *x, *y, *z; /* normalised frame, owned by the cloud */
     sp_bounds bounds; /* of the kept points, normalised frame, trimmed (SP_FIT_BOUNDS_TRIM) */
     float spacing;    /* median nearest-neighbour distance of the kept points */
+    size_t n_coarse;  /* every SP_FIT_COARSE_STRIDE-th kept point, for the first stage of */
+    float *xc, *yc, *zc; /* a fit; 0 and NULL when the cloud is too small to thin out */
     sp_frame frame;
 } sp_cloud;
 
@@ -57,7 +62,10 @@ typedef struct {
     int n_inits;
     double jitter;          /* jittered starts: the default +- jitter * range, default 0.15 */
     double sigma0;          /* CMA-ES step as a fraction of each parameter's range */
-    long max_evals;         /* per start; 0: 120 * n_params + 600 */
+    long max_evals;         /* per start; 0: 250 * n_params + 1000. Each start runs a
+                               coarse stage (SP_FIT_COARSE_SHARE of it, on the coarse
+                               points) then a fine one from the coarse optimum with a
+                               quarter of the step: the same answer for half the work */
     int restarts;           /* IPOP restarts per start, default 0 */
     size_t max_points;      /* subsample budget (sp_fit only), default 2000 */
     uint64_t seed;

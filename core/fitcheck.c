@@ -30,10 +30,22 @@ static double now_ms(void)
     return 1e3 * (double)ts.tv_sec + 1e-6 * (double)ts.tv_nsec;
 }
 
-static void random_params(const sp_template *t, sp_rng *r, double *p)
+/* A random instance as a scan would present it: drawn uniformly within the ranges, then
+ * moved into the normalised frame (a real scan is always rescaled to diagonal 1), and
+ * drawn again while that puts a value outside its range, since such an instance is not one
+ * the template can represent. Returns the draws it took, or 0 when none of
+ * FITCHECK_MAX_DRAWS fitted (the last draw is used then). */
+#define FITCHECK_MAX_DRAWS 1000
+static int random_params(const sp_template *t, sp_rng *r, double *p)
 {
-    for (int i = 0; i < t->n_params; i++)
-        p[i] = t->params[i].lo + (t->params[i].hi - t->params[i].lo) * sp_rng_uniform(r);
+    double raw[SP_TEMPLATE_MAX_PARAMS];
+    for (int draw = 1; draw <= FITCHECK_MAX_DRAWS; draw++) {
+        for (int i = 0; i < t->n_params; i++)
+            raw[i] = t->params[i].lo + (t->params[i].hi - t->params[i].lo) * sp_rng_uniform(r);
+        if (sp_template_normalise_params(t, raw, p) == 1)
+            return draw;
+    }
+    return 0;
 }
 
 /* Fits rivals of the family to the cloud; returns the index of a rival that beats
@@ -78,7 +90,7 @@ int sp_fitcheck_template(const sp_catalogue *c, const sp_template *t, const sp_f
     for (int cs = 0; cs < o->cases; cs++) {
         double p[SP_TEMPLATE_MAX_PARAMS];
         sp_box truth[SP_TEMPLATE_MAX_NODES];
-        random_params(t, &r, p);
+        out->draws += random_params(t, &r, p);
         sp_template_instantiate(t, p, truth);
         uint64_t scan_seed = sp_rng_next(&r);
         for (int partial = 0; partial <= (o->partial ? 1 : 0); partial++) {

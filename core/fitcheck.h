@@ -1,7 +1,9 @@
 /* fitcheck.h - how well fitting recovers known structure: random instances of a template,
  * synthetic scans of them (complete and cut by a plane), fits, and the volumetric IoU of
  * the fitted boxes against the true ones, plus whether selection among the family's
- * templates picks the generating template. The measurement behind issue 2's acceptance
+ * templates picks the generating template. Instances are drawn uniformly within the
+ * ranges and kept when they are representable in the normalised frame (every value still
+ * in range once the instance is scaled to diagonal 1). The measurement behind issue 2's acceptance
  * tests and tools/fitcheck.
  *
  * Owns: nothing beyond the stats it fills. Promises: deterministic from the seed. */
@@ -21,6 +23,7 @@ typedef struct {
     double fit_ms_mean;  /* one fit of the generating template, wall clock */
     long evaluations;    /* energy evaluations over all fits */
     char confused_with[SP_NAME_MAX]; /* the rival that won most often, if any */
+    long draws;          /* random vectors drawn to get `cases` representable instances */
 } sp_fitcheck_stats;
 
 typedef struct {

@@ -361,7 +361,7 @@ static void place_sources_first(const raw_node *raw, int n, int *order)
 
 /* Reads [lo, hi] or [lo, hi, start] into a new parameter. */
 static int read_range(ctx *c, const char *node, const char *field, const cJSON *v,
-                      int positive, sp_template *t, sp_slot *slot)
+                      int kind, int axis, sp_template *t, sp_slot *slot)
 {
     int n = cJSON_GetArraySize(v);
     if (!cJSON_IsArray(v) || (n != 2 && n != 3))
@@ -375,7 +375,7 @@ static int read_range(ctx *c, const char *node, const char *field, const cJSON *
     }
     if (!(x[0] < x[1]))
         return fail_at(c, node, field, "empty range [%g, %g]: lo must be below hi", x[0], x[1]);
-    if (positive && x[0] <= 0.0)
+    if (kind == SP_PARAM_SIZE && x[0] <= 0.0)
         return fail_at(c, node, field, "non-positive size range [%g, %g]: a size's lo "
                        "must be above 0", x[0], x[1]);
     if (n == 3 && (x[2] < x[0] || x[2] > x[1]))
@@ -387,6 +387,8 @@ static int read_range(ctx *c, const char *node, const char *field, const cJSON *
     p->lo = (float)x[0];
     p->hi = (float)x[1];
     p->start = (float)(n == 3 ? x[2] : 0.5 * (x[0] + x[1]));
+    p->kind = kind;
+    p->axis = axis;
     slot->kind = SP_SLOT_PARAM;
     slot->index = t->n_params++;
     return 0;
@@ -415,7 +417,7 @@ static int read_sizes(ctx *c, const raw_node *r, sp_template *t, sp_template_nod
             out->size[k].kind = SP_SLOT_PARENT;
             continue;
         }
-        if (read_range(c, r->name, field, v, 1, t, &out->size[k]))
+        if (read_range(c, r->name, field, v, SP_PARAM_SIZE, k, t, &out->size[k]))
             return c->err->code;
     }
     return 0;
@@ -465,7 +467,8 @@ static int read_placement(ctx *c, const raw_node *r, sp_template *t, sp_template
                                axis_names[k]);
             continue;
         }
-        if (read_range(c, r->name, field, v, 0, t, &out->place[k]))
+        if (read_range(c, r->name, field, v, r->has_parent ? SP_PARAM_OFFSET : SP_PARAM_CENTRE,
+                       k, t, &out->place[k]))
             return c->err->code;
     }
     return 0;
@@ -544,6 +547,45 @@ static int build(ctx *c, const cJSON *root, sp_template *t)
     return 0;
 }
 
+/* Whether the boxes are mirror images of each other across the plane x = root centre:
+ * every box has a partner (itself, when centred) with mirrored centre and equal size. */
+static int boxes_symmetric_x(const sp_box *b, int n)
+{
+    const float m = b[0].c[0], tol = 1e-5f;
+    for (int i = 0; i < n; i++) {
+        int found = 0;
+        for (int j = 0; j < n && !found; j++)
+            found = fabsf(b[j].c[0] - (2.0f * m - b[i].c[0])) < tol &&
+                    fabsf(b[j].c[1] - b[i].c[1]) < tol && fabsf(b[j].c[2] - b[i].c[2]) < tol &&
+                    fabsf(b[j].s[0] - b[i].s[0]) < tol && fabsf(b[j].s[1] - b[i].s[1]) < tol &&
+                    fabsf(b[j].s[2] - b[i].s[2]) < tol;
+        if (!found)
+            return 0;
+    }
+    return 1;
+}
+
+/* Left-right symmetry is a property of the structure (pins and groups), so instances at a
+ * few spread-out parameter vectors decide it: an asymmetric structure breaks it at almost
+ * every vector, and low, high and interleaved corners of the box are among them. */
+static int structure_symmetric_x(const sp_template *t)
+{
+    double p[SP_TEMPLATE_MAX_PARAMS];
+    sp_box b[SP_TEMPLATE_MAX_NODES];
+    for (int trial = 0; trial < 4; trial++) {
+        for (int i = 0; i < t->n_params; i++) {
+            const sp_template_param *q = &t->params[i];
+            double w = trial == 0 ? 0.5 : trial == 1 ? 0.1 : trial == 2 ? 0.9
+                                                                         : (i % 3) * 0.4 + 0.1;
+            p[i] = q->lo + w * (q->hi - q->lo);
+        }
+        sp_template_instantiate(t, p, b);
+        if (!boxes_symmetric_x(b, t->n_nodes))
+            return 0;
+    }
+    return 1;
+}
+
 int sp_template_parse(const char *json, const char *where, sp_template *out, sp_error *err)
 {
     sp_error local;
@@ -559,6 +601,8 @@ int sp_template_parse(const char *json, const char *where, sp_template *out, sp_
     }
     int rc = build(&c, root, out);
     cJSON_Delete(root);
+    if (rc == 0)
+        out->symmetric_x = structure_symmetric_x(out);
     return rc;
 }
 
@@ -612,6 +656,26 @@ void sp_template_instantiate(const sp_template *t, const double *params, sp_box 
                       uk * (parent->s[k] - b->s[k]);
         }
     }
+}
+
+int sp_template_normalise_params(const sp_template *t, const double *params, double *out)
+{
+    sp_box b[SP_TEMPLATE_MAX_NODES];
+    sp_template_instantiate(t, params, b);
+    sp_bounds r = sp_bounds_of_boxes(b, (size_t)t->n_nodes);
+    double d = sp_bounds_diagonal(&r);
+    if (!(d > 0.0))
+        return -1;
+    int inside = 1;
+    for (int i = 0; i < t->n_params; i++) {
+        const sp_template_param *q = &t->params[i];
+        double c = 0.5 * ((double)r.lo[q->axis] + r.hi[q->axis]);
+        out[i] = q->kind == SP_PARAM_SIZE     ? params[i] / d
+                 : q->kind == SP_PARAM_CENTRE ? (params[i] - c) / d
+                                              : params[i];
+        inside &= out[i] >= q->lo && out[i] <= q->hi;
+    }
+    return inside;
 }
 
 void sp_template_start(const sp_template *t, double *params)

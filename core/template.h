@@ -43,9 +43,13 @@ typedef struct {
     int flip[3];      /* for copies: offset u becomes 1 - u on these axes */
 } sp_template_node;
 
+enum { SP_PARAM_SIZE, SP_PARAM_CENTRE, SP_PARAM_OFFSET };
+
 typedef struct {
     char name[SP_NAME_MAX + 16]; /* "node.size.x" */
     float lo, hi, start;
+    int kind; /* SP_PARAM_SIZE, SP_PARAM_CENTRE (the root's) or SP_PARAM_OFFSET */
+    int axis; /* 0 x, 1 y, 2 z */
 } sp_template_param;
 
 typedef struct {
@@ -56,6 +60,7 @@ typedef struct {
     sp_template_node nodes[SP_TEMPLATE_MAX_NODES];
     int n_params;
     sp_template_param params[SP_TEMPLATE_MAX_PARAMS];
+    int symmetric_x; /* every instance is mirror-symmetric about the root's x mid-plane */
 } sp_template;
 
 /* Parses and validates one template from JSON text; `where` names the source in errors
@@ -70,6 +75,12 @@ int sp_template_load(const char *path, sp_template *out, sp_error *err);
  * params holds t->n_params values; values outside their range are used as given (the
  * optimiser keeps them in range; callers exploring may not). */
 void sp_template_instantiate(const sp_template *t, const double *params, sp_box *boxes);
+
+/* The parameters of the same instance seen in the normalised frame (bounding box of the
+ * boxes centred on the origin, diagonal 1): sizes and the root's centre move and scale,
+ * offsets are ratios and stay. Returns 1 when every value lies in its range, 0 when not
+ * (out is filled either way), -1 when the instance has no extent. */
+int sp_template_normalise_params(const sp_template *t, const double *params, double *out);
 
 /* The template's start vector (each parameter's start value). */
 void sp_template_start(const sp_template *t, double *params);

@@ -295,3 +295,36 @@ TEST(catalogue_errors_name_the_folder)
     CHECK(strstr(err.msg, "/nonexistent/families.json") != NULL);
     CHECK(c.templates == NULL);
 }
+
+TEST(normalised_parameters_give_the_same_instance_scaled_to_diagonal_one)
+{
+    sp_template t;
+    sp_error err = {0};
+    REQUIRE(sp_template_parse(chair_json, "inline", &t, &err) == 0);
+    sp_rng r;
+    sp_rng_seed(&r, 21);
+    int inside = 0;
+    for (int trial = 0; trial < 30; trial++) {
+        double p[SP_TEMPLATE_MAX_PARAMS], q[SP_TEMPLATE_MAX_PARAMS];
+        sp_box a[SP_TEMPLATE_MAX_NODES], b[SP_TEMPLATE_MAX_NODES];
+        random_params(&t, &r, p);
+        int rc = sp_template_normalise_params(&t, p, q);
+        REQUIRE(rc >= 0);
+        inside += rc;
+        sp_template_instantiate(&t, p, a);
+        sp_template_instantiate(&t, q, b);
+        sp_bounds ra = sp_bounds_of_boxes(a, (size_t)t.n_nodes);
+        sp_bounds rb = sp_bounds_of_boxes(b, (size_t)t.n_nodes);
+        float d = sp_bounds_diagonal(&ra);
+        CHECK_NEAR(sp_bounds_diagonal(&rb), 1.0, 1e-5);
+        for (int k = 0; k < 3; k++)
+            CHECK_NEAR(rb.lo[k] + rb.hi[k], 0.0, 1e-5);
+        for (int i = 0; i < t.n_nodes; i++)
+            for (int k = 0; k < 3; k++) {
+                float ca = 0.5f * (ra.lo[k] + ra.hi[k]);
+                CHECK_NEAR(b[i].c[k], (a[i].c[k] - ca) / d, 1e-5);
+                CHECK_NEAR(b[i].s[k], a[i].s[k] / d, 1e-5);
+            }
+    }
+    CHECK(inside > 0 && inside < 30); /* some draws fall outside the ranges once scaled */
+}

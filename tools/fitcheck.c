@@ -2,10 +2,12 @@
  * catalogue template (or those named), and prints a table and optionally a JSON report.
  *
  *   build/tools/fitcheck [--templates DIR] [--cases N] [--seed S] [--json FILE]
- *                        [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W]
+ *                        [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W] [--w-mirror W]
  *                        [--bbox-mode symdiff|voldiff] [--param-cost C] [--w-support W]
- *                        [--starts N]
- *                        [--sigma S] [--evals N] [--no-partial] [--no-selection] [NAME...]
+ *                        [--starts N] [--jitter J]
+ *                        [--sigma S] [--evals N] [--restarts N] [--paper-energy]
+ *                        [--no-partial] [--no-selection] [NAME...]
+ * --paper-energy fits with the paper's weights and bounding-box form (an ablation).
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -16,9 +18,11 @@
 static void usage(void)
 {
     fprintf(stderr, "usage: fitcheck [--templates DIR] [--cases N] [--seed S] [--json FILE]\n"
-                    "  [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W]\n"
-                    "  [--bbox-mode symdiff|voldiff] [--param-cost C] [--starts N] [--sigma S]\n"
-                    "  [--evals N] [--no-partial] [--no-selection] [TEMPLATE...]\n");
+                    "  [--w-proj W] [--w-bbox W] [--w-min W] [--w-disent W] [--w-mirror W]\n"
+                    "  [--bbox-mode symdiff|voldiff] [--param-cost C] [--starts N] [--sigma S] [--jitter J]\n"
+                    "  [--evals N] [--restarts N] [--paper-energy] [--no-partial] [--no-selection]\n"
+                    "  [TEMPLATE...]\n"
+                    "Options apply in order: --paper-energy first, then weights to change it.\n");
 }
 
 static int selected(const char *name, int argc, char **argv, int first)
@@ -41,13 +45,14 @@ int main(int argc, char **argv)
         const char *a = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
         int flag_only = !strcmp(a, "--no-partial") || !strcmp(a, "--no-selection") ||
-                        !strcmp(a, "--help");
+                        !strcmp(a, "--help") || !strcmp(a, "--paper-energy");
         if (!flag_only && !v) {
             fprintf(stderr, "fitcheck: %s needs a value\n", a);
             return 2;
         }
         if (!strcmp(a, "--help")) { usage(); return 0; }
         else if (!strcmp(a, "--no-partial")) o.partial = 0;
+        else if (!strcmp(a, "--paper-energy")) o.fit.energy = sp_energy_paper_config();
         else if (!strcmp(a, "--no-selection")) o.selection = 0;
         else if (!strcmp(a, "--templates")) dir = v;
         else if (!strcmp(a, "--json")) json_path = v;
@@ -57,11 +62,14 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--w-bbox")) o.fit.energy.bbox = strtof(v, NULL);
         else if (!strcmp(a, "--w-min")) o.fit.energy.min = strtof(v, NULL);
         else if (!strcmp(a, "--w-disent")) o.fit.energy.disent = strtof(v, NULL);
+        else if (!strcmp(a, "--w-mirror")) o.fit.energy.mirror = strtof(v, NULL);
         else if (!strcmp(a, "--param-cost")) o.fit.param_cost = strtof(v, NULL);
         else if (!strcmp(a, "--w-support")) o.fit.support_weight = strtof(v, NULL);
         else if (!strcmp(a, "--starts")) o.fit.starts = atoi(v);
         else if (!strcmp(a, "--sigma")) o.fit.sigma0 = strtod(v, NULL);
+        else if (!strcmp(a, "--jitter")) o.fit.jitter = strtod(v, NULL);
         else if (!strcmp(a, "--evals")) o.fit.max_evals = atol(v);
+        else if (!strcmp(a, "--restarts")) o.fit.restarts = atoi(v);
         else if (!strcmp(a, "--bbox-mode")) {
             if (!strcmp(v, "symdiff")) o.fit.energy.bbox_mode = SP_BBOX_SYMDIFF;
             else if (!strcmp(v, "voldiff")) o.fit.energy.bbox_mode = SP_BBOX_VOLDIFF;
