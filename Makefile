@@ -13,19 +13,34 @@ PKG_CFLAGS := -I/usr/include/cjson -I/usr/include/x86_64-linux-gnu/openblas-pthr
 PKG_LIBS   := -lcjson -lopenblas
 
 CFLAGS   += -std=c11 $(OPT) -g -Wall -Wextra -Werror -fopenmp -D_POSIX_C_SOURCE=200809L -fno-math-errno \
-            -Icore $(PKG_CFLAGS) $(SAN_FLAGS)
+            -Icore -Iproto $(PKG_CFLAGS) $(SAN_FLAGS)
 LDFLAGS  += -fopenmp $(SAN_FLAGS)
 LDLIBS   += $(PKG_LIBS) -lm
+SERVICE_LIBS := -lzmq -lev -lsystemd -lpthread
 
 CORE_SRC  := $(sort $(wildcard core/*.c))
 TEST_SRC  := $(sort $(wildcard tests/*.c))
 BENCH_SRC := $(sort $(wildcard bench/*.c))
 TOOL_SRC  := $(sort $(wildcard tools/*.c))
+GEN_SRC   := $(sort $(wildcard tools/gen/*.c))
+PROTO_SRC := $(sort $(wildcard proto/*.c))
+DAEMON_SRC := $(sort $(wildcard daemon/*.c))
+CLIENT_SRC := $(sort $(wildcard client/*.c))
 
 CORE_OBJ  := $(CORE_SRC:%.c=$(BUILD)/%.o)
 TEST_OBJ  := $(TEST_SRC:%.c=$(BUILD)/%.o)
 BENCH_BIN := $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%)
 TOOL_BIN  := $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%)
+GEN_OBJ   := $(GEN_SRC:%.c=$(BUILD)/%.o)
+PROTO_OBJ := $(PROTO_SRC:%.c=$(BUILD)/%.o)
+DAEMON_OBJ := $(DAEMON_SRC:%.c=$(BUILD)/%.o)
+CLIENT_OBJ := $(CLIENT_SRC:%.c=$(BUILD)/%.o)
+
+# Multi-file programs: each folder links into one binary, built only when it has sources.
+GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
+PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
+DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
+CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
 
 LIB        := $(BUILD)/libscanparse.a
 TEST_BIN   := $(BUILD)/tests/run_tests
@@ -34,7 +49,7 @@ TEST_BIN   := $(BUILD)/tests/run_tests
 
 .PHONY: all test test-asan bench models eval install uninstall clean
 
-all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN)
+all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -48,14 +63,28 @@ $(LIB): $(CORE_OBJ)
 	rm -f $@
 	ar rcs $@ $^
 
-$(TEST_BIN): $(TEST_OBJ) $(LIB)
-	$(CC) $(LDFLAGS) $(TEST_OBJ) $(LIB) $(LDLIBS) -o $@
+$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) -o $@
 
 $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
 
 $(BUILD)/tools/%: $(BUILD)/tools/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
+
+$(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(LIB)
+	$(CC) $(LDFLAGS) $(GEN_OBJ) $(LIB) $(LDLIBS) -o $@
+
+$(BUILD)/libscanproto.a: $(PROTO_OBJ)
+	@mkdir -p $(dir $@)
+	rm -f $@
+	ar rcs $@ $^
+
+$(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(DAEMON_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+
+$(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 
 # Tests run from the repository root so that models/ and tests/data/ resolve.
 test: $(TEST_BIN)
@@ -87,5 +116,6 @@ uninstall:
 clean:
 	rm -rf build
 
--include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
+-include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
+         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
          $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
