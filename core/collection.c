@@ -1,0 +1,209 @@
+#include "collection.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "cluster.h"
+
+int sp_cdb_template_index(const sp_cdb *db, const char *name)
+{
+    for (int t = 0; t < db->n_templates; t++)
+        if (strcmp(db->template_names[t], name) == 0)
+            return t;
+    return -1;
+}
+
+int sp_collection_init_db(sp_cdb *db, const sp_catalogue *c, uint64_t seed, sp_error *err)
+{
+    sp_cdb_init(db);
+    db->seed = seed;
+    db->template_names = calloc((size_t)c->n_templates + 1, sizeof *db->template_names);
+    db->template_params = calloc((size_t)c->n_templates + 1, sizeof *db->template_params);
+    if (!db->template_names || !db->template_params) {
+        sp_cdb_clear(db);
+        return sp_fail(err, SP_ENOMEM, "no memory for the template table");
+    }
+    db->n_templates = c->n_templates;
+    for (int t = 0; t < c->n_templates; t++) {
+        snprintf(db->template_names[t], SP_NAME_MAX, "%s", c->templates[t].name);
+        db->template_params[t] = c->templates[t].n_params;
+    }
+    return 0;
+}
+
+static double seconds_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+int sp_collection_fit_shape(const sp_catalogue *c, const sp_family *family,
+                            const float *xyz, size_t n, const double *const *means,
+                            const sp_fit_options *opt, const sp_cdb *db, sp_cdb_shape *out,
+                            sp_error *err)
+{
+    if (family->n_templates > SP_CDB_MAX_FITS)
+        return sp_fail(err, SP_ELIMIT, "family %s has %d templates, limit %d", family->name,
+                       family->n_templates, SP_CDB_MAX_FITS);
+    sp_cloud cloud;
+    int rc = sp_cloud_prepare(xyz, n, opt->max_points, opt->seed, &cloud, err);
+    if (rc)
+        return rc;
+    out->n_fits = 0;
+    out->best_fit = 0;
+    out->cluster = -1;
+    for (int k = 0; k < family->n_templates && rc == 0; k++) {
+        const sp_template *t = &c->templates[family->templates[k]];
+        sp_fit_options o = *opt;
+        o.inits = means && means[k] ? means[k] : NULL;
+        o.n_inits = o.inits ? 1 : 0;
+        sp_fit_result res;
+        double t0 = seconds_now();
+        rc = sp_fit_cloud(t, &cloud, &o, &res, err);
+        if (rc)
+            break;
+        sp_cdb_fit *f = &out->fits[out->n_fits];
+        f->template_index = sp_cdb_template_index(db, t->name);
+        if (f->template_index < 0) {
+            rc = sp_fail(err, SP_EINVAL, "template %s is not in the database's table", t->name);
+            break;
+        }
+        f->energy = res.terms.total;
+        f->score = (float)res.score;
+        f->seconds = (float)(seconds_now() - t0);
+        memcpy(f->params, res.params, (size_t)t->n_params * sizeof f->params[0]);
+        if (out->n_fits == 0 || res.score < out->fits[out->best_fit].score)
+            out->best_fit = out->n_fits;
+        out->n_fits++;
+    }
+    sp_cloud_clear(&cloud);
+    return rc;
+}
+
+int sp_collection_family_mean(const sp_cdb *db, const char *family, int template_index,
+                              int upto, double *mean)
+{
+    int count = 0, np = db->template_params[template_index];
+    double sum[SP_TEMPLATE_MAX_PARAMS] = {0};
+    for (int i = 0; i < upto && i < db->n_shapes; i++) {
+        const sp_cdb_shape *s = &db->shapes[i];
+        if (strcmp(s->family, family) != 0 || s->n_fits == 0)
+            continue;
+        const sp_cdb_fit *f = &s->fits[s->best_fit];
+        if (f->template_index != template_index)
+            continue;
+        for (int p = 0; p < np; p++)
+            sum[p] += f->params[p];
+        count++;
+    }
+    for (int p = 0; count && p < np; p++)
+        mean[p] = sum[p] / count;
+    return count;
+}
+
+/* One template's clusters appended to the list; returns 0 or an error code. */
+static int cluster_template(sp_cdb *db, const sp_template *t, int ti, int k, uint64_t seed,
+                            sp_cdb_cluster **list, int *n_list, int *cap, sp_error *err)
+{
+    int np = t->n_params, n = 0, rc = 0;
+    int *who = malloc(((size_t)db->n_shapes + 1) * sizeof *who);
+    double *x = malloc(((size_t)db->n_shapes + 1) * np * sizeof *x);
+    sp_kmeans km = {0};
+    if (!who || !x) {
+        rc = sp_fail(err, SP_ENOMEM, "no memory to cluster %s", t->name);
+        goto done;
+    }
+    for (int i = 0; i < db->n_shapes; i++) {
+        const sp_cdb_shape *s = &db->shapes[i];
+        const sp_cdb_fit *f = &s->fits[s->best_fit];
+        if (s->n_fits == 0 || f->template_index != ti)
+            continue;
+        for (int p = 0; p < np; p++)
+            x[(size_t)n * np + p] = (f->params[p] - t->params[p].lo) / (t->params[p].hi - t->params[p].lo);
+        who[n++] = i;
+    }
+    if (n == 0)
+        goto done;
+    if ((rc = sp_kmeans_run(x, n, np, k, seed ^ (uint64_t)(ti + 1) * 0x9e3779b97f4a7c15ull, 200,
+                            &km, err)))
+        goto done;
+    if (*n_list + km.k > *cap) {
+        int c2 = (*cap ? *cap * 2 : 64) + km.k;
+        sp_cdb_cluster *q = realloc(*list, (size_t)c2 * sizeof *q);
+        if (!q) {
+            rc = sp_fail(err, SP_ENOMEM, "no memory for clusters");
+            goto done;
+        }
+        *list = q;
+        *cap = c2;
+    }
+    for (int j = 0; j < km.k; j++) {
+        sp_cdb_cluster *cl = &(*list)[*n_list + j];
+        memset(cl, 0, sizeof *cl);
+        cl->template_index = ti;
+        cl->members = malloc((size_t)km.sizes[j] * sizeof *cl->members);
+        if (!cl->members) {
+            for (int q = 0; q < j; q++)
+                free((*list)[*n_list + q].members);
+            rc = sp_fail(err, SP_ENOMEM, "no memory for cluster members");
+            goto done;
+        }
+    }
+    for (int i = 0; i < n; i++) {
+        int j = km.assign[i];
+        sp_cdb_cluster *cl = &(*list)[*n_list + j];
+        const sp_cdb_shape *s = &db->shapes[who[i]];
+        cl->members[cl->n_members++] = who[i];
+        for (int p = 0; p < np; p++)
+            cl->mean[p] += s->fits[s->best_fit].params[p];
+        db->shapes[who[i]].cluster = *n_list + j;
+    }
+    for (int j = 0; j < km.k; j++) {
+        sp_cdb_cluster *cl = &(*list)[*n_list + j];
+        for (int p = 0; p < np; p++)
+            cl->mean[p] /= cl->n_members;
+    }
+    *n_list += km.k;
+done:
+    sp_kmeans_clear(&km);
+    free(who);
+    free(x);
+    return rc;
+}
+
+int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, uint64_t seed,
+                          sp_error *err)
+{
+    for (int i = 0; i < db->n_clusters; i++)
+        free(db->clusters[i].members);
+    free(db->clusters);
+    db->clusters = NULL;
+    db->n_clusters = 0;
+    for (int i = 0; i < db->n_shapes; i++)
+        db->shapes[i].cluster = -1;
+    sp_cdb_cluster *list = NULL;
+    int n_list = 0, cap = 0;
+    for (int ti = 0; ti < db->n_templates; ti++) {
+        const sp_template *t = sp_catalogue_template(c, db->template_names[ti]);
+        if (!t) {
+            for (int q = 0; q < n_list; q++)
+                free(list[q].members);
+            free(list);
+            return sp_fail(err, SP_EINVAL, "database template %s is not in the catalogue",
+                           db->template_names[ti]);
+        }
+        int rc = cluster_template(db, t, ti, k, seed, &list, &n_list, &cap, err);
+        if (rc) {
+            for (int q = 0; q < n_list; q++)
+                free(list[q].members);
+            free(list);
+            return rc;
+        }
+    }
+    db->clusters = list;
+    db->n_clusters = n_list;
+    return 0;
+}
