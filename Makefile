@@ -13,7 +13,7 @@ PKG_CFLAGS := -I/usr/include/cjson -I/usr/include/x86_64-linux-gnu/openblas-pthr
 PKG_LIBS   := -lcjson -lopenblas
 
 CFLAGS   += -std=c11 $(OPT) -g -Wall -Wextra -Werror -fopenmp -D_POSIX_C_SOURCE=200809L -fno-math-errno \
-            -Icore -Iproto $(PKG_CFLAGS) $(SAN_FLAGS)
+            -Icore -Iproto -Itools/lib $(PKG_CFLAGS) $(SAN_FLAGS)
 LDFLAGS  += -fopenmp $(SAN_FLAGS)
 LDLIBS   += $(PKG_LIBS) -lm
 SERVICE_LIBS := -lzmq -lev -lsystemd -lpthread
@@ -23,6 +23,7 @@ TEST_SRC  := $(sort $(wildcard tests/*.c))
 BENCH_SRC := $(sort $(wildcard bench/*.c))
 TOOL_SRC  := $(sort $(wildcard tools/*.c))
 GEN_SRC   := $(sort $(wildcard tools/gen/*.c))
+TLIB_SRC  := $(sort $(wildcard tools/lib/*.c))
 PROTO_SRC := $(sort $(wildcard proto/*.c))
 DAEMON_SRC := $(sort $(wildcard daemon/*.c))
 CLIENT_SRC := $(sort $(wildcard client/*.c))
@@ -32,6 +33,8 @@ TEST_OBJ  := $(TEST_SRC:%.c=$(BUILD)/%.o)
 BENCH_BIN := $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%)
 TOOL_BIN  := $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%)
 GEN_OBJ   := $(GEN_SRC:%.c=$(BUILD)/%.o)
+TLIB_OBJ  := $(TLIB_SRC:%.c=$(BUILD)/%.o)
+TLIB      := $(BUILD)/libsptools.a
 PROTO_OBJ := $(PROTO_SRC:%.c=$(BUILD)/%.o)
 DAEMON_OBJ := $(DAEMON_SRC:%.c=$(BUILD)/%.o)
 CLIENT_OBJ := $(CLIENT_SRC:%.c=$(BUILD)/%.o)
@@ -69,11 +72,17 @@ $(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(LIB)
 $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
 
-$(BUILD)/tools/%: $(BUILD)/tools/%.o $(LIB)
-	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
+# Code shared by the offline tools (progress lines, ...): printing lives here, not in core/.
+$(TLIB): $(TLIB_OBJ)
+	@mkdir -p $(dir $@)
+	rm -f $@
+	ar rcs $@ $^
 
-$(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(LIB)
-	$(CC) $(LDFLAGS) $(GEN_OBJ) $(LIB) $(LDLIBS) -o $@
+$(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
+
+$(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $(GEN_OBJ) $(TLIB) $(LIB) $(LDLIBS) -o $@
 
 $(BUILD)/libscanproto.a: $(PROTO_OBJ)
 	@mkdir -p $(dir $@)
@@ -116,6 +125,6 @@ uninstall:
 clean:
 	rm -rf build
 
--include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
+-include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
          $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
          $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
