@@ -123,6 +123,9 @@ static void encode(const sp_cdb *db, wbuf *b)
         put_str(b, s->style, SP_NAME_MAX);
         put_u32(b, (uint32_t)s->best_fit);
         put_u32(b, (uint32_t)s->cluster);
+        for (int k = 0; k < 3; k++)
+            put_f32(b, s->frame_centre[k]);
+        put_f32(b, s->frame_scale);
         put_u32(b, (uint32_t)s->n_fits);
         for (int f = 0; f < s->n_fits; f++) {
             const sp_cdb_fit *fit = &s->fits[f];
@@ -268,6 +271,15 @@ static void decode_shape(rbuf *r, sp_cdb *db, sp_cdb_shape *s)
     get_str(r, s->style, SP_NAME_MAX, "shape style");
     uint32_t best = get_u32(r, "best fit");
     uint32_t cluster = get_u32(r, "cluster");
+    for (int k = 0; k < 3; k++) {
+        s->frame_centre[k] = get_f32(r, "frame centre");
+        finite_or_fail(r, s->frame_centre[k], "frame centre");
+    }
+    s->frame_scale = get_f32(r, "frame scale");
+    if (!r->failed && !(s->frame_scale > 0.0f && isfinite(s->frame_scale))) {
+        bad(r, "%s: byte %zu: %s must be positive and finite (%ld)", "frame scale", 0);
+        return;
+    }
     s->n_fits = get_index(r, SP_CDB_MAX_FITS + 1, "fit count");
     if (r->failed)
         return;

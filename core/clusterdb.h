@@ -40,6 +40,8 @@ typedef struct {
     int n_fits;
     sp_cdb_fit fits[SP_CDB_MAX_FITS];
     int best_fit;             /* index into fits */
+    float frame_centre[3];    /* the normalised frame the parameters live in: the shape's */
+    float frame_scale;        /* samples centred here and divided by this (fit.h) */
     int cluster;              /* index into sp_cdb.clusters, -1 before clustering */
 } sp_cdb_shape;
 

@@ -55,6 +55,8 @@ int sp_collection_fit_shape(const sp_catalogue *c, const sp_family *family,
     out->n_fits = 0;
     out->best_fit = 0;
     out->cluster = -1;
+    memcpy(out->frame_centre, cloud.frame.centre, sizeof out->frame_centre);
+    out->frame_scale = cloud.frame.scale;
     for (int k = 0; k < family->n_templates && rc == 0; k++) {
         const sp_template *t = &c->templates[family->templates[k]];
         sp_fit_options o = *opt;

@@ -37,6 +37,8 @@ static void make_db(sp_cdb *db)
                 s->fits[f].params[p] = 0.1 * p + i;
         }
         s->best_fit = i == 2;
+        s->frame_scale = 1.5f;
+        s->frame_centre[1] = 0.4f;
         s->cluster = i == 2;
     }
     db->n_clusters = 2;
