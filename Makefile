@@ -50,7 +50,7 @@ TEST_BIN   := $(BUILD)/tests/run_tests
 
 .SECONDARY:
 
-.PHONY: all test test-asan bench models eval install uninstall clean
+.PHONY: all test test-asan bench models eval collection install uninstall clean
 
 all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN)
 
@@ -107,6 +107,31 @@ test-asan:
 	    build/asan/tests/run_tests
 	SP_TEST_QUICK=1 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
 	    build/asan/tests/run_tests
+
+# --- models and evaluation ------------------------------------------------------------
+# The default collection is procedural: regenerated from the seed whenever it is needed
+# (build/collection), never committed. COLLECTION=DIR uses a user's own folder instead
+# (DIR/<family>/<mesh>.{obj,off,ply}, or a collection.json). PER_FAMILY sets its size.
+SEED       ?= 2018
+PER_FAMILY ?= 200
+GEN_DIR    := $(BUILD)/collection
+COLLECTION ?= $(GEN_DIR)
+
+$(GEN_DIR)/collection.json: $(BUILD)/tools/scanparse-gen
+	$(BUILD)/tools/scanparse-gen --out $(GEN_DIR) --per-family $(PER_FAMILY) --seed $(SEED) \
+	    --format ply --contact-sheet models/collection/contact_sheet.png
+
+collection: $(GEN_DIR)/collection.json
+
+models: $(BUILD)/tools/buildmodels $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
+	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --out models/clusters.db --seed $(SEED)
+
+eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck \
+      $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
+	@mkdir -p reports
+	$(BUILD)/tools/evalcollection --db models/clusters.db --collection $(COLLECTION) \
+	    --out reports/collection.json
+	$(BUILD)/tools/fitcheck --cases 20 --json reports/fitting.json
 
 bench: $(BENCH_BIN)
 	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done

@@ -15,6 +15,12 @@
 
 #include "fitcheck.h"
 
+typedef struct {
+    const char *name;
+    double full, part, sel, ms; /* sums of per-template shares and times */
+    int n;                      /* templates */
+} family_sum;
+
 static void usage(void)
 {
     fprintf(stderr, "usage: fitcheck [--templates DIR] [--cases N] [--seed S] [--json FILE]\n"
@@ -103,6 +109,9 @@ int main(int argc, char **argv)
     if (js)
         fprintf(js, "{\"templates\": {");
     int first = 1, rc = 0;
+    /* per family: sums of the per-template shares, for the report's "families" */
+    family_sum fam[SP_CATALOGUE_MAX_FAMILIES];
+    int n_fam = 0;
     double all_full = 0, all_part = 0, all_sel = 0, all_ms = 0;
     int n_done = 0;
     for (int k = 0; k < c.n_templates; k++) {
@@ -121,6 +130,16 @@ int main(int argc, char **argv)
                s.cases, s.full_iou_mean, fp, s.partial_iou_mean, pp, sel, s.fit_ms_mean,
                s.confused_with);
         fflush(stdout);
+        int fi = 0;
+        while (fi < n_fam && strcmp(fam[fi].name, f->name) != 0)
+            fi++;
+        if (fi == n_fam)
+            fam[n_fam++] = (family_sum){.name = f->name};
+        fam[fi].full += fp;
+        fam[fi].part += pp;
+        fam[fi].sel += sel;
+        fam[fi].ms += s.fit_ms_mean;
+        fam[fi].n++;
         all_full += fp;
         all_part += pp;
         all_sel += sel;
@@ -138,8 +157,14 @@ int main(int argc, char **argv)
         printf("%-22s %-9s %5s %8s %6.2f %8s %6.2f %6.2f %8.1f\n", "mean", "", "", "",
                all_full / n_done, "", all_part / n_done, all_sel / n_done, all_ms / n_done);
     if (js) {
-        fprintf(js, "\n}, \"overall\": {\"pass_085\": %.4f, \"pass_cut_075\": %.4f, "
-                "\"selection\": %.4f, \"fit_ms\": %.2f}}\n", n_done ? all_full / n_done : 0,
+        fprintf(js, "\n}, \"families\": {");
+        for (int k = 0; k < n_fam; k++)
+            fprintf(js, "%s\n  \"%s\": {\"templates\": %d, \"pass_085\": %.4f, "
+                    "\"pass_cut_075\": %.4f, \"selection\": %.4f, \"fit_ms\": %.2f}",
+                    k ? "," : "", fam[k].name, fam[k].n, fam[k].full / fam[k].n,
+                    fam[k].part / fam[k].n, fam[k].sel / fam[k].n, fam[k].ms / fam[k].n);
+        fprintf(js, "\n}, \"cases_per_template\": %d, \"overall\": {\"pass_085\": %.4f, \"pass_cut_075\": %.4f, "
+                "\"selection\": %.4f, \"fit_ms\": %.2f}}\n", o.cases, n_done ? all_full / n_done : 0,
                 n_done ? all_part / n_done : 0, n_done ? all_sel / n_done : 0,
                 n_done ? all_ms / n_done : 0);
         fclose(js);
