@@ -1,0 +1,59 @@
+#include "retrieve.h"
+
+#include <math.h>
+#include <string.h>
+
+static double scaled_distance(const sp_template *t, const double *a, const double *b)
+{
+    double s = 0.0;
+    for (int p = 0; p < t->n_params; p++) {
+        double r = (double)t->params[p].hi - t->params[p].lo;
+        double d = (a[p] - b[p]) / r;
+        s += d * d;
+    }
+    return sqrt(s);
+}
+
+static void consider(const sp_cdb *db, const sp_template *t, int ti, const double *params,
+                     int shape, int exclude, sp_retrieval *best)
+{
+    if (shape == exclude)
+        return;
+    const sp_cdb_shape *s = &db->shapes[shape];
+    for (int f = 0; f < s->n_fits; f++) {
+        if (s->fits[f].template_index != ti)
+            continue;
+        double d = scaled_distance(t, params, s->fits[f].params);
+        if (best->shape < 0 || d < best->distance ||
+            (d == best->distance && shape < best->shape)) {
+            best->shape = shape;
+            best->fit = f;
+            best->distance = d;
+        }
+    }
+}
+
+sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *params,
+                         const int *clusters, int n_clusters, int exclude)
+{
+    sp_retrieval best = {-1, -1, INFINITY};
+    int ti = -1;
+    for (int k = 0; k < db->n_templates; k++)
+        if (strcmp(db->template_names[k], t->name) == 0)
+            ti = k;
+    if (ti < 0)
+        return best;
+    if (n_clusters == 0) {
+        for (int i = 0; i < db->n_shapes; i++)
+            consider(db, t, ti, params, i, exclude, &best);
+        return best;
+    }
+    for (int c = 0; c < n_clusters; c++) {
+        if (clusters[c] < 0 || clusters[c] >= db->n_clusters)
+            continue;
+        const sp_cdb_cluster *cl = &db->clusters[clusters[c]];
+        for (int m = 0; m < cl->n_members; m++)
+            consider(db, t, ti, params, cl->members[m], exclude, &best);
+    }
+    return best;
+}

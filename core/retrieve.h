@@ -1,0 +1,24 @@
+/* retrieve.h - retrieval of a collection shape for a fitted scan (paper section 4.2): the
+ * nearest shape, in template-parameter space scaled to [0, 1] per parameter by its range,
+ * among the shapes of the given clusters that have a fit of the winning template.
+ *
+ * Owns: nothing. Promises: pure function of the database; ties go to the lower index. */
+#ifndef SP_RETRIEVE_H
+#define SP_RETRIEVE_H
+
+#include "clusterdb.h"
+#include "template.h"
+
+typedef struct {
+    int shape;           /* index into db->shapes, -1 when nothing qualified */
+    int fit;             /* index into that shape's fits: its fit of the template */
+    double distance;     /* in scaled parameter space */
+} sp_retrieval;
+
+/* Searches the shapes of clusters[0..n_clusters) (all shapes when n_clusters == 0) for
+ * the one whose fit of template t is nearest to params. exclude (or -1) is a shape to
+ * leave out, as evaluation does for the scanned shape itself. */
+sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *params,
+                         const int *clusters, int n_clusters, int exclude);
+
+#endif
