@@ -95,6 +95,9 @@ $(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
 $(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 
+# The generator's tests run the generator binary of their own build folder.
+$(TEST_BIN): | $(GEN_BIN)
+
 # Tests run from the repository root so that models/ and tests/data/ resolve.
 test: $(TEST_BIN)
 	$(TEST_BIN)
@@ -153,3 +156,47 @@ clean:
 -include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
          $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
          $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
+
+# --- service: protocol, daemon, client (issue 6) ----------------------------------------
+# The test runner links the client library (proto/client.c, libzmq) to talk to the real
+# daemon; test-asan builds the ASan daemon and client beside the ASan runner, so that the
+# daemon tests run them (a runner finds its binaries in its own build folder).
+$(TEST_BIN): LDLIBS += $(SERVICE_LIBS)
+$(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN)
+
+.PHONY: demo install-service uninstall-service
+
+# make demo: the daemon on a loopback port with the shipped models, the shipped chair scan
+# fitted through the client, the result files listed, the daemon stopped.
+DEMO_DIR      ?= $(BUILD)/demo
+DEMO_ENDPOINT ?= tcp://127.0.0.1:5599
+demo: $(DAEMON_BIN) $(CLIENT_BIN)
+	@rm -rf $(DEMO_DIR) && mkdir -p $(DEMO_DIR)
+	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models/templates \
+	    2>$(DEMO_DIR)/daemon.log & echo $$! > $(DEMO_DIR)/daemon.pid
+	@$(CLIENT_BIN) ping --endpoint $(DEMO_ENDPOINT) --timeout 1 --retries 20
+	@$(CLIENT_BIN) fit tests/data/pcn-partial/chair.pcd --template chair_four_legs \
+	    --endpoint $(DEMO_ENDPOINT) --out $(DEMO_DIR); rc=$$?; \
+	    kill -TERM `cat $(DEMO_DIR)/daemon.pid`; \
+	    while kill -0 `cat $(DEMO_DIR)/daemon.pid` 2>/dev/null; do sleep 0.1; done; \
+	    ls -l $(DEMO_DIR); exit $$rc
+
+# Installed by `make install` too: binaries, the unit and an example config (kept when one
+# is there already). The unit expects PREFIX=/usr/local (edit ExecStart otherwise).
+install: install-service
+install-service: $(DAEMON_BIN) $(CLIENT_BIN)
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/lib/systemd/system \
+	    $(DESTDIR)/etc/scanparse $(DESTDIR)$(PREFIX)/share/scanparse/templates \
+	    $(DESTDIR)$(PREFIX)/share/doc/scanparse
+	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(DESTDIR)$(PREFIX)/bin/
+	install -m 644 systemd/scanparsed.service $(DESTDIR)$(PREFIX)/lib/systemd/system/
+	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/templates/
+	install -m 644 proto/PROTOCOL.md $(DESTDIR)$(PREFIX)/share/doc/scanparse/
+	test -e $(DESTDIR)/etc/scanparse/scanparsed.conf || \
+	    install -m 644 systemd/scanparsed.conf $(DESTDIR)/etc/scanparse/scanparsed.conf
+
+uninstall: uninstall-service
+uninstall-service:
+	rm -f $(DESTDIR)$(PREFIX)/bin/scanparsed $(DESTDIR)$(PREFIX)/bin/scanparse \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
+	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse
