@@ -1,0 +1,618 @@
+/* scanparse - the command-line client of scanparsed: ping, status, fit and parse.
+ *
+ * Reads the point formats scanners write (core/pointio.h: PLY, PCD ascii / binary /
+ * binary_compressed, XYZ, OBJ vertices), sends the job with the Lazy Pirate retries of
+ * proto/client.h and writes what came back as files people open (the template as JSON,
+ * labelled points as PLY, boxes and meshes as OBJ and PLY). Every file written is printed
+ * as one `wrote: PATH` line. Exit codes are in usage() below. */
+#include <errno.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cJSON.h>
+
+#include "client.h"
+#include "mesh.h"
+#include "meshio.h"
+#include "pointio.h"
+#include "proto.h"
+
+enum {
+    EXIT_OK = 0,
+    EXIT_REFUSED = 1,   /* the daemon answered with an error reply */
+    EXIT_USAGE = 2,
+    EXIT_INPUT = 3,     /* the input file could not be read */
+    EXIT_NO_REPLY = 4,  /* no (valid) reply after every try */
+    EXIT_OUTPUT = 5     /* a result file could not be written */
+};
+
+#define DEFAULT_ENDPOINT "tcp://127.0.0.1:5557"
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+"usage: scanparse COMMAND [ARGS] [OPTIONS]\n"
+"\n"
+"  ping                      check that the daemon answers\n"
+"  status [--json]           the daemon's counters, queue, models and latencies\n"
+"  fit FILE --template NAME  fit one named template to the points of FILE\n"
+"  parse FILE                recover template, labels and mesh from a partial scan\n"
+"\n"
+"FILE: .ply, .pcd (ascii, binary, binary_compressed), .xyz, .obj (vertices); points with\n"
+"NaN coordinates (no depth) are dropped. fit expects the canonical frame (+Y up, metres).\n"
+"\n"
+"Common options:\n"
+"  --endpoint E     daemon endpoint (default %s, or $SCANPARSE_ENDPOINT)\n"
+"  --timeout S      seconds to wait for a reply before a retry (default 10)\n"
+"  --retries N      retries after the first try, same job id (default 2)\n"
+"  --job ID         job id (default: made up, unique)\n"
+"  --out DIR        where result files go (default .)\n"
+"  --quiet          print only the `wrote:` lines and errors\n"
+"fit options:  --seed N --starts N --restarts N --max-evals N --max-points N\n"
+"parse options: --family F --top-k N --seed N --max-points N --no-mesh --no-labels\n"
+"  --pose-matrix m00,m01,...,m33   (16 numbers, row-major, object to scan frame)\n"
+"  --pose-box cx,cy,cz,sx,sy,sz,yaw (an oriented box in a +Y-up scan frame)\n"
+"  --sensor-origin x,y,z\n"
+"\n"
+"Output (fit): STEM.template.json, STEM.labels.ply (points with label and colour),\n"
+"STEM.boxes.obj and STEM.boxes.ply (the fitted boxes, labelled). parse adds STEM.mesh.obj\n"
+"and STEM.mesh.ply (the deformed retrieved mesh). STEM is FILE's name without extension.\n"
+"\n"
+"Exit status: 0 done; 1 the daemon answered with an error (its code is printed: busy,\n"
+"unavailable, too_many_points, ...); 2 bad usage; 3 the input file could not be read;\n"
+"4 no reply after every try (daemon down or unreachable) or a reply that breaks the\n"
+"protocol; 5 a result file could not be written.\n",
+            DEFAULT_ENDPOINT);
+}
+
+typedef struct {
+    const char *endpoint, *out_dir, *job, *file;
+    double timeout_s;
+    int retries, quiet, json;
+    sp_proto_request req;
+} args;
+
+static int die(int code, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+static int die(int code, const char *fmt, ...)
+{
+    va_list ap;
+    fputs("scanparse: ", stderr);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputc('\n', stderr);
+    return code;
+}
+
+static int parse_numbers(const char *s, double *out, int n)
+{
+    for (int i = 0; i < n; i++) {
+        char *end;
+        errno = 0;
+        out[i] = strtod(s, &end);
+        if (errno || end == s || !isfinite(out[i]))
+            return -1;
+        s = end;
+        if (i + 1 < n) {
+            if (*s != ',')
+                return -1;
+            s++;
+        }
+    }
+    return *s ? -1 : 0;
+}
+
+static int parse_int_arg(const char *flag, const char *s, long lo, long hi, long *out)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno || end == s || *end || v < lo || v > hi)
+        return die(EXIT_USAGE, "%s %s: expected an integer %ld .. %ld", flag, s, lo, hi);
+    *out = v;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ output files */
+
+static void stem_of(const char *path, char *out, size_t cap)
+{
+    const char *base = strrchr(path, '/');
+    base = base ? base + 1 : path;
+    snprintf(out, cap, "%s", base);
+    char *dot = strrchr(out, '.');
+    if (dot && dot != out)
+        *dot = '\0';
+}
+
+static int wrote(const args *a, const char *path)
+{
+    (void)a;
+    printf("wrote: %s\n", path);
+    return 0;
+}
+
+/* The reply header, minus its frame list, as the result's JSON document. */
+static int write_template_json(const args *a, const sp_proto_frame *header, const char *path)
+{
+    cJSON *root = cJSON_ParseWithLength(header->data, header->size);
+    if (!root)
+        return die(EXIT_OUTPUT, "%s: the reply header does not parse", path);
+    cJSON_DeleteItemFromObjectCaseSensitive(root, "frames");
+    char *text = cJSON_Print(root);
+    cJSON_Delete(root);
+    if (!text)
+        return die(EXIT_OUTPUT, "%s: no memory", path);
+    FILE *f = fopen(path, "w");
+    int bad = !f || fputs(text, f) < 0 || fputc('\n', f) < 0;
+    if (f && fclose(f))
+        bad = 1;
+    cJSON_free(text);
+    if (bad) {
+        remove(path);
+        return die(EXIT_OUTPUT, "%s: %s", path, strerror(errno));
+    }
+    return wrote(a, path);
+}
+
+/* Each box as 12 labelled triangles (outward normals), its corners moved by the row-major
+ * 4x4 transform when one is given (parse: canonical frame -> the scan's). */
+static int boxes_mesh(const sp_proto_box *boxes, int n, const double *to_caller, sp_mesh *m,
+                      sp_error *err)
+{
+    static const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
+                                    {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+    sp_mesh_init(m);
+    for (int b = 0; b < n; b++) {
+        int label = sp_mesh_label(m, boxes[b].label, err);
+        if (label < 0)
+            return err->code;
+        uint32_t v0 = 0;
+        for (int k = 0; k < 8; k++) {
+            float p[3];
+            for (int ax = 0; ax < 3; ax++)
+                p[ax] = boxes[b].centre[ax] + (((k >> ax) & 1) ? 0.5f : -0.5f) * boxes[b].size[ax];
+            if (to_caller) {
+                float q[3];
+                for (int r = 0; r < 3; r++)
+                    q[r] = (float)(to_caller[4 * r] * p[0] + to_caller[4 * r + 1] * p[1] +
+                                   to_caller[4 * r + 2] * p[2] + to_caller[4 * r + 3]);
+                memcpy(p, q, sizeof p);
+            }
+            uint32_t idx;
+            int rc = sp_mesh_add_vertex(m, p[0], p[1], p[2], &idx, err);
+            if (rc)
+                return rc;
+            if (k == 0)
+                v0 = idx;
+        }
+        for (int q = 0; q < 6; q++) {
+            const int *c = quads[q];
+            int rc = sp_mesh_add_face(m, v0 + c[0], v0 + c[1], v0 + c[2], label, err);
+            if (!rc)
+                rc = sp_mesh_add_face(m, v0 + c[0], v0 + c[2], v0 + c[3], label, err);
+            if (rc)
+                return rc;
+        }
+    }
+    return 0;
+}
+
+static int write_mesh_pair(const args *a, const sp_mesh *m, const char *dir, const char *stem,
+                           const char *what)
+{
+    const char *exts[2] = {"obj", "ply"};
+    for (int i = 0; i < 2; i++) {
+        char path[4096];
+        snprintf(path, sizeof path, "%s/%s.%s.%s", dir, stem, what, exts[i]);
+        sp_error err = {0};
+        if (sp_mesh_write(path, m, &err))
+            return die(EXIT_OUTPUT, "%s", err.msg);
+        wrote(a, path);
+    }
+    return 0;
+}
+
+static int write_points(const args *a, const sp_cloud_file *cloud, const int32_t *labels,
+                        const char (*names)[SP_PROTO_NAME_MAX], int n_names, const char *dir,
+                        const char *stem)
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s.labels.ply", dir, stem);
+    const char *ptrs[SP_PROTO_MAX_LABELS];
+    for (int i = 0; i < n_names; i++)
+        ptrs[i] = names[i];
+    sp_error err = {0};
+    if (sp_points_write_ply(path, cloud->xyz, cloud->n, labels, NULL, ptrs, n_names, &err))
+        return die(EXIT_OUTPUT, "%s", err.msg);
+    return wrote(a, path);
+}
+
+static int ensure_dir(const char *dir)
+{
+    struct stat st;
+    if (stat(dir, &st) == 0)
+        return S_ISDIR(st.st_mode) ? 0 : die(EXIT_OUTPUT, "%s: not a folder", dir);
+    if (mkdir(dir, 0777) && errno != EEXIST)
+        return die(EXIT_OUTPUT, "%s: %s", dir, strerror(errno));
+    return 0;
+}
+
+/* ------------------------------------------------------------------ the calls */
+
+static int call(const args *a, sp_proto_request *req, sp_proto_reply *reply, sp_proto_msg *raw,
+                double *ms)
+{
+    sp_proto_error perr;
+    sp_proto_msg msg = {0};
+    if (sp_proto_encode_request(req, &msg, &perr))
+        return die(EXIT_USAGE, "request not sent: %s: %s", sp_proto_code_name(perr.code),
+                   perr.msg);
+    sp_client *c = sp_client_new(a->endpoint, &perr);
+    if (!c) {
+        sp_proto_msg_clear(&msg);
+        return die(EXIT_NO_REPLY, "%s", perr.msg);
+    }
+    sp_client_options o;
+    sp_client_options_default(&o);
+    o.timeout_ms = (int)(a->timeout_s * 1000);
+    o.retries = a->retries;
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    int tries;
+    int rc = sp_client_call(c, &msg, req->job, &o, reply, raw, &tries, &perr);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    *ms = 1e3 * (double)(t1.tv_sec - t0.tv_sec) + 1e-6 * (double)(t1.tv_nsec - t0.tv_nsec);
+    sp_client_destroy(&c);
+    sp_proto_msg_clear(&msg);
+    if (rc)
+        return die(EXIT_NO_REPLY, "%s", perr.msg);
+    if (tries > 1 && !a->quiet)
+        fprintf(stderr, "scanparse: answered after %d tries\n", tries);
+    if (reply->type == SP_PROTO_T_ERROR) {
+        int code = reply->code;
+        die(EXIT_REFUSED, "%s %s: %s: %s", sp_proto_type_name(req->type), req->job,
+            sp_proto_code_name(code), reply->message);
+        sp_proto_reply_clear(reply);
+        if (raw)
+            sp_proto_msg_clear(raw);
+        return EXIT_REFUSED;
+    }
+    return 0;
+}
+
+static int cmd_ping(args *a)
+{
+    sp_proto_reply r;
+    double ms;
+    int rc = call(a, &a->req, &r, NULL, &ms);
+    if (rc)
+        return rc;
+    printf("pong: %s %s, protocol %d, %.1f ms\n", r.ping.server, r.ping.version, r.ping.protocol,
+           ms);
+    sp_proto_reply_clear(&r);
+    return 0;
+}
+
+static int cmd_status(args *a)
+{
+    sp_proto_reply *r = malloc(sizeof *r);
+    if (!r)
+        return die(EXIT_NO_REPLY, "no memory");
+    sp_proto_msg raw = {0};
+    double ms;
+    int rc = call(a, &a->req, r, &raw, &ms);
+    if (rc) {
+        free(r);
+        return rc;
+    }
+    if (a->json) {
+        cJSON *root = cJSON_ParseWithLength(raw.f[0].data, raw.f[0].size);
+        char *text = root ? cJSON_Print(root) : NULL;
+        if (text)
+            printf("%s\n", text);
+        cJSON_free(text);
+        cJSON_Delete(root);
+    } else {
+        const sp_proto_status_reply *s = &r->status;
+        printf("server: %s %s (protocol %d, pid %ld)\n", s->server, s->version, s->protocol,
+               s->pid);
+        printf("uptime_s: %.1f\n", s->uptime_s);
+        printf("draining: %s\n", s->draining ? "yes" : "no");
+        printf("workers: %d x %d OpenMP threads\n", s->workers, s->omp_threads);
+        printf("queue: %d queued, %d running, capacity %d\n", s->queued, s->running,
+               s->queue_capacity);
+        printf("jobs: %llu received, %llu accepted, %llu done, %llu failed, %llu rejected, "
+               "%llu busy, %llu cached, %llu canceled\n",
+               (unsigned long long)s->received, (unsigned long long)s->accepted,
+               (unsigned long long)s->done, (unsigned long long)s->failed,
+               (unsigned long long)s->rejected, (unsigned long long)s->busy,
+               (unsigned long long)s->cached, (unsigned long long)s->canceled);
+        printf("latency_ms: p50 %.1f, p90 %.1f, p99 %.1f, max %.1f over %d jobs\n", s->p50_ms,
+               s->p90_ms, s->p99_ms, s->max_ms, s->latency_count);
+        printf("models: %s generation %lu, %s, %d templates, %d families\n", s->models_dir,
+               s->models_generation, s->models_version, s->models_templates,
+               s->models_families);
+        if (s->has_last_reload)
+            printf("last_reload: %s%s%s\n", s->last_reload.ok ? "ok" : "failed",
+                   s->last_reload.ok ? "" : ": ", s->last_reload.error);
+        printf("limits: %zu points, %zu message bytes, %d jobs per peer\n", s->max_points,
+               s->max_message_bytes, s->max_jobs_per_peer);
+        printf("capabilities:");
+        for (int i = 0; i < s->n_capabilities; i++)
+            printf(" %s", sp_proto_type_name(s->capabilities[i]));
+        printf("\n");
+    }
+    sp_proto_msg_clear(&raw);
+    sp_proto_reply_clear(r);
+    free(r);
+    return 0;
+}
+
+static int read_points(args *a, sp_cloud_file *cloud)
+{
+    sp_error err = {0};
+    if (sp_points_read(a->file, NULL, cloud, &err))
+        return die(EXIT_INPUT, "%s", err.msg);
+    if (!a->quiet && cloud->n_nan)
+        fprintf(stderr, "scanparse: %s: %zu of %zu points without depth (NaN) dropped\n",
+                a->file, cloud->n_nan, cloud->n_file);
+    a->req.n_points = cloud->n;
+    a->req.xyz = cloud->xyz; /* borrowed: the cloud frees it */
+    return 0;
+}
+
+static int cmd_job(args *a)
+{
+    sp_cloud_file cloud;
+    int rc = read_points(a, &cloud);
+    if (rc)
+        return rc;
+    sp_proto_reply *r = malloc(sizeof *r);
+    sp_proto_msg raw = {0};
+    double ms;
+    if (!r) {
+        sp_cloud_file_clear(&cloud);
+        return die(EXIT_NO_REPLY, "no memory");
+    }
+    rc = call(a, &a->req, r, &raw, &ms);
+    a->req.xyz = NULL;
+    if (rc)
+        goto done;
+    if ((rc = ensure_dir(a->out_dir)))
+        goto done;
+    char stem[256], path[4096];
+    stem_of(a->file, stem, sizeof stem);
+    snprintf(path, sizeof path, "%s/%s.template.json", a->out_dir, stem);
+    if ((rc = write_template_json(a, &raw.f[0], path)))
+        goto done;
+    const sp_proto_box *boxes;
+    const double *to_caller = NULL;
+    int n_boxes;
+    if (r->type == SP_PROTO_T_FIT) {
+        const sp_proto_fit_reply *f = &r->fit;
+        if (!a->quiet)
+            printf("fit %s: %zu points, energy %.5f (proj %.5f bbox %.5f min %.5f disent "
+                   "%.5f), %ld evaluations, %.1f ms in the daemon, %.1f ms in all\n",
+                   f->template_name, f->n_points, f->energy.total, f->energy.proj,
+                   f->energy.bbox, f->energy.min, f->energy.disent, f->evaluations, f->total_ms,
+                   ms);
+        if ((rc = write_points(a, &cloud, f->point_labels, f->labels, f->n_labels, a->out_dir,
+                               stem)))
+            goto done;
+        boxes = f->boxes;
+        n_boxes = f->n_boxes;
+    } else {
+        const sp_proto_parse_reply *p = &r->parse;
+        if (!a->quiet)
+            printf("parse: %s (%s), energy %.5f, retrieved %s, %.1f ms in the daemon\n",
+                   p->template_name, p->family, p->energy.total,
+                   p->has_retrieved ? p->retrieved_shape : "nothing", p->total_ms);
+        if (p->point_labels && (rc = write_points(a, &cloud, p->point_labels, p->labels,
+                                                  p->n_labels, a->out_dir, stem)))
+            goto done;
+        if (p->has_mesh) {
+            sp_mesh m;
+            sp_error err = {0};
+            sp_mesh_init(&m);
+            for (int i = 0; i < p->n_labels && !err.code; i++)
+                sp_mesh_label(&m, p->labels[i], &err);
+            for (size_t v = 0; v < p->n_vertices && !err.code; v++) {
+                uint32_t idx;
+                sp_mesh_add_vertex(&m, p->vertices[3 * v], p->vertices[3 * v + 1],
+                                   p->vertices[3 * v + 2], &idx, &err);
+            }
+            for (size_t f = 0; f < p->n_faces && !err.code; f++)
+                sp_mesh_add_face(&m, p->faces[3 * f], p->faces[3 * f + 1], p->faces[3 * f + 2],
+                                 p->face_labels[f], &err);
+            rc = err.code ? die(EXIT_OUTPUT, "mesh: %s", err.msg)
+                          : write_mesh_pair(a, &m, a->out_dir, stem, "mesh");
+            sp_mesh_clear(&m);
+            if (rc)
+                goto done;
+        }
+        boxes = p->boxes;
+        n_boxes = p->n_boxes;
+        to_caller = p->to_caller;
+    }
+    sp_mesh bm;
+    sp_error err = {0};
+    if (boxes_mesh(boxes, n_boxes, to_caller, &bm, &err))
+        rc = die(EXIT_OUTPUT, "boxes: %s", err.msg);
+    else
+        rc = write_mesh_pair(a, &bm, a->out_dir, stem, "boxes");
+    sp_mesh_clear(&bm);
+done:
+    sp_proto_msg_clear(&raw);
+    sp_proto_reply_clear(r);
+    free(r);
+    sp_cloud_file_clear(&cloud);
+    return rc;
+}
+
+/* ------------------------------------------------------------------ arguments */
+
+int main(int argc, char **argv)
+{
+    if (argc < 2) {
+        usage(stderr);
+        return EXIT_USAGE;
+    }
+    if (strcmp(argv[1], "--help") == 0 || strcmp(argv[1], "-h") == 0 ||
+        strcmp(argv[1], "help") == 0) {
+        usage(stdout);
+        return 0;
+    }
+    if (strcmp(argv[1], "--version") == 0) {
+        printf("scanparse %s (protocol %d)\n", SP_SCANPARSE_VERSION, SP_PROTO_VERSION);
+        return 0;
+    }
+    args a = {.endpoint = getenv("SCANPARSE_ENDPOINT"), .out_dir = ".", .timeout_s = 10,
+              .retries = 2};
+    if (!a.endpoint || !*a.endpoint)
+        a.endpoint = DEFAULT_ENDPOINT;
+    const char *cmd = argv[1];
+    int type = strcmp(cmd, "ping") == 0     ? SP_PROTO_T_PING
+               : strcmp(cmd, "status") == 0 ? SP_PROTO_T_STATUS
+               : strcmp(cmd, "fit") == 0    ? SP_PROTO_T_FIT
+               : strcmp(cmd, "parse") == 0  ? SP_PROTO_T_PARSE
+                                            : SP_PROTO_T_NONE;
+    if (type == SP_PROTO_T_NONE)
+        return die(EXIT_USAGE, "unknown command \"%s\" (see --help)", cmd);
+    sp_proto_request_init(&a.req, type, NULL);
+    int needs_file = type == SP_PROTO_T_FIT || type == SP_PROTO_T_PARSE;
+    for (int i = 2; i < argc; i++) {
+        const char *o = argv[i];
+        const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+        long n;
+        double d[16];
+#define NEED_VALUE()                                                       \
+    do {                                                                   \
+        if (!v)                                                            \
+            return die(EXIT_USAGE, "%s needs a value (see --help)", o);    \
+        i++;                                                               \
+    } while (0)
+        if (o[0] != '-') {
+            if (!needs_file || a.file)
+                return die(EXIT_USAGE, "unexpected argument \"%s\" (see --help)", o);
+            a.file = o;
+        } else if (strcmp(o, "--quiet") == 0) {
+            a.quiet = 1;
+        } else if (strcmp(o, "--json") == 0 && type == SP_PROTO_T_STATUS) {
+            a.json = 1;
+        } else if (strcmp(o, "--no-mesh") == 0 && type == SP_PROTO_T_PARSE) {
+            a.req.parse.mesh = 0;
+        } else if (strcmp(o, "--no-labels") == 0 && type == SP_PROTO_T_PARSE) {
+            a.req.parse.labels = 0;
+        } else if (strcmp(o, "--endpoint") == 0) {
+            NEED_VALUE();
+            a.endpoint = v;
+        } else if (strcmp(o, "--out") == 0) {
+            NEED_VALUE();
+            a.out_dir = v;
+        } else if (strcmp(o, "--job") == 0) {
+            NEED_VALUE();
+            if (!sp_proto_job_valid(v))
+                return die(EXIT_USAGE, "--job %s: 1 to %d of A-Z a-z 0-9 . _ : -", v,
+                           SP_PROTO_JOB_MAX);
+            a.job = v;
+        } else if (strcmp(o, "--timeout") == 0) {
+            NEED_VALUE();
+            if (parse_numbers(v, d, 1) || d[0] <= 0 || d[0] > 86400)
+                return die(EXIT_USAGE, "--timeout %s: seconds, > 0", v);
+            a.timeout_s = d[0];
+        } else if (strcmp(o, "--retries") == 0) {
+            NEED_VALUE();
+            if (parse_int_arg(o, v, 0, 1000, &n))
+                return EXIT_USAGE;
+            a.retries = (int)n;
+        } else if (strcmp(o, "--template") == 0 && type == SP_PROTO_T_FIT) {
+            NEED_VALUE();
+            snprintf(a.req.template_name, sizeof a.req.template_name, "%s", v);
+        } else if (strcmp(o, "--seed") == 0 && needs_file) {
+            NEED_VALUE();
+            if (parse_int_arg(o, v, 0, 2147483647L, &n))
+                return EXIT_USAGE;
+            a.req.fit.seed = a.req.parse.seed = (uint64_t)n;
+        } else if (strcmp(o, "--starts") == 0 && type == SP_PROTO_T_FIT) {
+            NEED_VALUE();
+            if (parse_int_arg(o, v, 1, SP_PROTO_MAX_FIT_STARTS, &n))
+                return EXIT_USAGE;
+            a.req.fit.starts = (int)n;
+        } else if (strcmp(o, "--restarts") == 0 && type == SP_PROTO_T_FIT) {
+            NEED_VALUE();
+            if (parse_int_arg(o, v, 0, SP_PROTO_MAX_FIT_RESTARTS, &n))
+                return EXIT_USAGE;
+            a.req.fit.restarts = (int)n;
+        } else if (strcmp(o, "--max-evals") == 0 && type == SP_PROTO_T_FIT) {
+            NEED_VALUE();
+            if (parse_int_arg(o, v, 0, SP_PROTO_MAX_FIT_EVALS, &n))
+                return EXIT_USAGE;
+            a.req.fit.max_evals = n;
+        } else if (strcmp(o, "--max-points") == 0 && needs_file) {
+            NEED_VALUE();
+            if (parse_int_arg(o, v, 0, SP_PROTO_MAX_FIT_POINTS, &n))
+                return EXIT_USAGE;
+            a.req.fit.max_points = a.req.parse.max_points = (int)n;
+        } else if (strcmp(o, "--family") == 0 && type == SP_PROTO_T_PARSE) {
+            NEED_VALUE();
+            snprintf(a.req.family, sizeof a.req.family, "%s", v);
+        } else if (strcmp(o, "--top-k") == 0 && type == SP_PROTO_T_PARSE) {
+            NEED_VALUE();
+            if (parse_int_arg(o, v, 1, SP_PROTO_MAX_TOP_K, &n))
+                return EXIT_USAGE;
+            a.req.parse.top_k = (int)n;
+        } else if (strcmp(o, "--pose-matrix") == 0 && type == SP_PROTO_T_PARSE) {
+            NEED_VALUE();
+            if (parse_numbers(v, d, 16))
+                return die(EXIT_USAGE, "--pose-matrix: 16 numbers separated by commas");
+            a.req.pose.kind = SP_PROTO_POSE_MATRIX;
+            memcpy(a.req.pose.matrix, d, sizeof a.req.pose.matrix);
+        } else if (strcmp(o, "--pose-box") == 0 && type == SP_PROTO_T_PARSE) {
+            NEED_VALUE();
+            if (parse_numbers(v, d, 7))
+                return die(EXIT_USAGE, "--pose-box: cx,cy,cz,sx,sy,sz,yaw");
+            a.req.pose.kind = SP_PROTO_POSE_BOX;
+            for (int k = 0; k < 3; k++) {
+                a.req.pose.centre[k] = (float)d[k];
+                a.req.pose.size[k] = (float)d[3 + k];
+            }
+            a.req.pose.yaw = (float)d[6];
+        } else if (strcmp(o, "--sensor-origin") == 0 && type == SP_PROTO_T_PARSE) {
+            NEED_VALUE();
+            if (parse_numbers(v, d, 3))
+                return die(EXIT_USAGE, "--sensor-origin: x,y,z");
+            a.req.has_sensor_origin = 1;
+            for (int k = 0; k < 3; k++)
+                a.req.sensor_origin[k] = (float)d[k];
+        } else {
+            return die(EXIT_USAGE, "%s: not an option of %s (see --help)", o, cmd);
+        }
+#undef NEED_VALUE
+    }
+    if (needs_file && !a.file)
+        return die(EXIT_USAGE, "%s needs a point file (see --help)", cmd);
+    if (type == SP_PROTO_T_FIT && !a.req.template_name[0])
+        return die(EXIT_USAGE, "fit needs --template NAME (see models/templates/)");
+    if (a.job) {
+        snprintf(a.req.job, sizeof a.req.job, "%s", a.job);
+    } else {
+        /* Unique without a socket: time and pid (the routing id comes with the client). */
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        snprintf(a.req.job, sizeof a.req.job, "%s-%lx-%lx-%x", cmd, (unsigned long)ts.tv_sec,
+                 (unsigned long)ts.tv_nsec, (unsigned)getpid());
+    }
+    switch (type) {
+    case SP_PROTO_T_PING: return cmd_ping(&a);
+    case SP_PROTO_T_STATUS: return cmd_status(&a);
+    default: return cmd_job(&a);
+    }
+}

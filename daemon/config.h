@@ -1,0 +1,57 @@
+/* config.h - the daemon's settings: defaults, the config file, and the command line.
+ *
+ * Owns: sp_config (a plain value). The config file is lines of `key = value`; `#` starts a
+ * comment; blank lines are skipped; `endpoint` may be given several times (each adds one);
+ * every other key once per source. Sizes take a K, M or G suffix (powers of 1024), times
+ * are in seconds (decimals allowed). Every key is also a command-line flag: `--key value`
+ * with dashes for underscores (`--queue-length 8`); flags win over the file, and the first
+ * --endpoint flag replaces the file's endpoints. systemd/scanparsed.conf documents every
+ * key with its default. Promises: an unknown key, a value out of its range or a malformed
+ * line fails with the file and line (or flag) named. */
+#ifndef SP_DAEMON_CONFIG_H
+#define SP_DAEMON_CONFIG_H
+
+#include <stddef.h>
+
+#include "error.h"
+
+#define SP_CONFIG_MAX_ENDPOINTS 8
+#define SP_CONFIG_ENDPOINT_MAX 256
+#define SP_CONFIG_PATH_MAX 1024
+#define SP_DEFAULT_ENDPOINT "tcp://127.0.0.1:5557"
+
+typedef struct {
+    int n_endpoints;
+    char endpoints[SP_CONFIG_MAX_ENDPOINTS][SP_CONFIG_ENDPOINT_MAX];
+    char models[SP_CONFIG_PATH_MAX];  /* the template catalogue folder */
+    int workers;                      /* 0: one per core */
+    int omp_threads;                  /* OpenMP threads per worker; 0: cores / workers */
+    int queue_length;                 /* jobs waiting for a worker */
+    size_t max_points;
+    size_t max_message_bytes;
+    int max_jobs_per_peer;
+    double reply_cache_s;
+    int reply_cache_entries;
+    size_t reply_cache_bytes;
+    double drain_timeout_s;           /* SIGTERM: jobs in flight get this long to finish */
+    int busy_retry_ms;                /* the hint in busy replies */
+    int hwm;                          /* ZMQ_SNDHWM and ZMQ_RCVHWM (messages) */
+    int linger_ms;                    /* ZMQ_LINGER at exit: time to flush the last replies */
+    int heartbeat_ms;                 /* ZMTP heartbeats to notice dead peers; 0: off */
+    int log_level;                    /* SP_LOG_* */
+} sp_config;
+
+void sp_config_default(sp_config *c);
+
+/* Sets one key from its text value; where names the source in errors ("file:12",
+ * "--workers"). */
+int sp_config_set(sp_config *c, const char *key, const char *value, const char *where,
+                  sp_error *err);
+
+/* Reads a config file on top of *c. */
+int sp_config_load(const char *path, sp_config *c, sp_error *err);
+
+/* Writes the settings as a config file would hold them (for --check and the log). */
+void sp_config_print(const sp_config *c, void (*line)(const char *text, void *arg), void *arg);
+
+#endif

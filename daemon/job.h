@@ -1,0 +1,82 @@
+/* job.h - a job, and the job-function interface the worker pool runs.
+ *
+ * A job is one admitted fit or parse request. The event loop owns it from admission to
+ * reply: it decodes the request, resolves what the model set must supply, takes a model
+ * reference and hands the job to the pool; a worker calls the job function, which reads
+ * only its input and writes only its output (it never sees the socket, the cache or the
+ * counters); the loop sends the reply and frees the job.
+ *
+ * The job function is where each request type's library call goes: `fit` calls sp_fit
+ * (core/fit.h). `parse` will call the recovery library call (issue 5's parse(models, scan,
+ * options, result, error)); until that call exists sp_job_function(SP_PROTO_T_PARSE) is
+ * NULL and the loop answers valid parse requests with `unavailable`. Dropping it in is: a
+ * run_parse() below that fills sp_proto_parse_reply from the recovery result, and one line
+ * in sp_job_function. */
+#ifndef SP_DAEMON_JOB_H
+#define SP_DAEMON_JOB_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "modelset.h"
+#include "proto.h"
+#include "template.h"
+
+/* Per-worker scratch, reused from job to job (grown on demand, freed with the worker). */
+typedef struct {
+    int *ints;
+    size_t cap_ints;
+} sp_job_scratch;
+
+void sp_job_scratch_clear(sp_job_scratch *s);
+
+typedef struct {
+    const sp_proto_request *req;    /* decoded and validated */
+    const sp_modelset *models;        /* the set the job was admitted under (read-only) */
+    const sp_template *tmpl;        /* fit: the template, resolved in models at admission */
+    const volatile int *cancel;     /* non-zero: stop as soon as possible */
+    double queue_ms;                /* admission to start */
+} sp_job_input;
+
+typedef struct {
+    int code;                       /* SP_PROTO_OK, or the error to answer with */
+    char message[SP_PROTO_MESSAGE_MAX];
+    sp_proto_msg reply;             /* the encoded reply when code is SP_PROTO_OK */
+} sp_job_output;
+
+typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out);
+
+/* The function that runs a request type on a worker, or NULL when this build has none. */
+sp_job_fn sp_job_function(int type);
+
+enum { SP_JOB_QUEUED, SP_JOB_RUNNING, SP_JOB_DONE };
+enum { SP_JOB_CANCEL_NONE, SP_JOB_CANCEL_REQUEST, SP_JOB_CANCEL_DRAIN };
+
+typedef struct sp_job {
+    /* event-loop thread only */
+    struct sp_job *prev, *next;     /* jobs in flight */
+    unsigned char peer[256];
+    size_t peer_len;
+    int delimiter;                  /* the request came with an empty delimiter frame */
+    uint64_t digest;
+    double t_received;              /* monotonic seconds */
+    int cancel_reason;              /* SP_JOB_CANCEL_* */
+    sp_proto_request req;
+    sp_modelset *models;              /* one reference */
+    const sp_template *tmpl;
+    sp_job_fn fn;
+    /* handed between threads under the pool's lock */
+    struct sp_job *qnext;
+    int state;                      /* SP_JOB_* */
+    double t_started;
+    /* written by the loop, read by the worker without a lock (see sp_job_cancel) */
+    volatile int cancel;
+    /* written by the worker, read by the loop after the job is DONE */
+    sp_job_output out;
+} sp_job;
+
+/* Tells a running job to stop. The flag is a plain int the optimiser polls once per
+ * generation (core/cmaes.h); an atomic store keeps the write whole. */
+void sp_job_cancel(sp_job *j);
+
+#endif

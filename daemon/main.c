@@ -1,0 +1,148 @@
+/* scanparsed - the scanparse daemon: reads its settings (defaults, then the config file,
+ * then flags) and runs the server (server.h). */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "config.h"
+#include "log.h"
+#include "modelset.h"
+#include "proto.h"
+#include "server.h"
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+"usage: scanparsed [--config FILE] [--SETTING VALUE ...] [--check] [--help] [--version]\n"
+"\n"
+"The scanparse daemon: loads the models once, binds a ZeroMQ ROUTER socket and answers\n"
+"jobs (protocol: proto/PROTOCOL.md) on a pool of worker threads. Logs go to stderr.\n"
+"\n"
+"Settings come from the defaults, then the config file, then the flags. Every setting of\n"
+"the config file is also a flag, with dashes for underscores (--queue-length 8 or\n"
+"--queue-length=8); the first --endpoint flag replaces the file's endpoints, more add to\n"
+"them. Sizes take K, M or G; times are seconds.\n"
+"\n"
+"  --config FILE             read settings from FILE (example: systemd/scanparsed.conf)\n"
+"  --endpoint E              bind E: tcp://HOST:PORT or ipc://PATH (default %s;\n"
+"                            up to %d)\n"
+"  --models DIR              the template catalogue folder (default models/templates)\n"
+"  --workers N               worker threads (default 0: one per core)\n"
+"  --omp-threads N           OpenMP threads per worker (default 0: cores / workers)\n"
+"  --queue-length N          jobs that may wait for a worker; more are answered busy (64)\n"
+"  --max-points N            points per job (default %d)\n"
+"  --max-message-bytes N     bytes per request, all frames (default 16M)\n"
+"  --max-jobs-per-peer N     jobs in flight per client (default 8)\n"
+"  --reply-cache-s S         how long replies are kept for retries (default 60)\n"
+"  --reply-cache-entries N   (default 1024)   --reply-cache-bytes N (default 64M)\n"
+"  --drain-timeout-s S       SIGTERM: time for jobs in flight to finish (default 30)\n"
+"  --busy-retry-ms N         the retry hint in busy replies (default 200)\n"
+"  --hwm N                   ZeroMQ send and receive high-water marks (default 1000)\n"
+"  --linger-ms N             time to flush the last replies at exit (default 2000)\n"
+"  --heartbeat-ms N          ZMTP heartbeat interval, 0 off (default 10000)\n"
+"  --log-level L             error, warn, info or debug (default info)\n"
+"  --check                   load the settings and models, print the settings, exit\n"
+"  --help, --version\n"
+"\n"
+"Signals: SIGHUP reloads the models beside the old set and swaps when they loaded\n"
+"cleanly (a bad set is logged and the old one keeps serving); SIGTERM or SIGINT stops\n"
+"taking jobs, lets those in flight finish (canceling them at the drain deadline),\n"
+"answers them and exits 0. Readiness, reloads and stopping go to systemd (sd_notify).\n"
+"Exit status: 0 after a clean stop, 1 when it cannot start, 2 for bad usage.\n",
+            SP_DEFAULT_ENDPOINT, SP_CONFIG_MAX_ENDPOINTS, SP_PROTO_DEFAULT_MAX_POINTS);
+}
+
+static void print_line(const char *text, void *arg)
+{
+    fprintf(arg, "%s\n", text);
+}
+
+int main(int argc, char **argv)
+{
+    sp_config cfg;
+    sp_config_default(&cfg);
+    sp_error err = {0};
+    const char *config_path = NULL;
+    int check = 0;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--help") == 0 || strcmp(argv[i], "-h") == 0) {
+            usage(stdout);
+            return 0;
+        }
+        if (strcmp(argv[i], "--version") == 0) {
+            printf("scanparsed %s (protocol %d)\n", SP_SCANPARSE_VERSION, SP_PROTO_VERSION);
+            return 0;
+        }
+        if (strcmp(argv[i], "--config") == 0 && i + 1 < argc)
+            config_path = argv[++i];
+        else if (strncmp(argv[i], "--config=", 9) == 0)
+            config_path = argv[i] + 9;
+    }
+    if (config_path && sp_config_load(config_path, &cfg, &err)) {
+        fprintf(stderr, "scanparsed: %s\n", err.msg);
+        return 2;
+    }
+    int flag_endpoints = 0;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        if (strcmp(a, "--check") == 0) {
+            check = 1;
+            continue;
+        }
+        if (strncmp(a, "--", 2) != 0) {
+            fprintf(stderr, "scanparsed: unexpected argument \"%s\" (see --help)\n", a);
+            return 2;
+        }
+        char key[64];
+        const char *value;
+        const char *eq = strchr(a, '=');
+        size_t klen = eq ? (size_t)(eq - a - 2) : strlen(a + 2);
+        if (klen == 0 || klen >= sizeof key) {
+            fprintf(stderr, "scanparsed: bad flag \"%s\" (see --help)\n", a);
+            return 2;
+        }
+        memcpy(key, a + 2, klen);
+        key[klen] = '\0';
+        if (eq) {
+            value = eq + 1;
+        } else if (i + 1 < argc) {
+            value = argv[++i];
+        } else {
+            fprintf(stderr, "scanparsed: %s needs a value (see --help)\n", a);
+            return 2;
+        }
+        for (char *p = key; *p; p++)
+            if (*p == '-')
+                *p = '_';
+        if (strcmp(key, "config") == 0)
+            continue;
+        if (strcmp(key, "endpoint") == 0 && !flag_endpoints++)
+            cfg.n_endpoints = 0;
+        char where[80];
+        snprintf(where, sizeof where, "--%.60s", a + 2);
+        if (eq)
+            where[2 + klen] = '\0';
+        if (sp_config_set(&cfg, key, value, where, &err)) {
+            fprintf(stderr, "scanparsed: %s (see --help)\n", err.msg);
+            return 2;
+        }
+    }
+    if (cfg.n_endpoints == 0) {
+        fprintf(stderr, "scanparsed: no endpoint to bind\n");
+        return 2;
+    }
+    sp_log_init(cfg.log_level);
+    if (check) {
+        sp_modelset *m;
+        if (sp_modelset_load(cfg.models, 1, &m, &err)) {
+            fprintf(stderr, "scanparsed: cannot load models: %s\n", err.msg);
+            return 1;
+        }
+        sp_config_print(&cfg, print_line, stdout);
+        printf("# models: %d templates, %d families, %d files, %s\n", m->catalogue.n_templates,
+               m->catalogue.n_families, m->n_files, m->version);
+        sp_modelset_unref(&m);
+        return 0;
+    }
+    return sp_server_run(&cfg);
+}

@@ -1,0 +1,34 @@
+/* modelset.h - the model set a daemon serves: what loads at start and again on SIGHUP.
+ *
+ * Today the set is the template catalogue (core/template.h, models/templates); the cluster
+ * database and network weights join it with the recovery stage. Owns: sp_modelset, with the
+ * catalogue inside and a reference count. Promises: a set that loaded is complete and
+ * never changes; it is freed when its last reference goes. References are taken and
+ * dropped by the event-loop thread only (jobs keep one from admission to reply), so the
+ * count needs no atomics; workers only read the set. */
+#ifndef SP_DAEMON_MODELSET_H
+#define SP_DAEMON_MODELSET_H
+
+#include "error.h"
+#include "template.h"
+
+typedef struct {
+    int refs;
+    unsigned long generation;  /* 1 for the set loaded at start, +1 per successful reload */
+    char dir[1024];
+    char version[40];          /* "fnv1a64:" and 16 hex digits over every model file */
+    int n_files;
+    double loaded_at;          /* Unix time */
+    sp_catalogue catalogue;
+} sp_modelset;
+
+/* Loads dir as generation `generation`. The checksum is taken over the name and bytes of
+ * every *.json file in dir (sorted by name) before and after loading; when they differ
+ * (files changed during the load) the load fails, so a version always names what was
+ * loaded. On success *out holds one reference. */
+int sp_modelset_load(const char *dir, unsigned long generation, sp_modelset **out, sp_error *err);
+
+sp_modelset *sp_modelset_ref(sp_modelset *m);
+void sp_modelset_unref(sp_modelset **m);  /* frees on the last reference; sets *m = NULL */
+
+#endif

@@ -1,0 +1,993 @@
+#include "server.h"
+
+#include <errno.h>
+#include <ev.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <systemd/sd-daemon.h>
+#include <time.h>
+#include <unistd.h>
+#include <zmq.h>
+
+#include "cache.h"
+#include "job.h"
+#include "log.h"
+#include "modelset.h"
+#include "pool.h"
+#include "proto.h"
+#include "stats.h"
+
+/* identity, delimiter, header, payload frames: what a message may hold before the rest of
+ * it is only counted */
+#define MAX_PARTS (2 + SP_PROTO_MAX_FRAMES + 1)
+
+typedef struct {
+    struct ev_loop *loop;
+    const sp_config *cfg;
+    void *zctx, *sock;
+    ev_prepare prepare;
+    ev_check check;
+    ev_idle idle;
+    ev_io io;
+    ev_async done_async, reload_async;
+    ev_signal sig_hup, sig_term, sig_int;
+    ev_timer tick, drain_timer, grace_timer;
+    sp_pool *pool;
+    int workers, omp_threads;
+    sp_modelset *models;     /* the set new jobs get */
+    sp_cache *cache;
+    sp_stats stats;
+    sp_job *inflight;      /* every admitted job until its reply is sent */
+    int n_inflight;
+    int draining, abandon, exit_code;
+    /* reload: the loader thread writes loaded and load_err, the loop reads them after
+     * pthread_join */
+    int loading, reload_again;
+    pthread_t loader;
+    unsigned long load_generation;
+    sp_modelset *loaded;
+    sp_error load_err;
+    int has_last_reload;
+    sp_proto_reload last_reload;
+    double t0_mono;
+} server;
+
+static double mono_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static double wall_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* A routing id for logs: as text when printable, else in hex. */
+static const char *peer_name(const unsigned char *p, size_t n, char *buf, size_t cap)
+{
+    int printable = n > 0;
+    for (size_t i = 0; i < n; i++)
+        printable &= p[i] >= 0x21 && p[i] <= 0x7e;
+    if (printable) {
+        snprintf(buf, cap, "%.*s", (int)(n < 64 ? n : 64), (const char *)p);
+    } else {
+        size_t k = 0;
+        buf[k++] = '0';
+        buf[k++] = 'x';
+        for (size_t i = 0; i < n && k + 3 < cap && i < 32; i++)
+            k += (size_t)snprintf(buf + k, cap - k, "%02x", p[i]);
+        buf[k] = '\0';
+    }
+    return buf;
+}
+
+/* ------------------------------------------------------------------ sending */
+
+typedef struct {
+    const unsigned char *peer;
+    size_t peer_len;
+    int delimiter;
+} envelope;
+
+/* Sends frames behind the envelope. A peer that has gone (ROUTER_MANDATORY makes that an
+ * error) or whose queue is full (HWM) costs its reply, which is logged and counted. */
+static void send_frames(server *s, const envelope *env, const sp_proto_frame *f, int n,
+                        const char *job)
+{
+    int rc = zmq_send(s->sock, env->peer, env->peer_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    if (rc >= 0 && env->delimiter)
+        rc = zmq_send(s->sock, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    for (int i = 0; rc >= 0 && i < n; i++)
+        rc = zmq_send(s->sock, f[i].data, f[i].size, ZMQ_DONTWAIT | (i + 1 < n ? ZMQ_SNDMORE : 0));
+    if (rc < 0) {
+        int e = zmq_errno();
+        char pn[80];
+        s->stats.send_failed++;
+        sp_log(SP_LOG_WARN, job, "reply to peer %s not sent: %s",
+               peer_name(env->peer, env->peer_len, pn, sizeof pn),
+               e == EHOSTUNREACH ? "the peer has gone"
+               : e == EAGAIN     ? "the peer's queue is full (hwm)"
+                                 : zmq_strerror(e));
+    }
+}
+
+static void send_msg(server *s, const envelope *env, const sp_proto_msg *m, const char *job)
+{
+    send_frames(s, env, m->f, m->n, job);
+}
+
+/* Encodes and sends an error reply; out (may be NULL) keeps the encoded message. */
+static void send_error(server *s, const envelope *env, const char *job, int request_type,
+                       int code, const char *message, sp_proto_msg *out)
+{
+    sp_proto_msg m = {0};
+    sp_proto_error perr;
+    int retry = code == SP_PROTO_BUSY ? s->cfg->busy_retry_ms : -1;
+    if (sp_proto_encode_error(job, request_type, code, message, retry, &m, &perr)) {
+        sp_log(SP_LOG_ERROR, job, "cannot encode an error reply: %s", perr.msg);
+        return;
+    }
+    send_msg(s, env, &m, job);
+    if (out)
+        *out = m;
+    else
+        sp_proto_msg_clear(&m);
+}
+
+/* Refuses a request before it became a job: counted as busy or rejected, and logged. */
+static void refuse(server *s, const envelope *env, const char *job, int request_type, int code,
+                   const char *fmt, ...) __attribute__((format(printf, 6, 7)));
+
+static void refuse(server *s, const envelope *env, const char *job, int request_type, int code,
+                   const char *fmt, ...)
+{
+    char msg[SP_PROTO_MESSAGE_MAX];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    if (code == SP_PROTO_BUSY)
+        s->stats.busy++;
+    else
+        s->stats.rejected++;
+    char pn[80];
+    sp_log(code == SP_PROTO_BUSY ? SP_LOG_DEBUG : SP_LOG_INFO, job, "refused %s from %s: %s: %s",
+           request_type == SP_PROTO_T_NONE ? "a request" : sp_proto_type_name(request_type),
+           peer_name(env->peer, env->peer_len, pn, sizeof pn),
+           sp_proto_code_name(code), msg);
+    send_error(s, env, job, request_type, code, msg, NULL);
+}
+
+/* ------------------------------------------------------------------ jobs in flight */
+
+static void inflight_link(server *s, sp_job *j)
+{
+    j->prev = NULL;
+    j->next = s->inflight;
+    if (s->inflight)
+        s->inflight->prev = j;
+    s->inflight = j;
+    s->n_inflight++;
+}
+
+static void inflight_unlink(server *s, sp_job *j)
+{
+    if (j->prev)
+        j->prev->next = j->next;
+    else
+        s->inflight = j->next;
+    if (j->next)
+        j->next->prev = j->prev;
+    j->prev = j->next = NULL;
+    s->n_inflight--;
+}
+
+/* Jobs in flight are at most workers + queue_length (busy bounds them), so a scan is as
+ * cheap as a table and has nothing to keep in step. */
+static sp_job *inflight_find(server *s, const unsigned char *peer, size_t peer_len,
+                             const char *job)
+{
+    for (sp_job *j = s->inflight; j; j = j->next)
+        if (j->peer_len == peer_len && memcmp(j->peer, peer, peer_len) == 0 &&
+            strcmp(j->req.job, job) == 0)
+            return j;
+    return NULL;
+}
+
+static int inflight_of_peer(server *s, const unsigned char *peer, size_t peer_len)
+{
+    int n = 0;
+    for (sp_job *j = s->inflight; j; j = j->next)
+        n += j->peer_len == peer_len && memcmp(j->peer, peer, peer_len) == 0;
+    return n;
+}
+
+static void job_free(sp_job *j)
+{
+    sp_proto_request_clear(&j->req);
+    sp_proto_msg_clear(&j->out.reply);
+    sp_modelset_unref(&j->models);
+    free(j);
+}
+
+static envelope job_envelope(const sp_job *j)
+{
+    return (envelope){j->peer, j->peer_len, j->delimiter};
+}
+
+static void maybe_finish(server *s)
+{
+    if (s->draining && s->n_inflight == 0) {
+        sp_log(SP_LOG_INFO, NULL, "drained: every job answered");
+        ev_break(s->loop, EVBREAK_ALL);
+    }
+}
+
+static const char *cancel_message(server *s, int reason, char *buf, size_t cap)
+{
+    if (reason == SP_JOB_CANCEL_DRAIN)
+        snprintf(buf, cap, "daemon stopping: the drain deadline of %g s passed",
+                 s->cfg->drain_timeout_s);
+    else
+        snprintf(buf, cap, "canceled by request");
+    return buf;
+}
+
+/* A worker finished j: reply, cache, count, free. */
+static void complete(server *s, sp_job *j)
+{
+    inflight_unlink(s, j);
+    envelope env = job_envelope(j);
+    const char *job = j->req.job;
+    double ms = 1e3 * (mono_s() - j->t_received);
+    int code = j->out.code;
+    if (code == SP_PROTO_OK) {
+        send_msg(s, &env, &j->out.reply, job);
+        sp_cache_put(s->cache, j->peer, j->peer_len, job, j->digest, &j->out.reply, mono_s());
+        s->stats.done++;
+        sp_stats_latency(&s->stats, ms);
+        sp_log(SP_LOG_INFO, job, "%s %s: %zu points, done in %.1f ms (models generation %lu)",
+               sp_proto_type_name(j->req.type), j->req.template_name, j->req.n_points, ms,
+               j->models->generation);
+    } else if (code == SP_PROTO_CANCELED) {
+        char msg[SP_PROTO_MESSAGE_MAX];
+        send_error(s, &env, job, j->req.type, code,
+                   cancel_message(s, j->cancel_reason, msg, sizeof msg), NULL);
+        s->stats.canceled++;
+        sp_log(SP_LOG_INFO, job, "%s canceled after %.1f ms: %s", sp_proto_type_name(j->req.type),
+               ms, msg);
+    } else {
+        /* What the input decides again on a retry is cached like a result; a failure of the
+         * daemon's own (no memory) is not, so that a retry may succeed. */
+        sp_proto_msg m = {0};
+        send_error(s, &env, job, j->req.type, code, j->out.message, &m);
+        if (code != SP_PROTO_INTERNAL)
+            sp_cache_put(s->cache, j->peer, j->peer_len, job, j->digest, &m, mono_s());
+        sp_proto_msg_clear(&m);
+        s->stats.failed++;
+        sp_log(SP_LOG_WARN, job, "%s failed after %.1f ms: %s: %s",
+               sp_proto_type_name(j->req.type), ms, sp_proto_code_name(code), j->out.message);
+    }
+    job_free(j);
+}
+
+static void on_done(struct ev_loop *loop, ev_async *w, int revents)
+{
+    (void)loop;
+    (void)revents;
+    server *s = w->data;
+    sp_job *j;
+    while ((j = sp_pool_take_done(s->pool)))
+        complete(s, j);
+    maybe_finish(s);
+}
+
+static void wake_loop(void *arg)
+{
+    server *s = arg;
+    ev_async_send(s->loop, &s->done_async);
+}
+
+/* ------------------------------------------------------------------ requests */
+
+static void answer_ping(server *s, const envelope *env, const sp_proto_request *req)
+{
+    sp_proto_ping_reply r = {.protocol = SP_PROTO_VERSION};
+    snprintf(r.server, sizeof r.server, "scanparsed");
+    snprintf(r.version, sizeof r.version, "%s", SP_SCANPARSE_VERSION);
+    sp_proto_msg m = {0};
+    sp_proto_error perr;
+    if (sp_proto_encode_ping_reply(req->job, &r, &m, &perr)) {
+        send_error(s, env, req->job, req->type, perr.code, perr.msg, NULL);
+        return;
+    }
+    send_msg(s, env, &m, req->job);
+    sp_proto_msg_clear(&m);
+}
+
+static void answer_status(server *s, const envelope *env, const sp_proto_request *req)
+{
+    sp_proto_status_reply *r = calloc(1, sizeof *r);
+    if (!r) {
+        send_error(s, env, req->job, req->type, SP_PROTO_INTERNAL, "no memory for status", NULL);
+        return;
+    }
+    snprintf(r->server, sizeof r->server, "scanparsed");
+    snprintf(r->version, sizeof r->version, "%s", SP_SCANPARSE_VERSION);
+    r->protocol = SP_PROTO_VERSION;
+    r->pid = (long)getpid();
+    r->uptime_s = mono_s() - s->t0_mono;
+    r->draining = s->draining;
+    r->workers = s->workers;
+    r->omp_threads = s->omp_threads;
+    r->queue_capacity = s->cfg->queue_length;
+    sp_pool_counts(s->pool, &r->queued, &r->running);
+    const sp_stats *st = &s->stats;
+    r->received = st->received;
+    r->accepted = st->accepted;
+    r->done = st->done;
+    r->failed = st->failed;
+    r->rejected = st->rejected;
+    r->busy = st->busy;
+    r->cached = st->cached;
+    r->canceled = st->canceled;
+    r->latency_count = (int)st->n_latency;
+    sp_stats_percentiles(st, &r->p50_ms, &r->p90_ms, &r->p99_ms, &r->max_ms);
+    const sp_modelset *m = s->models;
+    snprintf(r->models_dir, sizeof r->models_dir, "%s", m->dir);
+    snprintf(r->models_version, sizeof r->models_version, "%s", m->version);
+    r->models_generation = m->generation;
+    r->models_files = m->n_files;
+    r->models_templates = m->catalogue.n_templates;
+    r->models_families = m->catalogue.n_families;
+    r->models_loaded_at = m->loaded_at;
+    r->has_last_reload = s->has_last_reload;
+    r->last_reload = s->last_reload;
+    r->max_points = s->cfg->max_points;
+    r->max_message_bytes = s->cfg->max_message_bytes;
+    r->max_jobs_per_peer = s->cfg->max_jobs_per_peer;
+    r->reply_cache_s = s->cfg->reply_cache_s;
+    r->cache_entries = sp_cache_entries(s->cache);
+    r->cache_bytes = sp_cache_bytes(s->cache);
+    static const int types[] = {SP_PROTO_T_PING, SP_PROTO_T_STATUS, SP_PROTO_T_CANCEL,
+                                SP_PROTO_T_FIT, SP_PROTO_T_PARSE};
+    for (size_t i = 0; i < sizeof types / sizeof types[0]; i++)
+        if (types[i] <= SP_PROTO_T_CANCEL || sp_job_function(types[i]))
+            r->capabilities[r->n_capabilities++] = types[i];
+    sp_proto_msg msg = {0};
+    sp_proto_error perr;
+    if (sp_proto_encode_status_reply(req->job, r, &msg, &perr))
+        send_error(s, env, req->job, req->type, perr.code, perr.msg, NULL);
+    else
+        send_msg(s, env, &msg, req->job);
+    sp_proto_msg_clear(&msg);
+    free(r);
+}
+
+static void answer_cancel(server *s, const envelope *env, const sp_proto_request *req)
+{
+    sp_proto_cancel_reply r = {.state = SP_PROTO_CANCEL_NOT_FOUND};
+    sp_job *j = inflight_find(s, env->peer, env->peer_len, req->target);
+    if (j && sp_pool_remove(s->pool, j) == 0) {
+        /* Never started: answered now, under its own id, before the cancel reply. */
+        inflight_unlink(s, j);
+        envelope jenv = job_envelope(j);
+        send_error(s, &jenv, j->req.job, j->req.type, SP_PROTO_CANCELED,
+                   "canceled by request before it started", NULL);
+        s->stats.canceled++;
+        sp_log(SP_LOG_INFO, j->req.job, "canceled while queued");
+        job_free(j);
+        r.state = SP_PROTO_CANCEL_QUEUED;
+    } else if (j) {
+        j->cancel_reason = SP_JOB_CANCEL_REQUEST;
+        sp_job_cancel(j);
+        sp_log(SP_LOG_INFO, j->req.job, "cancel requested while running");
+        r.state = SP_PROTO_CANCEL_RUNNING;
+    }
+    sp_proto_msg m = {0};
+    sp_proto_error perr;
+    if (sp_proto_encode_cancel_reply(req->job, &r, &m, &perr))
+        send_error(s, env, req->job, req->type, perr.code, perr.msg, NULL);
+    else
+        send_msg(s, env, &m, req->job);
+    sp_proto_msg_clear(&m);
+    maybe_finish(s);
+}
+
+/* A valid fit or parse request: the daemon's own checks (PROTOCOL.md section 5, in that
+ * order), then the queue. req is moved into the job on success. */
+static void admit(server *s, const envelope *env, sp_proto_request *req,
+                  const sp_proto_frame *frames, int n_frames, double t_received)
+{
+    const char *job = req->job;
+    uint64_t digest = sp_proto_digest(frames, n_frames);
+    const sp_cache_hit *hit = sp_cache_find(s->cache, env->peer, env->peer_len, job, mono_s());
+    if (hit) {
+        if (hit->digest == digest) {
+            send_msg(s, env, &hit->reply, job);
+            s->stats.cached++;
+            sp_log(SP_LOG_INFO, job, "answered from the reply cache (a retry)");
+        } else {
+            refuse(s, env, job, req->type, SP_PROTO_JOB_ID_REUSED,
+                   "job id %s was used by this peer for a different request within the last "
+                   "%g s; use a new id", job, s->cfg->reply_cache_s);
+        }
+        return;
+    }
+    if (inflight_find(s, env->peer, env->peer_len, job)) {
+        refuse(s, env, job, req->type, SP_PROTO_JOB_RUNNING,
+               "job %s of this peer is still in flight; its reply will follow", job);
+        return;
+    }
+    if (s->draining) {
+        refuse(s, env, job, req->type, SP_PROTO_SHUTTING_DOWN,
+               "the daemon is stopping and takes no new jobs");
+        return;
+    }
+    const sp_template *tmpl = NULL;
+    if (req->type == SP_PROTO_T_FIT) {
+        tmpl = sp_catalogue_template(&s->models->catalogue, req->template_name);
+        if (!tmpl) {
+            refuse(s, env, job, req->type, SP_PROTO_UNKNOWN_TEMPLATE,
+                   "template \"%s\" is not in the catalogue (%d templates, models generation %lu)",
+                   req->template_name, s->models->catalogue.n_templates, s->models->generation);
+            return;
+        }
+    }
+    if (req->type == SP_PROTO_T_PARSE && req->family[0] &&
+        !sp_catalogue_family(&s->models->catalogue, req->family)) {
+        refuse(s, env, job, req->type, SP_PROTO_UNKNOWN_FAMILY,
+               "family \"%s\" is not in the catalogue (%d families)", req->family,
+               s->models->catalogue.n_families);
+        return;
+    }
+    sp_job_fn fn = sp_job_function(req->type);
+    if (!fn) {
+        refuse(s, env, job, req->type, SP_PROTO_UNAVAILABLE,
+               "this daemon was built without the recovery stage: %s is not available (fit is)",
+               sp_proto_type_name(req->type));
+        return;
+    }
+    int mine = inflight_of_peer(s, env->peer, env->peer_len);
+    if (mine >= s->cfg->max_jobs_per_peer) {
+        refuse(s, env, job, req->type, SP_PROTO_TOO_MANY_JOBS,
+               "this peer has %d jobs in flight, limit %d", mine, s->cfg->max_jobs_per_peer);
+        return;
+    }
+    if (s->n_inflight >= s->workers + s->cfg->queue_length) {
+        refuse(s, env, job, req->type, SP_PROTO_BUSY,
+               "the job queue is full (%d queued, %d workers busy)", s->cfg->queue_length,
+               s->workers);
+        return;
+    }
+    sp_job *j = calloc(1, sizeof *j);
+    if (!j) {
+        refuse(s, env, job, req->type, SP_PROTO_INTERNAL, "no memory for a job");
+        return;
+    }
+    memcpy(j->peer, env->peer, env->peer_len);
+    j->peer_len = env->peer_len;
+    j->delimiter = env->delimiter;
+    j->digest = digest;
+    j->t_received = t_received;
+    j->req = *req;
+    req->xyz = NULL; /* moved */
+    req->n_points = 0;
+    j->models = sp_modelset_ref(s->models);
+    j->tmpl = tmpl;
+    j->fn = fn;
+    inflight_link(s, j);
+    s->stats.accepted++;
+    sp_log(SP_LOG_DEBUG, j->req.job, "queued %s: %zu points (%d in flight)",
+           sp_proto_type_name(j->req.type), j->req.n_points, s->n_inflight);
+    sp_pool_submit(s->pool, j);
+}
+
+typedef struct {
+    zmq_msg_t part[MAX_PARTS];
+    int n;          /* parts kept */
+    int extra;      /* parts past MAX_PARTS, read and dropped */
+    size_t bytes;   /* of every part after the routing id */
+} incoming;
+
+/* Reads one whole message (all its parts). -1 when none was waiting. */
+static int receive(server *s, incoming *in)
+{
+    in->n = in->extra = 0;
+    in->bytes = 0;
+    int more = 1;
+    while (more) {
+        zmq_msg_t scratch, *m = in->n < MAX_PARTS ? &in->part[in->n] : &scratch;
+        zmq_msg_init(m);
+        if (zmq_msg_recv(m, s->sock, ZMQ_DONTWAIT) < 0) {
+            zmq_msg_close(m);
+            return in->n ? 0 : -1; /* a message arrives whole, so only the first can fail */
+        }
+        more = zmq_msg_more(m);
+        if (in->n > 0)
+            in->bytes += zmq_msg_size(m);
+        if (m == &scratch) {
+            in->extra++;
+            zmq_msg_close(m);
+        } else {
+            in->n++;
+        }
+    }
+    return 0;
+}
+
+static void release(incoming *in)
+{
+    for (int i = 0; i < in->n; i++)
+        zmq_msg_close(&in->part[i]);
+    in->n = 0;
+}
+
+static void handle_message(server *s, incoming *in)
+{
+    double t_received = mono_s();
+    s->stats.received++;
+    envelope env = {zmq_msg_data(&in->part[0]), zmq_msg_size(&in->part[0]), 0};
+    int first = 1;
+    if (in->n > 1 && zmq_msg_size(&in->part[1]) == 0) {
+        env.delimiter = 1;
+        first = 2;
+    }
+    sp_proto_frame frames[MAX_PARTS];
+    int nf = 0;
+    for (int i = first; i < in->n; i++)
+        frames[nf++] = (sp_proto_frame){zmq_msg_data(&in->part[i]), zmq_msg_size(&in->part[i])};
+    char job[SP_PROTO_JOB_MAX + 1] = "";
+    int type = SP_PROTO_T_NONE;
+    if (nf > 0)
+        sp_proto_peek_request(&frames[0], job, &type);
+    int total = nf + in->extra;
+    if (total > SP_PROTO_MAX_FRAMES + 1) {
+        refuse(s, &env, job, type, SP_PROTO_BAD_FRAMES, "%d frames, at most %d (a header and %d "
+               "payload frames)", total, SP_PROTO_MAX_FRAMES + 1, SP_PROTO_MAX_FRAMES);
+        return;
+    }
+    if (in->bytes > s->cfg->max_message_bytes) {
+        refuse(s, &env, job, type, SP_PROTO_TOO_LARGE, "message of %zu bytes, limit %zu",
+               in->bytes, s->cfg->max_message_bytes);
+        return;
+    }
+    sp_proto_limits lim = {.max_points = s->cfg->max_points};
+    sp_proto_request req;
+    sp_proto_error perr;
+    if (sp_proto_decode_request(frames, nf, &lim, &req, &perr)) {
+        refuse(s, &env, req.job, req.type, perr.code, "%s", perr.msg);
+        return;
+    }
+    switch (req.type) {
+    case SP_PROTO_T_PING:
+        answer_ping(s, &env, &req);
+        break;
+    case SP_PROTO_T_STATUS:
+        answer_status(s, &env, &req);
+        break;
+    case SP_PROTO_T_CANCEL:
+        answer_cancel(s, &env, &req);
+        break;
+    default:
+        admit(s, &env, &req, frames, nf, t_received);
+        break;
+    }
+    sp_proto_request_clear(&req);
+}
+
+/* ------------------------------------------------------------------ the socket in libev */
+
+static int zmq_events(server *s)
+{
+    int ev = 0;
+    size_t len = sizeof ev;
+    if (zmq_getsockopt(s->sock, ZMQ_EVENTS, &ev, &len))
+        return 0;
+    return ev;
+}
+
+static void on_prepare(struct ev_loop *loop, ev_prepare *w, int revents)
+{
+    (void)revents;
+    server *s = w->data;
+    if (zmq_events(s) & ZMQ_POLLIN)
+        ev_idle_start(loop, &s->idle);
+    else
+        ev_io_start(loop, &s->io);
+}
+
+static void on_check(struct ev_loop *loop, ev_check *w, int revents)
+{
+    (void)revents;
+    server *s = w->data;
+    ev_io_stop(loop, &s->io);
+    ev_idle_stop(loop, &s->idle);
+    for (int budget = SP_SERVER_READ_BUDGET; budget > 0 && (zmq_events(s) & ZMQ_POLLIN); budget--) {
+        incoming in;
+        if (receive(s, &in))
+            break;
+        handle_message(s, &in);
+        release(&in);
+    }
+}
+
+/* These two only wake the loop; the check watcher does the work. */
+static void on_idle(struct ev_loop *loop, ev_idle *w, int revents)
+{
+    (void)loop;
+    (void)w;
+    (void)revents;
+}
+
+static void on_io(struct ev_loop *loop, ev_io *w, int revents)
+{
+    (void)loop;
+    (void)w;
+    (void)revents;
+}
+
+/* ------------------------------------------------------------------ reload */
+
+static void *loader_main(void *arg)
+{
+    server *s = arg;
+    s->loaded = NULL;
+    s->load_err.code = 0;
+    s->load_err.msg[0] = '\0';
+    sp_modelset_load(s->cfg->models, s->load_generation, &s->loaded, &s->load_err);
+    ev_async_send(s->loop, &s->reload_async);
+    return NULL;
+}
+
+static unsigned long long mono_usec(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (unsigned long long)ts.tv_sec * 1000000ull + (unsigned long long)ts.tv_nsec / 1000;
+}
+
+static void start_reload(server *s)
+{
+    s->load_generation = s->models->generation + 1;
+    sd_notifyf(0, "RELOADING=1\nMONOTONIC_USEC=%llu\nSTATUS=loading models from %s", mono_usec(),
+               s->cfg->models);
+    sp_log(SP_LOG_INFO, NULL, "SIGHUP: loading models from %s beside generation %lu",
+           s->cfg->models, s->models->generation);
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_BLOCK, &all, &old);
+    int rc = pthread_create(&s->loader, NULL, loader_main, s);
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    if (rc) {
+        sp_log(SP_LOG_ERROR, NULL, "reload: cannot start the loader thread: %s", strerror(rc));
+        sd_notify(0, "READY=1\nSTATUS=reload failed: no loader thread");
+        return;
+    }
+    s->loading = 1;
+}
+
+static void on_reload_done(struct ev_loop *loop, ev_async *w, int revents)
+{
+    (void)loop;
+    (void)revents;
+    server *s = w->data;
+    if (!s->loading)
+        return;
+    pthread_join(s->loader, NULL);
+    s->loading = 0;
+    s->has_last_reload = 1;
+    s->last_reload.at = wall_s();
+    if (s->loaded) {
+        sp_modelset *old = s->models;
+        int holders = old->refs - 1;
+        s->models = s->loaded;
+        s->loaded = NULL;
+        s->last_reload.ok = 1;
+        s->last_reload.error[0] = '\0';
+        sp_log(SP_LOG_INFO, NULL, "reloaded models from %s: generation %lu, %s, %d templates; "
+               "%d job%s in flight finish on generation %lu", s->models->dir,
+               s->models->generation, s->models->version, s->models->catalogue.n_templates,
+               holders, holders == 1 ? "" : "s", old->generation);
+        sp_modelset_unref(&old);
+        sd_notifyf(0, "READY=1\nSTATUS=serving, models generation %lu (%s)", s->models->generation,
+                   s->models->version);
+    } else {
+        s->last_reload.ok = 0;
+        snprintf(s->last_reload.error, sizeof s->last_reload.error, "%s", s->load_err.msg);
+        sp_log(SP_LOG_ERROR, NULL, "reload of %s failed; generation %lu (%s) keeps serving: %s",
+               s->cfg->models, s->models->generation, s->models->version, s->load_err.msg);
+        sd_notifyf(0, "READY=1\nSTATUS=serving generation %lu; the last reload failed: %s",
+                   s->models->generation, s->load_err.msg);
+    }
+    if (s->reload_again) {
+        s->reload_again = 0;
+        start_reload(s);
+    }
+}
+
+static void on_sighup(struct ev_loop *loop, ev_signal *w, int revents)
+{
+    (void)loop;
+    (void)revents;
+    server *s = w->data;
+    if (s->loading) {
+        s->reload_again = 1; /* the files may have changed after the loader read them */
+        return;
+    }
+    start_reload(s);
+}
+
+/* ------------------------------------------------------------------ stopping */
+
+static void on_sigterm(struct ev_loop *loop, ev_signal *w, int revents)
+{
+    (void)revents;
+    server *s = w->data;
+    if (s->draining) {
+        sp_log(SP_LOG_INFO, NULL, "%s again: still stopping, %d job%s in flight",
+               w->signum == SIGINT ? "SIGINT" : "SIGTERM", s->n_inflight, s->n_inflight == 1 ? "" : "s");
+        return;
+    }
+    s->draining = 1;
+    sd_notify(0, "STOPPING=1");
+    sp_log(SP_LOG_INFO, NULL, "%s: stopping; %d job%s in flight get %g s to finish",
+           w->signum == SIGINT ? "SIGINT" : "SIGTERM", s->n_inflight, s->n_inflight == 1 ? "" : "s",
+           s->cfg->drain_timeout_s);
+    ev_timer_set(&s->drain_timer, s->cfg->drain_timeout_s, 0);
+    ev_timer_start(loop, &s->drain_timer);
+    maybe_finish(s);
+}
+
+static void on_drain_deadline(struct ev_loop *loop, ev_timer *w, int revents)
+{
+    (void)revents;
+    server *s = w->data;
+    sp_log(SP_LOG_WARN, NULL, "drain deadline (%g s) passed: canceling %d job%s",
+           s->cfg->drain_timeout_s, s->n_inflight, s->n_inflight == 1 ? "" : "s");
+    char msg[SP_PROTO_MESSAGE_MAX];
+    cancel_message(s, SP_JOB_CANCEL_DRAIN, msg, sizeof msg);
+    for (sp_job *j = s->inflight, *next; j; j = next) {
+        next = j->next;
+        if (sp_pool_remove(s->pool, j) == 0) {
+            inflight_unlink(s, j);
+            envelope env = job_envelope(j);
+            send_error(s, &env, j->req.job, j->req.type, SP_PROTO_CANCELED, msg, NULL);
+            s->stats.canceled++;
+            job_free(j);
+        } else {
+            j->cancel_reason = SP_JOB_CANCEL_DRAIN;
+            sp_job_cancel(j);
+        }
+    }
+    ev_timer_set(&s->grace_timer, SP_SERVER_STOP_GRACE_S, 0);
+    ev_timer_start(loop, &s->grace_timer);
+    maybe_finish(s);
+}
+
+static void on_grace(struct ev_loop *loop, ev_timer *w, int revents)
+{
+    (void)revents;
+    server *s = w->data;
+    sp_log(SP_LOG_ERROR, NULL, "%d job%s did not stop within %g s of being canceled; exiting "
+           "without them", s->n_inflight, s->n_inflight == 1 ? "" : "s", SP_SERVER_STOP_GRACE_S);
+    s->abandon = 1;
+    s->exit_code = 1;
+    ev_break(loop, EVBREAK_ALL);
+}
+
+static void on_tick(struct ev_loop *loop, ev_timer *w, int revents)
+{
+    (void)loop;
+    (void)revents;
+    server *s = w->data;
+    sp_cache_prune(s->cache, mono_s());
+    uint64_t usec;
+    if (sd_watchdog_enabled(0, &usec) > 0)
+        sd_notify(0, "WATCHDOG=1");
+}
+
+/* ------------------------------------------------------------------ setup */
+
+static int open_socket(server *s)
+{
+    const sp_config *c = s->cfg;
+    /* libzmq starts its I/O thread with the first socket: with every signal blocked, so
+     * that SIGHUP and SIGTERM reach the loop's thread. */
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_BLOCK, &all, &old);
+    s->zctx = zmq_ctx_new();
+    s->sock = s->zctx ? zmq_socket(s->zctx, ZMQ_ROUTER) : NULL;
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    if (!s->sock) {
+        sp_log(SP_LOG_ERROR, NULL, "zmq: %s", zmq_strerror(zmq_errno()));
+        return -1;
+    }
+    int one = 1, linger = c->linger_ms, hwm = c->hwm;
+    /* Frames past this drop the connection (libzmq's guard); messages between the limit
+     * and this are read and answered too_large. */
+    size_t slack = c->max_message_bytes > ((size_t)1 << 20) ? c->max_message_bytes
+                                                            : ((size_t)1 << 20);
+    int64_t maxmsg = (int64_t)(c->max_message_bytes + slack);
+    struct {
+        int opt;
+        const void *val;
+        size_t len;
+        const char *name;
+    } opts[] = {
+        {ZMQ_ROUTER_MANDATORY, &one, sizeof one, "ROUTER_MANDATORY"},
+        {ZMQ_ROUTER_HANDOVER, &one, sizeof one, "ROUTER_HANDOVER"},
+        {ZMQ_MAXMSGSIZE, &maxmsg, sizeof maxmsg, "MAXMSGSIZE"},
+        {ZMQ_LINGER, &linger, sizeof linger, "LINGER"},
+        {ZMQ_SNDHWM, &hwm, sizeof hwm, "SNDHWM"},
+        {ZMQ_RCVHWM, &hwm, sizeof hwm, "RCVHWM"},
+        {ZMQ_TCP_KEEPALIVE, &one, sizeof one, "TCP_KEEPALIVE"},
+    };
+    for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
+        if (zmq_setsockopt(s->sock, opts[i].opt, opts[i].val, opts[i].len)) {
+            sp_log(SP_LOG_ERROR, NULL, "zmq_setsockopt %s: %s", opts[i].name,
+                   zmq_strerror(zmq_errno()));
+            return -1;
+        }
+    if (c->heartbeat_ms > 0) {
+        int ivl = c->heartbeat_ms, timeout = 3 * c->heartbeat_ms;
+        if (zmq_setsockopt(s->sock, ZMQ_HEARTBEAT_IVL, &ivl, sizeof ivl) ||
+            zmq_setsockopt(s->sock, ZMQ_HEARTBEAT_TIMEOUT, &timeout, sizeof timeout)) {
+            sp_log(SP_LOG_ERROR, NULL, "zmq_setsockopt HEARTBEAT: %s", zmq_strerror(zmq_errno()));
+            return -1;
+        }
+    }
+    for (int i = 0; i < c->n_endpoints; i++)
+        if (zmq_bind(s->sock, c->endpoints[i])) {
+            sp_log(SP_LOG_ERROR, NULL, "cannot bind %s: %s", c->endpoints[i],
+                   zmq_strerror(zmq_errno()));
+            return -1;
+        }
+    return 0;
+}
+
+static void close_socket(server *s)
+{
+    if (s->sock)
+        zmq_close(s->sock); /* waits up to linger_ms for the last replies to leave */
+    if (s->zctx)
+        zmq_ctx_term(s->zctx);
+    s->sock = s->zctx = NULL;
+}
+
+int sp_server_run(const sp_config *cfg)
+{
+    server *s = calloc(1, sizeof *s);
+    if (!s) {
+        sp_log(SP_LOG_ERROR, NULL, "no memory");
+        return 1;
+    }
+    s->cfg = cfg;
+    s->t0_mono = mono_s();
+    int rc = 1;
+    long cores = sysconf(_SC_NPROCESSORS_ONLN);
+    if (cores < 1)
+        cores = 1;
+    s->workers = cfg->workers > 0 ? cfg->workers : (int)cores;
+    s->omp_threads = cfg->omp_threads > 0 ? cfg->omp_threads
+                                          : (int)(cores / s->workers > 0 ? cores / s->workers : 1);
+    if ((long)s->workers * s->omp_threads > cores)
+        sp_log(SP_LOG_WARN, NULL, "%d workers x %d OpenMP threads is more than the %ld cores",
+               s->workers, s->omp_threads, cores);
+    signal(SIGPIPE, SIG_IGN);
+
+    sp_error err = {0};
+    if (sp_modelset_load(cfg->models, 1, &s->models, &err)) {
+        sp_log(SP_LOG_ERROR, NULL, "cannot load models: %s", err.msg);
+        goto out;
+    }
+    s->cache = sp_cache_new(cfg->reply_cache_entries, cfg->reply_cache_bytes, cfg->reply_cache_s);
+    if (!s->cache) {
+        sp_log(SP_LOG_ERROR, NULL, "no memory for the reply cache");
+        goto out;
+    }
+    if (open_socket(s))
+        goto out;
+    int fd;
+    size_t fdlen = sizeof fd;
+    if (zmq_getsockopt(s->sock, ZMQ_FD, &fd, &fdlen)) {
+        sp_log(SP_LOG_ERROR, NULL, "zmq ZMQ_FD: %s", zmq_strerror(zmq_errno()));
+        goto out;
+    }
+    s->loop = ev_default_loop(EVFLAG_AUTO);
+    if (!s->loop) {
+        sp_log(SP_LOG_ERROR, NULL, "libev: no event loop");
+        goto out;
+    }
+    ev_prepare_init(&s->prepare, on_prepare);
+    ev_check_init(&s->check, on_check);
+    ev_idle_init(&s->idle, on_idle);
+    ev_io_init(&s->io, on_io, fd, EV_READ);
+    ev_async_init(&s->done_async, on_done);
+    ev_async_init(&s->reload_async, on_reload_done);
+    ev_signal_init(&s->sig_hup, on_sighup, SIGHUP);
+    ev_signal_init(&s->sig_term, on_sigterm, SIGTERM);
+    ev_signal_init(&s->sig_int, on_sigterm, SIGINT);
+    ev_timer_init(&s->drain_timer, on_drain_deadline, 0, 0);
+    ev_timer_init(&s->grace_timer, on_grace, 0, 0);
+    uint64_t wd_usec = 0;
+    double tick = 1.0;
+    if (sd_watchdog_enabled(0, &wd_usec) > 0 && wd_usec / 2 < 1000000)
+        tick = (double)wd_usec / 2e6;
+    ev_timer_init(&s->tick, on_tick, tick, tick);
+    s->prepare.data = s->check.data = s->done_async.data = s->reload_async.data = s;
+    s->sig_hup.data = s->sig_term.data = s->sig_int.data = s;
+    s->drain_timer.data = s->grace_timer.data = s->tick.data = s;
+    ev_prepare_start(s->loop, &s->prepare);
+    ev_check_start(s->loop, &s->check);
+    ev_async_start(s->loop, &s->done_async);
+    ev_async_start(s->loop, &s->reload_async);
+    ev_signal_start(s->loop, &s->sig_hup);
+    ev_signal_start(s->loop, &s->sig_term);
+    ev_signal_start(s->loop, &s->sig_int);
+    ev_timer_start(s->loop, &s->tick);
+
+    s->pool = sp_pool_new(s->workers, s->omp_threads, wake_loop, s, &err);
+    if (!s->pool) {
+        sp_log(SP_LOG_ERROR, NULL, "%s", err.msg);
+        goto out;
+    }
+    char eps[SP_CONFIG_MAX_ENDPOINTS * (SP_CONFIG_ENDPOINT_MAX + 2)] = "";
+    for (int i = 0; i < cfg->n_endpoints; i++) {
+        if (i)
+            strcat(eps, ", ");
+        strcat(eps, cfg->endpoints[i]);
+    }
+    sp_log(SP_LOG_INFO, NULL, "scanparsed %s: listening on %s; %d workers x %d OpenMP threads, "
+           "queue %d; models %s generation 1, %s, %d templates; parse %s", SP_SCANPARSE_VERSION,
+           eps, s->workers, s->omp_threads, cfg->queue_length, cfg->models, s->models->version,
+           s->models->catalogue.n_templates,
+           sp_job_function(SP_PROTO_T_PARSE) ? "available" : "unavailable (no recovery stage)");
+    sd_notifyf(0, "READY=1\nSTATUS=serving on %s, models generation 1 (%s)", eps,
+               s->models->version);
+
+    ev_run(s->loop, 0);
+    rc = s->exit_code;
+
+    if (s->abandon) {
+        /* Workers are stuck in jobs that ignore their cancel flag: the replies sent so far
+         * get linger_ms to leave, and the process ends without joining them. */
+        close_socket(s);
+        fflush(stderr);
+        _exit(rc);
+    }
+out:
+    if (s->loading) {
+        pthread_join(s->loader, NULL);
+        sp_modelset_unref(&s->loaded);
+    }
+    sp_pool_destroy(&s->pool);
+    while (s->inflight) { /* only when setup failed after admission could start: none */
+        sp_job *j = s->inflight;
+        inflight_unlink(s, j);
+        job_free(j);
+    }
+    close_socket(s);
+    if (s->loop) {
+        ev_loop_destroy(s->loop);
+        s->loop = NULL;
+    }
+    sp_cache_destroy(&s->cache);
+    sp_modelset_unref(&s->models);
+    if (rc == 0)
+        sp_log(SP_LOG_INFO, NULL, "stopped: %llu jobs done, %llu failed, %llu canceled, %llu "
+               "refused", (unsigned long long)s->stats.done, (unsigned long long)s->stats.failed,
+               (unsigned long long)s->stats.canceled,
+               (unsigned long long)(s->stats.rejected + s->stats.busy));
+    free(s);
+    return rc;
+}

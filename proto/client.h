@@ -1,0 +1,68 @@
+/* client.h - the client side of the wire protocol: one DEALER socket to a scanparsed
+ * endpoint, requests with the Lazy Pirate retry pattern (PROTOCOL.md section 6).
+ *
+ * Owns: the ZeroMQ context and socket of one sp_client, and the client's routing id (made
+ * once, kept across reconnects so that the daemon's reply cache and ROUTER_HANDOVER see
+ * one peer). Promises: a call either returns a reply whose job id is the one asked for, or
+ * says why not (no reply after all tries, an undecodable reply, a socket failure); replies
+ * to earlier tries are dropped; nothing is printed. One sp_client belongs to one thread.
+ *
+ * This is the one part of proto/ that uses libzmq; the codec (proto.h) needs cJSON only.
+ * It lives here so that the command-line client, the tests and later tools share it. */
+#ifndef SP_CLIENT_H
+#define SP_CLIENT_H
+
+#include "proto.h"
+
+/* Return values of sp_client_call and sp_client_recv besides 0 (a reply came). */
+enum {
+    SP_CLIENT_ENOREPLY = -1,  /* no reply within the timeout, after every try */
+    SP_CLIENT_EBADREPLY = -2, /* a reply came that does not follow the protocol */
+    SP_CLIENT_ESOCKET = -3    /* ZeroMQ failed (bad endpoint, ...) */
+};
+
+typedef struct sp_client sp_client;
+
+typedef struct {
+    int timeout_ms;  /* per try; default 10000 */
+    int retries;     /* tries after the first; default 2 */
+    int busy_retries;/* extra tries spent on busy replies; default 5 */
+} sp_client_options;
+
+void sp_client_options_default(sp_client_options *o);
+
+/* Connects to endpoint (tcp://host:port, ipc://path). The connection is made in the
+ * background, so an unreachable daemon shows only as ENOREPLY later. NULL with err filled
+ * when the endpoint is malformed or ZeroMQ fails. */
+sp_client *sp_client_new(const char *endpoint, sp_proto_error *err);
+void sp_client_destroy(sp_client **c);
+const char *sp_client_routing_id(const sp_client *c);
+
+/* Sends an encoded request (req->f[0] the header) and waits for the reply with the given
+ * job id, retrying as PROTOCOL.md section 6 says: on a timeout the socket is closed and
+ * reopened with the same routing id and the same bytes are sent again; a busy reply is
+ * retried after its retry_after_ms; job_running means wait on without resending. Returns 0
+ * with *reply decoded (an error reply included: see reply->type) and, when raw is not NULL,
+ * the reply's frames in *raw (owned by the caller); or a SP_CLIENT_E* value with err
+ * filled. *tries gets the number of sends (may be NULL). */
+int sp_client_call(sp_client *c, const sp_proto_msg *req, const char *job,
+                   const sp_client_options *o, sp_proto_reply *reply, sp_proto_msg *raw,
+                   int *tries, sp_proto_error *err);
+
+/* The building blocks, for tests and tools that send things a caller would not: sends the
+ * frames as one message behind an empty delimiter (raw_envelope 0), or exactly as given
+ * (raw_envelope 1: no delimiter added). Returns 0 or SP_CLIENT_ESOCKET. */
+int sp_client_send(sp_client *c, const sp_proto_frame *frames, int n, int raw_envelope,
+                   sp_proto_error *err);
+/* Waits up to timeout_ms for one message and returns its frames after the delimiter in
+ * *out (owned by the caller). 0, SP_CLIENT_ENOREPLY or SP_CLIENT_ESOCKET. */
+int sp_client_recv(sp_client *c, int timeout_ms, sp_proto_msg *out, sp_proto_error *err);
+
+/* Closes and reopens the socket with the same routing id (what a retry does). */
+int sp_client_reconnect(sp_client *c, sp_proto_error *err);
+
+/* A job id that is unique with high probability: prefix, the routing id's random part and
+ * a counter ("fit-3f2a9c1e0b7d4a55-7"). */
+void sp_client_job_id(sp_client *c, const char *prefix, char out[SP_PROTO_JOB_MAX + 1]);
+
+#endif

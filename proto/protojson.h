@@ -1,0 +1,81 @@
+/* protojson.h - the JSON and binary helpers the codec's request and reply halves share
+ * (internal to proto/; not installed).
+ *
+ * Owns nothing. Every reader checks one field and, on a fault, fills err with the code the
+ * protocol gives that fault and a message naming the field by its dotted path
+ * ("options.seed"). Readers return 0 or the code. */
+#ifndef SP_PROTOJSON_H
+#define SP_PROTOJSON_H
+
+#include <cJSON.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "proto.h"
+
+/* Parses a header frame into a JSON object: at most SP_PROTO_HEADER_MAX bytes
+ * (TOO_LARGE), UTF-8 without NUL, one JSON object and nothing after it but white space,
+ * no field given twice at any depth (all MALFORMED). *out is owned by the caller. */
+int pj_parse_header(const sp_proto_frame *f, cJSON **out, sp_proto_error *err);
+
+/* Checks that every member of obj is named in names (NULL-terminated): an unknown one is
+ * UNKNOWN_FIELD unless lenient. where prefixes messages ("" at the top). */
+int pj_fields(const cJSON *obj, const char *where, const char *const *names, int lenient,
+              sp_proto_error *err);
+
+/* Field readers. present (may be NULL) says whether the field was there; a field that is
+ * absent is MISSING_FIELD when required, else *out is left as it was. */
+int pj_number(const cJSON *obj, const char *where, const char *name, int required, double lo,
+              double hi, double *out, int *present, sp_proto_error *err);
+int pj_integer(const cJSON *obj, const char *where, const char *name, int required, double lo,
+               double hi, double *out, int *present, sp_proto_error *err);
+int pj_bool(const cJSON *obj, const char *where, const char *name, int required, int *out,
+            int *present, sp_proto_error *err);
+/* A string of 1..cap-1 bytes whose every byte passes ok (NULL: any printable UTF-8). */
+int pj_string(const cJSON *obj, const char *where, const char *name, int required, char *out,
+              size_t cap, int (*ok)(int c), int *present, sp_proto_error *err);
+/* An array of exactly n finite numbers in [lo, hi]. */
+int pj_numbers(const cJSON *obj, const char *where, const char *name, int required, size_t n,
+               double lo, double hi, double *out, int *present, sp_proto_error *err);
+/* An object member (which must be an object when present). */
+int pj_object(const cJSON *obj, const char *where, const char *name, int required,
+              const cJSON **out, sp_proto_error *err);
+/* An array member; *count gets its length, which must be <= max. */
+int pj_array(const cJSON *obj, const char *where, const char *name, int required, int max,
+             const cJSON **out, int *count, sp_proto_error *err);
+
+int pj_name_char(int c);   /* a-z 0-9 _ (template and family names) */
+int pj_job_char(int c);    /* A-Z a-z 0-9 . _ : - */
+
+/* Writers: numbers that read back exactly as their C type (a float as a float: 0.3f prints
+ * as 0.3). NULL on ENOMEM, which the caller turns into SP_PROTO_INTERNAL. */
+cJSON *pj_num(double d);    /* the shortest text that reads back as d; null if not finite */
+cJSON *pj_float(float f);
+cJSON *pj_floats(const float *v, int n);
+cJSON *pj_doubles(const double *v, int n);
+int pj_add(cJSON *obj, const char *name, cJSON *item);  /* takes item; -1 on NULL */
+
+/* The envelope of every reply header: v, type, job (null when ""), status. */
+cJSON *pj_reply_header(int type, const char *job, int ok);
+
+/* Prints root into frame 0 of out (out cleared first) and frees root. */
+int pj_finish(cJSON *root, sp_proto_msg *out, sp_proto_error *err);
+
+/* Little-endian 32-bit arrays in and out of frames: n elements of 4 bytes. */
+void pj_le32_read(void *dst, const void *src, size_t n);
+void pj_le32_write(void *dst, const void *src, size_t n);
+
+/* A frame list entry for replies: "frames": [{name, dtype, count}]. */
+typedef struct {
+    const char *name;
+    const char *dtype;  /* "float32", "int32", "uint32" */
+    size_t count;       /* elements */
+} pj_frame_desc;
+
+cJSON *pj_frame_list(const pj_frame_desc *d, int n);
+/* Checks a reply's "frames" array against the expected descriptions and the frames got
+ * (frames[1..n_frames)). */
+int pj_check_frame_list(const cJSON *root, const pj_frame_desc *d, int n,
+                        const sp_proto_frame *frames, int n_frames, sp_proto_error *err);
+
+#endif

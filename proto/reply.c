@@ -1,0 +1,935 @@
+/* reply.c - replies: encode, and decode leniently (unknown fields skipped, known ones
+ * checked) (PROTOCOL.md section 4). */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "proto.h"
+#include "protojson.h"
+
+#define BIG 1e30 /* range of reply numbers: anything finite a float holds */
+
+void sp_proto_reply_init(sp_proto_reply *r)
+{
+    memset(r, 0, sizeof *r);
+    r->retry_after_ms = -1;
+}
+
+void sp_proto_reply_clear(sp_proto_reply *r)
+{
+    free(r->fit.point_labels);
+    free(r->fit.point_boxes);
+    free(r->parse.point_labels);
+    free(r->parse.vertices);
+    free(r->parse.faces);
+    free(r->parse.face_labels);
+    sp_proto_reply_init(r);
+}
+
+/* ================================================================== encoding */
+
+#define ADD(obj, name, item) (bad |= pj_add((obj), (name), (item)))
+#define NUM(x) pj_num((double)(x))
+
+int sp_proto_encode_error(const char *job, int request_type, int code, const char *message,
+                          int retry_after_ms, sp_proto_msg *out, sp_proto_error *err)
+{
+    cJSON *root = pj_reply_header(SP_PROTO_T_ERROR, job, 0);
+    int bad = !root;
+    ADD(root, "code", cJSON_CreateString(sp_proto_code_name(code)));
+    ADD(root, "message", cJSON_CreateString(message ? message : ""));
+    if (request_type >= SP_PROTO_T_PING && request_type <= SP_PROTO_T_PARSE)
+        ADD(root, "request", cJSON_CreateString(sp_proto_type_name(request_type)));
+    if (code == SP_PROTO_BUSY && retry_after_ms >= 0)
+        ADD(root, "retry_after_ms", NUM(retry_after_ms));
+    if (code == SP_PROTO_BAD_VERSION) {
+        int v = SP_PROTO_VERSION;
+        ADD(root, "supported", cJSON_CreateIntArray(&v, 1));
+    }
+    if (bad) {
+        cJSON_Delete(root);
+        root = NULL;
+    }
+    return pj_finish(root, out, err);
+}
+
+int sp_proto_encode_ping_reply(const char *job, const sp_proto_ping_reply *r, sp_proto_msg *out,
+                               sp_proto_error *err)
+{
+    cJSON *root = pj_reply_header(SP_PROTO_T_PING, job, 1);
+    int bad = !root;
+    ADD(root, "server", cJSON_CreateString(r->server));
+    ADD(root, "version", cJSON_CreateString(r->version));
+    ADD(root, "protocol", NUM(r->protocol));
+    if (bad) {
+        cJSON_Delete(root);
+        root = NULL;
+    }
+    return pj_finish(root, out, err);
+}
+
+int sp_proto_encode_status_reply(const char *job, const sp_proto_status_reply *r,
+                                 sp_proto_msg *out, sp_proto_error *err)
+{
+    cJSON *root = pj_reply_header(SP_PROTO_T_STATUS, job, 1);
+    int bad = !root;
+    ADD(root, "server", cJSON_CreateString(r->server));
+    ADD(root, "version", cJSON_CreateString(r->version));
+    ADD(root, "protocol", NUM(r->protocol));
+    ADD(root, "pid", NUM(r->pid));
+    ADD(root, "uptime_s", NUM(r->uptime_s));
+    ADD(root, "draining", cJSON_CreateBool(r->draining));
+    ADD(root, "workers", NUM(r->workers));
+    ADD(root, "omp_threads", NUM(r->omp_threads));
+    cJSON *q = cJSON_CreateObject();
+    ADD(q, "capacity", NUM(r->queue_capacity));
+    ADD(q, "queued", NUM(r->queued));
+    ADD(q, "running", NUM(r->running));
+    ADD(root, "queue", q);
+    cJSON *j = cJSON_CreateObject();
+    ADD(j, "received", NUM(r->received));
+    ADD(j, "accepted", NUM(r->accepted));
+    ADD(j, "done", NUM(r->done));
+    ADD(j, "failed", NUM(r->failed));
+    ADD(j, "rejected", NUM(r->rejected));
+    ADD(j, "busy", NUM(r->busy));
+    ADD(j, "cached", NUM(r->cached));
+    ADD(j, "canceled", NUM(r->canceled));
+    ADD(root, "jobs", j);
+    cJSON *l = cJSON_CreateObject();
+    ADD(l, "count", NUM(r->latency_count));
+    ADD(l, "p50", NUM(r->p50_ms));
+    ADD(l, "p90", NUM(r->p90_ms));
+    ADD(l, "p99", NUM(r->p99_ms));
+    ADD(l, "max", NUM(r->max_ms));
+    ADD(root, "latency_ms", l);
+    cJSON *m = cJSON_CreateObject();
+    ADD(m, "dir", cJSON_CreateString(r->models_dir));
+    ADD(m, "version", cJSON_CreateString(r->models_version));
+    ADD(m, "generation", NUM(r->models_generation));
+    ADD(m, "files", NUM(r->models_files));
+    ADD(m, "templates", NUM(r->models_templates));
+    ADD(m, "families", NUM(r->models_families));
+    ADD(m, "loaded_at", NUM(r->models_loaded_at));
+    if (r->has_last_reload) {
+        cJSON *lr = cJSON_CreateObject();
+        ADD(lr, "ok", cJSON_CreateBool(r->last_reload.ok));
+        ADD(lr, "at", NUM(r->last_reload.at));
+        ADD(lr, "error", r->last_reload.ok ? cJSON_CreateNull()
+                                           : cJSON_CreateString(r->last_reload.error));
+        ADD(m, "last_reload", lr);
+    } else {
+        ADD(m, "last_reload", cJSON_CreateNull());
+    }
+    ADD(root, "models", m);
+    cJSON *lim = cJSON_CreateObject();
+    ADD(lim, "max_points", NUM(r->max_points));
+    ADD(lim, "max_message_bytes", NUM(r->max_message_bytes));
+    ADD(lim, "max_jobs_per_peer", NUM(r->max_jobs_per_peer));
+    ADD(lim, "reply_cache_s", NUM(r->reply_cache_s));
+    ADD(root, "limits", lim);
+    cJSON *c = cJSON_CreateObject();
+    ADD(c, "entries", NUM(r->cache_entries));
+    ADD(c, "bytes", NUM(r->cache_bytes));
+    ADD(root, "cache", c);
+    cJSON *caps = cJSON_CreateArray();
+    bad |= !caps;
+    for (int i = 0; caps && i < r->n_capabilities && i < 8; i++) {
+        cJSON *s = cJSON_CreateString(sp_proto_type_name(r->capabilities[i]));
+        if (!s || !cJSON_AddItemToArray(caps, s)) {
+            cJSON_Delete(s);
+            bad = 1;
+        }
+    }
+    ADD(root, "capabilities", caps);
+    if (bad) {
+        cJSON_Delete(root);
+        root = NULL;
+    }
+    return pj_finish(root, out, err);
+}
+
+int sp_proto_encode_cancel_reply(const char *job, const sp_proto_cancel_reply *r,
+                                 sp_proto_msg *out, sp_proto_error *err)
+{
+    static const char *const states[] = {"not_found", "queued", "running"};
+    cJSON *root = pj_reply_header(SP_PROTO_T_CANCEL, job, 1);
+    int bad = !root;
+    int s = r->state >= 0 && r->state <= 2 ? r->state : 0;
+    ADD(root, "state", cJSON_CreateString(states[s]));
+    if (bad) {
+        cJSON_Delete(root);
+        root = NULL;
+    }
+    return pj_finish(root, out, err);
+}
+
+static cJSON *encode_boxes(const sp_proto_box *b, int n)
+{
+    cJSON *a = cJSON_CreateArray();
+    for (int i = 0; a && i < n; i++) {
+        cJSON *o = cJSON_CreateObject();
+        int bad = !o;
+        ADD(o, "node", cJSON_CreateString(b[i].node));
+        ADD(o, "label", cJSON_CreateString(b[i].label));
+        ADD(o, "centre", pj_floats(b[i].centre, 3));
+        ADD(o, "size", pj_floats(b[i].size, 3));
+        if (bad || !cJSON_AddItemToArray(a, o)) {
+            cJSON_Delete(o);
+            cJSON_Delete(a);
+            return NULL;
+        }
+    }
+    return a;
+}
+
+static cJSON *encode_strings(const char *base, size_t stride, int n)
+{
+    cJSON *a = cJSON_CreateArray();
+    for (int i = 0; a && i < n; i++) {
+        cJSON *s = cJSON_CreateString(base + (size_t)i * stride);
+        if (!s || !cJSON_AddItemToArray(a, s)) {
+            cJSON_Delete(s);
+            cJSON_Delete(a);
+            return NULL;
+        }
+    }
+    return a;
+}
+
+static cJSON *encode_energy(const sp_proto_energy *e)
+{
+    cJSON *o = cJSON_CreateObject();
+    int bad = !o;
+    ADD(o, "proj", pj_float(e->proj));
+    ADD(o, "bbox", pj_float(e->bbox));
+    ADD(o, "min", pj_float(e->min));
+    ADD(o, "disent", pj_float(e->disent));
+    ADD(o, "total", pj_float(e->total));
+    if (bad) {
+        cJSON_Delete(o);
+        return NULL;
+    }
+    return o;
+}
+
+static cJSON *encode_models(const sp_proto_models_ref *m)
+{
+    cJSON *o = cJSON_CreateObject();
+    int bad = !o;
+    ADD(o, "version", cJSON_CreateString(m->version));
+    ADD(o, "generation", NUM(m->generation));
+    if (bad) {
+        cJSON_Delete(o);
+        return NULL;
+    }
+    return o;
+}
+
+/* Checks counts that the JSON arrays cannot hold; the fixed arrays set the limits. */
+static int check_counts(int n_boxes, int n_params, int n_labels, sp_proto_error *err)
+{
+    if (n_boxes < 0 || n_boxes > SP_PROTO_MAX_BOXES || n_params < 0 ||
+        n_params > SP_PROTO_MAX_PARAMS || n_labels < 0 || n_labels > SP_PROTO_MAX_LABELS)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "reply: %d boxes, %d params, %d labels "
+                             "(limits %d, %d, %d)", n_boxes, n_params, n_labels,
+                             SP_PROTO_MAX_BOXES, SP_PROTO_MAX_PARAMS, SP_PROTO_MAX_LABELS);
+    return 0;
+}
+
+/* Appends n int32/uint32/float32 elements as one little-endian frame. */
+static int add_le32_frame(sp_proto_msg *out, const void *src, size_t n)
+{
+    void *buf = malloc(4 * n + 1);
+    if (!buf)
+        return -1;
+    pj_le32_write(buf, src, n);
+    return sp_proto_msg_take(out, buf, 4 * n);
+}
+
+int sp_proto_encode_fit_reply(const char *job, const sp_proto_fit_reply *r, sp_proto_msg *out,
+                              sp_proto_error *err)
+{
+    sp_proto_msg_clear(out);
+    int rc = check_counts(r->n_boxes, r->n_params, r->n_labels, err);
+    if (rc)
+        return rc;
+    if (r->n_families < 0 || r->n_families > SP_PROTO_MAX_FAMILIES)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "reply: %d families", r->n_families);
+    if (r->n_points && (!r->point_labels || !r->point_boxes))
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "reply: no label arrays");
+    cJSON *root = pj_reply_header(SP_PROTO_T_FIT, job, 1);
+    int bad = !root;
+    ADD(root, "points", NUM(r->n_points));
+    cJSON *t = cJSON_CreateObject();
+    ADD(t, "name", cJSON_CreateString(r->template_name));
+    ADD(t, "families", encode_strings(r->families[0], sizeof r->families[0], r->n_families));
+    ADD(t, "param_names", encode_strings(r->param_names[0], sizeof r->param_names[0], r->n_params));
+    ADD(t, "params", pj_doubles(r->params, r->n_params));
+    ADD(t, "boxes", encode_boxes(r->boxes, r->n_boxes));
+    ADD(root, "template", t);
+    ADD(root, "energy", encode_energy(&r->energy));
+    ADD(root, "support", pj_float(r->support));
+    ADD(root, "score", NUM(r->score));
+    ADD(root, "evaluations", NUM(r->evaluations));
+    ADD(root, "best_start", NUM(r->best_start));
+    cJSON *f = cJSON_CreateObject();
+    ADD(f, "centre", pj_floats(r->frame_centre, 3));
+    ADD(f, "scale", pj_float(r->frame_scale));
+    ADD(root, "frame", f);
+    ADD(root, "labels", encode_strings(r->labels[0], sizeof r->labels[0], r->n_labels));
+    ADD(root, "models", encode_models(&r->models));
+    cJSON *tm = cJSON_CreateObject();
+    ADD(tm, "queue", NUM(r->queue_ms));
+    ADD(tm, "fit", NUM(r->fit_ms));
+    ADD(tm, "label", NUM(r->label_ms));
+    ADD(tm, "total", NUM(r->total_ms));
+    ADD(root, "timings_ms", tm);
+    pj_frame_desc d[2] = {{"point_labels", "int32", r->n_points},
+                          {"point_boxes", "int32", r->n_points}};
+    ADD(root, "frames", pj_frame_list(d, 2));
+    if (bad) {
+        cJSON_Delete(root);
+        root = NULL;
+    }
+    if ((rc = pj_finish(root, out, err)))
+        return rc;
+    if (add_le32_frame(out, r->point_labels, r->n_points) ||
+        add_le32_frame(out, r->point_boxes, r->n_points)) {
+        sp_proto_msg_clear(out);
+        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for the label frames");
+    }
+    return 0;
+}
+
+int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
+                                sp_proto_msg *out, sp_proto_error *err)
+{
+    sp_proto_msg_clear(out);
+    int rc = check_counts(r->n_boxes, r->n_params, r->n_labels, err);
+    if (rc)
+        return rc;
+    if (r->n_clusters < 0 || r->n_clusters > SP_PROTO_MAX_TOP_K)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "reply: %d clusters, limit %d",
+                             r->n_clusters, SP_PROTO_MAX_TOP_K);
+    if (r->has_mesh && ((r->n_vertices && !r->vertices) || (r->n_faces && (!r->faces ||
+                                                                          !r->face_labels))))
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "reply: mesh arrays missing");
+    cJSON *root = pj_reply_header(SP_PROTO_T_PARSE, job, 1);
+    int bad = !root;
+    ADD(root, "points", NUM(r->n_points));
+    cJSON *t = cJSON_CreateObject();
+    ADD(t, "name", cJSON_CreateString(r->template_name));
+    ADD(t, "family", cJSON_CreateString(r->family));
+    ADD(t, "param_names", encode_strings(r->param_names[0], sizeof r->param_names[0], r->n_params));
+    ADD(t, "params", pj_doubles(r->params, r->n_params));
+    ADD(t, "boxes", encode_boxes(r->boxes, r->n_boxes));
+    ADD(t, "to_caller", pj_doubles(r->to_caller, 16));
+    ADD(root, "template", t);
+    ADD(root, "energy", encode_energy(&r->energy));
+    cJSON *cl = cJSON_CreateArray();
+    bad |= !cl;
+    for (int i = 0; cl && i < r->n_clusters; i++) {
+        const sp_proto_cluster *c = &r->clusters[i];
+        cJSON *o = cJSON_CreateObject();
+        int b2 = !o;
+        b2 |= pj_add(o, "rank", NUM(c->rank));
+        b2 |= pj_add(o, "id", NUM(c->id));
+        b2 |= pj_add(o, "template", cJSON_CreateString(c->template_name));
+        b2 |= pj_add(o, "probability", pj_float(c->probability));
+        b2 |= pj_add(o, "energy", c->has_energy ? pj_float(c->energy) : cJSON_CreateNull());
+        if (b2 || !cJSON_AddItemToArray(cl, o)) {
+            cJSON_Delete(o);
+            bad = 1;
+        }
+    }
+    ADD(root, "clusters", cl);
+    if (r->has_retrieved) {
+        cJSON *rt = cJSON_CreateObject();
+        ADD(rt, "shape", cJSON_CreateString(r->retrieved_shape));
+        ADD(rt, "family", cJSON_CreateString(r->retrieved_family));
+        ADD(rt, "distance", r->has_distance ? pj_float(r->retrieved_distance) : cJSON_CreateNull());
+        ADD(root, "retrieved", rt);
+    } else {
+        ADD(root, "retrieved", cJSON_CreateNull());
+    }
+    if (r->has_mesh) {
+        cJSON *m = cJSON_CreateObject();
+        ADD(m, "vertices", NUM(r->n_vertices));
+        ADD(m, "faces", NUM(r->n_faces));
+        ADD(root, "mesh", m);
+    }
+    ADD(root, "labels", encode_strings(r->labels[0], sizeof r->labels[0], r->n_labels));
+    ADD(root, "models", encode_models(&r->models));
+    cJSON *tm = cJSON_CreateObject();
+    ADD(tm, "queue", NUM(r->queue_ms));
+    ADD(tm, "classify", NUM(r->classify_ms));
+    ADD(tm, "fit", NUM(r->fit_ms));
+    ADD(tm, "retrieve", NUM(r->retrieve_ms));
+    ADD(tm, "deform", NUM(r->deform_ms));
+    ADD(tm, "label", NUM(r->label_ms));
+    ADD(tm, "total", NUM(r->total_ms));
+    ADD(root, "timings_ms", tm);
+    pj_frame_desc d[4];
+    int nd = 0;
+    if (r->point_labels)
+        d[nd++] = (pj_frame_desc){"point_labels", "int32", r->n_points};
+    if (r->has_mesh) {
+        d[nd++] = (pj_frame_desc){"mesh_vertices", "float32", 3 * r->n_vertices};
+        d[nd++] = (pj_frame_desc){"mesh_faces", "uint32", 3 * r->n_faces};
+        d[nd++] = (pj_frame_desc){"mesh_face_labels", "int32", r->n_faces};
+    }
+    ADD(root, "frames", pj_frame_list(d, nd));
+    if (bad) {
+        cJSON_Delete(root);
+        root = NULL;
+    }
+    if ((rc = pj_finish(root, out, err)))
+        return rc;
+    int fail = 0;
+    if (r->point_labels)
+        fail |= add_le32_frame(out, r->point_labels, r->n_points);
+    if (r->has_mesh) {
+        fail |= add_le32_frame(out, r->vertices, 3 * r->n_vertices);
+        fail |= add_le32_frame(out, r->faces, 3 * r->n_faces);
+        fail |= add_le32_frame(out, r->face_labels, r->n_faces);
+    }
+    if (fail) {
+        sp_proto_msg_clear(out);
+        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for the reply frames");
+    }
+    return 0;
+}
+
+/* ================================================================== decoding */
+
+static int get_f(const cJSON *o, const char *where, const char *name, float *out,
+                 sp_proto_error *err)
+{
+    double d;
+    int rc = pj_number(o, where, name, 1, -BIG, BIG, &d, NULL, err);
+    if (!rc)
+        *out = (float)d;
+    return rc;
+}
+
+static int get_d(const cJSON *o, const char *where, const char *name, double lo, double hi,
+                 double *out, sp_proto_error *err)
+{
+    return pj_number(o, where, name, 1, lo, hi, out, NULL, err);
+}
+
+/* An integer member into a C integer of any width. */
+#define GET_INT(o, where, name, lo, hi, dst)                                        \
+    do {                                                                            \
+        double v_;                                                                  \
+        int rc_ = pj_integer((o), (where), (name), 1, (lo), (hi), &v_, NULL, err);  \
+        if (rc_)                                                                    \
+            return rc_;                                                             \
+        (dst) = v_;                                                                 \
+    } while (0)
+
+static int get_vec3f(const cJSON *o, const char *where, const char *name, float out[3],
+                     sp_proto_error *err)
+{
+    double d[3];
+    int rc = pj_numbers(o, where, name, 1, 3, -BIG, BIG, d, NULL, err);
+    for (int i = 0; !rc && i < 3; i++)
+        out[i] = (float)d[i];
+    return rc;
+}
+
+static int get_strings(const cJSON *o, const char *where, const char *name, int max, char *base,
+                       size_t stride, int *n, sp_proto_error *err)
+{
+    const cJSON *a;
+    int rc = pj_array(o, where, name, 1, max, &a, n, err);
+    if (rc)
+        return rc;
+    int i = 0;
+    for (const cJSON *c = a->child; c; c = c->next, i++) {
+        char p[96];
+        snprintf(p, sizeof p, "%s%s%s[%d]", where, *where ? "." : "", name, i);
+        if (!cJSON_IsString(c) || !c->valuestring || strlen(c->valuestring) >= stride)
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected a string of under %zu "
+                                 "characters", p, stride);
+        memcpy(base + (size_t)i * stride, c->valuestring, strlen(c->valuestring) + 1);
+    }
+    return 0;
+}
+
+static int get_obj(const cJSON *o, const char *where, const char *name, const cJSON **out,
+                   sp_proto_error *err)
+{
+    return pj_object(o, where, name, 1, out, err);
+}
+
+static int decode_energy(const cJSON *root, sp_proto_energy *e, sp_proto_error *err)
+{
+    const cJSON *o;
+    int rc;
+    if ((rc = get_obj(root, "", "energy", &o, err)) || (rc = get_f(o, "energy", "proj", &e->proj, err)) ||
+        (rc = get_f(o, "energy", "bbox", &e->bbox, err)) ||
+        (rc = get_f(o, "energy", "min", &e->min, err)) ||
+        (rc = get_f(o, "energy", "disent", &e->disent, err)) ||
+        (rc = get_f(o, "energy", "total", &e->total, err)))
+        return rc;
+    return 0;
+}
+
+static int decode_models(const cJSON *root, sp_proto_models_ref *m, sp_proto_error *err)
+{
+    const cJSON *o;
+    int rc;
+    if ((rc = get_obj(root, "", "models", &o, err)) ||
+        (rc = pj_string(o, "models", "version", 1, m->version, sizeof m->version, NULL, NULL, err)))
+        return rc;
+    GET_INT(o, "models", "generation", 0, SP_PROTO_MAX_SEED, m->generation);
+    return 0;
+}
+
+static int decode_boxes(const cJSON *t, sp_proto_box *boxes, int *n, sp_proto_error *err)
+{
+    const cJSON *a;
+    int rc = pj_array(t, "template", "boxes", 1, SP_PROTO_MAX_BOXES, &a, n, err);
+    if (rc)
+        return rc;
+    int i = 0;
+    for (const cJSON *c = a->child; c; c = c->next, i++) {
+        char where[32];
+        snprintf(where, sizeof where, "template.boxes[%d]", i);
+        if (!cJSON_IsObject(c))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected an object", where);
+        sp_proto_box *b = &boxes[i];
+        if ((rc = pj_string(c, where, "node", 1, b->node, sizeof b->node, NULL, NULL, err)) ||
+            (rc = pj_string(c, where, "label", 1, b->label, sizeof b->label, NULL, NULL, err)) ||
+            (rc = get_vec3f(c, where, "centre", b->centre, err)) ||
+            (rc = get_vec3f(c, where, "size", b->size, err)))
+            return rc;
+    }
+    return 0;
+}
+
+static int decode_params(const cJSON *t, char names[][SP_PROTO_NAME_MAX + 16], double *params,
+                         int *n, sp_proto_error *err)
+{
+    int rc = get_strings(t, "template", "param_names", SP_PROTO_MAX_PARAMS, names[0],
+                         SP_PROTO_NAME_MAX + 16, n, err);
+    if (rc)
+        return rc;
+    return pj_numbers(t, "template", "params", 1, (size_t)*n, -BIG, BIG, params, NULL, err);
+}
+
+/* Copies a checked int32 frame and checks each value lies in [lo, hi). */
+static int read_int_frame(const sp_proto_frame *f, size_t n, const char *name, long lo, long hi,
+                          int32_t **out, sp_proto_error *err)
+{
+    *out = malloc(4 * n + 4);
+    if (!*out)
+        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for %s", name);
+    pj_le32_read(*out, f->data, n);
+    for (size_t i = 0; i < n; i++)
+        if ((*out)[i] < lo || (*out)[i] >= hi)
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s[%zu]: %d, expected %ld .. %ld", name,
+                                 i, (int)(*out)[i], lo, hi - 1);
+    return 0;
+}
+
+static int decode_timing(const cJSON *tm, const char *name, double *out, sp_proto_error *err)
+{
+    return get_d(tm, "timings_ms", name, 0, BIG, out, err);
+}
+
+static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int n,
+                            sp_proto_fit_reply *r, sp_proto_error *err)
+{
+    int rc;
+    GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
+    const cJSON *t, *f, *tm;
+    if ((rc = get_obj(root, "", "template", &t, err)) ||
+        (rc = pj_string(t, "template", "name", 1, r->template_name, sizeof r->template_name, NULL,
+                        NULL, err)) ||
+        (rc = get_strings(t, "template", "families", SP_PROTO_MAX_FAMILIES, r->families[0],
+                          sizeof r->families[0], &r->n_families, err)) ||
+        (rc = decode_params(t, r->param_names, r->params, &r->n_params, err)) ||
+        (rc = decode_boxes(t, r->boxes, &r->n_boxes, err)) ||
+        (rc = decode_energy(root, &r->energy, err)) ||
+        (rc = get_f(root, "", "support", &r->support, err)) ||
+        (rc = get_d(root, "", "score", -BIG, BIG, &r->score, err)))
+        return rc;
+    GET_INT(root, "", "evaluations", 0, SP_PROTO_MAX_SEED, r->evaluations);
+    GET_INT(root, "", "best_start", 0, SP_PROTO_MAX_FIT_STARTS, r->best_start);
+    if ((rc = get_obj(root, "", "frame", &f, err)) ||
+        (rc = get_vec3f(f, "frame", "centre", r->frame_centre, err)) ||
+        (rc = get_f(f, "frame", "scale", &r->frame_scale, err)) ||
+        (rc = get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
+                          sizeof r->labels[0], &r->n_labels, err)) ||
+        (rc = decode_models(root, &r->models, err)) ||
+        (rc = get_obj(root, "", "timings_ms", &tm, err)) ||
+        (rc = decode_timing(tm, "queue", &r->queue_ms, err)) ||
+        (rc = decode_timing(tm, "fit", &r->fit_ms, err)) ||
+        (rc = decode_timing(tm, "label", &r->label_ms, err)) ||
+        (rc = decode_timing(tm, "total", &r->total_ms, err)))
+        return rc;
+    pj_frame_desc d[2] = {{"point_labels", "int32", r->n_points},
+                          {"point_boxes", "int32", r->n_points}};
+    if ((rc = pj_check_frame_list(root, d, 2, frames, n, err)) ||
+        (rc = read_int_frame(&frames[1], r->n_points, "point_labels", -1, r->n_labels,
+                             &r->point_labels, err)) ||
+        (rc = read_int_frame(&frames[2], r->n_points, "point_boxes", 0, r->n_boxes,
+                             &r->point_boxes, err)))
+        return rc;
+    return 0;
+}
+
+static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, int n,
+                              sp_proto_parse_reply *r, sp_proto_error *err)
+{
+    int rc;
+    GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
+    const cJSON *t, *rt, *tm, *cl, *m;
+    if ((rc = get_obj(root, "", "template", &t, err)) ||
+        (rc = pj_string(t, "template", "name", 1, r->template_name, sizeof r->template_name, NULL,
+                        NULL, err)) ||
+        (rc = pj_string(t, "template", "family", 1, r->family, sizeof r->family, NULL, NULL,
+                        err)) ||
+        (rc = decode_params(t, r->param_names, r->params, &r->n_params, err)) ||
+        (rc = decode_boxes(t, r->boxes, &r->n_boxes, err)) ||
+        (rc = pj_numbers(t, "template", "to_caller", 1, 16, -BIG, BIG, r->to_caller, NULL, err)) ||
+        (rc = decode_energy(root, &r->energy, err)) ||
+        (rc = pj_array(root, "", "clusters", 1, SP_PROTO_MAX_TOP_K, &cl, &r->n_clusters, err)))
+        return rc;
+    int i = 0;
+    for (const cJSON *c = cl->child; c; c = c->next, i++) {
+        char where[24];
+        snprintf(where, sizeof where, "clusters[%d]", i);
+        if (!cJSON_IsObject(c))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected an object", where);
+        sp_proto_cluster *k = &r->clusters[i];
+        GET_INT(c, where, "rank", 1, SP_PROTO_MAX_TOP_K, k->rank);
+        GET_INT(c, where, "id", 0, SP_PROTO_MAX_SEED, k->id);
+        double p;
+        if ((rc = pj_string(c, where, "template", 1, k->template_name, sizeof k->template_name,
+                            NULL, NULL, err)) ||
+            (rc = get_d(c, where, "probability", 0, 1, &p, err)))
+            return rc;
+        k->probability = (float)p;
+        const cJSON *e = cJSON_GetObjectItemCaseSensitive(c, "energy");
+        if (!e)
+            return sp_proto_fail(err, SP_PROTO_MISSING_FIELD, "missing field %s.energy", where);
+        if (!cJSON_IsNull(e)) {
+            if ((rc = get_f(c, where, "energy", &k->energy, err)))
+                return rc;
+            k->has_energy = 1;
+        }
+        if (k->rank != i + 1)
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s.rank: %d, expected %d", where,
+                                 k->rank, i + 1);
+    }
+    rt = cJSON_GetObjectItemCaseSensitive(root, "retrieved");
+    if (!rt)
+        return sp_proto_fail(err, SP_PROTO_MISSING_FIELD, "missing field retrieved");
+    if (!cJSON_IsNull(rt)) {
+        if ((rc = get_obj(root, "", "retrieved", &rt, err)) ||
+            (rc = pj_string(rt, "retrieved", "shape", 1, r->retrieved_shape,
+                            sizeof r->retrieved_shape, NULL, NULL, err)) ||
+            (rc = pj_string(rt, "retrieved", "family", 1, r->retrieved_family,
+                            sizeof r->retrieved_family, NULL, NULL, err)))
+            return rc;
+        r->has_retrieved = 1;
+        const cJSON *dist = cJSON_GetObjectItemCaseSensitive(rt, "distance");
+        if (!dist)
+            return sp_proto_fail(err, SP_PROTO_MISSING_FIELD, "missing field retrieved.distance");
+        if (!cJSON_IsNull(dist)) {
+            if ((rc = get_f(rt, "retrieved", "distance", &r->retrieved_distance, err)))
+                return rc;
+            r->has_distance = 1;
+        }
+    }
+    if ((rc = pj_object(root, "", "mesh", 0, &m, err)))
+        return rc;
+    if (m) {
+        r->has_mesh = 1;
+        GET_INT(m, "mesh", "vertices", 0, 4e9, r->n_vertices);
+        GET_INT(m, "mesh", "faces", 0, 4e9, r->n_faces);
+    }
+    if ((rc = get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
+                          sizeof r->labels[0], &r->n_labels, err)) ||
+        (rc = decode_models(root, &r->models, err)) ||
+        (rc = get_obj(root, "", "timings_ms", &tm, err)) ||
+        (rc = decode_timing(tm, "queue", &r->queue_ms, err)) ||
+        (rc = decode_timing(tm, "classify", &r->classify_ms, err)) ||
+        (rc = decode_timing(tm, "fit", &r->fit_ms, err)) ||
+        (rc = decode_timing(tm, "retrieve", &r->retrieve_ms, err)) ||
+        (rc = decode_timing(tm, "deform", &r->deform_ms, err)) ||
+        (rc = decode_timing(tm, "label", &r->label_ms, err)) ||
+        (rc = decode_timing(tm, "total", &r->total_ms, err)))
+        return rc;
+    /* Which frames come depends on what was asked: the list says, the mesh object and the
+     * presence of point_labels must agree with it. */
+    const cJSON *list = cJSON_GetObjectItemCaseSensitive(root, "frames");
+    int has_labels = cJSON_IsArray(list) && list->child &&
+                     cJSON_IsString(cJSON_GetObjectItemCaseSensitive(list->child, "name")) &&
+                     strcmp(cJSON_GetObjectItemCaseSensitive(list->child, "name")->valuestring,
+                            "point_labels") == 0;
+    pj_frame_desc d[4];
+    int nd = 0;
+    if (has_labels)
+        d[nd++] = (pj_frame_desc){"point_labels", "int32", r->n_points};
+    if (r->has_mesh) {
+        d[nd++] = (pj_frame_desc){"mesh_vertices", "float32", 3 * r->n_vertices};
+        d[nd++] = (pj_frame_desc){"mesh_faces", "uint32", 3 * r->n_faces};
+        d[nd++] = (pj_frame_desc){"mesh_face_labels", "int32", r->n_faces};
+    }
+    if ((rc = pj_check_frame_list(root, d, nd, frames, n, err)))
+        return rc;
+    int k = 1;
+    if (has_labels && (rc = read_int_frame(&frames[k++], r->n_points, "point_labels", -1,
+                                           r->n_labels, &r->point_labels, err)))
+        return rc;
+    if (r->has_mesh) {
+        r->vertices = malloc(12 * r->n_vertices + 4);
+        r->faces = malloc(12 * r->n_faces + 4);
+        if (!r->vertices || !r->faces)
+            return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for the mesh");
+        pj_le32_read(r->vertices, frames[k++].data, 3 * r->n_vertices);
+        for (size_t v = 0; v < 3 * r->n_vertices; v++)
+            if (!isfinite(r->vertices[v]))
+                return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "mesh_vertices[%zu]: not finite", v);
+        pj_le32_read(r->faces, frames[k++].data, 3 * r->n_faces);
+        for (size_t f = 0; f < 3 * r->n_faces; f++)
+            if (r->faces[f] >= r->n_vertices)
+                return sp_proto_fail(err, SP_PROTO_BAD_FIELD,
+                                     "mesh_faces[%zu]: vertex %u, the mesh has %zu", f,
+                                     (unsigned)r->faces[f], r->n_vertices);
+        if ((rc = read_int_frame(&frames[k++], r->n_faces, "mesh_face_labels", -1, r->n_labels,
+                                 &r->face_labels, err)))
+            return rc;
+    }
+    return 0;
+}
+
+static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_proto_error *err)
+{
+    int rc;
+    const cJSON *q, *j, *l, *m, *lim, *c, *caps;
+    if ((rc = pj_string(root, "", "server", 1, s->server, sizeof s->server, NULL, NULL, err)) ||
+        (rc = pj_string(root, "", "version", 1, s->version, sizeof s->version, NULL, NULL, err)))
+        return rc;
+    GET_INT(root, "", "protocol", 0, 1e9, s->protocol);
+    GET_INT(root, "", "pid", 0, 1e12, s->pid);
+    if ((rc = get_d(root, "", "uptime_s", 0, BIG, &s->uptime_s, err)) ||
+        (rc = pj_bool(root, "", "draining", 1, &s->draining, NULL, err)))
+        return rc;
+    GET_INT(root, "", "workers", 0, 1e6, s->workers);
+    GET_INT(root, "", "omp_threads", 0, 1e6, s->omp_threads);
+    if ((rc = get_obj(root, "", "queue", &q, err)))
+        return rc;
+    GET_INT(q, "queue", "capacity", 0, 1e9, s->queue_capacity);
+    GET_INT(q, "queue", "queued", 0, 1e9, s->queued);
+    GET_INT(q, "queue", "running", 0, 1e9, s->running);
+    if ((rc = get_obj(root, "", "jobs", &j, err)))
+        return rc;
+    GET_INT(j, "jobs", "received", 0, SP_PROTO_MAX_SEED, s->received);
+    GET_INT(j, "jobs", "accepted", 0, SP_PROTO_MAX_SEED, s->accepted);
+    GET_INT(j, "jobs", "done", 0, SP_PROTO_MAX_SEED, s->done);
+    GET_INT(j, "jobs", "failed", 0, SP_PROTO_MAX_SEED, s->failed);
+    GET_INT(j, "jobs", "rejected", 0, SP_PROTO_MAX_SEED, s->rejected);
+    GET_INT(j, "jobs", "busy", 0, SP_PROTO_MAX_SEED, s->busy);
+    GET_INT(j, "jobs", "cached", 0, SP_PROTO_MAX_SEED, s->cached);
+    GET_INT(j, "jobs", "canceled", 0, SP_PROTO_MAX_SEED, s->canceled);
+    if ((rc = get_obj(root, "", "latency_ms", &l, err)))
+        return rc;
+    GET_INT(l, "latency_ms", "count", 0, 1e9, s->latency_count);
+    if ((rc = get_d(l, "latency_ms", "p50", 0, BIG, &s->p50_ms, err)) ||
+        (rc = get_d(l, "latency_ms", "p90", 0, BIG, &s->p90_ms, err)) ||
+        (rc = get_d(l, "latency_ms", "p99", 0, BIG, &s->p99_ms, err)) ||
+        (rc = get_d(l, "latency_ms", "max", 0, BIG, &s->max_ms, err)) ||
+        (rc = get_obj(root, "", "models", &m, err)) ||
+        (rc = pj_string(m, "models", "dir", 1, s->models_dir, sizeof s->models_dir, NULL, NULL,
+                        err)) ||
+        (rc = pj_string(m, "models", "version", 1, s->models_version, sizeof s->models_version,
+                        NULL, NULL, err)))
+        return rc;
+    GET_INT(m, "models", "generation", 0, SP_PROTO_MAX_SEED, s->models_generation);
+    GET_INT(m, "models", "files", 0, 1e9, s->models_files);
+    GET_INT(m, "models", "templates", 0, 1e9, s->models_templates);
+    GET_INT(m, "models", "families", 0, 1e9, s->models_families);
+    if ((rc = get_d(m, "models", "loaded_at", 0, BIG, &s->models_loaded_at, err)))
+        return rc;
+    const cJSON *lr = cJSON_GetObjectItemCaseSensitive(m, "last_reload");
+    if (!lr)
+        return sp_proto_fail(err, SP_PROTO_MISSING_FIELD, "missing field models.last_reload");
+    if (!cJSON_IsNull(lr)) {
+        if (!cJSON_IsObject(lr))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "models.last_reload: expected an object");
+        s->has_last_reload = 1;
+        if ((rc = pj_bool(lr, "models.last_reload", "ok", 1, &s->last_reload.ok, NULL, err)) ||
+            (rc = get_d(lr, "models.last_reload", "at", 0, BIG, &s->last_reload.at, err)))
+            return rc;
+        const cJSON *e = cJSON_GetObjectItemCaseSensitive(lr, "error");
+        if (e && !cJSON_IsNull(e) &&
+            (rc = pj_string(lr, "models.last_reload", "error", 1, s->last_reload.error,
+                            sizeof s->last_reload.error, NULL, NULL, err)))
+            return rc;
+    }
+    if ((rc = get_obj(root, "", "limits", &lim, err)))
+        return rc;
+    GET_INT(lim, "limits", "max_points", 0, SP_PROTO_MAX_SEED, s->max_points);
+    GET_INT(lim, "limits", "max_message_bytes", 0, SP_PROTO_MAX_SEED, s->max_message_bytes);
+    GET_INT(lim, "limits", "max_jobs_per_peer", 0, 1e9, s->max_jobs_per_peer);
+    if ((rc = get_d(lim, "limits", "reply_cache_s", 0, BIG, &s->reply_cache_s, err)) ||
+        (rc = get_obj(root, "", "cache", &c, err)))
+        return rc;
+    GET_INT(c, "cache", "entries", 0, SP_PROTO_MAX_SEED, s->cache_entries);
+    GET_INT(c, "cache", "bytes", 0, SP_PROTO_MAX_SEED, s->cache_bytes);
+    int n_caps;
+    if ((rc = pj_array(root, "", "capabilities", 1, 64, &caps, &n_caps, err)))
+        return rc;
+    for (const cJSON *e = caps->child; e; e = e->next) {
+        /* A capability this client does not know is skipped, as unknown fields are. */
+        int t = cJSON_IsString(e) ? sp_proto_type_parse(e->valuestring) : SP_PROTO_T_NONE;
+        if (t != SP_PROTO_T_NONE && s->n_capabilities < 8)
+            s->capabilities[s->n_capabilities++] = t;
+    }
+    return 0;
+}
+
+int sp_proto_peek_reply(const sp_proto_frame *header, char job[SP_PROTO_JOB_MAX + 1], int *type)
+{
+    cJSON *root;
+    sp_proto_error err;
+    job[0] = '\0';
+    *type = SP_PROTO_T_NONE;
+    if (pj_parse_header(header, &root, &err))
+        return -1;
+    const cJSON *j = cJSON_GetObjectItemCaseSensitive(root, "job");
+    const cJSON *t = cJSON_GetObjectItemCaseSensitive(root, "type");
+    int rc = -1;
+    if (cJSON_IsString(t)) {
+        *type = strcmp(t->valuestring, "error") == 0 ? SP_PROTO_T_ERROR
+                                                      : sp_proto_type_parse(t->valuestring);
+        if (cJSON_IsString(j) && sp_proto_job_valid(j->valuestring)) {
+            snprintf(job, SP_PROTO_JOB_MAX + 1, "%s", j->valuestring);
+            rc = 0;
+        } else if (cJSON_IsNull(j)) {
+            rc = 0;
+        }
+    }
+    cJSON_Delete(root);
+    return *type == SP_PROTO_T_NONE ? -1 : rc;
+}
+
+int sp_proto_decode_reply(const sp_proto_frame *frames, int n, sp_proto_reply *out,
+                          sp_proto_error *err)
+{
+    sp_proto_reply_init(out);
+    if (n < 1)
+        return sp_proto_fail(err, SP_PROTO_MALFORMED, "reply: no header frame");
+    cJSON *root;
+    int rc = pj_parse_header(&frames[0], &root, err);
+    if (rc)
+        return rc;
+    double v;
+    char tname[16], status[8];
+    if ((rc = pj_integer(root, "", "v", 1, -SP_PROTO_MAX_SEED, SP_PROTO_MAX_SEED, &v, NULL, err)))
+        goto done;
+    if (v != SP_PROTO_VERSION) {
+        rc = sp_proto_fail(err, SP_PROTO_BAD_VERSION, "reply in protocol version %.0f; this side "
+                           "speaks %d", v, SP_PROTO_VERSION);
+        goto done;
+    }
+    if ((rc = pj_string(root, "", "type", 1, tname, sizeof tname, NULL, NULL, err)) ||
+        (rc = pj_string(root, "", "status", 1, status, sizeof status, NULL, NULL, err)))
+        goto done;
+    out->type = strcmp(tname, "error") == 0 ? SP_PROTO_T_ERROR : sp_proto_type_parse(tname);
+    if (out->type == SP_PROTO_T_NONE) {
+        rc = sp_proto_fail(err, SP_PROTO_UNKNOWN_TYPE, "reply type \"%s\"", tname);
+        goto done;
+    }
+    if (strcmp(status, out->type == SP_PROTO_T_ERROR ? "error" : "ok") != 0) {
+        rc = sp_proto_fail(err, SP_PROTO_BAD_FIELD, "reply: status \"%s\" with type %s", status,
+                           tname);
+        goto done;
+    }
+    const cJSON *j = cJSON_GetObjectItemCaseSensitive(root, "job");
+    if (!j) {
+        rc = sp_proto_fail(err, SP_PROTO_MISSING_FIELD, "missing field job");
+        goto done;
+    }
+    if (!cJSON_IsNull(j) &&
+        (rc = pj_string(root, "", "job", 1, out->job, sizeof out->job, pj_job_char, NULL, err)))
+        goto done;
+    int expect_frames = out->type == SP_PROTO_T_FIT || out->type == SP_PROTO_T_PARSE;
+    if (!expect_frames && n != 1) {
+        rc = sp_proto_fail(err, SP_PROTO_BAD_FRAMES, "%s reply: %d payload frames, expected 0",
+                           tname, n - 1);
+        goto done;
+    }
+    switch (out->type) {
+    case SP_PROTO_T_ERROR: {
+        char code[32], req[16];
+        int has_req, has_retry;
+        double retry;
+        if ((rc = pj_string(root, "", "code", 1, code, sizeof code, NULL, NULL, err)) ||
+            (rc = pj_string(root, "", "message", 0, out->message, sizeof out->message, NULL, NULL,
+                            err)) ||
+            (rc = pj_string(root, "", "request", 0, req, sizeof req, NULL, &has_req, err)) ||
+            (rc = pj_integer(root, "", "retry_after_ms", 0, 0, 1e9, &retry, &has_retry, err)))
+            goto done;
+        out->code = sp_proto_code_parse(code);
+        if (out->code <= 0) {
+            /* A code this side does not know: keep it readable in the message. */
+            char msg[SP_PROTO_MESSAGE_MAX];
+            snprintf(msg, sizeof msg, "[%.31s] %.200s", code, out->message);
+            memcpy(out->message, msg, sizeof msg);
+            out->code = SP_PROTO_INTERNAL;
+        }
+        out->request_type = has_req ? sp_proto_type_parse(req) : SP_PROTO_T_NONE;
+        out->retry_after_ms = has_retry ? (int)retry : -1;
+        break;
+    }
+    case SP_PROTO_T_PING:
+        if ((rc = pj_string(root, "", "server", 1, out->ping.server, sizeof out->ping.server, NULL,
+                            NULL, err)) ||
+            (rc = pj_string(root, "", "version", 1, out->ping.version, sizeof out->ping.version,
+                            NULL, NULL, err)))
+            goto done;
+        double p;
+        if ((rc = pj_integer(root, "", "protocol", 1, 0, 1e9, &p, NULL, err)))
+            goto done;
+        out->ping.protocol = (int)p;
+        break;
+    case SP_PROTO_T_STATUS:
+        rc = decode_status_reply(root, &out->status, err);
+        break;
+    case SP_PROTO_T_CANCEL: {
+        char st[16];
+        if ((rc = pj_string(root, "", "state", 1, st, sizeof st, NULL, NULL, err)))
+            goto done;
+        if (strcmp(st, "queued") == 0)
+            out->cancel.state = SP_PROTO_CANCEL_QUEUED;
+        else if (strcmp(st, "running") == 0)
+            out->cancel.state = SP_PROTO_CANCEL_RUNNING;
+        else if (strcmp(st, "not_found") == 0)
+            out->cancel.state = SP_PROTO_CANCEL_NOT_FOUND;
+        else
+            rc = sp_proto_fail(err, SP_PROTO_BAD_FIELD, "state: \"%s\"", st);
+        break;
+    }
+    case SP_PROTO_T_FIT:
+        rc = decode_fit_reply(root, frames, n, &out->fit, err);
+        break;
+    case SP_PROTO_T_PARSE:
+        rc = decode_parse_reply(root, frames, n, &out->parse, err);
+        break;
+    default:
+        break;
+    }
+done:
+    cJSON_Delete(root);
+    if (rc)
+        sp_proto_reply_clear(out);
+    return rc;
+}
