@@ -18,7 +18,8 @@ void sp_config_default(sp_config *c)
     memset(c, 0, sizeof *c);
     c->n_endpoints = 1;
     snprintf(c->endpoints[0], sizeof c->endpoints[0], "%s", SP_DEFAULT_ENDPOINT);
-    snprintf(c->models, sizeof c->models, "models/templates");
+    snprintf(c->models, sizeof c->models, "models");
+    snprintf(c->collection, sizeof c->collection, "build/collection");
     c->workers = 0;
     c->omp_threads = 0;
     c->queue_length = 64;
@@ -129,6 +130,14 @@ int sp_config_set(sp_config *c, const char *key, const char *value, const char *
         memcpy(c->models, value, len + 1);
         return 0;
     }
+    if (strcmp(key, "collection") == 0) {
+        size_t len = strlen(value);
+        if (len == 0 || len >= sizeof c->collection)
+            return sp_fail(err, SP_EINVAL, "%s: collection: a folder path under %zu characters",
+                           where, sizeof c->collection);
+        memcpy(c->collection, value, len + 1);
+        return 0;
+    }
     if (strcmp(key, "log_level") == 0) {
         int level = sp_log_level_parse(value);
         if (level < 0)
@@ -231,6 +240,7 @@ void sp_config_print(const sp_config *c, void (*line)(const char *text, void *ar
     }
 #define P(fmt, ...) (snprintf(buf, sizeof buf, fmt, __VA_ARGS__), line(buf, arg))
     P("models = %s", c->models);
+    P("collection = %s", c->collection);
     P("workers = %d", c->workers);
     P("omp_threads = %d", c->omp_threads);
     P("queue_length = %d", c->queue_length);

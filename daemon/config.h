@@ -23,7 +23,9 @@
 typedef struct {
     int n_endpoints;
     char endpoints[SP_CONFIG_MAX_ENDPOINTS][SP_CONFIG_ENDPOINT_MAX];
-    char models[SP_CONFIG_PATH_MAX];  /* the template catalogue folder */
+    char models[SP_CONFIG_PATH_MAX];  /* a model folder (templates/, clusters.db, net.weights)
+                                         or a bare template catalogue folder (fit only) */
+    char collection[SP_CONFIG_PATH_MAX]; /* the collection's meshes, for parse */
     int workers;                      /* 0: one per core */
     int omp_threads;                  /* OpenMP threads per worker; 0: cores / workers */
     int queue_length;                 /* jobs waiting for a worker */

@@ -7,6 +7,7 @@
 
 #include "fit.h"
 #include "label.h"
+#include "pipeline.h"
 
 static double now_ms(void)
 {
@@ -160,11 +161,166 @@ done:
     free(boxes);
 }
 
+/* The protocol's pose maps the object frame to the scan's; the recovery call wants the
+ * other way round (scan -> canonical). The codec has checked the matrix is rigid. */
+static void invert_rigid(const double *m, float *inv)
+{
+    memset(inv, 0, 16 * sizeof *inv);
+    for (int r = 0; r < 3; r++) {
+        double t = 0;
+        for (int c = 0; c < 3; c++) {
+            inv[4 * r + c] = (float)m[4 * c + r]; /* the transpose of the rotation */
+            t -= m[4 * c + r] * m[4 * c + 3];
+        }
+        inv[4 * r + 3] = (float)t;
+    }
+    inv[15] = 1;
+}
+
+static void parse_reply_from(const sp_job_input *in, const sp_parse_result *res,
+                             const sp_template *t, sp_proto_parse_reply *r)
+{
+    r->n_points = in->req->n_points;
+    snprintf(r->template_name, sizeof r->template_name, "%s", res->template_name);
+    snprintf(r->family, sizeof r->family, "%s", res->family);
+    r->n_params = res->n_params;
+    for (int i = 0; i < res->n_params && i < SP_PROTO_MAX_PARAMS; i++) {
+        snprintf(r->param_names[i], sizeof r->param_names[i], "%s", t->params[i].name);
+        r->params[i] = res->params[i];
+    }
+    r->n_boxes = res->n_boxes;
+    for (int i = 0; i < res->n_boxes && i < SP_PROTO_MAX_BOXES; i++) {
+        snprintf(r->boxes[i].node, sizeof r->boxes[i].node, "%s", t->nodes[i].name);
+        snprintf(r->boxes[i].label, sizeof r->boxes[i].label, "%s", res->box_labels[i]);
+        memcpy(r->boxes[i].centre, res->boxes[i].c, sizeof r->boxes[i].centre);
+        memcpy(r->boxes[i].size, res->boxes[i].s, sizeof r->boxes[i].size);
+    }
+    r->energy = (sp_proto_energy){res->terms.proj, res->terms.bbox, res->terms.min,
+                                  res->terms.disent, res->terms.total};
+    for (int i = 0; i < res->n_candidates && r->n_clusters < SP_PROTO_MAX_TOP_K; i++) {
+        sp_proto_cluster *c = &r->clusters[r->n_clusters++];
+        c->rank = i + 1;
+        c->id = res->candidates[i].cluster;
+        snprintf(c->template_name, sizeof c->template_name, "%s", res->candidates[i].template_name);
+        c->probability = res->candidates[i].probability;
+        c->has_energy = res->candidates[i].energy != 0;
+        c->energy = (float)res->candidates[i].energy;
+    }
+    for (int k = 0; k < 16; k++)
+        r->to_caller[k] = res->to_caller[k];
+    r->has_retrieved = res->shape >= 0;
+    snprintf(r->retrieved_shape, sizeof r->retrieved_shape, "%s", res->shape_id);
+    snprintf(r->retrieved_family, sizeof r->retrieved_family, "%s", res->shape_family);
+    r->n_labels = res->n_labels;
+    for (int i = 0; i < res->n_labels && i < SP_PROTO_MAX_LABELS; i++)
+        snprintf(r->labels[i], sizeof r->labels[i], "%s", res->label_names[i]);
+    snprintf(r->models.version, sizeof r->models.version, "%s", in->models->version);
+    r->models.generation = in->models->generation;
+    r->queue_ms = in->queue_ms;
+    r->classify_ms = 1e3 * res->seconds.classify;
+    r->fit_ms = 1e3 * res->seconds.fit;
+    r->retrieve_ms = 1e3 * res->seconds.retrieve;
+    r->deform_ms = 1e3 * res->seconds.deform;
+    r->label_ms = 1e3 * res->seconds.label;
+    r->total_ms = in->queue_ms + 1e3 * res->seconds.total;
+}
+
+/* parse: the recovery call (core/pipeline.h) on the worker, its result as the reply. */
+static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
+{
+    (void)scratch;
+    const sp_proto_request *req = in->req;
+    const sp_models *models = in->models->recovery;
+    sp_scan_input scan = {.xyz = req->xyz, .n = req->n_points,
+                          .family = req->family[0] ? req->family : NULL};
+    if (req->pose.kind == SP_PROTO_POSE_MATRIX) {
+        invert_rigid(req->pose.matrix, scan.pose);
+        scan.has_pose = 1;
+    } else if (req->pose.kind == SP_PROTO_POSE_BOX) {
+        sp_pose_from_box(req->pose.centre, req->pose.size, req->pose.yaw, scan.pose);
+        scan.has_pose = 1;
+    }
+    if (req->has_sensor_origin) {
+        memcpy(scan.sensor, req->sensor_origin, sizeof scan.sensor);
+        scan.has_sensor = 1;
+    }
+    sp_parse_options po;
+    sp_parse_options_default(&po);
+    if (req->parse.top_k)
+        po.top_k = req->parse.top_k;
+    po.seed = req->parse.seed;
+    if (req->parse.max_points)
+        po.max_points = (size_t)req->parse.max_points;
+    po.want_mesh = req->parse.mesh;
+    po.cancel = in->cancel;
+    sp_parse_result *res = malloc(sizeof *res);
+    sp_proto_parse_reply *r = calloc(1, sizeof *r);
+    sp_error err = {0};
+    if (!res || !r) {
+        fail(out, SP_PROTO_INTERNAL, "no memory for the parse of a job");
+        goto done;
+    }
+    sp_parse_result_init(res);
+    int rc = sp_parse(models, &scan, &po, res, &err);
+    if (rc) {
+        fail(out, rc == SP_ECANCELED ? SP_PROTO_CANCELED
+                  : rc == SP_ENOMEM  ? SP_PROTO_INTERNAL
+                  : rc == SP_EINVAL  ? SP_PROTO_BAD_POINTS
+                                     : SP_PROTO_FIT_FAILED,
+             err.msg);
+        goto done;
+    }
+    const sp_template *t = sp_catalogue_template(sp_models_catalogue(models), res->template_name);
+    parse_reply_from(in, res, t, r);
+    if (req->parse.labels) {
+        r->point_labels = malloc(4 * req->n_points + 4);
+        if (!r->point_labels) {
+            fail(out, SP_PROTO_INTERNAL, "no memory for labels");
+            goto done;
+        }
+        for (size_t i = 0; i < req->n_points; i++)
+            r->point_labels[i] = res->point_labels[i];
+    }
+    if (po.want_mesh && res->mesh.n_faces) {
+        /* The reply owns copies: the result's mesh goes with the result. */
+        r->has_mesh = 1;
+        r->n_vertices = res->mesh.n_vertices;
+        r->n_faces = res->mesh.n_faces;
+        r->vertices = malloc(12 * r->n_vertices + 4);
+        r->faces = malloc(12 * r->n_faces + 4);
+        r->face_labels = malloc(4 * r->n_faces + 4);
+        if (!r->vertices || !r->faces || !r->face_labels) {
+            fail(out, SP_PROTO_INTERNAL, "no memory for the mesh");
+            goto done;
+        }
+        memcpy(r->vertices, res->mesh.v, 12 * r->n_vertices);
+        memcpy(r->faces, res->mesh.f, 12 * r->n_faces);
+        memcpy(r->face_labels, res->mesh.face_label, 4 * r->n_faces);
+    }
+    sp_proto_error perr;
+    if (sp_proto_encode_parse_reply(req->job, r, &out->reply, &perr)) {
+        fail(out, SP_PROTO_INTERNAL, perr.msg);
+        goto done;
+    }
+    out->code = SP_PROTO_OK;
+done:
+    if (res)
+        sp_parse_result_clear(res);
+    free(res);
+    if (r) {
+        free(r->point_labels);
+        free(r->vertices);
+        free(r->faces);
+        free(r->face_labels);
+    }
+    free(r);
+}
+
 sp_job_fn sp_job_function(int type)
 {
     switch (type) {
     case SP_PROTO_T_FIT: return run_fit;
-    case SP_PROTO_T_PARSE: return NULL; /* the recovery stage is not built in yet */
+    case SP_PROTO_T_PARSE: return run_parse;
     default: return NULL;
     }
 }

@@ -7,11 +7,8 @@
  * counters); the loop sends the reply and frees the job.
  *
  * The job function is where each request type's library call goes: `fit` calls sp_fit
- * (core/fit.h). `parse` will call the recovery library call (issue 5's parse(models, scan,
- * options, result, error)); until that call exists sp_job_function(SP_PROTO_T_PARSE) is
- * NULL and the loop answers valid parse requests with `unavailable`. Dropping it in is: a
- * run_parse() below that fills sp_proto_parse_reply from the recovery result, and one line
- * in sp_job_function. */
+ * (core/fit.h), `parse` the recovery call sp_parse (core/pipeline.h). A model set without
+ * recovery models (a bare template folder) has parse answered `unavailable` at admission. */
 #ifndef SP_DAEMON_JOB_H
 #define SP_DAEMON_JOB_H
 

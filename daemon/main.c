@@ -26,7 +26,10 @@ static void usage(FILE *f)
 "  --config FILE             read settings from FILE (example: systemd/scanparsed.conf)\n"
 "  --endpoint E              bind E: tcp://HOST:PORT or ipc://PATH (default %s;\n"
 "                            up to %d)\n"
-"  --models DIR              the template catalogue folder (default models/templates)\n"
+"  --models DIR              the model folder: templates/, clusters.db and net.weights as\n"
+"                            `make models` builds them (default models); a bare template\n"
+"                            folder serves fit requests only\n"
+"  --collection DIR          the collection's meshes, for parse (default build/collection)\n"
 "  --workers N               worker threads (default 0: one per core)\n"
 "  --omp-threads N           OpenMP threads per worker (default 0: cores / workers)\n"
 "  --queue-length N          jobs that may wait for a worker; more are answered busy (64)\n"
@@ -134,7 +137,7 @@ int main(int argc, char **argv)
     sp_log_init(cfg.log_level);
     if (check) {
         sp_modelset *m;
-        if (sp_modelset_load(cfg.models, 1, &m, &err)) {
+        if (sp_modelset_load(cfg.models, cfg.collection, 1, &m, &err)) {
             fprintf(stderr, "scanparsed: cannot load models: %s\n", err.msg);
             return 1;
         }

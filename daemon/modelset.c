@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 #include <time.h>
 
 #include "fileio.h"
@@ -87,9 +88,22 @@ done:
     return rc;
 }
 
-int sp_modelset_load(const char *dir, unsigned long generation, sp_modelset **out, sp_error *err)
+/* A model folder has templates/ inside; a bare template folder has families.json. */
+static int is_model_folder(const char *dir)
+{
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/templates/families.json", dir);
+    return access(path, R_OK) == 0;
+}
+
+int sp_modelset_load(const char *root, const char *collection, unsigned long generation,
+                     sp_modelset **out, sp_error *err)
 {
     *out = NULL;
+    char tdir[1200];
+    int full = is_model_folder(root);
+    snprintf(tdir, sizeof tdir, full ? "%.1000s/templates" : "%.1000s", root);
+    const char *dir = tdir;
     sp_modelset *m = calloc(1, sizeof *m);
     if (!m)
         return sp_fail(err, SP_ENOMEM, "no memory for a model set");
@@ -97,7 +111,7 @@ int sp_modelset_load(const char *dir, unsigned long generation, sp_modelset **ou
         free(m);
         return sp_fail(err, SP_ELIMIT, "model folder path over %zu characters", sizeof m->dir);
     }
-    strcpy(m->dir, dir);
+    strcpy(m->dir, root);
     uint64_t before, after;
     int n_before, rc;
     if ((rc = checksum_dir(dir, &before, &n_before, err))) {
@@ -108,14 +122,29 @@ int sp_modelset_load(const char *dir, unsigned long generation, sp_modelset **ou
         free(m);
         return rc;
     }
+    if (full && !(m->recovery = sp_models_load(root, collection, err))) {
+        sp_catalogue_clear(&m->catalogue);
+        free(m);
+        return err->code;
+    }
     if ((rc = checksum_dir(dir, &after, &m->n_files, err)) || before != after) {
         if (!rc)
             rc = sp_fail(err, SP_EIO, "%s: model files changed while loading; try again", dir);
+        sp_models_destroy(&m->recovery);
         sp_catalogue_clear(&m->catalogue);
         free(m);
         return rc;
     }
-    snprintf(m->version, sizeof m->version, "fnv1a64:%016llx", (unsigned long long)after);
+    /* The templates' checksum, and for a model folder the recovery models' own versions
+     * (cluster database and weights CRCs), so a new clusters.db shows as a new version. */
+    if (m->recovery) {
+        uint32_t h = 2166136261u;
+        for (const char *p = sp_models_version(m->recovery); *p; p++)
+            h = (h ^ (unsigned char)*p) * 16777619u;
+        snprintf(m->version, sizeof m->version, "fnv1a64:%016llx+%08x",
+                 (unsigned long long)after, h);
+    } else
+        snprintf(m->version, sizeof m->version, "fnv1a64:%016llx", (unsigned long long)after);
     m->generation = generation;
     m->refs = 1;
     m->loaded_at = (double)time(NULL);
@@ -137,6 +166,7 @@ void sp_modelset_unref(sp_modelset **pm)
     *pm = NULL;
     if (--m->refs > 0)
         return;
+    sp_models_destroy(&m->recovery);
     sp_catalogue_clear(&m->catalogue);
     free(m);
 }

@@ -1,7 +1,9 @@
 /* modelset.h - the model set a daemon serves: what loads at start and again on SIGHUP.
  *
- * Today the set is the template catalogue (core/template.h, models/templates); the cluster
- * database and network weights join it with the recovery stage. Owns: sp_modelset, with the
+ * A model folder as `make models` builds it (templates/, clusters.db, net.weights) gives
+ * the template catalogue and the recovery models (core/pipeline.h) that parse needs; a
+ * bare template folder (families.json inside) gives the catalogue alone, which serves fit
+ * requests, and parse then answers `unavailable`. Owns: sp_modelset, with the
  * catalogue inside and a reference count. Promises: a set that loaded is complete and
  * never changes; it is freed when its last reference goes. References are taken and
  * dropped by the event-loop thread only (jobs keep one from admission to reply), so the
@@ -10,6 +12,7 @@
 #define SP_DAEMON_MODELSET_H
 
 #include "error.h"
+#include "pipeline.h"
 #include "template.h"
 
 typedef struct {
@@ -20,13 +23,15 @@ typedef struct {
     int n_files;
     double loaded_at;          /* Unix time */
     sp_catalogue catalogue;
+    sp_models *recovery;       /* NULL for a bare template folder */
 } sp_modelset;
 
 /* Loads dir as generation `generation`. The checksum is taken over the name and bytes of
  * every *.json file in dir (sorted by name) before and after loading; when they differ
  * (files changed during the load) the load fails, so a version always names what was
  * loaded. On success *out holds one reference. */
-int sp_modelset_load(const char *dir, unsigned long generation, sp_modelset **out, sp_error *err);
+int sp_modelset_load(const char *dir, const char *collection, unsigned long generation,
+                     sp_modelset **out, sp_error *err);
 
 sp_modelset *sp_modelset_ref(sp_modelset *m);
 void sp_modelset_unref(sp_modelset **m);  /* frees on the last reference; sets *m = NULL */

@@ -360,7 +360,8 @@ static void answer_status(server *s, const envelope *env, const sp_proto_request
     static const int types[] = {SP_PROTO_T_PING, SP_PROTO_T_STATUS, SP_PROTO_T_CANCEL,
                                 SP_PROTO_T_FIT, SP_PROTO_T_PARSE};
     for (size_t i = 0; i < sizeof types / sizeof types[0]; i++)
-        if (types[i] <= SP_PROTO_T_CANCEL || sp_job_function(types[i]))
+        if (types[i] <= SP_PROTO_T_CANCEL ||
+            (sp_job_function(types[i]) && (types[i] != SP_PROTO_T_PARSE || s->models->recovery)))
             r->capabilities[r->n_capabilities++] = types[i];
     sp_proto_msg msg = {0};
     sp_proto_error perr;
@@ -447,6 +448,12 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
         refuse(s, env, job, req->type, SP_PROTO_UNKNOWN_FAMILY,
                "family \"%s\" is not in the catalogue (%d families)", req->family,
                s->models->catalogue.n_families);
+        return;
+    }
+    if (req->type == SP_PROTO_T_PARSE && !s->models->recovery) {
+        refuse(s, env, job, req->type, SP_PROTO_UNAVAILABLE,
+               "the model set %s is a bare template folder: parse needs a model folder with "
+               "clusters.db (make models; --models models)", s->models->dir);
         return;
     }
     sp_job_fn fn = sp_job_function(req->type);
@@ -643,7 +650,8 @@ static void *loader_main(void *arg)
     s->loaded = NULL;
     s->load_err.code = 0;
     s->load_err.msg[0] = '\0';
-    sp_modelset_load(s->cfg->models, s->load_generation, &s->loaded, &s->load_err);
+    sp_modelset_load(s->cfg->models, s->cfg->collection, s->load_generation, &s->loaded,
+                     &s->load_err);
     ev_async_send(s->loop, &s->reload_async);
     return NULL;
 }
@@ -886,7 +894,7 @@ int sp_server_run(const sp_config *cfg)
     signal(SIGPIPE, SIG_IGN);
 
     sp_error err = {0};
-    if (sp_modelset_load(cfg->models, 1, &s->models, &err)) {
+    if (sp_modelset_load(cfg->models, cfg->collection, 1, &s->models, &err)) {
         sp_log(SP_LOG_ERROR, NULL, "cannot load models: %s", err.msg);
         goto out;
     }
@@ -951,7 +959,7 @@ int sp_server_run(const sp_config *cfg)
            "queue %d; models %s generation 1, %s, %d templates; parse %s", SP_SCANPARSE_VERSION,
            eps, s->workers, s->omp_threads, cfg->queue_length, cfg->models, s->models->version,
            s->models->catalogue.n_templates,
-           sp_job_function(SP_PROTO_T_PARSE) ? "available" : "unavailable (no recovery stage)");
+           s->models->recovery ? "available" : "unavailable (a bare template folder)");
     sd_notifyf(0, "READY=1\nSTATUS=serving on %s, models generation 1 (%s)", eps,
                s->models->version);
 

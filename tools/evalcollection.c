@@ -5,8 +5,8 @@
  * fitting time per shape. Prints a table beside the paper's figures and writes JSON.
  *
  *   evalcollection [--db FILE] [--collection DIR] [--templates DIR] [--out FILE]
- *                  [--points N] [--seed S]
- */
+ *                  [--points N] [--seed S] [--verbose]
+ * --verbose also prints one line per shape: style, type, best template, IoU. */
 #include <cJSON.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -135,14 +135,18 @@ int main(int argc, char **argv)
 {
     const char *db_path = "models/clusters.db", *dir = "build/collection",
                *tdir = "models/templates", *out = "reports/collection.json";
-    int points = 2000;
+    int points = 2000, verbose = 0;
     uint64_t seed = 7;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
             printf("usage: evalcollection [--db FILE] [--collection DIR] [--templates DIR]\n"
-                   "                      [--out FILE] [--points N] [--seed S]\n");
+                   "                      [--out FILE] [--points N] [--seed S] [--verbose]\n");
             return 0;
+        }
+        if (!strcmp(a, "--verbose")) {
+            verbose = 1;
+            continue;
         }
         if (!v) {
             fprintf(stderr, "evalcollection: %s needs a value\n", a);
@@ -204,6 +208,9 @@ int main(int argc, char **argv)
             f = &fams[n_fams++];
             snprintf(f->name, sizeof f->name, "%s", s->family);
         }
+        if (verbose)
+            printf("%-16s %-10s type %-20s best %-20s iou %.3f\n", s->id, s->style, s->type,
+                   db.template_names[s->fits[s->best_fit].template_index], ious[i]);
         double secs = 0;
         for (int k = 0; k < s->n_fits; k++)
             secs += s->fits[k].seconds;

@@ -1,0 +1,117 @@
+/* pipeline.h - structure-aware recovery in one call (paper sections 4.1.2-4.2.1): from a
+ * partial scan to the fitted template, a part label per point and a complete mesh
+ * retrieved from the collection and deformed onto the fit.
+ *
+ * Owns: sp_models (templates, cluster database, classifier weights, where the collection
+ * meshes are; immutable once loaded, shared read-only by any number of threads) and
+ * sp_parse_result (everything a parse returns, owned by the result).
+ * Promises: sp_parse reads the models and the scan, writes only the result and the error;
+ * results are given in the caller's frame; no printing, no static state. */
+#ifndef SP_PIPELINE_H
+#define SP_PIPELINE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "error.h"
+#include "fit.h"
+#include "geometry.h"
+#include "mesh.h"
+#include "template.h"
+
+#define SP_PARSE_MAX_TOPK 16
+#define SP_PARSE_MAX_POINTS 5000000
+
+typedef struct sp_models sp_models;
+
+/* Loads models from dir: dir/templates, dir/clusters.db and, when present, dir/net.weights
+ * (without it identification fits every template of the family hint, or of every family).
+ * collection is the folder of the collection's meshes (the shapes' sources). The caller
+ * owns the result (sp_models_destroy). */
+sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
+void sp_models_destroy(sp_models **m);
+
+/* "templates <crc> clusters <crc> net <crc|none>": what a daemon reports as its version. */
+const char *sp_models_version(const sp_models *m);
+const sp_catalogue *sp_models_catalogue(const sp_models *m);
+int sp_models_has_classifier(const sp_models *m);
+
+/* A scan. pose (when has_pose) maps the caller's frame into the canonical object frame
+ * (+Y up, front +Z, resting on y = 0): p_canonical = pose * p (4x4, row-major, affine).
+ * sp_pose_from_box builds it from an oriented box (centre, size, yaw about +Y). */
+typedef struct {
+    const float *xyz;
+    size_t n;
+    int has_pose;
+    float pose[16];
+    int has_sensor;
+    float sensor[3];       /* the sensor origin, caller's frame */
+    const char *family;    /* a family hint, or NULL */
+} sp_scan_input;
+
+/* The pose of an object box: centre and size in the caller's frame, yaw (radians) of the
+ * box's front (+Z) about the caller's +Y. The box's bottom face lands on y = 0. */
+void sp_pose_from_box(const float centre[3], const float size[3], float yaw, float pose[16]);
+
+typedef struct {
+    int top_k;              /* clusters to fit, default 3 */
+    int starts;             /* CMA-ES starts per fit, default 4 */
+    size_t max_points;      /* fitting budget, default 2000 */
+    uint64_t seed;
+    int want_mesh;          /* retrieve and deform a mesh (default 1) */
+    int exclude_shape;      /* a collection shape to leave out of retrieval, or -1 */
+    const volatile int *cancel;
+} sp_parse_options;
+
+void sp_parse_options_default(sp_parse_options *o);
+
+typedef struct {
+    int cluster;
+    float probability;      /* classifier's; 0 without a classifier */
+    char template_name[SP_NAME_MAX];
+    double energy;          /* of that cluster's template fit */
+    double score;
+} sp_parse_candidate;
+
+typedef struct {
+    double classify, fit, retrieve, deform, label, total; /* seconds */
+} sp_parse_timings;
+
+typedef struct {
+    /* identification */
+    char template_name[SP_NAME_MAX];
+    char family[SP_NAME_MAX];
+    int n_boxes;
+    sp_box boxes[SP_TEMPLATE_MAX_NODES];      /* canonical frame */
+    char box_labels[SP_TEMPLATE_MAX_NODES][SP_NAME_MAX];
+    float box_centre_caller[SP_TEMPLATE_MAX_NODES][3];
+    float to_caller[16];                      /* canonical -> caller frame */
+    int n_params;
+    double params[SP_TEMPLATE_MAX_PARAMS];
+    sp_energy_terms terms;
+    double score;
+    int n_candidates;
+    sp_parse_candidate candidates[SP_PARSE_MAX_TOPK * 4];
+    /* retrieval */
+    int shape;                                /* index in the cluster database, -1: none */
+    char shape_id[64];
+    char shape_family[SP_NAME_MAX];
+    /* labels: names, then one index per input point (-1 for none) */
+    int n_labels;
+    char label_names[16][SP_NAME_MAX];
+    int *point_labels;                        /* n input points, owned */
+    size_t n_points;
+    /* the deformed mesh, caller's frame; face labels index label_names */
+    sp_mesh mesh;
+    sp_parse_timings seconds;
+} sp_parse_result;
+
+void sp_parse_result_init(sp_parse_result *r);
+void sp_parse_result_clear(sp_parse_result *r);
+
+/* The whole method on one scan. On failure the result is cleared and err says why
+ * (SP_EINVAL for a bad scan, naming the problem; SP_ECANCELED when canceled). */
+int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_options *opt,
+             sp_parse_result *out, sp_error *err);
+
+#endif

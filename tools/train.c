@@ -1,0 +1,339 @@
+/* train - trains the cluster classifier (paper section 4.1.1) on the fields that makescans
+ * wrote, and evaluates it on the held-out shapes' scans (paper Table 2: top-1/2/3).
+ *
+ *   train [--data FILE] [--db FILE] [--out FILE] [--epochs E] [--batch B] [--lr LR]
+ *         [--seed S] [--checkpoint FILE] [--report FILE] [--eval-only]
+ *
+ * Seeded: one seed gives one initialisation, one order of batches and one set of dropout
+ * masks. After every epoch the optimiser state goes to the checkpoint; a run that finds it
+ * continues from there, bit for bit. Progress: loss, accuracy and time left per epoch. */
+#include <cJSON.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "clusterdb.h"
+#include "dataset.h"
+#include "net.h"
+#include "progress.h"
+#include "rng.h"
+
+typedef struct {
+    const char *data, *db, *out, *checkpoint, *report;
+    int epochs, batch, eval_only;
+    float lr;
+    uint64_t seed;
+} options;
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int parse(int argc, char **argv, options *o)
+{
+    *o = (options){.data = "build/scans/dataset.bin", .db = "models/clusters.db",
+                   .out = "models/net.weights", .checkpoint = "build/scans/train.ckpt",
+                   .report = "reports/classifier.json", .epochs = 12, .batch = 32, .lr = 1e-3f,
+                   .seed = 2018};
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--help")) {
+            printf("usage: train [--data FILE] [--db FILE] [--out FILE] [--epochs E] [--batch B]\n"
+                   "             [--lr LR] [--seed S] [--checkpoint FILE] [--report FILE]\n"
+                   "             [--eval-only]\n");
+            exit(0);
+        }
+        if (!strcmp(a, "--eval-only")) {
+            o->eval_only = 1;
+            continue;
+        }
+        if (!v) {
+            fprintf(stderr, "train: %s needs a value\n", a);
+            return -1;
+        }
+        i++;
+        if (!strcmp(a, "--data")) o->data = v;
+        else if (!strcmp(a, "--db")) o->db = v;
+        else if (!strcmp(a, "--out")) o->out = v;
+        else if (!strcmp(a, "--checkpoint")) o->checkpoint = v;
+        else if (!strcmp(a, "--report")) o->report = v;
+        else if (!strcmp(a, "--epochs")) o->epochs = atoi(v);
+        else if (!strcmp(a, "--batch")) o->batch = atoi(v);
+        else if (!strcmp(a, "--lr")) o->lr = strtof(v, NULL);
+        else if (!strcmp(a, "--seed")) o->seed = strtoull(v, NULL, 10);
+        else {
+            fprintf(stderr, "train: unknown option %s\n", a);
+            return -1;
+        }
+    }
+    if (o->epochs < 1 || o->batch < 1 || o->batch > 1024 || !(o->lr > 0)) {
+        fprintf(stderr, "train: --epochs >= 1, --batch in 1..1024, --lr > 0\n");
+        return -1;
+    }
+    return 0;
+}
+
+/* Top-k accuracy counters over a set of samples. */
+typedef struct {
+    char family[SP_NAME_MAX];
+    long n, top[3];
+} acc;
+
+static int rank_of(const float *p, int k, int label)
+{
+    int r = 0;
+    for (int j = 0; j < k; j++)
+        r += p[j] > p[label] || (p[j] == p[label] && j < label);
+    return r;
+}
+
+static acc *family_acc(acc *a, int *n, const char *family)
+{
+    for (int i = 0; i < *n; i++)
+        if (!strcmp(a[i].family, family))
+            return &a[i];
+    snprintf(a[*n].family, sizeof a[*n].family, "%s", family);
+    return &a[(*n)++];
+}
+
+/* Evaluates net on the held-out samples; fills per-family and overall counters. */
+static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, acc *fams,
+                    int *n_fams, acc *all, sp_error *err)
+{
+    int k = sp_net_n_outputs(net), in = sp_net_n_inputs(net), rc = 0;
+    enum { B = 32 };
+    sp_net_scratch *s = sp_net_scratch_new(net, B, err);
+    float *x = malloc((size_t)B * in * sizeof *x), *p = malloc((size_t)B * k * sizeof *p);
+    int idx[B];
+    if (!s || !x || !p) {
+        rc = s ? sp_fail(err, SP_ENOMEM, "no memory to evaluate") : err->code;
+        goto done;
+    }
+    memset(all, 0, sizeof *all);
+    snprintf(all->family, sizeof all->family, "overall");
+    for (int i = 0; i < ds->n;) {
+        int b = 0;
+        for (; i < ds->n && b < B; i++)
+            if (ds->split[i] == 1) {
+                sp_dataset_get_input(ds, i, x + (size_t)b * in);
+                idx[b++] = i;
+            }
+        if (b == 0)
+            break;
+        if ((rc = sp_net_predict(net, s, x, b, p)))
+            goto done;
+        for (int j = 0; j < b; j++) {
+            int r = rank_of(p + (size_t)j * k, k, (int)ds->label[idx[j]]);
+            acc *f = family_acc(fams, n_fams, db->shapes[ds->shape[idx[j]]].family);
+            acc *both[2] = {f, all};
+            for (int q = 0; q < 2; q++) {
+                both[q]->n++;
+                for (int t = 0; t < 3; t++)
+                    both[q]->top[t] += r <= t;
+            }
+        }
+    }
+done:
+    sp_net_scratch_destroy(&s);
+    free(x);
+    free(p);
+    return rc;
+}
+
+static void add_acc(cJSON *o, const acc *a)
+{
+    cJSON_AddNumberToObject(o, "scans", (double)a->n);
+    for (int t = 0; t < 3; t++) {
+        char name[16];
+        snprintf(name, sizeof name, "top%d", t + 1);
+        cJSON_AddNumberToObject(o, name, a->n ? (double)a->top[t] / (double)a->n : 0);
+    }
+}
+
+static int write_report(const options *o, const acc *fams, int n_fams, const acc *all,
+                        const sp_dataset *ds, int epochs, double seconds)
+{
+    cJSON *root = cJSON_CreateObject(), *jf = cJSON_AddObjectToObject(root, "families");
+    printf("%-10s %7s %7s %7s %7s\n", "family", "scans", "top1", "top2", "top3");
+    for (int i = 0; i <= n_fams; i++) {
+        const acc *a = i < n_fams ? &fams[i] : all;
+        printf("%-10s %7ld %7.3f %7.3f %7.3f\n", a->family, a->n,
+               a->n ? (double)a->top[0] / a->n : 0, a->n ? (double)a->top[1] / a->n : 0,
+               a->n ? (double)a->top[2] / a->n : 0);
+        add_acc(i < n_fams ? cJSON_AddObjectToObject(jf, a->family)
+                           : cJSON_AddObjectToObject(root, "overall"), a);
+    }
+    cJSON_AddNumberToObject(root, "classes", ds->n_classes);
+    cJSON_AddNumberToObject(root, "epochs", epochs);
+    cJSON_AddNumberToObject(root, "training_seconds", seconds);
+    cJSON_AddStringToObject(root, "weights", o->out);
+    char *text = cJSON_Print(root);
+    FILE *f = fopen(o->report, "w");
+    int ok = f && text && fputs(text, f) >= 0;
+    if (f)
+        fclose(f);
+    free(text);
+    cJSON_Delete(root);
+    if (!ok)
+        fprintf(stderr, "train: cannot write %s\n", o->report);
+    return ok ? 0 : -1;
+}
+
+static void shuffle(int *a, int n, sp_rng *r)
+{
+    for (int i = n - 1; i > 0; i--) {
+        int j = (int)sp_rng_below(r, (uint64_t)i + 1);
+        int t = a[i];
+        a[i] = a[j];
+        a[j] = t;
+    }
+}
+
+/* Learning rate: constant, then halved at 60% and again at 85% of the epochs. */
+static float rate_at(const options *o, int epoch)
+{
+    float lr = o->lr;
+    if (epoch >= (int)(0.6 * o->epochs))
+        lr *= 0.5f;
+    if (epoch >= (int)(0.85 * o->epochs))
+        lr *= 0.5f;
+    return lr;
+}
+
+static int train(const options *o, sp_net *net, const sp_dataset *ds, double *seconds,
+                 sp_error *err)
+{
+    sp_net_train_options to;
+    sp_net_train_options_default(&to);
+    to.lr = o->lr;
+    to.max_batch = o->batch;
+    int in = sp_net_n_inputs(net), n_train = 0, rc = 0;
+    sp_net_train *t = sp_net_train_new(net, &to, err);
+    int *order = malloc((size_t)ds->n * sizeof *order), *labels = malloc((size_t)o->batch * sizeof(int));
+    float *x = malloc((size_t)o->batch * in * sizeof *x);
+    if (!t || !order || !labels || !x) {
+        rc = t ? sp_fail(err, SP_ENOMEM, "no memory to train") : err->code;
+        goto done;
+    }
+    for (int i = 0; i < ds->n; i++)
+        if (ds->split[i] == 0)
+            order[n_train++] = i;
+    long per_epoch = (n_train + o->batch - 1) / o->batch;
+    int first = 0;
+    if (access(o->checkpoint, R_OK) == 0 && sp_net_train_resume(t, o->checkpoint, err) == 0) {
+        first = (int)(sp_net_train_steps(t) / per_epoch);
+        fprintf(stderr, "train: resuming from %s at epoch %d\n", o->checkpoint, first + 1);
+    }
+    double t0 = now();
+    for (int e = first; e < o->epochs && rc == 0; e++) {
+        sp_rng r;
+        sp_rng_seed(&r, o->seed * 1315423911u + (uint64_t)e);
+        for (int i = 0, k = 0; i < ds->n; i++)
+            if (ds->split[i] == 0)
+                order[k++] = i;
+        shuffle(order, n_train, &r);
+        sp_net_train_set_lr(t, rate_at(o, e));
+        double loss_sum = 0;
+        long correct = 0, seen = 0;
+        for (int b0 = 0; b0 < n_train && rc == 0; b0 += o->batch) {
+            int b = n_train - b0 < o->batch ? n_train - b0 : o->batch;
+            for (int j = 0; j < b; j++) {
+                sp_dataset_get_input(ds, order[b0 + j], x + (size_t)j * in);
+                labels[j] = (int)ds->label[order[b0 + j]];
+            }
+            float loss;
+            int nc;
+            uint64_t step_seed = o->seed ^ (uint64_t)sp_net_train_steps(t) * 0x9e3779b97f4a7c15ull;
+            rc = sp_net_train_batch(t, x, labels, b, step_seed, &loss, &nc, err);
+            loss_sum += (double)loss * b;
+            correct += nc;
+            seen += b;
+            if (isatty(2) && (b0 / o->batch) % 20 == 0)
+                fprintf(stderr, "\r[train] epoch %d/%d: %ld/%d, loss %.3f, acc %.3f   ", e + 1,
+                        o->epochs, seen, n_train, loss_sum / seen, (double)correct / seen);
+        }
+        if (rc)
+            break;
+        if ((rc = sp_net_train_save(t, o->checkpoint, err)))
+            break;
+        double spent = now() - t0;
+        char left[32];
+        sp_progress_duration(spent / (e + 1 - first) * (o->epochs - e - 1), left, sizeof left);
+        fprintf(stderr, "%s[train] epoch %d/%d: loss %.4f, train accuracy %.3f, %.0f s, %s left\n",
+                isatty(2) ? "\r" : "", e + 1, o->epochs, loss_sum / (seen ? seen : 1),
+                seen ? (double)correct / seen : 0, spent, left);
+    }
+    *seconds = now() - t0;
+done:
+    sp_net_train_destroy(&t);
+    free(order);
+    free(labels);
+    free(x);
+    return rc;
+}
+
+int main(int argc, char **argv)
+{
+    options o;
+    if (parse(argc, argv, &o))
+        return 2;
+    sp_error err = {0};
+    sp_dataset ds;
+    sp_cdb db;
+    sp_net *net = NULL;
+    int rc = 1;
+    if (sp_dataset_read(o.data, &ds, &err)) {
+        fprintf(stderr, "train: %s\n", err.msg);
+        return 1;
+    }
+    if (sp_cdb_read(o.db, &db, &err)) {
+        fprintf(stderr, "train: %s\n", err.msg);
+        sp_dataset_clear(&ds);
+        return 1;
+    }
+    if (ds.n_classes != db.n_clusters) {
+        fprintf(stderr, "train: %s has %d classes but %s has %d clusters: rebuild the scans\n",
+                o.data, ds.n_classes, o.db, db.n_clusters);
+        goto out;
+    }
+    double seconds = 0;
+    if (o.eval_only) {
+        if (!(net = sp_net_load(o.out, &err)))
+            goto fail;
+    } else {
+        sp_net_arch arch;
+        sp_net_arch_default(&arch, SP_DATASET_CHANNELS, ds.n_classes);
+        arch.in_size[0] = arch.in_size[1] = arch.in_size[2] = ds.resolution;
+        if (!(net = sp_net_new(&arch, o.seed, &err)))
+            goto fail;
+        fprintf(stderr, "train: %zu parameters, %d classes, %d samples\n", sp_net_n_params(net),
+                ds.n_classes, ds.n);
+        if (train(&o, net, &ds, &seconds, &err))
+            goto fail;
+        char meta[512];
+        snprintf(meta, sizeof meta, "classes: the %d clusters of %s, in order\ndata: %s\n"
+                 "epochs: %d\nbatch: %d\nlr: %g\nseed: %llu\n", ds.n_classes, o.db, o.data,
+                 o.epochs, o.batch, o.lr, (unsigned long long)o.seed);
+        if (sp_net_set_meta(net, meta, &err) || sp_net_save(net, o.out, &err))
+            goto fail;
+    }
+    acc fams[64], all;
+    int n_fams = 0;
+    if (evaluate(net, &ds, &db, fams, &n_fams, &all, &err))
+        goto fail;
+    rc = write_report(&o, fams, n_fams, &all, &ds, o.epochs, seconds) ? 1 : 0;
+    goto out;
+fail:
+    fprintf(stderr, "train: %s\n", err.msg);
+out:
+    sp_net_destroy(&net);
+    sp_cdb_clear(&db);
+    sp_dataset_clear(&ds);
+    return rc;
+}
