@@ -95,8 +95,8 @@ $(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
 $(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 
-# The generator's tests run the generator binary of their own build folder.
-$(TEST_BIN): | $(GEN_BIN)
+# The generator's and the models path's tests run the tools of their own build folder.
+$(TEST_BIN): | $(GEN_BIN) $(TOOL_BIN)
 
 # Tests run from the repository root so that models/ and tests/data/ resolve.
 test: $(TEST_BIN)
