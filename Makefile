@@ -126,17 +126,38 @@ $(GEN_DIR)/collection.json: $(BUILD)/tools/scanparse-gen
 
 collection: $(GEN_DIR)/collection.json
 
-models: $(BUILD)/tools/buildmodels $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
+# Fitting and clustering (minutes), then virtual scans and the classifier (about 20-40
+# minutes on 2 cores). Each step shows progress; buildmodels and train resume when
+# interrupted (a partial database, a checkpoint), and all are deterministic from SEED.
+EPOCHS ?= 10
+models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train \
+        $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
 	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --out models/clusters.db --seed $(SEED)
+	@mkdir -p $(BUILD)/scans reports
+	$(BUILD)/tools/makescans --db models/clusters.db --collection $(COLLECTION) \
+	    --out $(BUILD)/scans/dataset.bin --seed $(SEED)
+	rm -f $(BUILD)/scans/train.ckpt
+	$(BUILD)/tools/train --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
+	    --out models/net.weights --checkpoint $(BUILD)/scans/train.ckpt --epochs $(EPOCHS) \
+	    --seed $(SEED) --report reports/classifier.json
 
-eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck \
+# From the committed models, never rebuilding them (the held-out scans are regenerated
+# from the seed): about 10 minutes on 2 cores.
+eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
+      $(BUILD)/tools/train $(BUILD)/tools/evalrecovery \
       $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
-	@mkdir -p reports
+	@mkdir -p reports $(BUILD)/scans
 	$(BUILD)/tools/evalcollection --db models/clusters.db --collection $(COLLECTION) \
 	    --out reports/collection.json
 	$(BUILD)/tools/fitcheck --cases 20 --json reports/fitting.json
+	test -f $(BUILD)/scans/dataset.bin || $(BUILD)/tools/makescans --db models/clusters.db \
+	    --collection $(COLLECTION) --out $(BUILD)/scans/dataset.bin --seed $(SEED)
+	$(BUILD)/tools/train --eval-only --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
+	    --out models/net.weights --report reports/classifier.json
+	$(BUILD)/tools/evalrecovery --models models --collection $(COLLECTION) \
+	    --out reports/recovery.json --per-family 20
 
-bench: $(BENCH_BIN)
+bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
 	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
 
 install: all

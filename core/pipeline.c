@@ -17,6 +17,14 @@
 
 #define COORD_LIMIT 1e6f /* metres: anything beyond is not a scan of an object */
 
+/* Size as evidence. Scans are in metres, and after normalisation a cup and a cabinet of
+ * the same proportions look alike, so candidates whose clusters are far from the scan's
+ * size are gated out (a factor over SIZE_GATE) and the rest pay SIZE_WEIGHT per unit of
+ * |log size ratio| in their selection score. A partial scan is smaller than its object,
+ * hence the wide gate. */
+#define SIZE_GATE 3.0
+#define SIZE_WEIGHT 0.004
+
 struct sp_models {
     sp_catalogue catalogue;
     sp_cdb db;
@@ -24,6 +32,7 @@ struct sp_models {
     char collection[1024];
     char version[160];
     int *cluster_family;    /* per cluster: index of its members' majority family */
+    double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
 };
 
 static double now(void)
@@ -91,6 +100,16 @@ static int majority_families(sp_models *m, sp_error *err)
         }
         m->cluster_family[c] = best;
     }
+    m->cluster_log_scale = calloc((size_t)m->db.n_clusters + 1, sizeof *m->cluster_log_scale);
+    if (!m->cluster_log_scale)
+        return sp_fail(err, SP_ENOMEM, "no memory for clusters");
+    for (int c = 0; c < m->db.n_clusters; c++) {
+        const sp_cdb_cluster *cl = &m->db.clusters[c];
+        double sum = 0;
+        for (int k = 0; k < cl->n_members; k++)
+            sum += log((double)m->db.shapes[cl->members[k]].frame_scale);
+        m->cluster_log_scale[c] = cl->n_members ? sum / cl->n_members : 0;
+    }
     return 0;
 }
 
@@ -151,6 +170,7 @@ void sp_models_destroy(sp_models **mp)
     sp_cdb_clear(&m->db);
     sp_net_destroy(&m->net);
     free(m->cluster_family);
+    free(m->cluster_log_scale);
     free(m);
     *mp = NULL;
 }
@@ -287,6 +307,11 @@ typedef struct {
     float probability;
 } candidate;
 
+static double size_gap(const sp_models *m, int cluster, double log_scale)
+{
+    return fabs(log_scale - m->cluster_log_scale[cluster]);
+}
+
 static int family_allowed(const sp_models *m, int cluster, const char *family)
 {
     if (!family)
@@ -329,8 +354,8 @@ static int add_cluster_candidate(const sp_models *m, int cluster, float prob, ca
 
 /* The classifier's top-k clusters (restricted to the family hint). */
 static int classify(const sp_models *m, const float *xyz, size_t n, const float *sensor,
-                    const sp_scan_input *s, int top_k, candidate *cands, int *n_cands,
-                    sp_parse_result *out, sp_error *err)
+                    const sp_scan_input *s, double log_scale, int top_k, candidate *cands,
+                    int *n_cands, sp_parse_result *out, sp_error *err)
 {
     const sp_net_arch *arch = sp_net_get_arch(m->net);
     sp_field_options fo;
@@ -357,10 +382,16 @@ static int classify(const sp_models *m, const float *xyz, size_t n, const float 
     }
     if ((rc = sp_net_predict(m->net, scratch, field, 1, prob)))
         goto done;
+    /* clusters of an implausible size drop out, unless that leaves nothing */
+    int plausible = 0;
+    for (int c = 0; c < k; c++)
+        plausible += family_allowed(m, c, s->family) && size_gap(m, c, log_scale) <= log(SIZE_GATE);
     for (int chosen = 0; chosen < top_k;) {
         int best = -1;
         for (int c = 0; c < k; c++)
-            if (prob[c] >= 0 && family_allowed(m, c, s->family) && (best < 0 || prob[c] > prob[best]))
+            if (prob[c] >= 0 && family_allowed(m, c, s->family) &&
+                (!plausible || size_gap(m, c, log_scale) <= log(SIZE_GATE)) &&
+                (best < 0 || prob[c] > prob[best]))
                 best = c;
         if (best < 0)
             break;
@@ -381,10 +412,23 @@ done:
 }
 
 /* Without a classifier: every template of the hinted family (or of every family), each
- * started from the means of up to three of its clusters. */
-static void all_templates(const sp_models *m, const char *family, candidate *cands, int *n_cands)
+ * started from the means of its three clusters nearest the scan's size. */
+static void all_templates(const sp_models *m, const char *family, double log_scale,
+                          candidate *cands, int *n_cands)
 {
-    for (int c = 0; c < m->db.n_clusters; c++) {
+    int n = m->db.n_clusters, *order = malloc(((size_t)n + 1) * sizeof *order);
+    if (!order)
+        return;
+    for (int c = 0; c < n; c++)
+        order[c] = c;
+    for (int i = 1; i < n; i++) /* by size gap; a few hundred clusters */
+        for (int j = i; j > 0 && size_gap(m, order[j], log_scale) < size_gap(m, order[j - 1], log_scale); j--) {
+            int t = order[j];
+            order[j] = order[j - 1];
+            order[j - 1] = t;
+        }
+    for (int i = 0; i < n; i++) {
+        int c = order[i];
         if (!family_allowed(m, c, family))
             continue;
         int already = 0;
@@ -396,13 +440,14 @@ static void all_templates(const sp_models *m, const char *family, candidate *can
         if (already < 3)
             add_cluster_candidate(m, c, 0.0f, cands, n_cands);
     }
+    free(order);
 }
 
 /* --- the call ------------------------------------------------------------------------- */
 
 static int fit_candidates(const sp_models *m, const sp_cloud *cloud, const sp_parse_options *o,
-                          candidate *cands, int n_cands, sp_fit_result *best, int *best_cand,
-                          sp_parse_result *out, sp_error *err)
+                          double log_scale, candidate *cands, int n_cands, sp_fit_result *best,
+                          int *best_cand, sp_parse_result *out, sp_error *err)
 {
     *best_cand = -1;
     for (int k = 0; k < n_cands; k++) {
@@ -423,6 +468,10 @@ static int fit_candidates(const sp_models *m, const sp_cloud *cloud, const sp_pa
         int rc = sp_fit_cloud(t, cloud, &fo, &r, err);
         if (rc)
             return rc;
+        double gap = INFINITY;
+        for (int j = 0; j < cands[k].n_clusters; j++)
+            gap = fmin(gap, size_gap(m, cands[k].clusters[j], log_scale));
+        r.score += SIZE_WEIGHT * gap;
         for (int j = 0; j < out->n_candidates; j++)
             if (!strcmp(out->candidates[j].template_name, t->name)) {
                 out->candidates[j].energy = r.terms.total;
@@ -527,11 +576,13 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     /* identification */
     int n_cands = 0;
     t = now();
-    if (m->net)
-        rc = classify(m, xyz, scan->n, scan->has_sensor ? sensor : NULL, scan, top_k, cands,
-                      &n_cands, out, err);
+    sp_bounds sb = sp_bounds_of_points(xyz, scan->n);
+    double log_scale = log(fmax(sp_bounds_diagonal(&sb), 1e-6));
+    if (m->net && !opt->no_classifier)
+        rc = classify(m, xyz, scan->n, scan->has_sensor ? sensor : NULL, scan, log_scale, top_k,
+                      cands, &n_cands, out, err);
     else
-        all_templates(m, scan->family, cands, &n_cands);
+        all_templates(m, scan->family, log_scale, cands, &n_cands);
     out->seconds.classify = now() - t;
     if (rc)
         goto done;
@@ -545,7 +596,8 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         goto done;
     sp_fit_result best;
     int best_cand;
-    if ((rc = fit_candidates(m, &cloud, opt, cands, n_cands, &best, &best_cand, out, err)))
+    if ((rc = fit_candidates(m, &cloud, opt, log_scale, cands, n_cands, &best, &best_cand, out,
+                             err)))
         goto done;
     out->seconds.fit = now() - t;
     const sp_template *tp = &m->catalogue.templates[cands[best_cand].template_index];
@@ -561,10 +613,10 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     /* retrieval: among the chosen clusters of the winning template (every cluster of it
      * without a classifier) */
     t = now();
-    sp_retrieval rv = sp_retrieve(&m->db, tp, best.params, cands[best_cand].clusters,
+    sp_retrieval rv = sp_retrieve(&m->db, tp, best.params, log_scale, cands[best_cand].clusters,
                                   cands[best_cand].n_clusters, opt->exclude_shape);
     if (rv.shape < 0)
-        rv = sp_retrieve(&m->db, tp, best.params, NULL, 0, opt->exclude_shape);
+        rv = sp_retrieve(&m->db, tp, best.params, log_scale, NULL, 0, opt->exclude_shape);
     out->seconds.retrieve = now() - t;
     out->shape = rv.shape;
     const char *family = scan->family ? scan->family

@@ -60,6 +60,8 @@ typedef struct {
     uint64_t seed;
     int want_mesh;          /* retrieve and deform a mesh (default 1) */
     int exclude_shape;      /* a collection shape to leave out of retrieval, or -1 */
+    int no_classifier;      /* fit every template instead of the top-k clusters (the
+                               evaluation's all-templates baseline) */
     const volatile int *cancel;
 } sp_parse_options;
 

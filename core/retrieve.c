@@ -15,7 +15,7 @@ static double scaled_distance(const sp_template *t, const double *a, const doubl
 }
 
 static void consider(const sp_cdb *db, const sp_template *t, int ti, const double *params,
-                     int shape, int exclude, sp_retrieval *best)
+                     double log_scale, int shape, int exclude, sp_retrieval *best)
 {
     if (shape == exclude)
         return;
@@ -24,6 +24,10 @@ static void consider(const sp_cdb *db, const sp_template *t, int ti, const doubl
         if (s->fits[f].template_index != ti)
             continue;
         double d = scaled_distance(t, params, s->fits[f].params);
+        if (isfinite(log_scale) && s->frame_scale > 0) {
+            double r = log_scale - log((double)s->frame_scale);
+            d = sqrt(d * d + r * r);
+        }
         if (best->shape < 0 || d < best->distance ||
             (d == best->distance && shape < best->shape)) {
             best->shape = shape;
@@ -34,7 +38,7 @@ static void consider(const sp_cdb *db, const sp_template *t, int ti, const doubl
 }
 
 sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *params,
-                         const int *clusters, int n_clusters, int exclude)
+                         double log_scale, const int *clusters, int n_clusters, int exclude)
 {
     sp_retrieval best = {-1, -1, INFINITY};
     int ti = -1;
@@ -45,7 +49,7 @@ sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *p
         return best;
     if (n_clusters == 0) {
         for (int i = 0; i < db->n_shapes; i++)
-            consider(db, t, ti, params, i, exclude, &best);
+            consider(db, t, ti, params, log_scale, i, exclude, &best);
         return best;
     }
     for (int c = 0; c < n_clusters; c++) {
@@ -53,7 +57,7 @@ sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *p
             continue;
         const sp_cdb_cluster *cl = &db->clusters[clusters[c]];
         for (int m = 0; m < cl->n_members; m++)
-            consider(db, t, ti, params, cl->members[m], exclude, &best);
+            consider(db, t, ti, params, log_scale, cl->members[m], exclude, &best);
     }
     return best;
 }

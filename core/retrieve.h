@@ -1,6 +1,9 @@
 /* retrieve.h - retrieval of a collection shape for a fitted scan (paper section 4.2): the
  * nearest shape, in template-parameter space scaled to [0, 1] per parameter by its range,
- * among the shapes of the given clusters that have a fit of the winning template.
+ * among the shapes of the given clusters that have a fit of the winning template; with the
+ * scan's size known, the squared log ratio of the sizes (normalised-frame scales, that is
+ * bounding-box diagonals in metres) is added to the squared distance, so a 10 cm cup does
+ * not retrieve a 1 m cabinet of the same proportions.
  *
  * Owns: nothing. Promises: pure function of the database; ties go to the lower index. */
 #ifndef SP_RETRIEVE_H
@@ -16,9 +19,10 @@ typedef struct {
 } sp_retrieval;
 
 /* Searches the shapes of clusters[0..n_clusters) (all shapes when n_clusters == 0) for
- * the one whose fit of template t is nearest to params. exclude (or -1) is a shape to
- * leave out, as evaluation does for the scanned shape itself. */
+ * the one whose fit of template t is nearest to params. log_scale is the log of the scan's
+ * frame scale (NAN: sizes ignored). exclude (or -1) is a shape to leave out, as
+ * evaluation does for the scanned shape itself. */
 sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *params,
-                         const int *clusters, int n_clusters, int exclude);
+                         double log_scale, const int *clusters, int n_clusters, int exclude);
 
 #endif

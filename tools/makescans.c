@@ -86,9 +86,8 @@ static int scan_shape(const options *o, const sp_cdb *db, int shape, sp_dataset 
         return err->code;
     }
     sp_scan_options so;
-    sp_scan_options_default(&so);
-    so.width = SP_SCAN_TRAINING_WIDTH;
-    so.height = SP_SCAN_TRAINING_HEIGHT;
+    sp_bounds object = sp_mesh_bounds(&m);
+    sp_dataset_scan_options(&object, &so);
     sp_field_options fo;
     sp_field_options_default(&fo);
     fo.resolution = o->resolution;

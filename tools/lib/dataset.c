@@ -178,3 +178,14 @@ done:
         sp_dataset_clear(d);
     return rc;
 }
+
+void sp_dataset_scan_options(const sp_bounds *object, sp_scan_options *so)
+{
+    sp_scan_options_default(so);
+    so->width = SP_SCAN_TRAINING_WIDTH;
+    so->height = SP_SCAN_TRAINING_HEIGHT;
+    float diag = sp_bounds_diagonal(object);
+    /* sigma = k z^2 on the scaled object, times the scale back: k z^2 (D' / D) */
+    if (diag > SP_DATASET_SCANNED_DIAG)
+        so->noise_k *= SP_DATASET_SCANNED_DIAG / diag;
+}

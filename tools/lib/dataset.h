@@ -17,6 +17,8 @@
 #include <stdint.h>
 
 #include "error.h"
+#include "geometry.h"
+#include "scan.h"
 
 #define SP_DATASET_VERSION 1
 #define SP_DATASET_CHANNELS 2 /* the network input: distance and known mask */
@@ -44,6 +46,14 @@ void sp_dataset_get_input(const sp_dataset *d, int i, float *input);
 
 /* The same expansion for any quantised field of R^3 values. */
 void sp_dataset_expand(const int8_t *q, int resolution, float *input);
+
+/* The scanner settings for making training and evaluation scans of a mesh with the given
+ * bounds: the training resolution, and depth noise as a sensor would give on the object
+ * scaled down to at most SP_DATASET_SCANNED_DIAG metres (and the points scaled back up):
+ * the sensor noise grows with the square of the depth, and a 40 m airliner seen from
+ * 100 m would otherwise be metres of noise, which no depth camera is used for. */
+#define SP_DATASET_SCANNED_DIAG 2.0f
+void sp_dataset_scan_options(const sp_bounds *object, sp_scan_options *so);
 
 /* The train/test side of a shape: 1 (test) for about a fifth of shapes, by a hash of its
  * id, so the split never depends on the order or the number of shapes. */
