@@ -191,13 +191,13 @@ $(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN)
 # fitted through the client, the result files listed, the daemon stopped.
 DEMO_DIR      ?= $(BUILD)/demo
 DEMO_ENDPOINT ?= tcp://127.0.0.1:5599
-demo: $(DAEMON_BIN) $(CLIENT_BIN)
+demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
 	@rm -rf $(DEMO_DIR) && mkdir -p $(DEMO_DIR)
-	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models/templates \
+	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models --collection $(GEN_DIR) \
 	    2>$(DEMO_DIR)/daemon.log & echo $$! > $(DEMO_DIR)/daemon.pid
 	@$(CLIENT_BIN) ping --endpoint $(DEMO_ENDPOINT) --timeout 1 --retries 20
-	@$(CLIENT_BIN) fit tests/data/pcn-partial/chair.pcd --template chair_four_legs \
-	    --endpoint $(DEMO_ENDPOINT) --out $(DEMO_DIR); rc=$$?; \
+	@$(CLIENT_BIN) parse tests/data/pcn-partial/chair.pcd --endpoint $(DEMO_ENDPOINT) \
+	    --timeout 30 --out $(DEMO_DIR); rc=$$?; \
 	    kill -TERM `cat $(DEMO_DIR)/daemon.pid`; \
 	    while kill -0 `cat $(DEMO_DIR)/daemon.pid` 2>/dev/null; do sleep 0.1; done; \
 	    ls -l $(DEMO_DIR); exit $$rc
