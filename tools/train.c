@@ -16,6 +16,7 @@
 #include <unistd.h>
 
 #include "clusterdb.h"
+#include "template.h"
 #include "dataset.h"
 #include "net.h"
 #include "progress.h"
@@ -79,11 +80,60 @@ static int parse(int argc, char **argv, options *o)
     return 0;
 }
 
-/* Top-k accuracy counters over a set of samples. */
+/* Top-k accuracy counters over a set of samples: clusters, and templates (a template's
+ * probability is the sum over its clusters). */
 typedef struct {
     char family[SP_NAME_MAX];
-    long n, top[3];
+    long n, top[3], ttop[3];
 } acc;
+
+/* Where top-1 answers went, by family: confusion[true][predicted]. */
+typedef struct {
+    int n;
+    char names[SP_CATALOGUE_MAX_FAMILIES][SP_NAME_MAX];
+    long counts[SP_CATALOGUE_MAX_FAMILIES][SP_CATALOGUE_MAX_FAMILIES];
+} confusion;
+
+static int conf_index(confusion *c, const char *name)
+{
+    for (int i = 0; i < c->n; i++)
+        if (!strcmp(c->names[i], name))
+            return i;
+    if (c->n == SP_CATALOGUE_MAX_FAMILIES)
+        return 0;
+    snprintf(c->names[c->n], sizeof c->names[0], "%s", name);
+    return c->n++;
+}
+
+/* The majority family of a cluster's members. */
+static const char *cluster_family(const sp_cdb *db, int cluster)
+{
+    const sp_cdb_cluster *cl = &db->clusters[cluster];
+    const char *best = cl->n_members ? db->shapes[cl->members[0]].family : "";
+    int best_n = 0;
+    for (int a = 0; a < cl->n_members; a++) {
+        int n = 0;
+        for (int b = 0; b < cl->n_members; b++)
+            n += !strcmp(db->shapes[cl->members[a]].family, db->shapes[cl->members[b]].family);
+        if (n > best_n) {
+            best_n = n;
+            best = db->shapes[cl->members[a]].family;
+        }
+    }
+    return best;
+}
+
+/* Rank of the true cluster's template among templates scored by summed probability. */
+static int template_rank(const sp_cdb *db, const float *p, int k, int label)
+{
+    double score[SP_CATALOGUE_MAX_TEMPLATES] = {0};
+    for (int c = 0; c < k; c++)
+        score[db->clusters[c].template_index] += p[c];
+    int t = db->clusters[label].template_index, r = 0;
+    for (int j = 0; j < db->n_templates; j++)
+        r += score[j] > score[t] || (score[j] == score[t] && j < t);
+    return r;
+}
 
 static int rank_of(const float *p, int k, int label)
 {
@@ -104,7 +154,7 @@ static acc *family_acc(acc *a, int *n, const char *family)
 
 /* Evaluates net on the held-out samples; fills per-family and overall counters. */
 static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, acc *fams,
-                    int *n_fams, acc *all, sp_error *err)
+                    int *n_fams, acc *all, confusion *conf, sp_error *err)
 {
     int k = sp_net_n_outputs(net), in = sp_net_n_inputs(net), rc = 0;
     enum { B = 32 };
@@ -129,14 +179,23 @@ static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, a
         if ((rc = sp_net_predict(net, s, x, b, p)))
             goto done;
         for (int j = 0; j < b; j++) {
-            int r = rank_of(p + (size_t)j * k, k, (int)ds->label[idx[j]]);
-            acc *f = family_acc(fams, n_fams, db->shapes[ds->shape[idx[j]]].family);
+            const float *pj = p + (size_t)j * k;
+            int label = (int)ds->label[idx[j]];
+            int r = rank_of(pj, k, label), tr = template_rank(db, pj, k, label);
+            const char *family = db->shapes[ds->shape[idx[j]]].family;
+            acc *f = family_acc(fams, n_fams, family);
             acc *both[2] = {f, all};
             for (int q = 0; q < 2; q++) {
                 both[q]->n++;
-                for (int t = 0; t < 3; t++)
+                for (int t = 0; t < 3; t++) {
                     both[q]->top[t] += r <= t;
+                    both[q]->ttop[t] += tr <= t;
+                }
             }
+            int top = 0;
+            for (int c = 1; c < k; c++)
+                top = pj[c] > pj[top] ? c : top;
+            conf->counts[conf_index(conf, family)][conf_index(conf, cluster_family(db, top))]++;
         }
     }
 done:
@@ -154,21 +213,35 @@ static void add_acc(cJSON *o, const acc *a)
         snprintf(name, sizeof name, "top%d", t + 1);
         cJSON_AddNumberToObject(o, name, a->n ? (double)a->top[t] / (double)a->n : 0);
     }
+    cJSON_AddNumberToObject(o, "template_top1", a->n ? (double)a->ttop[0] / (double)a->n : 0);
+    cJSON_AddNumberToObject(o, "template_top3", a->n ? (double)a->ttop[2] / (double)a->n : 0);
 }
 
 static int write_report(const options *o, const acc *fams, int n_fams, const acc *all,
-                        const sp_dataset *ds, int epochs, double seconds)
+                        const confusion *conf, const sp_dataset *ds, int epochs, double seconds)
 {
     cJSON *root = cJSON_CreateObject(), *jf = cJSON_AddObjectToObject(root, "families");
-    printf("%-10s %7s %7s %7s %7s\n", "family", "scans", "top1", "top2", "top3");
+    printf("%-10s %7s %7s %7s %7s %7s %7s   (paper, Table 2: top-1/2/3 73/83/92%%)\n",
+           "family", "scans", "top1", "top2", "top3", "t_top1", "t_top3");
     for (int i = 0; i <= n_fams; i++) {
         const acc *a = i < n_fams ? &fams[i] : all;
-        printf("%-10s %7ld %7.3f %7.3f %7.3f\n", a->family, a->n,
-               a->n ? (double)a->top[0] / a->n : 0, a->n ? (double)a->top[1] / a->n : 0,
-               a->n ? (double)a->top[2] / a->n : 0);
+        double n = a->n ? (double)a->n : 1;
+        printf("%-10s %7ld %7.3f %7.3f %7.3f %7.3f %7.3f\n", a->family, a->n, a->top[0] / n,
+               a->top[1] / n, a->top[2] / n, a->ttop[0] / n, a->ttop[2] / n);
         add_acc(i < n_fams ? cJSON_AddObjectToObject(jf, a->family)
                            : cJSON_AddObjectToObject(root, "overall"), a);
     }
+    cJSON *jc = cJSON_AddObjectToObject(root, "family_confusion_top1");
+    for (int i = 0; i < conf->n; i++) {
+        cJSON *row = cJSON_AddObjectToObject(jc, conf->names[i]);
+        for (int j = 0; j < conf->n; j++)
+            if (conf->counts[i][j])
+                cJSON_AddNumberToObject(row, conf->names[j], (double)conf->counts[i][j]);
+    }
+    cJSON *paper = cJSON_AddObjectToObject(root, "paper_table2");
+    cJSON_AddNumberToObject(paper, "top1", 0.73);
+    cJSON_AddNumberToObject(paper, "top2", 0.83);
+    cJSON_AddNumberToObject(paper, "top3", 0.92);
     cJSON_AddNumberToObject(root, "classes", ds->n_classes);
     cJSON_AddNumberToObject(root, "epochs", epochs);
     cJSON_AddNumberToObject(root, "training_seconds", seconds);
@@ -324,10 +397,12 @@ int main(int argc, char **argv)
             goto fail;
     }
     acc fams[64], all;
+    static confusion conf;
     int n_fams = 0;
-    if (evaluate(net, &ds, &db, fams, &n_fams, &all, &err))
+    memset(fams, 0, sizeof fams);
+    if (evaluate(net, &ds, &db, fams, &n_fams, &all, &conf, &err))
         goto fail;
-    rc = write_report(&o, fams, n_fams, &all, &ds, o.epochs, seconds) ? 1 : 0;
+    rc = write_report(&o, fams, n_fams, &all, &conf, &ds, o.epochs, seconds) ? 1 : 0;
     goto out;
 fail:
     fprintf(stderr, "train: %s\n", err.msg);
