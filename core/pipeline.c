@@ -309,7 +309,7 @@ typedef struct {
 
 static double size_gap(const sp_models *m, int cluster, double log_scale)
 {
-    return fabs(log_scale - m->cluster_log_scale[cluster]);
+    return isfinite(log_scale) ? fabs(log_scale - m->cluster_log_scale[cluster]) : 0.0;
 }
 
 static int family_allowed(const sp_models *m, int cluster, const char *family)
@@ -577,7 +577,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     int n_cands = 0;
     t = now();
     sp_bounds sb = sp_bounds_of_points(xyz, scan->n);
-    double log_scale = log(fmax(sp_bounds_diagonal(&sb), 1e-6));
+    double log_scale = opt->unscaled ? NAN : log(fmax(sp_bounds_diagonal(&sb), 1e-6));
     if (m->net && !opt->no_classifier)
         rc = classify(m, xyz, scan->n, scan->has_sensor ? sensor : NULL, scan, log_scale, top_k,
                       cands, &n_cands, out, err);

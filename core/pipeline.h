@@ -62,6 +62,8 @@ typedef struct {
     int exclude_shape;      /* a collection shape to leave out of retrieval, or -1 */
     int no_classifier;      /* fit every template instead of the top-k clusters (the
                                evaluation's all-templates baseline) */
+    int unscaled;           /* the scan is not in metres (a normalised data set): size is
+                               no evidence, so it neither gates nor ranks candidates */
     const volatile int *cancel;
 } sp_parse_options;
 

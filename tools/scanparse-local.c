@@ -2,11 +2,12 @@
  *
  *   scanparse-local parse FILE [--out DIR] [--models DIR] [--collection DIR]
  *                   [--family F] [--box cx,cy,cz,sx,sy,sz,yaw] [--sensor x,y,z]
- *                   [--seed S] [--top-k K] [--no-mesh]
+ *                   [--seed S] [--top-k K] [--no-mesh] [--unscaled]
  *
  * FILE: PLY, PCD (ascii, binary, binary_compressed), XYZ or OBJ. --box gives the object's
  * box in the file's frame (centre, size, yaw about +Y in degrees): without it the points
- * are taken to be in the canonical frame already. Writes DIR/template.json, points.ply,
+ * are taken to be in the canonical frame already. --unscaled: the file is not in metres
+ * (PCN's demo scans are normalised), so size is no evidence. Writes DIR/template.json, points.ply,
  * mesh.obj and mesh.ply and prints a summary. */
 #include <stdio.h>
 #include <stdlib.h>
@@ -32,7 +33,7 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: scanparse-local parse FILE [--out DIR] [--models DIR] [--collection DIR]\n"
                "         [--family F] [--box cx,cy,cz,sx,sy,sz,yaw_deg] [--sensor x,y,z]\n"
-               "         [--seed S] [--top-k K] [--no-mesh]\n");
+               "         [--seed S] [--top-k K] [--no-mesh] [--unscaled]\n");
 }
 
 int main(int argc, char **argv)
@@ -50,6 +51,10 @@ int main(int argc, char **argv)
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--no-mesh")) {
             po.want_mesh = 0;
+            continue;
+        }
+        if (!strcmp(a, "--unscaled")) {
+            po.unscaled = 1;
             continue;
         }
         if (!v) {
