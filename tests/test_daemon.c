@@ -12,6 +12,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <limits.h>
+#include <math.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <signal.h>
@@ -28,6 +29,8 @@
 #include <unistd.h>
 
 #include "client.h"
+#include "pipeline.h"
+#include "pointio.h"
 #include "fit.h"
 #include "label.h"
 #include "proto.h"
@@ -273,7 +276,9 @@ static int daemon_start(daemon_t *d, int ipc, const char *models, const char *co
         snprintf(d->endpoint, sizeof d->endpoint, "ipc://%s/scanparsed.sock", d->dir);
     else
         snprintf(d->endpoint, sizeof d->endpoint, "tcp://127.0.0.1:%d", free_port());
-    if (models) {
+    if (models && strncmp(models, "path:", 5) == 0) {
+        snprintf(d->models, sizeof d->models, "%s", models + 5); /* served as it is */
+    } else if (models) {
         snprintf(d->models, sizeof d->models, "%s/models", d->dir);
         if (copy_models(d->models))
             return -1;
@@ -1487,4 +1492,68 @@ TEST(daemon_lazy_pirate_retries_of_a_long_job_wait_for_it_and_compute_it_once)
     sp_client_destroy(&watch);
     scan_free(&s);
     daemon_cleanup(&d, 0);
+}
+
+/* parse over the wire against the library call on the same scan and the same models: the
+ * shipped model folder (models/), with the default collection regenerated into the
+ * daemon's folder by the generator of this build (the cluster database names its meshes). */
+TEST(daemon_parse_matches_the_library_call_on_a_real_scan)
+{
+    char gen[PATH_MAX], cmd[PATH_MAX * 3], collection[PATH_MAX + 16];
+    if (binary("tools/scanparse-gen", gen, sizeof gen))
+        return;
+    daemon_t d;
+    char dir[] = "/tmp/sp-parse-XXXXXX";
+    REQUIRE(mkdtemp(dir));
+    snprintf(collection, sizeof collection, "%s/collection", dir);
+    snprintf(cmd, sizeof cmd, "%s --out %s --per-family 200 --seed 2018 --format ply >/dev/null 2>&1",
+             gen, collection);
+    REQUIRE(system(cmd) == 0);
+    const char *extra[] = {"--workers", "1", "--collection", collection, NULL};
+    int rc = daemon_start(&d, 0, "path:models", extra);
+    if (rc > 0) {
+        rm_tree(dir);
+        return;
+    }
+    REQUIRE(rc == 0);
+    sp_client *c = connect_to(&d);
+    REQUIRE(c);
+    sp_cloud_file cf;
+    sp_error err = {0};
+    REQUIRE(sp_points_read("tests/data/pcn-partial/chair.pcd", NULL, &cf, &err) == 0);
+    sp_proto_request req;
+    sp_proto_request_init(&req, SP_PROTO_T_PARSE, "parse-chair");
+    req.xyz = cf.xyz;
+    req.n_points = cf.n;
+    req.parse.seed = 7;
+    sp_proto_reply *r = ask(c, &req);
+    sp_models *m = sp_models_load("models", collection, &err);
+    REQUIRE(m);
+    sp_scan_input in = {.xyz = cf.xyz, .n = cf.n};
+    sp_parse_options po;
+    sp_parse_options_default(&po);
+    po.seed = 7;
+    sp_parse_result lib;
+    REQUIRE(sp_parse(m, &in, &po, &lib, &err) == 0);
+    if (EXPECT_OK(r, SP_PROTO_T_PARSE)) {
+        printf("    daemon: %s (%s), retrieved %s; library: %s (%s), retrieved %s\n",
+               r->parse.template_name, r->parse.family, r->parse.retrieved_shape,
+               lib.template_name, lib.family, lib.shape_id);
+        CHECK(strcmp(r->parse.template_name, lib.template_name) == 0);
+        CHECK(strcmp(r->parse.retrieved_shape, lib.shape_id) == 0);
+        CHECK_NEAR(r->parse.energy.total, lib.terms.total, 1e-6 + 1e-4 * fabs(lib.terms.total));
+        CHECK_INT(r->parse.n_faces, lib.mesh.n_faces);
+        int same = 0;
+        for (size_t i = 0; r->parse.point_labels && i < cf.n; i++)
+            same += r->parse.point_labels[i] == lib.point_labels[i];
+        CHECK_INT(same, cf.n);
+    }
+    reply_free(r);
+    sp_parse_result_clear(&lib);
+    sp_models_destroy(&m);
+    sp_cloud_file_clear(&cf);
+    CHECK_INT(daemon_stop(&d), 0);
+    sp_client_destroy(&c);
+    daemon_cleanup(&d, 0);
+    rm_tree(dir);
 }
