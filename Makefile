@@ -72,6 +72,10 @@ $(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(LIB)
 $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
 
+# The load generator talks to a real daemon through the client library.
+$(BUILD)/bench/bench_daemon: $(BUILD)/bench/bench_daemon.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+
 # Code shared by the offline tools (progress lines, ...): printing lives here, not in core/.
 $(TLIB): $(TLIB_OBJ)
 	@mkdir -p $(dir $@)
