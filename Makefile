@@ -161,8 +161,13 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	$(BUILD)/tools/evalrecovery --models models --collection $(COLLECTION) \
 	    --out reports/recovery.json --per-family 20
 
+# Debian's python3 (python3-torch lives there), whatever else comes first on PATH.
+PYTHON ?= $(if $(wildcard /usr/bin/python3),/usr/bin/python3,python3)
+# bench_net leaves its input and our probabilities for torch_compare.py, which checks
+# PyTorch gives the same on the same weights (and says so when python3-torch is missing).
 bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
 	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
+	@echo "# bench/torch_compare.py"; $(PYTHON) bench/torch_compare.py
 
 install: all
 	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \

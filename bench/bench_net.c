@@ -9,6 +9,7 @@
 #include <omp.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <stdint.h>
 #include <string.h>
 #include <time.h>
 
@@ -114,6 +115,16 @@ int main(int argc, char **argv)
         best = ms < best ? ms : best;
     }
     printf("net_infer_ms: %.2f\n", best);
+    /* For bench/torch_compare.py: one input and our probabilities for it. */
+    FILE *io = s ? fopen("build/bench/net_io.bin", "wb") : NULL;
+    if (io) {
+        uint32_t hdr[3] = {1, (uint32_t)in, (uint32_t)k};
+        sp_net_predict(net, s, x, 1, p);
+        fwrite(hdr, sizeof hdr, 1, io);
+        fwrite(x, sizeof *x, (size_t)in, io);
+        fwrite(p, sizeof *p, (size_t)k, io);
+        fclose(io);
+    }
     sp_net_scratch_destroy(&s);
     sp_net_train_options to;
     sp_net_train_options_default(&to);
