@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "fileio.h"
+#include "token.h"
 
 /* ---- Whole files and lines ------------------------------------------------------------ */
 
@@ -111,46 +112,6 @@ static int text_next_content(text *t)
     return 0;
 }
 
-static int tok_is(const char *ts, const char *te, const char *word)
-{
-    size_t n = strlen(word);
-    return (size_t)(te - ts) == n && memcmp(ts, word, n) == 0;
-}
-
-/* A token as a number: the whole token must be the number. */
-static int parse_double(const char *ts, const char *te, double *v)
-{
-    char tmp[64];
-    size_t n = (size_t)(te - ts);
-    if (n == 0 || n >= sizeof tmp)
-        return -1;
-    memcpy(tmp, ts, n);
-    tmp[n] = '\0';
-    char *end;
-    *v = strtod(tmp, &end);
-    return end == tmp + n ? 0 : -1;
-}
-
-static int parse_int(const char *ts, const char *te, long long *v)
-{
-    const char *p = ts;
-    int neg = 0;
-    if (p < te && (*p == '-' || *p == '+'))
-        neg = *p++ == '-';
-    if (p == te)
-        return -1;
-    long long x = 0;
-    for (; p < te; p++) {
-        if (*p < '0' || *p > '9')
-            return -1;
-        if (x > (LLONG_MAX - 9) / 10)
-            return -1;
-        x = 10 * x + (*p - '0');
-    }
-    *v = neg ? -x : x;
-    return 0;
-}
-
 /* Fails with "path:line: message". */
 static int text_fail(const text *t, sp_error *err, int code, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
@@ -177,7 +138,7 @@ static int text_xyz(const text *t, const char **q, float xyz[3], sp_error *err)
         if (!text_token(t, q, &ts, &te))
             return text_fail(t, err, SP_EFORMAT, "vertex has %d coordinates, expected 3", k);
         double d;
-        if (parse_double(ts, te, &d))
+        if (sp_tok_double(ts, te, &d))
             return text_fail(t, err, SP_EFORMAT, "coordinate " TOK_FMT " is not a number",
                              TOK_ARG(ts, te));
         if (!isfinite(d) || fabs(d) > FLT_MAX)
@@ -249,15 +210,15 @@ static int obj_corner(const text *t, const sp_mesh *m, const char *ts, const cha
     const char *slash = memchr(ts, '/', (size_t)(te - ts));
     const char *ie = slash ? slash : te;
     long long i;
-    if (parse_int(ts, ie, &i))
+    if (sp_tok_int(ts, ie, &i))
         return text_fail(t, err, SP_EFORMAT, "bad face corner " TOK_FMT, TOK_ARG(ts, te));
     if (slash) {
         /* t and n parts: optional t, then optional "/n"; numbers only. */
         const char *p = slash + 1, *s2 = memchr(p, '/', (size_t)(te - p));
         long long dummy;
-        if ((s2 ? s2 : te) > p && parse_int(p, s2 ? s2 : te, &dummy))
+        if ((s2 ? s2 : te) > p && sp_tok_int(p, s2 ? s2 : te, &dummy))
             return text_fail(t, err, SP_EFORMAT, "bad face corner " TOK_FMT, TOK_ARG(ts, te));
-        if (s2 && parse_int(s2 + 1, te, &dummy))
+        if (s2 && sp_tok_int(s2 + 1, te, &dummy))
             return text_fail(t, err, SP_EFORMAT, "bad face corner " TOK_FMT, TOK_ARG(ts, te));
     }
     long long n = (long long)m->n_vertices;
@@ -289,7 +250,7 @@ int sp_mesh_read_obj(const char *path, sp_mesh *out, sp_error *err)
         const char *q = t.ls, *ks, *ke;
         if (!text_token(&t, &q, &ks, &ke))
             continue;
-        if (tok_is(ks, ke, "v")) {
+        if (sp_tok_is(ks, ke, "v")) {
             float p[3];
             if ((rc = text_xyz(&t, &q, p, err)))
                 goto fail;
@@ -300,7 +261,7 @@ int sp_mesh_read_obj(const char *path, sp_mesh *out, sp_error *err)
             }
             if ((rc = sp_mesh_add_vertex(out, p[0], p[1], p[2], NULL, err)))
                 goto fail;
-        } else if (tok_is(ks, ke, "f")) {
+        } else if (sp_tok_is(ks, ke, "f")) {
             int k = 0;
             const char *ts, *te;
             while (text_token(&t, &q, &ts, &te)) {
@@ -326,17 +287,17 @@ int sp_mesh_read_obj(const char *path, sp_mesh *out, sp_error *err)
                 if ((rc = sp_mesh_add_face(out, corner[0], corner[j], corner[j + 1], label,
                                            err)))
                     goto fail;
-        } else if (tok_is(ks, ke, "o")) {
+        } else if (sp_tok_is(ks, ke, "o")) {
             seen_o = 1;
             if ((rc = obj_label(&t, out, q, &label, err)))
                 goto fail;
-        } else if (tok_is(ks, ke, "g")) {
+        } else if (sp_tok_is(ks, ke, "g")) {
             if (!seen_o && (rc = obj_label(&t, out, q, &label, err)))
                 goto fail;
         } else {
             int known = 0;
             for (int i = 0; obj_ignored[i] && !known; i++)
-                known = tok_is(ks, ke, obj_ignored[i]);
+                known = sp_tok_is(ks, ke, obj_ignored[i]);
             if (!known) {
                 rc = text_fail(&t, err, SP_EFORMAT, "unknown statement " TOK_FMT,
                                TOK_ARG(ks, ke));
@@ -367,7 +328,7 @@ static int text_count(const text *t, const char **q, const char *what, size_t li
     long long v;
     if (!text_token(t, q, &ts, &te))
         return text_fail(t, err, SP_EFORMAT, "missing %s count", what);
-    if (parse_int(ts, te, &v) || v < 0)
+    if (sp_tok_int(ts, te, &v) || v < 0)
         return text_fail(t, err, SP_EFORMAT, "%s count " TOK_FMT " is not a count", what,
                          TOK_ARG(ts, te));
     if ((unsigned long long)v > limit)
@@ -398,8 +359,8 @@ int sp_mesh_read_off(const char *path, sp_mesh *out, sp_error *err)
     }
     q = t.ls;
     text_token(&t, &q, &ts, &te);
-    if (!(tok_is(ts, te, "OFF") || tok_is(ts, te, "COFF") || tok_is(ts, te, "NOFF") ||
-          tok_is(ts, te, "CNOFF") || tok_is(ts, te, "NCOFF"))) {
+    if (!(sp_tok_is(ts, te, "OFF") || sp_tok_is(ts, te, "COFF") || sp_tok_is(ts, te, "NOFF") ||
+          sp_tok_is(ts, te, "CNOFF") || sp_tok_is(ts, te, "NCOFF"))) {
         rc = text_fail(&t, err, SP_EFORMAT,
                        "bad header " TOK_FMT " (expected OFF, COFF, NOFF or CNOFF)",
                        TOK_ARG(ts, te));
@@ -414,7 +375,7 @@ int sp_mesh_read_off(const char *path, sp_mesh *out, sp_error *err)
     } else {
         const char *q2 = q;
         text_token(&t, &q2, &ts, &te);
-        if (tok_is(ts, te, "BINARY")) {
+        if (sp_tok_is(ts, te, "BINARY")) {
             rc = text_fail(&t, err, SP_EFORMAT, "binary OFF is not supported");
             goto fail;
         }
@@ -452,7 +413,7 @@ int sp_mesh_read_off(const char *path, sp_mesh *out, sp_error *err)
         q = t.ls;
         long long k;
         text_token(&t, &q, &ts, &te);
-        if (parse_int(ts, te, &k)) {
+        if (sp_tok_int(ts, te, &k)) {
             rc = text_fail(&t, err, SP_EFORMAT, "face %zu: corner count " TOK_FMT
                            " is not an integer", i, TOK_ARG(ts, te));
             goto fail;
@@ -470,7 +431,7 @@ int sp_mesh_read_off(const char *path, sp_mesh *out, sp_error *err)
                                j, k);
                 goto fail;
             }
-            if (parse_int(ts, te, &v)) {
+            if (sp_tok_int(ts, te, &v)) {
                 rc = text_fail(&t, err, SP_EFORMAT, "face %zu: index " TOK_FMT
                                " is not an integer", i, TOK_ARG(ts, te));
                 goto fail;
@@ -535,7 +496,7 @@ static int pt_is_int(int t)
 static int pt_lookup(const char *ts, const char *te)
 {
     for (size_t i = 0; i < sizeof pt_names / sizeof pt_names[0]; i++)
-        if (tok_is(ts, te, pt_names[i].name))
+        if (sp_tok_is(ts, te, pt_names[i].name))
             return pt_names[i].type;
     return PT_NONE;
 }
@@ -584,10 +545,10 @@ static int copy_name(char *dst, size_t cap, const char *ts, const char *te)
 static int ply_label_comment(const text *t, const char *q, sp_ply *out, sp_error *err)
 {
     const char *ts, *te, *vs, *ve;
-    if (!text_token(t, &q, &ts, &te) || !tok_is(ts, te, "label"))
+    if (!text_token(t, &q, &ts, &te) || !sp_tok_is(ts, te, "label"))
         return 0;
     long long v;
-    if (!text_token(t, &q, &vs, &ve) || parse_int(vs, ve, &v))
+    if (!text_token(t, &q, &vs, &ve) || sp_tok_int(vs, ve, &v))
         return 0;
     const char *s = q, *e = t->le;
     while (s < e && is_space(*s))
@@ -659,7 +620,7 @@ static int ply_header_read(text *t, ply_header *h, sp_ply *out, size_t *body, sp
 {
     const char *q, *ts, *te;
     int seen_format = 0;
-    if (!text_next(t) || (q = t->ls, !text_token(t, &q, &ts, &te)) || !tok_is(ts, te, "ply") ||
+    if (!text_next(t) || (q = t->ls, !text_token(t, &q, &ts, &te)) || !sp_tok_is(ts, te, "ply") ||
         !text_rest_blank(t, q))
         return sp_fail(err, SP_EFORMAT, "%s:1: bad header: not a PLY file (first line is not "
                        "'ply')", t->path);
@@ -669,34 +630,34 @@ static int ply_header_read(text *t, ply_header *h, sp_ply *out, size_t *body, sp
         q = t->ls;
         if (!text_token(t, &q, &ts, &te))
             continue;
-        if (tok_is(ts, te, "end_header")) {
+        if (sp_tok_is(ts, te, "end_header")) {
             *body = t->pos;
             break;
-        } else if (tok_is(ts, te, "comment")) {
+        } else if (sp_tok_is(ts, te, "comment")) {
             int rc = ply_label_comment(t, q, out, err);
             if (rc)
                 return rc;
-        } else if (tok_is(ts, te, "obj_info")) {
+        } else if (sp_tok_is(ts, te, "obj_info")) {
             continue;
-        } else if (tok_is(ts, te, "format")) {
+        } else if (sp_tok_is(ts, te, "format")) {
             const char *vs, *ve;
             if (seen_format)
                 return text_fail(t, err, SP_EFORMAT, "bad header: second format line");
             if (!text_token(t, &q, &ts, &te))
                 return text_fail(t, err, SP_EFORMAT, "bad header: format line names no format");
-            if (tok_is(ts, te, "ascii"))
+            if (sp_tok_is(ts, te, "ascii"))
                 h->format = FMT_ASCII;
-            else if (tok_is(ts, te, "binary_little_endian"))
+            else if (sp_tok_is(ts, te, "binary_little_endian"))
                 h->format = FMT_LE;
-            else if (tok_is(ts, te, "binary_big_endian"))
+            else if (sp_tok_is(ts, te, "binary_big_endian"))
                 h->format = FMT_BE;
             else
                 return text_fail(t, err, SP_EFORMAT, "unknown format " TOK_FMT,
                                  TOK_ARG(ts, te));
-            if (!text_token(t, &q, &vs, &ve) || !(tok_is(vs, ve, "1.0") || tok_is(vs, ve, "1")))
+            if (!text_token(t, &q, &vs, &ve) || !(sp_tok_is(vs, ve, "1.0") || sp_tok_is(vs, ve, "1")))
                 return text_fail(t, err, SP_EFORMAT, "bad header: PLY version is not 1.0");
             seen_format = 1;
-        } else if (tok_is(ts, te, "element")) {
+        } else if (sp_tok_is(ts, te, "element")) {
             if (h->n_elems == PLY_MAX_ELEMENTS)
                 return text_fail(t, err, SP_ELIMIT, "more than %d elements", PLY_MAX_ELEMENTS);
             ply_elem *el = &h->elems[h->n_elems];
@@ -710,7 +671,7 @@ static int ply_header_read(text *t, ply_header *h, sp_ply *out, size_t *body, sp
             if (copy_name(el->name, sizeof el->name, ts, te))
                 return text_fail(t, err, SP_ELIMIT, "element name longer than %d characters",
                                  PLY_NAME_MAX - 1);
-            if (parse_int(cs, ce, &n) || n < 0)
+            if (sp_tok_int(cs, ce, &n) || n < 0)
                 return text_fail(t, err, SP_EFORMAT, "element '%s': count " TOK_FMT
                                  " is not a count", el->name, TOK_ARG(cs, ce));
             el->kind = strcmp(el->name, "vertex") == 0 ? EL_VERTEX
@@ -726,7 +687,7 @@ static int ply_header_read(text *t, ply_header *h, sp_ply *out, size_t *body, sp
                                  el->name, n, limit);
             el->count = (size_t)n;
             h->n_elems++;
-        } else if (tok_is(ts, te, "property")) {
+        } else if (sp_tok_is(ts, te, "property")) {
             if (h->n_elems == 0)
                 return text_fail(t, err, SP_EFORMAT, "bad header: property before any element");
             ply_elem *el = &h->elems[h->n_elems - 1];
@@ -737,7 +698,7 @@ static int ply_header_read(text *t, ply_header *h, sp_ply *out, size_t *body, sp
             memset(p, 0, sizeof *p);
             if (!text_token(t, &q, &ts, &te))
                 return text_fail(t, err, SP_EFORMAT, "bad header: property line is empty");
-            if (tok_is(ts, te, "list")) {
+            if (sp_tok_is(ts, te, "list")) {
                 if (!text_token(t, &q, &ts, &te))
                     return text_fail(t, err, SP_EFORMAT, "bad header: list without types");
                 if (!(p->count_type = pt_lookup(ts, te)))
@@ -849,14 +810,14 @@ static int src_value(ply_src *s, int type, double *v, const ply_elem *el, size_t
                         el->name, item, prop);
     if (pt_is_int(type)) {
         long long i;
-        if (parse_int(ts, te, &i))
+        if (sp_tok_int(ts, te, &i))
             return src_fail(s, err, SP_EFORMAT, "%s %zu: '%s' value " TOK_FMT
                             " is not an integer", el->name, item, prop, TOK_ARG(ts, te));
         if ((double)i < pt_min[type] || (double)i > pt_max[type])
             return src_fail(s, err, SP_EFORMAT, "%s %zu: '%s' value %lld out of range for %s",
                             el->name, item, prop, i, pt_name[type]);
         *v = (double)i;
-    } else if (parse_double(ts, te, v)) {
+    } else if (sp_tok_double(ts, te, v)) {
         return src_fail(s, err, SP_EFORMAT, "%s %zu: '%s' value " TOK_FMT " is not a number",
                         el->name, item, prop, TOK_ARG(ts, te));
     }

@@ -12,6 +12,7 @@
 
 #include "fileio.h"
 #include "meshio.h"
+#include "token.h"
 
 /* ---- Files and lines ------------------------------------------------------------------ */
 
@@ -94,43 +95,6 @@ static int next_content(text *t)
     while (text_next(t))
         if (!rest_blank(t, t->ls))
             return 1;
-    return 0;
-}
-
-static int tok_is(const char *ts, const char *te, const char *word)
-{
-    size_t n = strlen(word);
-    return (size_t)(te - ts) == n && memcmp(ts, word, n) == 0;
-}
-
-static int parse_double(const char *ts, const char *te, double *v)
-{
-    char tmp[64];
-    size_t n = (size_t)(te - ts);
-    if (n == 0 || n >= sizeof tmp)
-        return -1;
-    memcpy(tmp, ts, n);
-    tmp[n] = '\0';
-    char *end;
-    *v = strtod(tmp, &end);
-    return end == tmp + n ? 0 : -1;
-}
-
-static int parse_int(const char *ts, const char *te, long long *v)
-{
-    const char *p = ts;
-    int neg = 0;
-    if (p < te && (*p == '-' || *p == '+'))
-        neg = *p++ == '-';
-    if (p == te)
-        return -1;
-    long long x = 0;
-    for (; p < te; p++) {
-        if (*p < '0' || *p > '9' || x > (LLONG_MAX - 9) / 10)
-            return -1;
-        x = 10 * x + (*p - '0');
-    }
-    *v = neg ? -x : x;
     return 0;
 }
 
@@ -227,7 +191,7 @@ static int line_xyz(const text *t, const char **q, float p[3], sp_error *err)
         double d;
         if (!token(t, q, &ts, &te))
             return text_fail(t, err, SP_EFORMAT, "%d values, expected at least 3 (x y z)", k);
-        if (parse_double(ts, te, &d))
+        if (sp_tok_double(ts, te, &d))
             return text_fail(t, err, SP_EFORMAT, "coordinate " TOK_FMT " is not a number",
                              TOK_ARG(ts, te));
         if (!coordinate_ok(d))
@@ -260,7 +224,7 @@ static int read_text_points(const char *path, const sp_points_options *opt, int 
         if (!token(&t, &q, &ts, &te))
             continue;
         if (obj) {
-            if (!tok_is(ts, te, "v"))
+            if (!sp_tok_is(ts, te, "v"))
                 continue;
         } else {
             q = ts; /* the first token is x */
@@ -424,7 +388,7 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
         const char *q = t->ls, *ks, *ke;
         token(t, &q, &ks, &ke);
         int kw = 0;
-        while (kw < KW_N && !tok_is(ks, ke, pcd_keywords[kw]))
+        while (kw < KW_N && !sp_tok_is(ks, ke, pcd_keywords[kw]))
             kw++;
         if (kw == KW_N)
             return text_fail(t, err, SP_EFORMAT, "bad header: unknown line " TOK_FMT
@@ -440,9 +404,9 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
         case KW_VERSION:
             if ((rc = pcd_list(t, q, NULL, "VERSION", ts, te, 1, &n, err)))
                 return rc;
-            if (!(tok_is(ts[0], te[0], "0.7") || tok_is(ts[0], te[0], ".7") ||
-                  tok_is(ts[0], te[0], "0.6") || tok_is(ts[0], te[0], ".6") ||
-                  tok_is(ts[0], te[0], "0.5") || tok_is(ts[0], te[0], ".5")))
+            if (!(sp_tok_is(ts[0], te[0], "0.7") || sp_tok_is(ts[0], te[0], ".7") ||
+                  sp_tok_is(ts[0], te[0], "0.6") || sp_tok_is(ts[0], te[0], ".6") ||
+                  sp_tok_is(ts[0], te[0], "0.5") || sp_tok_is(ts[0], te[0], ".5")))
                 return text_fail(t, err, SP_EFORMAT, "unsupported PCD version " TOK_FMT,
                                  TOK_ARG(ts[0], te[0]));
             break;
@@ -479,7 +443,7 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
             for (int i = 0; i < n; i++) {
                 long long v;
                 long long max = kw == KW_SIZE ? 8 : 1000000;
-                if (parse_int(ts[i], te[i], &v) || v < 1 || v > max)
+                if (sp_tok_int(ts[i], te[i], &v) || v < 1 || v > max)
                     return text_fail(t, err, SP_EFORMAT, "bad header: %s of field '%s' is "
                                      TOK_FMT " (1 to %lld allowed)", pcd_keywords[kw],
                                      h->f[i].name, TOK_ARG(ts[i], te[i]), max);
@@ -506,7 +470,7 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
             long long v;
             if ((rc = pcd_list(t, q, NULL, pcd_keywords[kw], ts, te, 1, &n, err)))
                 return rc;
-            if (parse_int(ts[0], te[0], &v) || v < 0)
+            if (sp_tok_int(ts[0], te[0], &v) || v < 0)
                 return text_fail(t, err, SP_EFORMAT, "bad header: %s " TOK_FMT " is not a "
                                  "count", pcd_keywords[kw], TOK_ARG(ts[0], te[0]));
             if ((unsigned long long)v > SP_POINTIO_MAX_POINTS)
@@ -520,7 +484,7 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
                 return rc;
             for (int i = 0; i < n; i++) {
                 double d;
-                if (parse_double(ts[i], te[i], &d) || !isfinite(d))
+                if (sp_tok_double(ts[i], te[i], &d) || !isfinite(d))
                     return text_fail(t, err, SP_EFORMAT, "bad header: VIEWPOINT value "
                                      TOK_FMT " is not a number", TOK_ARG(ts[i], te[i]));
             }
@@ -531,11 +495,11 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
         case KW_DATA:
             if ((rc = pcd_list(t, q, NULL, "DATA", ts, te, 1, &n, err)))
                 return rc;
-            if (tok_is(ts[0], te[0], "ascii"))
+            if (sp_tok_is(ts[0], te[0], "ascii"))
                 h->data = SP_PCD_ASCII;
-            else if (tok_is(ts[0], te[0], "binary"))
+            else if (sp_tok_is(ts[0], te[0], "binary"))
                 h->data = SP_PCD_BINARY;
-            else if (tok_is(ts[0], te[0], "binary_compressed"))
+            else if (sp_tok_is(ts[0], te[0], "binary_compressed"))
                 h->data = SP_PCD_BINARY_COMPRESSED;
             else
                 return text_fail(t, err, SP_EFORMAT, "unknown DATA format " TOK_FMT
@@ -662,7 +626,7 @@ static int pcd_ascii(text *t, const pcd_header *h, sp_cloud_file *out, sp_error 
                 double d = 0;
                 long long v = 0;
                 int is_int = f->type != 'F';
-                if (is_int ? parse_int(ts, te, &v) : parse_double(ts, te, &d))
+                if (is_int ? sp_tok_int(ts, te, &v) : sp_tok_double(ts, te, &d))
                     return text_fail(t, err, SP_EFORMAT, "point %zu: field '%s' value " TOK_FMT
                                      " is not %s", i, f->name, TOK_ARG(ts, te),
                                      is_int ? "an integer" : "a number");
