@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "fileio.h"
+#include "lebuf.h"
 
 #define CDB_FILE_MAX ((size_t)1 << 31)
 
@@ -40,79 +41,26 @@ uint32_t sp_crc32(uint32_t crc, const void *data, size_t n)
     return ~crc;
 }
 
-/* --- writing: a growable little-endian buffer ------------------------------------ */
+/* --- writing ---------------------------------------------------------------------- */
 
-typedef struct {
-    unsigned char *p;
-    size_t n, cap;
-    int failed;
-} wbuf;
-
-static void put(wbuf *b, const void *data, size_t n)
-{
-    if (b->failed)
-        return;
-    if (b->n + n > b->cap) {
-        size_t c = b->cap ? b->cap : 4096;
-        while (c < b->n + n)
-            c *= 2;
-        unsigned char *q = realloc(b->p, c);
-        if (!q) {
-            b->failed = 1;
-            return;
-        }
-        b->p = q;
-        b->cap = c;
-    }
-    memcpy(b->p + b->n, data, n);
-    b->n += n;
-}
-
-/* The layout is little-endian; these helpers write bytes in that order on any host. */
-static void put_u32(wbuf *b, uint32_t v)
-{
-    unsigned char x[4] = {v & 255, (v >> 8) & 255, (v >> 16) & 255, v >> 24};
-    put(b, x, 4);
-}
-
-static void put_u64(wbuf *b, uint64_t v)
-{
-    put_u32(b, (uint32_t)v);
-    put_u32(b, (uint32_t)(v >> 32));
-}
-
-static void put_f32(wbuf *b, float f)
-{
-    uint32_t v;
-    memcpy(&v, &f, 4);
-    put_u32(b, v);
-}
-
-static void put_f64(wbuf *b, double d)
-{
-    uint64_t v;
-    memcpy(&v, &d, 8);
-    put_u64(b, v);
-}
-
-static void put_str(wbuf *b, const char *s, size_t width)
+static void put_str(sp_lebuf *b, const char *s, size_t width)
 {
     char tmp[SP_CDB_SOURCE_MAX] = {0};
     snprintf(tmp, width, "%s", s);
-    put(b, tmp, width);
+    sp_lebuf_put(b, tmp, width);
 }
 
-static void encode(const sp_cdb *db, wbuf *b)
+static void encode(const sp_cdb *db, sp_lebuf *b)
 {
-    put(b, SP_CDB_MAGIC, 8);
-    put_u32(b, SP_CDB_VERSION);
-    put_u64(b, db->seed);
-    put_u32(b, (uint32_t)db->n_templates);
-    put_u32(b, (uint32_t)db->n_shapes);
-    put_u32(b, (uint32_t)db->n_clusters);
+    sp_lebuf_put(b, SP_CDB_MAGIC, 8);
+    sp_lebuf_u32(b, SP_CDB_VERSION);
+    sp_lebuf_u64(b, db->seed);
+    sp_lebuf_u32(b, (uint32_t)db->n_templates);
+    sp_lebuf_u32(b, (uint32_t)db->n_shapes);
+    sp_lebuf_u32(b, (uint32_t)db->n_clusters);
     for (int t = 0; t < db->n_templates; t++) {
         put_str(b, db->template_names[t], SP_NAME_MAX);
-        put_u32(b, (uint32_t)db->template_params[t]);
+        sp_lebuf_u32(b, (uint32_t)db->template_params[t]);
     }
     for (int i = 0; i < db->n_shapes; i++) {
         const sp_cdb_shape *s = &db->shapes[i];
@@ -121,37 +69,37 @@ static void encode(const sp_cdb *db, wbuf *b)
         put_str(b, s->family, SP_NAME_MAX);
         put_str(b, s->type, SP_NAME_MAX);
         put_str(b, s->style, SP_NAME_MAX);
-        put_u32(b, (uint32_t)s->best_fit);
-        put_u32(b, (uint32_t)s->cluster);
+        sp_lebuf_u32(b, (uint32_t)s->best_fit);
+        sp_lebuf_u32(b, (uint32_t)s->cluster);
         for (int k = 0; k < 3; k++)
-            put_f32(b, s->frame_centre[k]);
-        put_f32(b, s->frame_scale);
-        put_u32(b, (uint32_t)s->n_fits);
+            sp_lebuf_f32(b, s->frame_centre[k]);
+        sp_lebuf_f32(b, s->frame_scale);
+        sp_lebuf_u32(b, (uint32_t)s->n_fits);
         for (int f = 0; f < s->n_fits; f++) {
             const sp_cdb_fit *fit = &s->fits[f];
-            put_u32(b, (uint32_t)fit->template_index);
-            put_f32(b, fit->energy);
-            put_f32(b, fit->score);
-            put_f32(b, fit->seconds);
+            sp_lebuf_u32(b, (uint32_t)fit->template_index);
+            sp_lebuf_f32(b, fit->energy);
+            sp_lebuf_f32(b, fit->score);
+            sp_lebuf_f32(b, fit->seconds);
             for (int p = 0; p < db->template_params[fit->template_index]; p++)
-                put_f64(b, fit->params[p]);
+                sp_lebuf_f64(b, fit->params[p]);
         }
     }
     for (int c = 0; c < db->n_clusters; c++) {
         const sp_cdb_cluster *cl = &db->clusters[c];
-        put_u32(b, (uint32_t)cl->template_index);
-        put_u32(b, (uint32_t)cl->n_members);
+        sp_lebuf_u32(b, (uint32_t)cl->template_index);
+        sp_lebuf_u32(b, (uint32_t)cl->n_members);
         for (int p = 0; p < db->template_params[cl->template_index]; p++)
-            put_f64(b, cl->mean[p]);
+            sp_lebuf_f64(b, cl->mean[p]);
         for (int m = 0; m < cl->n_members; m++)
-            put_u32(b, (uint32_t)cl->members[m]);
+            sp_lebuf_u32(b, (uint32_t)cl->members[m]);
     }
-    put_u32(b, sp_crc32(0, b->p, b->n));
+    sp_lebuf_u32(b, sp_crc32(0, b->p, b->n));
 }
 
 int sp_cdb_write(const sp_cdb *db, const char *path, sp_error *err)
 {
-    wbuf b = {0};
+    sp_lebuf b = {0};
     char tmp[1024];
     encode(db, &b);
     if (b.failed) {

@@ -32,6 +32,7 @@
 #include "clusterdb.h"   /* sp_crc32 */
 #include "fileio.h"
 #include "rng.h"
+#include "lebuf.h"
 
 #define COL_BUDGET ((size_t)1 << 22)   /* floats of one vol2col chunk (16 MiB) */
 #define BN_EPS 1e-5
@@ -1325,92 +1326,44 @@ const float *sp_net_train_activation(const sp_net_train *t, int i, size_t *n)
 
 /* --- the weights file ----------------------------------------------------------------- */
 
-typedef struct {
-    unsigned char *p;
-    size_t n, cap;
-    int failed;
-} wbuf;
-
-static void put(wbuf *b, const void *data, size_t n)
-{
-    if (b->failed)
-        return;
-    if (b->n + n > b->cap) {
-        size_t cap = b->cap ? b->cap : 4096;
-        while (cap < b->n + n)
-            cap *= 2;
-        unsigned char *p = realloc(b->p, cap);
-        if (!p) {
-            b->failed = 1;
-            return;
-        }
-        b->p = p;
-        b->cap = cap;
-    }
-    memcpy(b->p + b->n, data, n);
-    b->n += n;
-}
-
-static void put_u32(wbuf *b, uint32_t v)
-{
-    unsigned char c[4] = {(unsigned char)v, (unsigned char)(v >> 8), (unsigned char)(v >> 16),
-                          (unsigned char)(v >> 24)};
-    put(b, c, 4);
-}
-
-static void put_u64(wbuf *b, uint64_t v)
-{
-    put_u32(b, (uint32_t)v);
-    put_u32(b, (uint32_t)(v >> 32));
-}
-
-static void put_f32s(wbuf *b, const float *x, size_t n)
-{
-    for (size_t i = 0; i < n; i++) {
-        uint32_t u;
-        memcpy(&u, &x[i], 4);
-        put_u32(b, u);
-    }
-}
-
-static void encode(const sp_net *net, const sp_net_train *t, wbuf *b)
+static void encode(const sp_net *net, const sp_net_train *t, sp_lebuf *b)
 {
     const sp_net_arch *a = &net->arch;
-    put(b, NET_MAGIC, 8);
-    put_u32(b, NET_VERSION);
-    put_u32(b, t ? NET_FLAG_OPTIMISER : 0);
-    put_u32(b, (uint32_t)a->in_channels);
+    sp_lebuf_put(b, NET_MAGIC, 8);
+    sp_lebuf_u32(b, NET_VERSION);
+    sp_lebuf_u32(b, t ? NET_FLAG_OPTIMISER : 0);
+    sp_lebuf_u32(b, (uint32_t)a->in_channels);
     for (int i = 0; i < 3; i++)
-        put_u32(b, (uint32_t)a->in_size[i]);
-    put_u32(b, (uint32_t)a->n_classes);
+        sp_lebuf_u32(b, (uint32_t)a->in_size[i]);
+    sp_lebuf_u32(b, (uint32_t)a->n_classes);
     size_t sl = strlen(a->spec), ml = strlen(net->meta);
-    put_u32(b, (uint32_t)sl);
-    put(b, a->spec, sl);
-    put_u32(b, (uint32_t)ml);
-    put(b, net->meta, ml);
+    sp_lebuf_u32(b, (uint32_t)sl);
+    sp_lebuf_put(b, a->spec, sl);
+    sp_lebuf_u32(b, (uint32_t)ml);
+    sp_lebuf_put(b, net->meta, ml);
     tensor ts[MAX_TENSORS];
     int nt = list_tensors(net, ts);
-    put_u32(b, (uint32_t)nt);
+    sp_lebuf_u32(b, (uint32_t)nt);
     for (int k = 0; k < nt; k++) {
-        put_u32(b, (uint32_t)ts[k].layer);
-        put_u32(b, (uint32_t)ts[k].kind);
-        put_u32(b, (uint32_t)ts[k].n);
-        put_f32s(b, (ts[k].trainable ? net->params : net->stats) + ts[k].off, ts[k].n);
+        sp_lebuf_u32(b, (uint32_t)ts[k].layer);
+        sp_lebuf_u32(b, (uint32_t)ts[k].kind);
+        sp_lebuf_u32(b, (uint32_t)ts[k].n);
+        sp_lebuf_f32s(b, (ts[k].trainable ? net->params : net->stats) + ts[k].off, ts[k].n);
     }
     if (t) {
-        put_u64(b, (uint64_t)t->step);
-        put_u32(b, (uint32_t)net->n_params);
-        put_f32s(b, t->m, net->n_params);
-        put_f32s(b, t->v, net->n_params);
+        sp_lebuf_u64(b, (uint64_t)t->step);
+        sp_lebuf_u32(b, (uint32_t)net->n_params);
+        sp_lebuf_f32s(b, t->m, net->n_params);
+        sp_lebuf_f32s(b, t->v, net->n_params);
     }
     if (!b->failed)
-        put_u32(b, sp_crc32(0, b->p, b->n));
+        sp_lebuf_u32(b, sp_crc32(0, b->p, b->n));
 }
 
 static int write_file(const sp_net *net, const sp_net_train *t, const char *path,
                       sp_error *err)
 {
-    wbuf b = {0};
+    sp_lebuf b = {0};
     encode(net, t, &b);
     if (b.failed) {
         free(b.p);
