@@ -27,6 +27,7 @@ TLIB_SRC  := $(sort $(wildcard tools/lib/*.c))
 PROTO_SRC := $(sort $(wildcard proto/*.c))
 DAEMON_SRC := $(sort $(wildcard daemon/*.c))
 CLIENT_SRC := $(sort $(wildcard client/*.c))
+BROKER_SRC := $(sort $(wildcard broker/*.c))
 
 CORE_OBJ  := $(CORE_SRC:%.c=$(BUILD)/%.o)
 TEST_OBJ  := $(TEST_SRC:%.c=$(BUILD)/%.o)
@@ -38,12 +39,14 @@ TLIB      := $(BUILD)/libsptools.a
 PROTO_OBJ := $(PROTO_SRC:%.c=$(BUILD)/%.o)
 DAEMON_OBJ := $(DAEMON_SRC:%.c=$(BUILD)/%.o)
 CLIENT_OBJ := $(CLIENT_SRC:%.c=$(BUILD)/%.o)
+BROKER_OBJ := $(BROKER_SRC:%.c=$(BUILD)/%.o)
 
 # Multi-file programs: each folder links into one binary, built only when it has sources.
 GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
 PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
 DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
 CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
+BROKER_BIN := $(if $(BROKER_SRC),$(BUILD)/broker/scanparse-broker)
 
 LIB        := $(BUILD)/libscanparse.a
 TEST_BIN   := $(BUILD)/tests/run_tests
@@ -52,7 +55,8 @@ TEST_BIN   := $(BUILD)/tests/run_tests
 
 .PHONY: all test test-asan bench models eval collection install uninstall clean
 
-all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN)
+all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN) \
+     $(BROKER_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -73,7 +77,7 @@ $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
 
 # The load generator talks to a real daemon through the client library.
-$(BUILD)/bench/bench_daemon: $(BUILD)/bench/bench_daemon.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN)
+$(BUILD)/bench/bench_daemon: $(BUILD)/bench/bench_daemon.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(BROKER_BIN)
 	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 
 # Code shared by the offline tools (progress lines, ...): printing lives here, not in core/.
@@ -95,6 +99,11 @@ $(BUILD)/libscanproto.a: $(PROTO_OBJ)
 
 $(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(DAEMON_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+
+# The broker logs the way the daemon does, with the daemon's log module.
+$(BROKER_OBJ): CFLAGS += -Idaemon
+$(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
+	$(CC) $(LDFLAGS) $^ $(SERVICE_LIBS) -o $@
 
 $(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
@@ -184,7 +193,7 @@ clean:
 	rm -rf build
 
 -include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
-         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
+         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(BROKER_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
          $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
 
 # --- service: protocol, daemon, client (issue 6) ----------------------------------------
@@ -192,7 +201,7 @@ clean:
 # daemon; test-asan builds the ASan daemon and client beside the ASan runner, so that the
 # daemon tests run them (a runner finds its binaries in its own build folder).
 $(TEST_BIN): LDLIBS += $(SERVICE_LIBS)
-$(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN)
+$(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 
 .PHONY: demo install-service uninstall-service
 
@@ -214,12 +223,13 @@ demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
 # Installed by `make install` too: binaries, the unit and an example config (kept when one
 # is there already). The unit expects PREFIX=/usr/local (edit ExecStart otherwise).
 install: install-service
-install-service: $(DAEMON_BIN) $(CLIENT_BIN)
+install-service: $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/lib/systemd/system \
 	    $(DESTDIR)/etc/scanparse $(DESTDIR)$(PREFIX)/share/scanparse/templates \
 	    $(DESTDIR)$(PREFIX)/share/doc/scanparse
-	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(DESTDIR)$(PREFIX)/bin/
-	install -m 644 systemd/scanparsed.service $(DESTDIR)$(PREFIX)/lib/systemd/system/
+	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(DESTDIR)$(PREFIX)/bin/
+	install -m 644 systemd/scanparsed.service systemd/scanparse-broker.service \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/
 	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/templates/
 	install -m 644 proto/PROTOCOL.md $(DESTDIR)$(PREFIX)/share/doc/scanparse/
 	test -e $(DESTDIR)/etc/scanparse/scanparsed.conf || \
@@ -228,5 +238,7 @@ install-service: $(DAEMON_BIN) $(CLIENT_BIN)
 uninstall: uninstall-service
 uninstall-service:
 	rm -f $(DESTDIR)$(PREFIX)/bin/scanparsed $(DESTDIR)$(PREFIX)/bin/scanparse \
-	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
+	    $(DESTDIR)$(PREFIX)/bin/scanparse-broker \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparse-broker.service
 	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse

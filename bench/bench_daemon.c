@@ -82,8 +82,9 @@ static double pct(double *v, int n, double p)
     return v[i < 0 ? 0 : i];
 }
 
-/* Runs one level; returns the jobs lost. */
-static int level(const char *endpoint, const sp_cloud_file *scan, int clients, int jobs_each)
+/* Runs one level; returns the jobs lost. Its lines are named with prefix ("" or "broker_"). */
+static int level(const char *prefix, const char *endpoint, const sp_cloud_file *scan, int clients,
+                 int jobs_each)
 {
     worker w[16];
     pthread_t t[16];
@@ -104,66 +105,139 @@ static int level(const char *endpoint, const sp_cloud_file *scan, int clients, i
     for (int i = 0; i < clients; i++)
         for (int j = 0; j < w[i].answered; j++)
             all[k++] = w[i].latency_ms[j];
-    printf("jobs_per_s_c%d: %.2f\n", clients, answered / secs);
-    printf("p50_ms_c%d: %.1f\n", clients, pct(all, answered, 0.5));
-    printf("p99_ms_c%d: %.1f\n", clients, pct(all, answered, 0.99));
+    printf("%sjobs_per_s_c%d: %.2f\n", prefix, clients, answered / secs);
+    printf("%sp50_ms_c%d: %.1f\n", prefix, clients, pct(all, answered, 0.5));
+    printf("%sp99_ms_c%d: %.1f\n", prefix, clients, pct(all, answered, 0.99));
     fflush(stdout);
     free(all);
     free(lat);
     return clients * jobs_each - answered;
 }
 
+/* One request of type (ping or status) with a short timeout; 0 when answered in kind. */
+static int ask(const char *endpoint, int type, sp_proto_reply *rep)
+{
+    sp_proto_error err;
+    sp_client *c = sp_client_new(endpoint, &err);
+    sp_proto_request req;
+    sp_proto_request_init(&req, type, "bench-ask");
+    sp_proto_msg msg = {0};
+    sp_proto_reply_init(rep);
+    sp_client_options o;
+    sp_client_options_default(&o);
+    o.timeout_ms = 200;
+    o.retries = 0;
+    int ok = c && sp_proto_encode_request(&req, &msg, &err) == 0 &&
+             sp_client_call(c, &msg, "bench-ask", &o, rep, NULL, NULL, &err) == 0 &&
+             rep->type == type;
+    sp_proto_msg_clear(&msg);
+    sp_client_destroy(&c);
+    return ok ? 0 : -1;
+}
+
+/* Ready when it answers a ping (a bound on tries, not a guess at a delay). */
+static int wait_ready(const char *endpoint)
+{
+    for (int i = 0; i < 100; i++) {
+        sp_proto_reply rep;
+        int ok = ask(endpoint, SP_PROTO_T_PING, &rep) == 0;
+        sp_proto_reply_clear(&rep);
+        if (ok)
+            return 0;
+    }
+    return -1;
+}
+
+static uint64_t jobs_done(const char *endpoint)
+{
+    sp_proto_reply rep;
+    uint64_t done = ask(endpoint, SP_PROTO_T_STATUS, &rep) == 0 ? rep.status.done : 0;
+    sp_proto_reply_clear(&rep);
+    return done;
+}
+
+static pid_t start(const char *const *argv)
+{
+    pid_t pid = fork();
+    if (pid == 0) {
+        execv(argv[0], (char *const *)argv);
+        _exit(127);
+    }
+    return pid;
+}
+
+static int stop(pid_t pid)
+{
+    int status = 0;
+    kill(pid, SIGTERM);
+    waitpid(pid, &status, 0);
+    return WIFEXITED(status) && WEXITSTATUS(status) == 0 ? 0 : -1;
+}
+
+/* Scaling out: two daemons of one worker (one thread) each behind scanparse-broker,
+ * against the one daemon of two workers above: the same cores, so the ratio shows what the
+ * broker costs, not what a second machine would add. Each daemon also binds an endpoint of its
+ * own, where the bench asks how many jobs it did. Returns the jobs lost, -1 if it could
+ * not start. */
+static int broker_level(const char *daemon, const char *broker, const char *collection,
+                        const sp_cloud_file *scan, int base_port)
+{
+    char front[64], back[64], own[2][64];
+    snprintf(front, sizeof front, "tcp://127.0.0.1:%d", base_port + 1);
+    snprintf(back, sizeof back, "tcp://127.0.0.1:%d", base_port + 2);
+    pid_t b = start((const char *const[]){broker, "--frontend", front, "--backend", back,
+                                         "--log-level", "warn", NULL});
+    pid_t d[2];
+    for (int i = 0; i < 2; i++) {
+        snprintf(own[i], sizeof own[i], "tcp://127.0.0.1:%d", base_port + 3 + i);
+        d[i] = start((const char *const[]){daemon, "--endpoint", own[i], "--connect", back,
+                                            "--workers", "1", "--omp-threads", "1",
+                                            "--models", "models",
+                                            "--collection", collection, "--log-level", "warn",
+                                            NULL});
+    }
+    int lost = -1;
+    if (wait_ready(own[0]) == 0 && wait_ready(own[1]) == 0 && wait_ready(front) == 0) {
+        lost = level("broker_", front, scan, 16, 4);
+        uint64_t n0 = jobs_done(own[0]), n1 = jobs_done(own[1]);
+        double total = (double)(n0 + n1);
+        printf("broker_lost_jobs: %d\n", lost);
+        printf("broker_smaller_share: %.2f\n", total > 0 ? (double)(n0 < n1 ? n0 : n1) / total : 0);
+    } else {
+        fprintf(stderr, "bench_daemon: the broker or its daemons did not answer\n");
+    }
+    int clean = stop(d[0]) == 0 && stop(d[1]) == 0 && stop(b) == 0;
+    return clean ? lost : -1;
+}
+
 int main(int argc, char **argv)
 {
     const char *daemon = argc > 1 ? argv[1] : "build/daemon/scanparsed";
     const char *collection = argc > 2 ? argv[2] : "build/collection";
+    const char *broker = argc > 3 ? argv[3] : "build/broker/scanparse-broker";
+    int port = 20000 + (int)(getpid() % 20000);
     char endpoint[64];
-    snprintf(endpoint, sizeof endpoint, "tcp://127.0.0.1:%d", 20000 + (int)(getpid() % 20000));
+    snprintf(endpoint, sizeof endpoint, "tcp://127.0.0.1:%d", port);
     sp_cloud_file scan;
     sp_error e = {0};
     if (sp_points_read("tests/data/pcn-partial/chair.pcd", NULL, &scan, &e)) {
         fprintf(stderr, "bench_daemon: %s\n", e.msg);
         return 1;
     }
-    pid_t pid = fork();
-    if (pid == 0) {
-        execl(daemon, daemon, "--endpoint", endpoint, "--models", "models", "--collection",
-              collection, "--log-level", "warn", (char *)NULL);
-        _exit(127);
-    }
-    /* ready when it answers a ping */
-    sp_proto_error err;
-    sp_client *c = sp_client_new(endpoint, &err);
-    int ready = 0;
-    for (int i = 0; c && i < 100 && !ready; i++) {
-        sp_proto_request req;
-        sp_proto_request_init(&req, SP_PROTO_T_PING, "ready");
-        sp_proto_msg msg = {0};
-        sp_proto_reply rep;
-        sp_proto_reply_init(&rep);
-        sp_client_options o;
-        sp_client_options_default(&o);
-        o.timeout_ms = 200;
-        o.retries = 0;
-        ready = sp_proto_encode_request(&req, &msg, &err) == 0 &&
-                sp_client_call(c, &msg, "ready", &o, &rep, NULL, NULL, &err) == 0 &&
-                rep.type == SP_PROTO_T_PING;
-        sp_proto_reply_clear(&rep);
-        sp_proto_msg_clear(&msg);
-    }
-    sp_client_destroy(&c);
+    pid_t pid = start((const char *const[]){daemon, "--endpoint", endpoint, "--models", "models",
+                                             "--collection", collection, "--log-level", "warn",
+                                             NULL});
     int lost = -1;
-    if (ready) {
+    if (wait_ready(endpoint) == 0) {
         lost = 0;
-        lost += level(endpoint, &scan, 1, 8);
-        lost += level(endpoint, &scan, 4, 6);
-        lost += level(endpoint, &scan, 16, 4);
+        lost += level("", endpoint, &scan, 1, 8);
+        lost += level("", endpoint, &scan, 4, 6);
+        lost += level("", endpoint, &scan, 16, 4);
         printf("lost_jobs: %d\n", lost);
     } else
         fprintf(stderr, "bench_daemon: the daemon did not answer (models built? make models)\n");
-    kill(pid, SIGTERM);
-    int status = 0;
-    waitpid(pid, &status, 0);
+    int clean = stop(pid) == 0;
+    int broker_lost = lost == 0 ? broker_level(daemon, broker, collection, &scan, port) : -1;
     sp_cloud_file_clear(&scan);
-    return lost == 0 && WIFEXITED(status) && WEXITSTATUS(status) == 0 ? 0 : 1;
+    return lost == 0 && broker_lost == 0 && clean ? 0 : 1;
 }

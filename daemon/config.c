@@ -18,6 +18,7 @@ void sp_config_default(sp_config *c)
     memset(c, 0, sizeof *c);
     c->n_endpoints = 1;
     snprintf(c->endpoints[0], sizeof c->endpoints[0], "%s", SP_DEFAULT_ENDPOINT);
+    c->endpoints_default = 1;
     snprintf(c->models, sizeof c->models, "models");
     snprintf(c->collection, sizeof c->collection, "build/collection");
     c->workers = 0;
@@ -79,6 +80,22 @@ static int parse_seconds(const char *v, double lo, double hi, double *out)
     return 0;
 }
 
+/* Appends a tcp:// or ipc:// endpoint to list (endpoint or connect). */
+static int add_endpoint(char list[][SP_CONFIG_ENDPOINT_MAX], int *n, const char *key,
+                        const char *value, const char *where, sp_error *err)
+{
+    if (*n >= SP_CONFIG_MAX_ENDPOINTS)
+        return sp_fail(err, SP_ELIMIT, "%s: more than %d %s endpoints", where,
+                       SP_CONFIG_MAX_ENDPOINTS, key);
+    size_t len = strlen(value);
+    if (len == 0 || len >= SP_CONFIG_ENDPOINT_MAX ||
+        (strncmp(value, "tcp://", 6) && strncmp(value, "ipc://", 6)))
+        return sp_fail(err, SP_EINVAL, "%s: %s \"%s\": expected tcp://HOST:PORT or "
+                       "ipc://PATH under %d characters", where, key, value, SP_CONFIG_ENDPOINT_MAX);
+    memcpy(list[(*n)++], value, len + 1);
+    return 0;
+}
+
 int sp_config_set(sp_config *c, const char *key, const char *value, const char *where,
                   sp_error *err)
 {
@@ -111,17 +128,13 @@ int sp_config_set(sp_config *c, const char *key, const char *value, const char *
         return 0;                                                                           \
     }
     if (strcmp(key, "endpoint") == 0) {
-        if (c->n_endpoints >= SP_CONFIG_MAX_ENDPOINTS)
-            return sp_fail(err, SP_ELIMIT, "%s: more than %d endpoints", where,
-                           SP_CONFIG_MAX_ENDPOINTS);
-        size_t len = strlen(value);
-        if (len == 0 || len >= SP_CONFIG_ENDPOINT_MAX ||
-            (strncmp(value, "tcp://", 6) && strncmp(value, "ipc://", 6)))
-            return sp_fail(err, SP_EINVAL, "%s: endpoint \"%s\": expected tcp://HOST:PORT or "
-                           "ipc://PATH under %d characters", where, value, SP_CONFIG_ENDPOINT_MAX);
-        memcpy(c->endpoints[c->n_endpoints++], value, len + 1);
+        if (add_endpoint(c->endpoints, &c->n_endpoints, key, value, where, err))
+            return err ? err->code : SP_EINVAL;
+        c->endpoints_default = 0;
         return 0;
     }
+    if (strcmp(key, "connect") == 0)
+        return add_endpoint(c->connects, &c->n_connects, key, value, where, err);
     if (strcmp(key, "models") == 0) {
         size_t len = strlen(value);
         if (len == 0 || len >= sizeof c->models)
@@ -213,7 +226,7 @@ int sp_config_load(const char *path, sp_config *c, sp_error *err)
         if (strcmp(key, "endpoint") == 0) {
             if (!file_endpoints++)
                 c->n_endpoints = 0;
-        } else {
+        } else if (strcmp(key, "connect") != 0) {
             int dup = 0;
             for (int i = 0; i < n_seen; i++)
                 dup |= strcmp(seen[i], key) == 0;
@@ -236,6 +249,10 @@ void sp_config_print(const sp_config *c, void (*line)(const char *text, void *ar
     char buf[SP_CONFIG_PATH_MAX + 64];
     for (int i = 0; i < c->n_endpoints; i++) {
         snprintf(buf, sizeof buf, "endpoint = %s", c->endpoints[i]);
+        line(buf, arg);
+    }
+    for (int i = 0; i < c->n_connects; i++) {
+        snprintf(buf, sizeof buf, "connect = %s", c->connects[i]);
         line(buf, arg);
     }
 #define P(fmt, ...) (snprintf(buf, sizeof buf, fmt, __VA_ARGS__), line(buf, arg))

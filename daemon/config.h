@@ -1,11 +1,13 @@
 /* config.h - the daemon's settings: defaults, the config file, and the command line.
  *
  * Owns: sp_config (a plain value). The config file is lines of `key = value`; `#` starts a
- * comment; blank lines are skipped; `endpoint` may be given several times (each adds one);
+ * comment; blank lines are skipped; `endpoint` (bind) and `connect` (a broker's backend) may
+ * be given several times (each adds one); the built-in default endpoint is dropped when only
+ * `connect` endpoints are given;
  * every other key once per source. Sizes take a K, M or G suffix (powers of 1024), times
  * are in seconds (decimals allowed). Every key is also a command-line flag: `--key value`
  * with dashes for underscores (`--queue-length 8`); flags win over the file, and the first
- * --endpoint flag replaces the file's endpoints. systemd/scanparsed.conf documents every
+ * --endpoint (--connect) flag replaces the file's endpoints (connects). systemd/scanparsed.conf documents every
  * key with its default. Promises: an unknown key, a value out of its range or a malformed
  * line fails with the file and line (or flag) named. */
 #ifndef SP_DAEMON_CONFIG_H
@@ -23,6 +25,9 @@
 typedef struct {
     int n_endpoints;
     char endpoints[SP_CONFIG_MAX_ENDPOINTS][SP_CONFIG_ENDPOINT_MAX];
+    int endpoints_default;            /* endpoints[] still holds only the built-in default */
+    int n_connects;                   /* brokers' backends to connect to (scale out) */
+    char connects[SP_CONFIG_MAX_ENDPOINTS][SP_CONFIG_ENDPOINT_MAX];
     char models[SP_CONFIG_PATH_MAX];  /* a model folder (templates/, clusters.db, net.weights)
                                          or a bare template catalogue folder (fit only) */
     char collection[SP_CONFIG_PATH_MAX]; /* the collection's meshes, for parse */

@@ -52,7 +52,9 @@ enum { SP_JOB_CANCEL_NONE, SP_JOB_CANCEL_REQUEST, SP_JOB_CANCEL_DRAIN };
 typedef struct sp_job {
     /* event-loop thread only */
     struct sp_job *prev, *next;     /* jobs in flight */
-    unsigned char peer[256];
+    unsigned char hop[256];         /* the broker's routing id, when one came in between */
+    size_t hop_len;
+    unsigned char peer[256];        /* the client's routing id */
     size_t peer_len;
     int delimiter;                  /* the request came with an empty delimiter frame */
     uint64_t digest;

@@ -8,12 +8,18 @@
 
 static int log_level = SP_LOG_INFO;
 static int log_journal;
+static const char *log_program = "scanparsed";
 
 void sp_log_init(int level)
 {
     log_level = level;
     const char *js = getenv("JOURNAL_STREAM");
     log_journal = js && *js;
+}
+
+void sp_log_program(const char *name)
+{
+    log_program = name;
 }
 
 int sp_log_level(void)
@@ -65,8 +71,8 @@ void sp_log(int level, const char *job, const char *fmt, ...)
         gmtime_r(&ts.tv_sec, &tm);
         char stamp[32];
         strftime(stamp, sizeof stamp, "%Y-%m-%dT%H:%M:%S", &tm);
-        snprintf(line, sizeof line, "%s.%03ldZ scanparsed %s: %s%s\n", stamp,
-                 ts.tv_nsec / 1000000, sp_log_level_name(level), jobpart, msg);
+        snprintf(line, sizeof line, "%s.%03ldZ %s %s: %s%s\n", stamp,
+                 ts.tv_nsec / 1000000, log_program, sp_log_level_name(level), jobpart, msg);
     }
     fputs(line, stderr);
 }

@@ -12,6 +12,9 @@
 enum { SP_LOG_ERROR = 3, SP_LOG_WARN = 4, SP_LOG_INFO = 6, SP_LOG_DEBUG = 7 };
 
 void sp_log_init(int level);
+/* The program named in time-stamped lines (default "scanparsed"); name must outlive the
+ * log. Set once at start, like the level. */
+void sp_log_program(const char *name);
 int sp_log_level(void);
 /* "error", "warn", "info", "debug" -> level, or -1. */
 int sp_log_level_parse(const char *s);

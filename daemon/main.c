@@ -20,12 +20,14 @@ static void usage(FILE *f)
 "\n"
 "Settings come from the defaults, then the config file, then the flags. Every setting of\n"
 "the config file is also a flag, with dashes for underscores (--queue-length 8 or\n"
-"--queue-length=8); the first --endpoint flag replaces the file's endpoints, more add to\n"
-"them. Sizes take K, M or G; times are seconds.\n"
+"--queue-length=8); the first --endpoint (--connect) flag replaces the file's endpoints\n"
+"(connects), more add to them. Sizes take K, M or G; times are seconds.\n"
 "\n"
 "  --config FILE             read settings from FILE (example: systemd/scanparsed.conf)\n"
 "  --endpoint E              bind E: tcp://HOST:PORT or ipc://PATH (default %s;\n"
 "                            up to %d)\n"
+"  --connect E               connect to a broker's backend E (scanparse-broker) and serve\n"
+"                            the jobs it hands on; with only --connect, nothing is bound\n"
 "  --models DIR              the model folder: templates/, clusters.db and net.weights as\n"
 "                            `make models` builds them (default models); a bare template\n"
 "                            folder serves fit requests only\n"
@@ -85,7 +87,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "scanparsed: %s\n", err.msg);
         return 2;
     }
-    int flag_endpoints = 0;
+    int flag_endpoints = 0, flag_connects = 0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         if (strcmp(a, "--check") == 0) {
@@ -121,6 +123,8 @@ int main(int argc, char **argv)
             continue;
         if (strcmp(key, "endpoint") == 0 && !flag_endpoints++)
             cfg.n_endpoints = 0;
+        if (strcmp(key, "connect") == 0 && !flag_connects++)
+            cfg.n_connects = 0;
         char where[80];
         snprintf(where, sizeof where, "--%.60s", a + 2);
         if (eq)
@@ -130,8 +134,11 @@ int main(int argc, char **argv)
             return 2;
         }
     }
-    if (cfg.n_endpoints == 0) {
-        fprintf(stderr, "scanparsed: no endpoint to bind\n");
+    /* A daemon behind brokers binds nothing unless told to. */
+    if (cfg.n_connects > 0 && cfg.endpoints_default)
+        cfg.n_endpoints = 0;
+    if (cfg.n_endpoints == 0 && cfg.n_connects == 0) {
+        fprintf(stderr, "scanparsed: no endpoint to bind or connect to\n");
         return 2;
     }
     sp_log_init(cfg.log_level);

@@ -91,7 +91,13 @@ static const char *peer_name(const unsigned char *p, size_t n, char *buf, size_t
 
 /* ------------------------------------------------------------------ sending */
 
+/* Who a reply goes back to. Straight from a client: [peer], or [peer, ""] when it sent the
+ * empty delimiter. Through a broker (the daemon connected to its backend): [hop, peer, ""],
+ * hop being the broker's routing id. The peer is the client: job ids, the reply cache and
+ * the per-peer limit belong to it, whichever broker carried the request. */
 typedef struct {
+    const unsigned char *hop;
+    size_t hop_len;          /* 0: no broker in between */
     const unsigned char *peer;
     size_t peer_len;
     int delimiter;
@@ -102,7 +108,11 @@ typedef struct {
 static void send_frames(server *s, const envelope *env, const sp_proto_frame *f, int n,
                         const char *job)
 {
-    int rc = zmq_send(s->sock, env->peer, env->peer_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    int rc = 0;
+    if (env->hop_len)
+        rc = zmq_send(s->sock, env->hop, env->hop_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
+    if (rc >= 0)
+        rc = zmq_send(s->sock, env->peer, env->peer_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
     if (rc >= 0 && env->delimiter)
         rc = zmq_send(s->sock, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
     for (int i = 0; rc >= 0 && i < n; i++)
@@ -220,7 +230,7 @@ static void job_free(sp_job *j)
 
 static envelope job_envelope(const sp_job *j)
 {
-    return (envelope){j->peer, j->peer_len, j->delimiter};
+    return (envelope){j->hop, j->hop_len, j->peer, j->peer_len, j->delimiter};
 }
 
 static void maybe_finish(server *s)
@@ -480,6 +490,8 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
         refuse(s, env, job, req->type, SP_PROTO_INTERNAL, "no memory for a job");
         return;
     }
+    memcpy(j->hop, env->hop, env->hop_len);
+    j->hop_len = env->hop_len;
     memcpy(j->peer, env->peer, env->peer_len);
     j->peer_len = env->peer_len;
     j->delimiter = env->delimiter;
@@ -538,16 +550,42 @@ static void release(incoming *in)
     in->n = 0;
 }
 
+static int is_empty_part(const incoming *in, int i)
+{
+    return i < in->n && zmq_msg_size(&in->part[i]) == 0;
+}
+
+/* Splits the routing frames off a message; returns the index of its first frame after them.
+ * A broker hop is only looked for when the daemon connects to brokers, and only where a
+ * second routing id and the delimiter follow: a direct client's header frame is JSON and
+ * never empty, so [peer, header, ...] cannot be taken for one. */
+static int read_envelope(const server *s, incoming *in, envelope *env)
+{
+    zmq_msg_t *p = in->part;
+    *env = (envelope){NULL, 0, zmq_msg_data(&p[0]), zmq_msg_size(&p[0]), 0};
+    if (is_empty_part(in, 1)) {
+        env->delimiter = 1;
+        return 2;
+    }
+    if (s->cfg->n_connects > 0 && in->n > 2 && is_empty_part(in, 2) &&
+        zmq_msg_size(&p[1]) <= sizeof ((sp_job *)0)->peer &&
+        *(const char *)zmq_msg_data(&p[1]) != '{') {
+        env->hop = env->peer;
+        env->hop_len = env->peer_len;
+        env->peer = zmq_msg_data(&p[1]);
+        env->peer_len = zmq_msg_size(&p[1]);
+        env->delimiter = 1;
+        return 3;
+    }
+    return 1;
+}
+
 static void handle_message(server *s, incoming *in)
 {
     double t_received = mono_s();
     s->stats.received++;
-    envelope env = {zmq_msg_data(&in->part[0]), zmq_msg_size(&in->part[0]), 0};
-    int first = 1;
-    if (in->n > 1 && zmq_msg_size(&in->part[1]) == 0) {
-        env.delimiter = 1;
-        first = 2;
-    }
+    envelope env;
+    int first = read_envelope(s, in, &env);
     sp_proto_frame frames[MAX_PARTS];
     int nf = 0;
     for (int i = first; i < in->n; i++)
@@ -860,6 +898,13 @@ static int open_socket(server *s)
                    zmq_strerror(zmq_errno()));
             return -1;
         }
+    /* A broker's backend: libzmq reconnects by itself when the broker restarts. */
+    for (int i = 0; i < c->n_connects; i++)
+        if (zmq_connect(s->sock, c->connects[i])) {
+            sp_log(SP_LOG_ERROR, NULL, "cannot connect to %s: %s", c->connects[i],
+                   zmq_strerror(zmq_errno()));
+            return -1;
+        }
     return 0;
 }
 
@@ -949,11 +994,16 @@ int sp_server_run(const sp_config *cfg)
         sp_log(SP_LOG_ERROR, NULL, "%s", err.msg);
         goto out;
     }
-    char eps[SP_CONFIG_MAX_ENDPOINTS * (SP_CONFIG_ENDPOINT_MAX + 2)] = "";
-    for (int i = 0; i < cfg->n_endpoints; i++) {
+    char eps[2 * SP_CONFIG_MAX_ENDPOINTS * (SP_CONFIG_ENDPOINT_MAX + 12)] = "";
+    for (int i = 0; i < cfg->n_endpoints + cfg->n_connects; i++) {
         if (i)
             strcat(eps, ", ");
-        strcat(eps, cfg->endpoints[i]);
+        if (i < cfg->n_endpoints) {
+            strcat(eps, cfg->endpoints[i]);
+        } else {
+            strcat(eps, "broker ");
+            strcat(eps, cfg->connects[i - cfg->n_endpoints]);
+        }
     }
     sp_log(SP_LOG_INFO, NULL, "scanparsed %s: listening on %s; %d workers x %d OpenMP threads, "
            "queue %d; models %s generation 1, %s, %d templates; parse %s", SP_SCANPARSE_VERSION,

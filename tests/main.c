@@ -44,6 +44,11 @@ int sp_test_quick(void)
     return q && *q && strcmp(q, "0") != 0;
 }
 
+int sp_test_failures(void)
+{
+    return current_failures;
+}
+
 static int cmp_names(const void *a, const void *b)
 {
     const char *const *x = a, *const *y = b;

@@ -17,6 +17,7 @@ void sp_test_register(const char *name, sp_test_fn fn);
 void sp_test_failf(const char *file, int line, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
 int sp_test_quick(void);
+int sp_test_failures(void); /* failures of the running test so far */
 
 #define TEST(name)                                                        \
     static void name(void);                                               \

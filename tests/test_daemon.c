@@ -259,6 +259,54 @@ static int wait_notify(daemon_t *d, const char *what, int timeout_ms)
     }
 }
 
+/* The test folder's notify socket, where the child's sd_notify lines arrive. */
+static int open_notify(daemon_t *d, char *path, size_t cap)
+{
+    snprintf(path, cap, "%.60s/notify", d->dir);
+    d->notify_fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+    struct sockaddr_un sa = {.sun_family = AF_UNIX};
+    snprintf(sa.sun_path, sizeof sa.sun_path, "%.100s", path);
+    if (d->notify_fd < 0 || bind(d->notify_fd, (struct sockaddr *)&sa, sizeof sa))
+        return -1;
+    return 0;
+}
+
+/* The test's environment with NOTIFY_SOCKET pointing at path (buf holds that entry);
+ * the array is the caller's to free, its strings are not. */
+static char **child_env(const char *notify_path, char *buf, size_t cap)
+{
+    snprintf(buf, cap, "NOTIFY_SOCKET=%s", notify_path);
+    int n_env = 0;
+    while (environ[n_env])
+        n_env++;
+    char **envp = calloc((size_t)n_env + 2, sizeof *envp);
+    if (!envp)
+        return NULL;
+    int k = 0;
+    for (int i = 0; i < n_env; i++)
+        if (strncmp(environ[i], "NOTIFY_SOCKET=", 14) && strncmp(environ[i], "JOURNAL_STREAM=", 15))
+            envp[k++] = environ[i];
+    envp[k++] = buf;
+    return envp;
+}
+
+/* Starts exe with argv and envp, its stdout and stderr going to d->log. Everything the
+ * child needs is built before: after fork it only dups and execs. */
+static pid_t spawn(daemon_t *d, const char *exe, const char *const *argv, char **envp)
+{
+    int logfd = open(d->log, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+    fflush(stdout);
+    pid_t pid = fork();
+    if (pid == 0) {
+        dup2(logfd, 2);
+        dup2(logfd, 1);
+        execve(exe, (char *const *)argv, envp);
+        _exit(127);
+    }
+    close(logfd);
+    return pid;
+}
+
 /* Starts the daemon with the given extra flags (NULL-terminated); ipc picks an ipc
  * endpoint in the test folder instead of tcp. Returns 0 once it said READY=1. */
 static int daemon_start(daemon_t *d, int ipc, const char *models, const char *const *extra)
@@ -286,11 +334,7 @@ static int daemon_start(daemon_t *d, int ipc, const char *models, const char *co
         snprintf(d->models, sizeof d->models, "models/templates");
     }
     char notify_path[PATH_MAX];
-    snprintf(notify_path, sizeof notify_path, "%.60s/notify", d->dir);
-    d->notify_fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-    struct sockaddr_un sa = {.sun_family = AF_UNIX};
-    snprintf(sa.sun_path, sizeof sa.sun_path, "%.100s", notify_path);
-    if (d->notify_fd < 0 || bind(d->notify_fd, (struct sockaddr *)&sa, sizeof sa))
+    if (open_notify(d, notify_path, sizeof notify_path))
         return -1;
 
     /* Everything the child needs is built here: after fork it only dups and execs. */
@@ -309,31 +353,15 @@ static int daemon_start(daemon_t *d, int ipc, const char *models, const char *co
         argv[a++] = extra[i];
     argv[a] = NULL;
     char notify_env[PATH_MAX + 16];
-    snprintf(notify_env, sizeof notify_env, "NOTIFY_SOCKET=%s", notify_path);
-    int n_env = 0;
-    while (environ[n_env])
-        n_env++;
-    char **envp = calloc((size_t)n_env + 2, sizeof *envp);
-    int k = 0;
-    for (int i = 0; i < n_env; i++)
-        if (strncmp(environ[i], "NOTIFY_SOCKET=", 14) && strncmp(environ[i], "JOURNAL_STREAM=", 15))
-            envp[k++] = environ[i];
-    envp[k++] = notify_env;
+    char **envp = child_env(notify_path, notify_env, sizeof notify_env);
+    if (!envp)
+        return -1;
     /* The port was free when chosen; should another process take it before the daemon
      * binds, the daemon says so and exits, and a new port is tried. */
     for (int attempt = 0; attempt < 5; attempt++) {
         if (attempt && !ipc)
             snprintf(d->endpoint, sizeof d->endpoint, "tcp://127.0.0.1:%d", free_port());
-        int logfd = open(d->log, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
-        fflush(stdout);
-        pid_t pid = fork();
-        if (pid == 0) {
-            dup2(logfd, 2);
-            dup2(logfd, 1);
-            execve(exe, (char *const *)argv, envp);
-            _exit(127);
-        }
-        close(logfd);
+        pid_t pid = spawn(d, exe, argv, envp);
         if (pid < 0)
             break;
         d->pid = pid;
@@ -1414,6 +1442,7 @@ TEST(daemon_refuses_bad_settings_and_a_missing_model_dir_at_start)
         {"--workers", "-3", NULL},
         {"--no-such-setting", "1", NULL},
         {"--endpoint", "http://x", NULL},
+        {"--connect", "udp://broker:5558", NULL},
         {"--queue-length", NULL},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
@@ -1556,4 +1585,133 @@ TEST(daemon_parse_matches_the_library_call_on_a_real_scan)
     sp_client_destroy(&c);
     daemon_cleanup(&d, 0);
     rm_tree(dir);
+}
+
+/* ------------------------------------------------------------------ scaling out */
+
+/* Starts scanparse-broker on two free loopback ports: b->endpoint is its frontend, backend
+ * receives the endpoint daemons connect to. 0 once it said READY=1, 1 when not built. */
+static int broker_start(daemon_t *b, char *backend, size_t cap)
+{
+    memset(b, 0, sizeof *b);
+    b->notify_fd = -1;
+    char exe[PATH_MAX], notify_path[PATH_MAX], notify_env[PATH_MAX + 16];
+    if (binary("broker/scanparse-broker", exe, sizeof exe))
+        return 1;
+    snprintf(b->dir, sizeof b->dir, "/tmp/sp-broker-XXXXXX");
+    if (!mkdtemp(b->dir) || open_notify(b, notify_path, sizeof notify_path))
+        return -1;
+    snprintf(b->log, sizeof b->log, "%s/broker.log", b->dir);
+    int front = free_port(), back = free_port();
+    while (back == front)
+        back = free_port();
+    snprintf(b->endpoint, sizeof b->endpoint, "tcp://127.0.0.1:%d", front);
+    snprintf(backend, cap, "tcp://127.0.0.1:%d", back);
+    const char *argv[] = {exe, "--frontend", b->endpoint, "--backend", backend, NULL};
+    char **envp = child_env(notify_path, notify_env, sizeof notify_env);
+    if (!envp)
+        return -1;
+    b->pid = spawn(b, exe, argv, envp);
+    free(envp);
+    if (b->pid < 0 || wait_notify(b, "READY=1", WAIT_MS)) {
+        printf("    the broker did not become ready\n");
+        print_log(b);
+        return -1;
+    }
+    return 0;
+}
+
+/* Asks status through the front until every daemon has answered one (each names its pid):
+ * then all of them are connected to the broker. */
+static int wait_all_behind(sp_client *front, const daemon_t *d, int n)
+{
+    int seen[8] = {0}, left = n;
+    long long end = now_ms() + WAIT_MS;
+    while (left > 0 && now_ms() < end) {
+        sp_proto_reply *r = status(front);
+        if (!r || r->type != SP_PROTO_T_STATUS) {
+            reply_free(r);
+            return -1;
+        }
+        for (int i = 0; i < n; i++)
+            if (!seen[i] && r->status.pid == (long)d[i].pid) {
+                seen[i] = 1;
+                left--;
+            }
+        reply_free(r);
+    }
+    return left == 0 ? 0 : -1;
+}
+
+TEST(broker_serves_one_front_endpoint_from_two_daemons)
+{
+    daemon_t b, d[2];
+    scan_t s = {0};
+    sp_client *front = NULL, *direct[2] = {NULL, NULL};
+    stash_t st = {0};
+    char backend[64];
+    int started = 0, answered = 0;
+    memset(d, 0, sizeof d);
+    int rc = broker_start(&b, backend, sizeof backend);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    /* Each daemon also binds its own endpoint, so the test can ask it how much it did. */
+    const char *extra[] = {"--workers", "1", "--connect", backend, NULL};
+    for (; started < 2; started++)
+        if (daemon_start(&d[started], 0, NULL, extra))
+            break;
+    if (started < 2 || scan_make(&s, 300))
+        goto out;
+    front = sp_client_new(b.endpoint, NULL);
+    direct[0] = connect_to(&d[0]);
+    direct[1] = connect_to(&d[1]);
+    if (!front || !direct[0] || !direct[1])
+        goto out;
+    CHECK(ping_ok(front));
+    if (wait_all_behind(front, d, 2)) {
+        sp_test_failf(__FILE__, __LINE__, "both daemons never answered through the broker");
+        goto out;
+    }
+    /* Eight jobs at once: the broker deals them out in turn, so both daemons get some. */
+    enum { JOBS = 8 };
+    char ids[JOBS][16];
+    for (int k = 0; k < JOBS; k++) {
+        sp_proto_request req;
+        snprintf(ids[k], sizeof ids[k], "spread-%d", k);
+        fit_request(&req, ids[k], &s, 0);
+        CHECK(send_req(front, &req) == 0);
+    }
+    for (int k = 0; k < JOBS; k++) {
+        sp_proto_reply *r = await(front, &st, ids[k]);
+        if (EXPECT_OK(r, SP_PROTO_T_FIT))
+            answered++;
+        reply_free(r);
+    }
+    CHECK_INT(answered, JOBS);
+    uint64_t done[2] = {0, 0};
+    for (int i = 0; i < 2; i++) {
+        sp_proto_reply *r = status(direct[i]);
+        if (EXPECT_OK(r, SP_PROTO_T_STATUS))
+            done[i] = r->status.done;
+        reply_free(r);
+    }
+    printf("    jobs done behind the broker: %llu and %llu\n", (unsigned long long)done[0],
+           (unsigned long long)done[1]);
+    CHECK(done[0] > 0 && done[1] > 0);
+    CHECK_INT((int)(done[0] + done[1]), JOBS);
+    for (int i = 0; i < 2; i++)
+        CHECK_INT(daemon_stop(&d[i]), 0);
+    kill(b.pid, SIGTERM);
+    CHECK(daemon_wait_exit(&b, WAIT_MS) == 0 && WIFEXITED(b.status) && WEXITSTATUS(b.status) == 0);
+out:
+    CHECK_INT(started, 2);
+    stash_free(&st);
+    sp_client_destroy(&front);
+    sp_client_destroy(&direct[0]);
+    sp_client_destroy(&direct[1]);
+    scan_free(&s);
+    for (int i = 0; i < started; i++)
+        daemon_cleanup(&d[i], sp_test_failures() > 0);
+    daemon_cleanup(&b, sp_test_failures() > 0);
 }
