@@ -1675,7 +1675,7 @@ TEST(broker_serves_one_front_endpoint_from_two_daemons)
     }
     /* Eight jobs at once: the broker deals them out in turn, so both daemons get some. */
     enum { JOBS = 8 };
-    char ids[JOBS][16];
+    char ids[JOBS][24];
     for (int k = 0; k < JOBS; k++) {
         sp_proto_request req;
         snprintf(ids[k], sizeof ids[k], "spread-%d", k);
