@@ -56,6 +56,7 @@ static void usage(FILE *f)
 "  --quiet          print only the `wrote:` lines and errors\n"
 "fit options:  --seed N --starts N --restarts N --max-evals N --max-points N\n"
 "parse options: --family F --top-k N --seed N --max-points N --no-mesh --no-labels\n"
+"  --unscaled       the scan is not in metres (a normalised data set): size is no evidence\n"
 "  --pose-matrix m00,m01,...,m33   (16 numbers, row-major, object to scan frame)\n"
 "  --pose-box cx,cy,cz,sx,sy,sz,yaw (an oriented box in a +Y-up scan frame)\n"
 "  --sensor-origin x,y,z\n"
@@ -511,6 +512,8 @@ int main(int argc, char **argv)
             a.req.parse.mesh = 0;
         } else if (strcmp(o, "--no-labels") == 0 && type == SP_PROTO_T_PARSE) {
             a.req.parse.labels = 0;
+        } else if (strcmp(o, "--unscaled") == 0 && type == SP_PROTO_T_PARSE) {
+            a.req.parse.unscaled = 1;
         } else if (strcmp(o, "--endpoint") == 0) {
             NEED_VALUE();
             a.endpoint = v;

@@ -252,6 +252,7 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     if (req->parse.max_points)
         po.max_points = (size_t)req->parse.max_points;
     po.want_mesh = req->parse.mesh;
+    po.unscaled = req->parse.unscaled;
     po.cancel = in->cancel;
     sp_parse_result *res = malloc(sizeof *res);
     sp_proto_parse_reply *r = calloc(1, sizeof *r);

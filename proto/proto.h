@@ -133,6 +133,7 @@ typedef struct {
     uint64_t seed;
     int max_points;
     int mesh, labels;
+    int unscaled;      /* the points are not in metres: size neither gates nor ranks */
 } sp_proto_parse_options;
 
 enum { SP_PROTO_POSE_NONE = 0, SP_PROTO_POSE_MATRIX, SP_PROTO_POSE_BOX };

@@ -39,8 +39,8 @@ static const char *const fields_parse[] = {"v",    "type",          "job",     "
                                            "pose", "sensor_origin", "options", NULL};
 static const char *const fields_fit_options[] = {"seed", "starts", "restarts", "max_evals",
                                                  "max_points", NULL};
-static const char *const fields_parse_options[] = {"top_k", "seed", "max_points", "mesh",
-                                                   "labels", NULL};
+static const char *const fields_parse_options[] = {"top_k", "seed",   "max_points", "mesh",
+                                                   "labels", "unscaled", NULL};
 static const char *const fields_pose[] = {"matrix", "box", NULL};
 static const char *const fields_box[] = {"centre", "size", "yaw", NULL};
 
@@ -195,7 +195,8 @@ static int decode_parse(const cJSON *root, const sp_proto_limits *lim, sp_proto_
         (rc = pj_integer(o, "options", "max_points", 0, 0, SP_PROTO_MAX_FIT_POINTS, &mp, NULL,
                          err)) ||
         (rc = pj_bool(o, "options", "mesh", 0, &r->parse.mesh, NULL, err)) ||
-        (rc = pj_bool(o, "options", "labels", 0, &r->parse.labels, NULL, err)))
+        (rc = pj_bool(o, "options", "labels", 0, &r->parse.labels, NULL, err)) ||
+        (rc = pj_bool(o, "options", "unscaled", 0, &r->parse.unscaled, NULL, err)))
         return rc;
     r->parse.top_k = (int)top_k;
     r->parse.seed = (uint64_t)seed;
@@ -356,6 +357,8 @@ static cJSON *encode_parse_options(const sp_proto_parse_options *o)
         bad |= pj_add(obj, "mesh", cJSON_CreateFalse());
     if (!o->labels)
         bad |= pj_add(obj, "labels", cJSON_CreateFalse());
+    if (o->unscaled)
+        bad |= pj_add(obj, "unscaled", cJSON_CreateTrue());
     if (bad) {
         cJSON_Delete(obj);
         return NULL;

@@ -1579,6 +1579,29 @@ TEST(daemon_parse_matches_the_library_call_on_a_real_scan)
     }
     reply_free(r);
     sp_parse_result_clear(&lib);
+    sp_cloud_file_clear(&cf);
+
+    /* PCN's scans are normalised, not metres: `unscaled` reaches the library call. */
+    REQUIRE(sp_points_read("tests/data/pcn-partial/airplane.pcd", NULL, &cf, &err) == 0);
+    sp_proto_request_init(&req, SP_PROTO_T_PARSE, "parse-airplane");
+    req.xyz = cf.xyz;
+    req.n_points = cf.n;
+    req.parse.seed = 7;
+    req.parse.unscaled = 1;
+    req.parse.mesh = 0;
+    r = ask(c, &req);
+    po.unscaled = 1;
+    po.want_mesh = 0;
+    in = (sp_scan_input){.xyz = cf.xyz, .n = cf.n};
+    REQUIRE(sp_parse(m, &in, &po, &lib, &err) == 0);
+    if (EXPECT_OK(r, SP_PROTO_T_PARSE)) {
+        printf("    unscaled airplane: daemon %s (%s), library %s (%s)\n", r->parse.template_name,
+               r->parse.family, lib.template_name, lib.family);
+        CHECK(strcmp(r->parse.template_name, lib.template_name) == 0);
+        CHECK_NEAR(r->parse.energy.total, lib.terms.total, 1e-6 + 1e-4 * fabs(lib.terms.total));
+    }
+    reply_free(r);
+    sp_parse_result_clear(&lib);
     sp_models_destroy(&m);
     sp_cloud_file_clear(&cf);
     CHECK_INT(daemon_stop(&d), 0);

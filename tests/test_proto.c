@@ -234,7 +234,7 @@ TEST(proto_parse_request_round_trips_pose_origin_and_options)
         r.has_sensor_origin = 1;
         r.sensor_origin[2] = -1.25f;
         r.parse = (sp_proto_parse_options){.top_k = 10, .seed = 0, .max_points = 5000,
-                                           .mesh = 0, .labels = 0};
+                                           .mesh = 0, .labels = 0, .unscaled = 1};
         sp_proto_msg msg = {0};
         sp_proto_error e = {0};
         REQUIRE(sp_proto_encode_request(&r, &msg, &e) == 0);
@@ -255,6 +255,7 @@ TEST(proto_parse_request_round_trips_pose_origin_and_options)
         CHECK_INT(back.parse.max_points, 5000);
         CHECK_INT(back.parse.mesh, 0);
         CHECK_INT(back.parse.labels, 0);
+        CHECK_INT(back.parse.unscaled, 1);
         CHECK(memcmp(back.xyz, r.xyz, 12 * 50) == 0);
         sp_proto_request_clear(&back);
         sp_proto_msg_clear(&msg);
@@ -522,6 +523,8 @@ TEST(proto_parse_fields_are_checked)
             "options.mesh");
     REFUSED(parse10(",\"options\":{\"labels\":1}", buf, sizeof buf), SP_PROTO_BAD_FIELD,
             "options.labels");
+    REFUSED(parse10(",\"options\":{\"unscaled\":\"yes\"}", buf, sizeof buf), SP_PROTO_BAD_FIELD,
+            "options.unscaled");
     /* a slightly noisy rotation passes the 1e-3 tolerance */
     float *xyz = make_points(10);
     sp_proto_request r;
