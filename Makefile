@@ -13,10 +13,11 @@ PKG_CFLAGS := -I/usr/include/cjson -I/usr/include/x86_64-linux-gnu/openblas-pthr
 PKG_LIBS   := -lcjson -lopenblas
 
 CFLAGS   += -std=c11 $(OPT) -g -Wall -Wextra -Werror -fopenmp -D_POSIX_C_SOURCE=200809L -fno-math-errno \
-            -Icore -Iproto -Itools/lib $(PKG_CFLAGS) $(SAN_FLAGS)
+            -Icore -Iproto -Irender -Itools/lib $(PKG_CFLAGS) $(SAN_FLAGS)
 LDFLAGS  += -fopenmp $(SAN_FLAGS)
 LDLIBS   += $(PKG_LIBS) -lm
 SERVICE_LIBS := -lzmq -lev -lsystemd -lpthread
+RENDER_LIBS  := -lz
 
 CORE_SRC  := $(sort $(wildcard core/*.c))
 TEST_SRC  := $(sort $(wildcard tests/*.c))
@@ -27,6 +28,7 @@ TLIB_SRC  := $(sort $(wildcard tools/lib/*.c))
 PROTO_SRC := $(sort $(wildcard proto/*.c))
 DAEMON_SRC := $(sort $(wildcard daemon/*.c))
 CLIENT_SRC := $(sort $(wildcard client/*.c))
+RENDER_SRC := $(sort $(wildcard render/*.c))
 
 CORE_OBJ  := $(CORE_SRC:%.c=$(BUILD)/%.o)
 TEST_OBJ  := $(TEST_SRC:%.c=$(BUILD)/%.o)
@@ -38,12 +40,15 @@ TLIB      := $(BUILD)/libsptools.a
 PROTO_OBJ := $(PROTO_SRC:%.c=$(BUILD)/%.o)
 DAEMON_OBJ := $(DAEMON_SRC:%.c=$(BUILD)/%.o)
 CLIENT_OBJ := $(CLIENT_SRC:%.c=$(BUILD)/%.o)
+RENDER_OBJ := $(RENDER_SRC:%.c=$(BUILD)/%.o)
 
 # Multi-file programs: each folder links into one binary, built only when it has sources.
 GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
 PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
 DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
 CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
+# The rasteriser and PNG files (render/): the client's `render` and the contact sheets.
+RENDER_LIB := $(if $(RENDER_SRC),$(BUILD)/libscanrender.a)
 
 LIB        := $(BUILD)/libscanparse.a
 TEST_BIN   := $(BUILD)/tests/run_tests
@@ -52,7 +57,7 @@ TEST_BIN   := $(BUILD)/tests/run_tests
 
 .PHONY: all test test-asan bench models eval collection install uninstall clean
 
-all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN)
+all: $(LIB) $(RENDER_LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -66,8 +71,8 @@ $(LIB): $(CORE_OBJ)
 	rm -f $@
 	ar rcs $@ $^
 
-$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(LIB)
-	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) -o $@
+$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
 
 $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
@@ -96,8 +101,14 @@ $(BUILD)/libscanproto.a: $(PROTO_OBJ)
 $(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(DAEMON_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 
-$(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(LIB)
-	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+$(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) \
+	    $(RENDER_LIBS) -o $@
+
+$(BUILD)/libscanrender.a: $(RENDER_OBJ)
+	@mkdir -p $(dir $@)
+	rm -f $@
+	ar rcs $@ $^
 
 # The generator's and the models path's tests run the tools of their own build folder.
 $(TEST_BIN): | $(GEN_BIN) $(TOOL_BIN)
@@ -169,6 +180,13 @@ bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
 	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
 	@echo "# bench/torch_compare.py"; $(PYTHON) bench/torch_compare.py
 
+# Khronos' glTF validator (npm), for tests/test_gltf.c: optional, never needed by CI; it
+# goes into build/npm, not into the system.
+.PHONY: gltf-validator
+gltf-validator:
+	@mkdir -p $(BUILD)/npm
+	npm install --no-audit --no-fund --prefix $(BUILD)/npm gltf-validator
+
 install: all
 	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \
 	    $(DESTDIR)$(PREFIX)/share/scanparse/templates
@@ -184,7 +202,7 @@ clean:
 	rm -rf build
 
 -include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
-         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
+         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(RENDER_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
          $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
 
 # --- service: protocol, daemon, client (issue 6) ----------------------------------------

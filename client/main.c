@@ -3,8 +3,9 @@
  * Reads the point formats scanners write (core/pointio.h: PLY, PCD ascii / binary /
  * binary_compressed, XYZ, OBJ vertices), sends the job with the Lazy Pirate retries of
  * proto/client.h and writes what came back as files people open (the template as JSON,
- * labelled points as PLY, boxes and meshes as OBJ and PLY). Every file written is printed
- * as one `wrote: PATH` line. Exit codes are in usage() below. */
+ * labelled points as PLY, boxes and meshes as OBJ and PLY, the mesh also as glTF binary)
+ * and draws a result folder as a PNG (`render`, render/render.h: no daemon needed). Every
+ * file written is printed as one `wrote: PATH` line. Exit codes are in usage() below. */
 #include <errno.h>
 #include <math.h>
 #include <stdarg.h>
@@ -18,10 +19,12 @@
 #include <cJSON.h>
 
 #include "client.h"
+#include "gltf.h"
 #include "mesh.h"
 #include "meshio.h"
 #include "pointio.h"
 #include "proto.h"
+#include "render.h"
 
 enum {
     EXIT_OK = 0,
@@ -43,6 +46,7 @@ static void usage(FILE *f)
 "  status [--json]           the daemon's counters, queue, models and latencies\n"
 "  fit FILE --template NAME  fit one named template to the points of FILE\n"
 "  parse FILE                recover template, labels and mesh from a partial scan\n"
+"  render DIR                draw a result folder (of parse, fit or scanparse-local) as PNG\n"
 "\n"
 "FILE: .ply, .pcd (ascii, binary, binary_compressed), .xyz, .obj (vertices); points with\n"
 "NaN coordinates (no depth) are dropped. fit expects the canonical frame (+Y up, metres).\n"
@@ -60,9 +64,18 @@ static void usage(FILE *f)
 "  --pose-box cx,cy,cz,sx,sy,sz,yaw (an oriented box in a +Y-up scan frame)\n"
 "  --sensor-origin x,y,z\n"
 "\n"
+"render options (no daemon needed):\n"
+"  --out FILE.png   the picture (default DIR/view.png, or DIR/STEM.view.png)\n"
+"  --view V         three-quarter (default), front, back, left, right, top, or AZ,EL degrees\n"
+"  --layout L       side (points | boxes | mesh, the default) or overlay (one panel)\n"
+"  --size N         pixels per panel side (default 360)\n"
+"  --stem S         which result, when DIR holds several\n"
+"  --no-legend      no title and no legend of the part colours\n"
+"\n"
 "Output (fit): STEM.template.json, STEM.labels.ply (points with label and colour),\n"
-"STEM.boxes.obj and STEM.boxes.ply (the fitted boxes, labelled). parse adds STEM.mesh.obj\n"
-"and STEM.mesh.ply (the deformed retrieved mesh). STEM is FILE's name without extension.\n"
+"STEM.boxes.obj and STEM.boxes.ply (the fitted boxes, labelled). parse adds STEM.mesh.obj,\n"
+"STEM.mesh.ply and STEM.mesh.glb (the deformed retrieved mesh; the glb in the object's\n"
+"frame: metres, +Y up, one node per part). STEM is FILE's name without extension.\n"
 "\n"
 "Exit status: 0 done; 1 the daemon answered with an error (its code is printed: busy,\n"
 "unavailable, too_many_points, ...); 2 bad usage; 3 the input file could not be read;\n"
@@ -434,6 +447,14 @@ static int cmd_job(args *a)
                                  p->face_labels[f], &err);
             rc = err.code ? die(EXIT_OUTPUT, "mesh: %s", err.msg)
                           : write_mesh_pair(a, &m, a->out_dir, stem, "mesh");
+            if (!rc && m.n_faces) {
+                float to_caller[16];
+                for (int k = 0; k < 16; k++)
+                    to_caller[k] = (float)p->to_caller[k];
+                snprintf(path, sizeof path, "%s/%s.mesh.glb", a->out_dir, stem);
+                rc = sp_gltf_write(path, &m, to_caller, &err) ? die(EXIT_OUTPUT, "%s", err.msg)
+                                                              : wrote(a, path);
+            }
             sp_mesh_clear(&m);
             if (rc)
                 goto done;
@@ -454,6 +475,76 @@ done:
     sp_proto_reply_clear(r);
     free(r);
     sp_cloud_file_clear(&cloud);
+    return rc;
+}
+
+/* scanparse render DIR [options]: no daemon, only the files of a result folder. */
+static int cmd_render(int argc, char **argv)
+{
+    const char *dir = NULL, *out = NULL, *stem = NULL;
+    sp_render_options o;
+    sp_render_options_default(&o);
+    for (int i = 2; i < argc; i++) {
+        const char *opt = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        long n;
+        if (opt[0] != '-') {
+            if (dir)
+                return die(EXIT_USAGE, "unexpected argument \"%s\" (see --help)", opt);
+            dir = opt;
+            continue;
+        }
+        if (!strcmp(opt, "--no-legend")) {
+            o.legend = 0;
+            continue;
+        }
+        if (strcmp(opt, "--out") && strcmp(opt, "--view") && strcmp(opt, "--layout") &&
+            strcmp(opt, "--size") && strcmp(opt, "--stem"))
+            return die(EXIT_USAGE, "%s: not an option of render (see --help)", opt);
+        if (!v)
+            return die(EXIT_USAGE, "%s needs a value (see --help)", opt);
+        i++;
+        if (!strcmp(opt, "--out")) {
+            out = v;
+        } else if (!strcmp(opt, "--stem")) {
+            stem = v;
+        } else if (!strcmp(opt, "--view")) {
+            if (sp_render_parse_view(v, &o))
+                return die(EXIT_USAGE, "--view %s: three-quarter, front, back, left, right, "
+                           "top, or AZ,EL in degrees (EL -90 .. 90)", v);
+        } else if (!strcmp(opt, "--layout")) {
+            if (strcmp(v, "side") && strcmp(v, "overlay"))
+                return die(EXIT_USAGE, "--layout %s: side or overlay", v);
+            o.layout = strcmp(v, "side") ? SP_RENDER_OVERLAY : SP_RENDER_SIDE_BY_SIDE;
+        } else {
+            if (parse_int_arg(opt, v, 64, 4096, &n))
+                return EXIT_USAGE;
+            o.panel = (int)n;
+        }
+    }
+    if (!dir)
+        return die(EXIT_USAGE, "render needs a result folder (see --help)");
+    sp_render_scene *s = malloc(sizeof *s); /* owner: this function (large) */
+    if (!s)
+        return die(EXIT_INPUT, "no memory");
+    sp_error err = {0};
+    if (sp_render_scene_load(dir, stem, s, &err)) {
+        free(s);
+        return die(EXIT_INPUT, "%s", err.msg);
+    }
+    char path[4096];
+    if (!out) {
+        snprintf(path, sizeof path, "%s/%s%sview.png", dir, stem ? stem : "", stem ? "." : "");
+        out = path;
+    }
+    sp_image im = {0};
+    int rc = EXIT_OK;
+    if (sp_render_draw(s, &o, &im, &err) || sp_image_write_png(&im, out, &err))
+        rc = die(EXIT_OUTPUT, "%s", err.msg);
+    else
+        printf("wrote: %s\n", out);
+    sp_image_clear(&im);
+    sp_render_scene_clear(s);
+    free(s);
     return rc;
 }
 
@@ -479,6 +570,8 @@ int main(int argc, char **argv)
     if (!a.endpoint || !*a.endpoint)
         a.endpoint = DEFAULT_ENDPOINT;
     const char *cmd = argv[1];
+    if (strcmp(cmd, "render") == 0)
+        return cmd_render(argc, argv);
     int type = strcmp(cmd, "ping") == 0     ? SP_PROTO_T_PING
                : strcmp(cmd, "status") == 0 ? SP_PROTO_T_STATUS
                : strcmp(cmd, "fit") == 0    ? SP_PROTO_T_FIT

@@ -8,7 +8,7 @@
  * box in the file's frame (centre, size, yaw about +Y in degrees): without it the points
  * are taken to be in the canonical frame already. --unscaled: the file is not in metres
  * (PCN's demo scans are normalised), so size is no evidence. Writes DIR/template.json, points.ply,
- * mesh.obj and mesh.ply and prints a summary. */
+ * mesh.obj, mesh.ply and mesh.glb and prints a summary; `scanparse render DIR` draws them. */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -120,7 +120,7 @@ int main(int argc, char **argv)
         printf("\nseconds: classify %.3f, fit %.3f, retrieve %.3f, deform %.3f, label %.3f, "
                "total %.3f\nwrote %s/template.json, points.ply%s\n", r.seconds.classify,
                r.seconds.fit, r.seconds.retrieve, r.seconds.deform, r.seconds.label,
-               r.seconds.total, out, r.mesh.n_faces ? ", mesh.obj, mesh.ply" : "");
+               r.seconds.total, out, r.mesh.n_faces ? ", mesh.obj, mesh.ply, mesh.glb" : "");
     }
     sp_parse_result_clear(&r);
     sp_models_destroy(&m);

@@ -7,6 +7,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
+#include "gltf.h"
 #include "meshio.h"
 #include "pointio.h"
 
@@ -95,5 +96,8 @@ int sp_results_write(const char *dir, const sp_parse_result *r, const float *xyz
     if ((rc = sp_mesh_write(path, &r->mesh, err)))
         return rc;
     snprintf(path, sizeof path, "%.1000s/mesh.ply", dir);
-    return sp_mesh_write(path, &r->mesh, err);
+    if ((rc = sp_mesh_write(path, &r->mesh, err)))
+        return rc;
+    snprintf(path, sizeof path, "%.1000s/mesh.glb", dir);
+    return sp_gltf_write(path, &r->mesh, r->to_caller, err);
 }
