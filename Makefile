@@ -180,6 +180,13 @@ bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
 	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
 	@echo "# bench/torch_compare.py"; $(PYTHON) bench/torch_compare.py
 
+# The Python client's tests (client/python: Debian's python3-zmq and python3-numpy) against
+# a real daemon of this build; its parse round trip needs the default collection.
+.PHONY: test-python
+test-python: $(DAEMON_BIN) $(CLIENT_BIN) $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
+	cd client/python && SCANPARSE_BUILD=$(abspath $(BUILD)) SCANPARSE_COLLECTION=$(abspath $(COLLECTION)) \
+	    PYTHONDONTWRITEBYTECODE=1 $(PYTHON) -m unittest discover -s tests -v
+
 # Khronos' glTF validator (npm), for tests/test_gltf.c: optional, never needed by CI; it
 # goes into build/npm, not into the system.
 .PHONY: gltf-validator

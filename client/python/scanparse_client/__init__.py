@@ -1,0 +1,24 @@
+"""scanparse_client - Python client of scanparsed, the scanparse daemon.
+
+    import numpy as np
+    from scanparse_client import Client
+    with Client("tcp://127.0.0.1:5557") as c:
+        r = c.parse(points)                  # points: (n, 3) array, the scan's frame
+        print(r.template, r.family, r.labels, r.point_labels[:10], r.vertices.shape)
+
+Speaks proto/PROTOCOL.md (version 1) over ZeroMQ (python3-zmq), numpy arrays in and out.
+"""
+from .client import DEFAULT_ENDPOINT, Client, NoReply, parse
+from .protocol import ProtocolError, ScanparseError
+from .result import FitResult, ParseResult
+
+__all__ = ["Client", "parse", "NoReply", "ProtocolError", "ScanparseError", "FitResult",
+           "ParseResult", "DEFAULT_ENDPOINT", "read_points"]
+__version__ = "0.1.0"
+
+
+def read_points(path):
+    """Points of an ascii PCD, an XYZ text file or a .npy file as an (n, 3) float array
+    (points with a NaN coordinate dropped). For PLY and binary PCD use the C tools."""
+    from .points import read_points as _read
+    return _read(path)

@@ -1,0 +1,185 @@
+"""A client of scanparsed: one ZeroMQ DEALER socket, requests sent with the Lazy Pirate
+retries of PROTOCOL.md section 6, exactly as the C client (proto/client.c) does them:
+
+- the routing id is made once ("sp-" and 16 random hex digits) and kept across
+  reconnects, so the daemon's reply cache and ROUTER_HANDOVER see one peer;
+- no reply within `timeout` seconds: close the socket, open a new one with the same
+  routing id and send the same bytes (same job id) again, at most `retries` times;
+- `busy`: wait retry_after_ms and send again (at most `busy_retries` times);
+- `job_running`: the daemon has the job, keep waiting without resending;
+- replies whose job id is not the one awaited answer an earlier try and are dropped.
+
+One Client belongs to one thread.
+"""
+import itertools
+import os
+import time
+
+import zmq
+
+from . import protocol
+from .protocol import ProtocolError, ScanparseError
+from .result import FitResult, ParseResult
+
+DEFAULT_ENDPOINT = "tcp://127.0.0.1:5557"
+
+
+class NoReply(Exception):
+    """No reply after every try (the daemon is down, unreachable or too slow)."""
+
+    def __init__(self, message, tries):
+        super().__init__(message)
+        self.tries = tries
+
+
+class Client:
+    def __init__(self, endpoint=None, timeout=10.0, retries=2, busy_retries=5, context=None):
+        self.endpoint = endpoint or os.environ.get("SCANPARSE_ENDPOINT") or DEFAULT_ENDPOINT
+        if timeout <= 0:
+            raise ValueError("timeout: seconds, > 0")
+        self.timeout = float(timeout)
+        self.retries = int(retries)
+        self.busy_retries = int(busy_retries)
+        self.routing_id = ("sp-" + os.urandom(8).hex()).encode("ascii")
+        self._counter = itertools.count(1)
+        self._own_context = context is None
+        self._context = context or zmq.Context()
+        self._socket = None
+        self.last_tries = 0
+        self._open()
+
+    # -- the socket -----------------------------------------------------------------
+    def _open(self):
+        s = self._context.socket(zmq.DEALER)
+        s.setsockopt(zmq.ROUTING_ID, self.routing_id)
+        s.setsockopt(zmq.LINGER, 0)
+        s.setsockopt(zmq.MAXMSGSIZE, 1 << 30)
+        s.connect(self.endpoint)
+        self._socket = s
+
+    def reconnect(self):
+        """Closes and reopens the socket with the same routing id (what a retry does)."""
+        if self._socket is not None:
+            self._socket.close(linger=0)
+        self._open()
+
+    def close(self):
+        if self._socket is not None:
+            self._socket.close(linger=0)
+            self._socket = None
+        if self._own_context:
+            self._context.term()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def job_id(self, prefix="job"):
+        """prefix, the routing id's random part and a counter, as the C client makes them."""
+        return f"{prefix[:24]}-{self.routing_id[3:].decode()}-{next(self._counter)}"
+
+    # -- one call ---------------------------------------------------------------------
+    def call(self, frames, job):
+        """Sends the request frames and returns (header, arrays) of the reply to `job`
+        (error replies included: header['type'] == 'error'); raises NoReply or
+        ProtocolError."""
+        sends, timeouts = 0, 0
+        busy_left, waits_left = self.busy_retries, self.retries + 1
+        poller = None
+        while True:  # one turn per send
+            self._socket.send_multipart([b""] + frames, copy=False)
+            sends += 1
+            self.last_tries = sends
+            poller = zmq.Poller()
+            poller.register(self._socket, zmq.POLLIN)
+            deadline = time.monotonic() + self.timeout
+            resend = False
+            while not resend:
+                left = deadline - time.monotonic()
+                events = dict(poller.poll(max(0, int(left * 1000)))) if left > 0 else {}
+                if self._socket not in events:
+                    if timeouts < self.retries:
+                        timeouts += 1
+                        self.reconnect()
+                        resend = True
+                        break
+                    raise NoReply(f"no reply from {self.endpoint} for job {job} after "
+                                  f"{sends} tr{'y' if sends == 1 else 'ies'} of "
+                                  f"{self.timeout:g} s", sends)
+                got = self._socket.recv_multipart()
+                if got and len(got[0]) == 0:
+                    got = got[1:]  # the empty delimiter of the envelope
+                if not got or protocol.peek_job(got[0]) != job:
+                    continue  # the answer to an earlier try: not ours
+                header, arrays = protocol.decode_reply(got)
+                if header["type"] == "error" and header.get("code") == "busy" and busy_left > 0:
+                    busy_left -= 1
+                    time.sleep((header.get("retry_after_ms") or 100) / 1000.0)
+                    resend = True
+                    break
+                if header["type"] == "error" and header.get("code") == "job_running" \
+                        and waits_left > 0:
+                    waits_left -= 1
+                    deadline = time.monotonic() + self.timeout
+                    continue
+                return header, arrays
+
+    def _checked(self, frames, job, expect):
+        header, arrays = self.call(frames, job)
+        if header["type"] == "error":
+            raise ScanparseError(header.get("code", "?"), header.get("message", ""), job, header)
+        if header["type"] != expect:
+            raise ProtocolError(f"reply of type {header['type']!r} to a {expect} request")
+        return header, arrays
+
+    # -- the requests -----------------------------------------------------------------
+    def ping(self, job=None):
+        """{'server': 'scanparsed', 'version': ..., 'protocol': 1}"""
+        job = job or self.job_id("ping")
+        header, _ = self._checked(protocol.ping_request(job), job, "ping")
+        return {k: header.get(k) for k in ("server", "version", "protocol")}
+
+    def status(self, job=None):
+        """The daemon's status reply as a dict (PROTOCOL.md section 3, `status`)."""
+        job = job or self.job_id("status")
+        header, _ = self._checked(protocol.status_request(job), job, "status")
+        return header
+
+    def cancel(self, target, job=None):
+        """Cancels one of this client's jobs: 'queued', 'running' or 'not_found'."""
+        job = job or self.job_id("cancel")
+        header, _ = self._checked(protocol.cancel_request(job, target), job, "cancel")
+        return header.get("state")
+
+    def fit(self, points, template, job=None, seed=None, starts=None, restarts=None,
+            max_evals=None, max_points=None):
+        """Fits one named template to (n, 3) points in the canonical frame -> FitResult."""
+        job = job or self.job_id("fit")
+        frames = protocol.fit_request(job, points, template, seed=seed, starts=starts,
+                                      restarts=restarts, max_evals=max_evals,
+                                      max_points=max_points)
+        header, arrays = self._checked(frames, job, "fit")
+        return FitResult(header, arrays)
+
+    def parse(self, points, family=None, pose_matrix=None, pose_box=None, sensor_origin=None,
+              top_k=None, seed=None, max_points=None, mesh=None, labels=None, job=None):
+        """Template, part labels and mesh of a partial scan -> ParseResult.
+
+        points: (n, 3) in the scan's frame; pose_matrix: 4x4 (object -> scan frame, rigid);
+        pose_box: (centre[3], size[3], yaw radians) in a +Y-up scan frame; results come
+        back in the scan's frame."""
+        job = job or self.job_id("parse")
+        frames = protocol.parse_request(job, points, family=family, pose_matrix=pose_matrix,
+                                        pose_box=pose_box, sensor_origin=sensor_origin,
+                                        top_k=top_k, seed=seed, max_points=max_points,
+                                        mesh=mesh, labels=labels)
+        header, arrays = self._checked(frames, job, "parse")
+        return ParseResult(header, arrays)
+
+
+def parse(points, endpoint=None, timeout=10.0, retries=2, **kwargs):
+    """One parse with a client of its own: parse(points, family='chair') -> ParseResult."""
+    with Client(endpoint, timeout=timeout, retries=retries) as c:
+        return c.parse(points, **kwargs)
