@@ -194,16 +194,71 @@ gltf-validator:
 	@mkdir -p $(BUILD)/npm
 	npm install --no-audit --no-fund --prefix $(BUILD)/npm gltf-validator
 
-install: all
+# make install PREFIX=/usr DESTDIR=... lays out what a Debian package holds (the lists are
+# in INSTALL_* below and in `make install-list`): programs in bin/ (scanparsed too: users
+# and tests run it as well as systemd), the model builders in lib/scanparse/ (build steps,
+# not everyday commands), the models and the collection under share/scanparse/, manual
+# pages under share/man/, the library and headers, the Python client under
+# lib/python3/dist-packages, the unit under lib/systemd/system and the config under
+# $(SYSCONFDIR)/scanparse (kept by uninstall when it is there: it is the admin's).
+SYSCONFDIR  ?= /etc
+PYTHON_SITE ?= $(PREFIX)/lib/python3/dist-packages
+INSTALL_BIN  := scanparsed scanparse scanparse-local scanparse-gen
+INSTALL_LIBEXEC := buildmodels makescans train
+INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
+INSTALL_MAN8 := scanparsed.8
+
+install: all $(GEN_DIR)/collection.json
 	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \
-	    $(DESTDIR)$(PREFIX)/share/scanparse/templates
+	    $(DESTDIR)$(PREFIX)/share/scanparse/models/templates $(DESTDIR)$(PREFIX)/lib/scanparse \
+	    $(DESTDIR)$(PREFIX)/share/man/man1 $(DESTDIR)$(PREFIX)/share/man/man8 \
+	    $(DESTDIR)$(PYTHON_SITE)/scanparse_client
 	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
 	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
-	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/templates/
+	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
+	install -m 644 models/clusters.db models/net.weights models/README.md \
+	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
+	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
+	    $(DESTDIR)$(PREFIX)/bin/
+	install -m 755 $(addprefix $(BUILD)/tools/,$(INSTALL_LIBEXEC)) $(DESTDIR)$(PREFIX)/lib/scanparse/
+	install -m 644 $(addprefix man/,$(INSTALL_MAN1)) $(DESTDIR)$(PREFIX)/share/man/man1/
+	install -m 644 $(addprefix man/,$(INSTALL_MAN8)) $(DESTDIR)$(PREFIX)/share/man/man8/
+	install -m 644 client/python/scanparse_client/*.py $(DESTDIR)$(PYTHON_SITE)/scanparse_client/
+	rm -rf $(DESTDIR)$(PREFIX)/share/scanparse/collection
+	cp -R $(GEN_DIR) $(DESTDIR)$(PREFIX)/share/scanparse/collection
+	chmod -R u=rwX,go=rX $(DESTDIR)$(PREFIX)/share/scanparse/collection
 
 uninstall:
-	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a
-	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse
+	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
+	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
+	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse \
+	    $(DESTDIR)$(PREFIX)/lib/scanparse $(DESTDIR)$(PYTHON_SITE)/scanparse_client
+
+# What `make install` puts where (relative to DESTDIR), one path a line: tests/install.sh
+# checks the tree against it.
+.PHONY: install-list test-install
+install-list:
+	@for f in $(INSTALL_BIN); do echo $(PREFIX)/bin/$$f; done
+	@for f in $(INSTALL_LIBEXEC); do echo $(PREFIX)/lib/scanparse/$$f; done
+	@for f in $(INSTALL_MAN1); do echo $(PREFIX)/share/man/man1/$$f; done
+	@for f in $(INSTALL_MAN8); do echo $(PREFIX)/share/man/man8/$$f; done
+	@echo $(PREFIX)/lib/libscanparse.a
+	@echo $(PREFIX)/include/scanparse/pipeline.h
+	@echo $(PREFIX)/share/scanparse/models/clusters.db
+	@echo $(PREFIX)/share/scanparse/models/net.weights
+	@echo $(PREFIX)/share/scanparse/models/templates/families.json
+	@echo $(PREFIX)/share/scanparse/collection/collection.json
+	@echo $(PREFIX)/share/doc/scanparse/PROTOCOL.md
+	@echo $(PYTHON_SITE)/scanparse_client/__init__.py
+	@echo $(PREFIX)/lib/systemd/system/scanparsed.service
+	@echo $(SYSCONFDIR)/scanparse/scanparsed.conf
+
+# Installs into a fresh folder, checks the listed files, runs the installed programs there
+# (scanparsed --check loads the installed models), uninstalls and checks what is left.
+test-install: all $(GEN_DIR)/collection.json
+	tests/install.sh
 
 clean:
 	rm -rf build
@@ -241,14 +296,16 @@ demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
 install: install-service
 install-service: $(DAEMON_BIN) $(CLIENT_BIN)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/lib/systemd/system \
-	    $(DESTDIR)/etc/scanparse $(DESTDIR)$(PREFIX)/share/scanparse/templates \
-	    $(DESTDIR)$(PREFIX)/share/doc/scanparse
+	    $(DESTDIR)$(SYSCONFDIR)/scanparse $(DESTDIR)$(PREFIX)/share/doc/scanparse
 	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(DESTDIR)$(PREFIX)/bin/
-	install -m 644 systemd/scanparsed.service $(DESTDIR)$(PREFIX)/lib/systemd/system/
-	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/templates/
+	sed -e 's|/usr/local|$(PREFIX)|g' -e 's|/etc/scanparse|$(SYSCONFDIR)/scanparse|g' \
+	    systemd/scanparsed.service > $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
+	chmod 644 $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
 	install -m 644 proto/PROTOCOL.md $(DESTDIR)$(PREFIX)/share/doc/scanparse/
-	test -e $(DESTDIR)/etc/scanparse/scanparsed.conf || \
-	    install -m 644 systemd/scanparsed.conf $(DESTDIR)/etc/scanparse/scanparsed.conf
+	test -e $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf || { \
+	    sed -e 's|/usr/local|$(PREFIX)|g' systemd/scanparsed.conf \
+	        > $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf && \
+	    chmod 644 $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf; }
 
 uninstall: uninstall-service
 uninstall-service:

@@ -58,6 +58,7 @@ static void usage(FILE *f)
 "  --job ID         job id (default: made up, unique)\n"
 "  --out DIR        where result files go (default .)\n"
 "  --quiet          print only the `wrote:` lines and errors\n"
+"  --help, --version\n"
 "fit options:  --seed N --starts N --restarts N --max-evals N --max-points N\n"
 "parse options: --family F --top-k N --seed N --max-points N --no-mesh --no-labels\n"
 "  --pose-matrix m00,m01,...,m33   (16 numbers, row-major, object to scan frame)\n"

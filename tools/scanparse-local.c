@@ -33,7 +33,23 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: scanparse-local parse FILE [--out DIR] [--models DIR] [--collection DIR]\n"
                "         [--family F] [--box cx,cy,cz,sx,sy,sz,yaw_deg] [--sensor x,y,z]\n"
-               "         [--seed S] [--top-k K] [--no-mesh] [--unscaled]\n");
+               "         [--seed S] [--top-k K] [--no-mesh] [--unscaled]\n"
+               "\n"
+               "The whole method on one scan file, without a daemon. FILE: .ply, .pcd, .xyz, .obj.\n"
+               "  --out DIR         result folder (default result)\n"
+               "  --models DIR      templates/, clusters.db, net.weights (default models)\n"
+               "  --collection DIR  the collection's meshes (default build/collection)\n"
+               "  --family F        a family hint (chair, table, ...)\n"
+               "  --box B           the object's box in the file's frame: centre, size, yaw in\n"
+               "                    degrees about +Y (default: the points are in the canonical frame)\n"
+               "  --sensor x,y,z    the sensor's position, for signed distance fields\n"
+               "  --seed S          seed of the fits (default 1)\n"
+               "  --top-k K         clusters tried (default 3)\n"
+               "  --no-mesh         no retrieval and deformation\n"
+               "  --unscaled        the file is not in metres: size is no evidence\n"
+               "  --help            this text\n"
+               "Writes DIR/template.json, points.ply, mesh.obj, mesh.ply and mesh.glb;\n"
+               "`scanparse render DIR` draws them. Exit status: 0 done, 1 failed, 2 bad usage.\n");
 }
 
 int main(int argc, char **argv)
