@@ -71,8 +71,8 @@ $(LIB): $(CORE_OBJ)
 	rm -f $@
 	ar rcs $@ $^
 
-$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
-	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
+$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
 
 $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
@@ -89,6 +89,10 @@ $(TLIB): $(TLIB_OBJ)
 
 $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
+
+# The contact sheets of make eval draw results with render/.
+$(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
 
 $(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $(GEN_OBJ) $(TLIB) $(LIB) $(LDLIBS) -o $@
@@ -159,9 +163,9 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 # From the committed models, never rebuilding them (the held-out scans are regenerated
 # from the seed): about 10 minutes on 2 cores.
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
-      $(BUILD)/tools/train $(BUILD)/tools/evalrecovery \
+      $(BUILD)/tools/train $(BUILD)/tools/evalrecovery $(BUILD)/tools/contactsheet \
       $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
-	@mkdir -p reports $(BUILD)/scans
+	@mkdir -p reports $(BUILD)/scans $(BUILD)/eval
 	$(BUILD)/tools/evalcollection --db models/clusters.db --collection $(COLLECTION) \
 	    --out reports/collection.json
 	$(BUILD)/tools/fitcheck --cases 20 --json reports/fitting.json
@@ -169,8 +173,11 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	    --collection $(COLLECTION) --out $(BUILD)/scans/dataset.bin --seed $(SEED)
 	$(BUILD)/tools/train --eval-only --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
 	    --out models/net.weights --report reports/classifier.json
+	rm -rf $(BUILD)/eval/results
 	$(BUILD)/tools/evalrecovery --models models --collection $(COLLECTION) \
-	    --out reports/recovery.json --per-family 20
+	    --out reports/recovery.json --per-family 20 --results $(BUILD)/eval/results
+	$(BUILD)/tools/contactsheet --results $(BUILD)/eval/results --collection $(COLLECTION) \
+	    --db models/clusters.db --out reports/contact
 
 # Debian's python3 (python3-torch lives there), whatever else comes first on PATH.
 PYTHON ?= $(if $(wildcard /usr/bin/python3),/usr/bin/python3,python3)

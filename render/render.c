@@ -56,6 +56,8 @@ int sp_render_parse_view(const char *text, sp_render_options *o)
 
 /* ------------------------------------------------------------------ loading */
 
+static int top(const sp_render_options *o);
+
 void sp_render_scene_clear(sp_render_scene *s)
 {
     free(s->xyz);
@@ -246,6 +248,47 @@ done:
     return rc;
 }
 
+int sp_render_scene_set_mesh(sp_render_scene *s, const sp_mesh *m, const float *to_canonical,
+                             sp_error *err)
+{
+    static const float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    if (!to_canonical)
+        to_canonical = identity;
+    sp_mesh_clear(&s->mesh);
+    sp_mesh_init(&s->mesh);
+    int map[SP_MESH_MAX_LABELS], rc = 0;
+    for (int l = 0; l < m->n_labels && !rc; l++)
+        if ((map[l] = label_index(s, m->label_names[l], err)) < 0)
+            rc = err->code;
+    /* the scene mesh names the scene's labels in their order, so indices agree */
+    for (int l = 0; l < s->n_labels && !rc; l++)
+        rc = sp_mesh_label(&s->mesh, s->labels[l], err) < 0 ? err->code : 0;
+    for (size_t v = 0; v < m->n_vertices && !rc; v++) {
+        float q[3];
+        uint32_t idx;
+        apply(to_canonical, m->v + 3 * v, q);
+        rc = sp_mesh_add_vertex(&s->mesh, q[0], q[1], q[2], &idx, err);
+    }
+    for (size_t f = 0; f < m->n_faces && !rc; f++) {
+        int32_t l = m->face_label[f];
+        rc = sp_mesh_add_face(&s->mesh, m->f[3 * f], m->f[3 * f + 1], m->f[3 * f + 2],
+                              l >= 0 && l < m->n_labels ? map[l] : SP_LABEL_NONE, err);
+    }
+    if (rc) {
+        sp_mesh_clear(&s->mesh);
+        sp_mesh_init(&s->mesh);
+    }
+    return rc;
+}
+
+void sp_render_panel_rect(const sp_render_options *o, int panel, int rect[4])
+{
+    rect[0] = panel * o->panel;
+    rect[1] = top(o);
+    rect[2] = o->panel;
+    rect[3] = o->panel;
+}
+
 int sp_render_scene_load(const char *dir, const char *stem, sp_render_scene *s, sp_error *err)
 {
     memset(s, 0, sizeof *s);
@@ -293,24 +336,7 @@ int sp_render_scene_load(const char *dir, const char *stem, sp_render_scene *s, 
         sp_mesh m;
         if ((rc = sp_mesh_read(path, &m, err)))
             goto fail;
-        int map[SP_MESH_MAX_LABELS];
-        for (int l = 0; l < m.n_labels && !rc; l++)
-            if ((map[l] = label_index(s, m.label_names[l], err)) < 0)
-                rc = err->code;
-        /* the scene mesh names the scene's labels in their order, so indices agree */
-        for (int l = 0; l < s->n_labels && !rc; l++)
-            rc = sp_mesh_label(&s->mesh, s->labels[l], err) < 0 ? err->code : 0;
-        for (size_t v = 0; v < m.n_vertices && !rc; v++) {
-            float q[3];
-            uint32_t idx;
-            apply(to_canonical, m.v + 3 * v, q);
-            rc = sp_mesh_add_vertex(&s->mesh, q[0], q[1], q[2], &idx, err);
-        }
-        for (size_t f = 0; f < m.n_faces && !rc; f++) {
-            int32_t l = m.face_label[f];
-            rc = sp_mesh_add_face(&s->mesh, m.f[3 * f], m.f[3 * f + 1], m.f[3 * f + 2],
-                                  l >= 0 && l < m.n_labels ? map[l] : SP_LABEL_NONE, err);
-        }
+        rc = sp_render_scene_set_mesh(s, &m, to_canonical, err);
         sp_mesh_clear(&m);
         if (rc)
             goto fail;

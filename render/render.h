@@ -40,6 +40,11 @@ typedef struct {
  * (NULL: the only one). On failure *s is empty and err names the file and the problem. */
 int sp_render_scene_load(const char *dir, const char *stem, sp_render_scene *s, sp_error *err);
 void sp_render_scene_clear(sp_render_scene *s);
+/* Replaces the scene's mesh by a copy of m moved by to_canonical (row-major 4x4; NULL:
+ * m is in the canonical frame already), its labels matched to the scene's by name (new
+ * names are added to the legend). On failure the scene has no mesh. */
+int sp_render_scene_set_mesh(sp_render_scene *s, const sp_mesh *m, const float *to_canonical,
+                             sp_error *err);
 
 enum { SP_RENDER_SIDE_BY_SIDE = 0, SP_RENDER_OVERLAY = 1 };
 
@@ -73,6 +78,9 @@ void sp_camera_project(const sp_camera *cam, const float p[3], float out[3]);
 /* Draws the scene into *out (made here, owned by the caller). */
 int sp_render_draw(const sp_render_scene *s, const sp_render_options *o, sp_image *out,
                    sp_error *err);
+
+/* Where panel `panel` lies in the picture sp_render_draw makes: x, y, width, height. */
+void sp_render_panel_rect(const sp_render_options *o, int panel, int rect[4]);
 
 /* The colour of label i (-1: none), as everywhere in scanparse. */
 void sp_render_label_colour(int label, uint8_t rgb[3]);

@@ -6,14 +6,21 @@
  * classifier: every template of every family fitted, then the same retrieval).
  *
  *   evalrecovery [--models DIR] [--collection DIR] [--out FILE] [--per-family N] [--seed S]
+ *                [--results DIR]
+ *
+ * --results DIR keeps the main method's result of every scan as a result folder
+ * (tools/lib/results.h) in DIR/<family>/<shape>/, with eval.json beside it (chamfer, part
+ * IoU, alignment): what tools/contactsheet draws (make eval: reports/contact/).
  *
  * Held-out shapes are those the classifier did not train on (tools/lib/dataset.h's split);
  * retrieval leaves the scanned shape itself out. */
 #include <cJSON.h>
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "bvh.h"
 #include "label.h"
@@ -22,6 +29,7 @@
 #include "meshio.h"
 #include "pipeline.h"
 #include "progress.h"
+#include "results.h"
 #include "sample.h"
 #include "scan.h"
 
@@ -187,9 +195,39 @@ static cJSON *table_json(const table *t)
     return o;
 }
 
+/* DIR/<family>/<shape>/: the result files and eval.json with the scan's figures. */
+static int keep_result(const char *dir, const sp_cdb_shape *s, const sp_parse_result *r,
+                       const sp_scan *sc, double chamfer_v, double iou, int al, sp_error *err)
+{
+    char path[1400];
+    snprintf(path, sizeof path, "%.1000s/%.60s", dir, s->family);
+    if ((mkdir(dir, 0755) && errno != EEXIST) || (mkdir(path, 0755) && errno != EEXIST))
+        return sp_fail(err, SP_EIO, "%s: %s", path, strerror(errno));
+    snprintf(path, sizeof path, "%.1000s/%.60s/%.100s", dir, s->family, s->id);
+    int rc = sp_results_write(path, r, sc->xyz, sc->n, err);
+    if (rc)
+        return rc;
+    cJSON *o = cJSON_CreateObject();
+    cJSON_AddStringToObject(o, "shape", s->id);
+    cJSON_AddStringToObject(o, "family", s->family);
+    cJSON_AddNumberToObject(o, "chamfer", chamfer_v);
+    cJSON_AddNumberToObject(o, "part_iou_partial", 100 * iou);
+    cJSON_AddBoolToObject(o, "aligned", al);
+    cJSON_AddNumberToObject(o, "scan_points", (double)sc->n);
+    char *text = cJSON_Print(o);
+    cJSON_Delete(o);
+    snprintf(path, sizeof path, "%.1000s/%.60s/%.100s/eval.json", dir, s->family, s->id);
+    FILE *f = fopen(path, "w");
+    int ok = f && text && fputs(text, f) >= 0;
+    if (f && fclose(f))
+        ok = 0;
+    free(text);
+    return ok ? 0 : sp_fail(err, SP_EIO, "%s: cannot write", path);
+}
+
 /* One held-out scan through the three methods. */
 static int evaluate_scan(const sp_models *m, const sp_cdb *db, const char *collection, int shape,
-                         uint64_t seed, table *tables, sp_error *err)
+                         uint64_t seed, table *tables, const char *results, sp_error *err)
 {
     const sp_cdb_shape *s = &db->shapes[shape];
     const sp_family *fam = sp_catalogue_family(sp_models_catalogue(m), s->family);
@@ -248,6 +286,8 @@ static int evaluate_scan(const sp_models *m, const sp_cdb *db, const char *colle
         int fam_ok = runs[k].r->shape >= 0 && !strcmp(db->shapes[runs[k].r->shape].family, s->family);
         add(row(&tables[k], s->family), runs[k].iou, ch, al, fam_ok, runs[k].r);
         add(&tables[k].all, runs[k].iou, ch, al, fam_ok, runs[k].r);
+        if (k == MAIN && results && (rc = keep_result(results, s, main_r, &sc, ch, iou, al, err)))
+            goto done;
     }
 done:
     sp_parse_result_clear(&r[0]);
@@ -263,14 +303,14 @@ done:
 int main(int argc, char **argv)
 {
     const char *models_dir = "models", *collection = "build/collection",
-               *out = "reports/recovery.json";
+               *out = "reports/recovery.json", *results = NULL;
     int per_family = 20;
     uint64_t seed = 4242;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
             printf("usage: evalrecovery [--models DIR] [--collection DIR] [--out FILE]\n"
-                   "                    [--per-family N] [--seed S]\n");
+                   "                    [--per-family N] [--seed S] [--results DIR]\n");
             return 0;
         }
         if (!v) {
@@ -283,6 +323,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--out")) out = v;
         else if (!strcmp(a, "--per-family")) per_family = atoi(v);
         else if (!strcmp(a, "--seed")) seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--results")) results = v;
         else {
             fprintf(stderr, "evalrecovery: unknown option %s\n", a);
             return 2;
@@ -320,7 +361,8 @@ int main(int argc, char **argv)
     sp_progress_start(&pr, "recover", n_pick, 0);
     int rc = 0;
     for (int k = 0; k < n_pick && rc == 0; k++) {
-        rc = evaluate_scan(m, &db, collection, pick[k], seed + (uint64_t)pick[k] * 31u, tables, &err);
+        rc = evaluate_scan(m, &db, collection, pick[k], seed + (uint64_t)pick[k] * 31u, tables,
+                            results, &err);
         sp_progress_update(&pr, k + 1);
     }
     if (rc) {
