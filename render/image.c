@@ -278,6 +278,10 @@ int sp_image_read_png(const char *path, sp_image *out, sp_error *err)
     int rc = 0;
     for (;;) {
         if (n == cap) {
+            if (cap >= (size_t)1 << 30) {
+                rc = sp_fail(err, SP_ELIMIT, "%s: over 1 GiB, not a picture of ours", path);
+                goto done;
+            }
             cap = cap ? 2 * cap : 65536;
             uint8_t *p = realloc(file, cap);
             if (!p) {

@@ -278,6 +278,12 @@ class ParseDaemonTest(unittest.TestCase):
         mesh, _ = read_ply(os.path.join(out, "chair.mesh.ply"))
         np.testing.assert_allclose(np.c_[mesh["x"], mesh["y"], mesh["z"]], r.vertices,
                                    atol=1e-6)
+        # ... and as glTF binary; and the folder renders (no daemon needed for that)
+        with open(os.path.join(out, "chair.mesh.glb"), "rb") as f:
+            self.assertEqual(f.read(4), b"glTF")
+        c_client("render", out)
+        with open(os.path.join(out, "view.png"), "rb") as f:
+            self.assertEqual(f.read(8), b"\x89PNG\r\n\x1a\n")
 
     def test_parse_with_a_family_hint_and_no_mesh(self):
         with sp.Client(self.daemon.endpoint, timeout=WAIT_S) as c:
