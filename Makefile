@@ -29,6 +29,7 @@ PROTO_SRC := $(sort $(wildcard proto/*.c))
 DAEMON_SRC := $(sort $(wildcard daemon/*.c))
 CLIENT_SRC := $(sort $(wildcard client/*.c))
 RENDER_SRC := $(sort $(wildcard render/*.c))
+BROKER_SRC := $(sort $(wildcard broker/*.c))
 
 CORE_OBJ  := $(CORE_SRC:%.c=$(BUILD)/%.o)
 TEST_OBJ  := $(TEST_SRC:%.c=$(BUILD)/%.o)
@@ -41,6 +42,7 @@ PROTO_OBJ := $(PROTO_SRC:%.c=$(BUILD)/%.o)
 DAEMON_OBJ := $(DAEMON_SRC:%.c=$(BUILD)/%.o)
 CLIENT_OBJ := $(CLIENT_SRC:%.c=$(BUILD)/%.o)
 RENDER_OBJ := $(RENDER_SRC:%.c=$(BUILD)/%.o)
+BROKER_OBJ := $(BROKER_SRC:%.c=$(BUILD)/%.o)
 
 # Multi-file programs: each folder links into one binary, built only when it has sources.
 GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
@@ -49,6 +51,7 @@ DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
 CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
 # The rasteriser and PNG files (render/): the client's `render` and the contact sheets.
 RENDER_LIB := $(if $(RENDER_SRC),$(BUILD)/libscanrender.a)
+BROKER_BIN := $(if $(BROKER_SRC),$(BUILD)/broker/scanparse-broker)
 
 LIB        := $(BUILD)/libscanparse.a
 TEST_BIN   := $(BUILD)/tests/run_tests
@@ -57,7 +60,8 @@ TEST_BIN   := $(BUILD)/tests/run_tests
 
 .PHONY: all test test-asan bench models eval collection install uninstall clean
 
-all: $(LIB) $(RENDER_LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN)
+all: $(LIB) $(RENDER_LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) \
+     $(CLIENT_BIN) $(BROKER_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -78,7 +82,7 @@ $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
 
 # The load generator talks to a real daemon through the client library.
-$(BUILD)/bench/bench_daemon: $(BUILD)/bench/bench_daemon.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN)
+$(BUILD)/bench/bench_daemon: $(BUILD)/bench/bench_daemon.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(BROKER_BIN)
 	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 
 # Code shared by the offline tools (progress lines, ...): printing lives here, not in core/.
@@ -104,6 +108,11 @@ $(BUILD)/libscanproto.a: $(PROTO_OBJ)
 
 $(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(DAEMON_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+
+# The broker logs the way the daemon does, with the daemon's log module.
+$(BROKER_OBJ): CFLAGS += -Idaemon
+$(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
+	$(CC) $(LDFLAGS) $^ $(SERVICE_LIBS) -o $@
 
 $(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) \
@@ -210,10 +219,10 @@ gltf-validator:
 # $(SYSCONFDIR)/scanparse (kept by uninstall when it is there: it is the admin's).
 SYSCONFDIR  ?= /etc
 PYTHON_SITE ?= $(PREFIX)/lib/python3/dist-packages
-INSTALL_BIN  := scanparsed scanparse scanparse-local scanparse-gen
+INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
 INSTALL_LIBEXEC := buildmodels makescans train
 INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
-INSTALL_MAN8 := scanparsed.8
+INSTALL_MAN8 := scanparsed.8 scanparse-broker.8
 
 install: all $(GEN_DIR)/collection.json
 	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \
@@ -271,7 +280,8 @@ clean:
 	rm -rf build
 
 -include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
-         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(RENDER_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
+         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(RENDER_OBJ:.o=.d) $(BROKER_OBJ:.o=.d) \
+         $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
          $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
 
 # --- service: protocol, daemon, client (issue 6) ----------------------------------------
@@ -279,7 +289,7 @@ clean:
 # daemon; test-asan builds the ASan daemon and client beside the ASan runner, so that the
 # daemon tests run them (a runner finds its binaries in its own build folder).
 $(TEST_BIN): LDLIBS += $(SERVICE_LIBS)
-$(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN)
+$(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 
 .PHONY: demo install-service uninstall-service
 
@@ -299,15 +309,17 @@ demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
 	    ls -l $(DEMO_DIR); exit $$rc
 
 # Installed by `make install` too: binaries, the unit and an example config (kept when one
-# is there already). The unit expects PREFIX=/usr/local (edit ExecStart otherwise).
+# is there already). The units and the config get PREFIX and SYSCONFDIR written in.
 install: install-service
-install-service: $(DAEMON_BIN) $(CLIENT_BIN)
+install-service: $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/lib/systemd/system \
 	    $(DESTDIR)$(SYSCONFDIR)/scanparse $(DESTDIR)$(PREFIX)/share/doc/scanparse
-	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(DESTDIR)$(PREFIX)/bin/
-	sed -e 's|/usr/local|$(PREFIX)|g' -e 's|/etc/scanparse|$(SYSCONFDIR)/scanparse|g' \
-	    systemd/scanparsed.service > $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
-	chmod 644 $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
+	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(DESTDIR)$(PREFIX)/bin/
+	for u in scanparsed scanparse-broker; do \
+	    sed -e 's|/usr/local|$(PREFIX)|g' -e 's|/etc/scanparse|$(SYSCONFDIR)/scanparse|g' \
+	        systemd/$$u.service > $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service && \
+	    chmod 644 $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service || exit 1; \
+	done
 	install -m 644 proto/PROTOCOL.md $(DESTDIR)$(PREFIX)/share/doc/scanparse/
 	test -e $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf || { \
 	    sed -e 's|/usr/local|$(PREFIX)|g' systemd/scanparsed.conf \
@@ -317,5 +329,7 @@ install-service: $(DAEMON_BIN) $(CLIENT_BIN)
 uninstall: uninstall-service
 uninstall-service:
 	rm -f $(DESTDIR)$(PREFIX)/bin/scanparsed $(DESTDIR)$(PREFIX)/bin/scanparse \
-	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
+	    $(DESTDIR)$(PREFIX)/bin/scanparse-broker \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparse-broker.service
 	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse

@@ -164,17 +164,19 @@ class Client:
         return FitResult(header, arrays)
 
     def parse(self, points, family=None, pose_matrix=None, pose_box=None, sensor_origin=None,
-              top_k=None, seed=None, max_points=None, mesh=None, labels=None, job=None):
+              top_k=None, seed=None, max_points=None, mesh=None, labels=None, unscaled=None,
+              job=None):
         """Template, part labels and mesh of a partial scan -> ParseResult.
 
         points: (n, 3) in the scan's frame; pose_matrix: 4x4 (object -> scan frame, rigid);
         pose_box: (centre[3], size[3], yaw radians) in a +Y-up scan frame; results come
-        back in the scan's frame."""
+        back in the scan's frame; unscaled=True: the points are not in metres (PCN's
+        normalised scans), so size is no evidence."""
         job = job or self.job_id("parse")
         frames = protocol.parse_request(job, points, family=family, pose_matrix=pose_matrix,
                                         pose_box=pose_box, sensor_origin=sensor_origin,
                                         top_k=top_k, seed=seed, max_points=max_points,
-                                        mesh=mesh, labels=labels)
+                                        mesh=mesh, labels=labels, unscaled=unscaled)
         header, arrays = self._checked(frames, job, "parse")
         return ParseResult(header, arrays)
 

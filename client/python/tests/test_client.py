@@ -287,7 +287,7 @@ class ParseDaemonTest(unittest.TestCase):
 
     def test_parse_with_a_family_hint_and_no_mesh(self):
         with sp.Client(self.daemon.endpoint, timeout=WAIT_S) as c:
-            r = c.parse(self.points, family="chair", mesh=False, seed=7)
+            r = c.parse(self.points, family="chair", mesh=False, unscaled=True, seed=7)
             self.assertEqual(r.family, "chair")
             self.assertIsNone(r.vertices)
             self.assertIsNotNone(r.point_labels)
