@@ -490,7 +490,8 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
         refuse(s, env, job, req->type, SP_PROTO_INTERNAL, "no memory for a job");
         return;
     }
-    memcpy(j->hop, env->hop, env->hop_len);
+    if (env->hop_len) /* no broker: env->hop is NULL, and memcpy wants a pointer even for 0 */
+        memcpy(j->hop, env->hop, env->hop_len);
     j->hop_len = env->hop_len;
     memcpy(j->peer, env->peer, env->peer_len);
     j->peer_len = env->peer_len;
