@@ -218,7 +218,10 @@ gltf-validator:
 # lib/python3/dist-packages, the unit under lib/systemd/system and the config under
 # $(SYSCONFDIR)/scanparse (kept by uninstall when it is there: it is the admin's).
 SYSCONFDIR  ?= /etc
-PYTHON_SITE ?= $(PREFIX)/lib/python3/dist-packages
+# Where Debian's python3 looks: /usr/lib/python3/dist-packages for PREFIX=/usr, else
+# PREFIX/lib/python3.X/dist-packages (/usr/local/lib/python3.11/dist-packages on Debian 12).
+PYTHON_SITE ?= $(if $(filter /usr,$(PREFIX)),/usr/lib/python3/dist-packages,$(PREFIX)/lib/python$(shell \
+    $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')/dist-packages)
 INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
 INSTALL_LIBEXEC := buildmodels makescans train
 INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
