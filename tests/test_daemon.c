@@ -1038,10 +1038,10 @@ TEST(daemon_answers_busy_at_once_when_the_queue_is_full)
         CHECK_INT(r->retry_after_ms, 321);
     EXPECT_ERROR(r, SP_PROTO_BUSY, "busy-refused");
     CHECK_INT(st.n, 0); /* nothing else was answered before it */
+    /* The worker takes the holder when its thread next runs: wait for that, not a guess. */
+    CHECK(wait_queue(c, 1, 1) == 0);
     sp_proto_reply *sr = status(c);
     if (EXPECT_OK(sr, SP_PROTO_T_STATUS)) {
-        CHECK_INT(sr->status.running, 1);
-        CHECK_INT(sr->status.queued, 1);
         CHECK_INT(sr->status.queue_capacity, 1);
         CHECK_INT(sr->status.busy, 1);
     }
