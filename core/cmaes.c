@@ -39,7 +39,7 @@ struct sp_cmaes {
     double sigma0, tol_fun, tol_x, target_f;
     long max_evals;
     int max_restarts;
-    const volatile int *cancel;
+    const atomic_int *cancel;
     sp_rng rng;
 
     /* strategy parameters, set from lambda by set_parameters */
@@ -839,7 +839,7 @@ int sp_cmaes_tell(sp_cmaes *s, const double *f)
     rank_candidates(p);
     record_best(s);
 
-    if (s->cancel && *s->cancel)
+    if (s->cancel && atomic_load_explicit(s->cancel, memory_order_relaxed))
         return s->stop = SP_CMAES_CANCELED;
     if (s->best_f <= s->target_f)
         return s->stop = SP_CMAES_TARGET;
@@ -905,7 +905,7 @@ int sp_cmaes_minimize(const sp_cmaes_options *opt, sp_cmaes_fn fn, void *ctx, do
     }
     int n = s->n;
     while (s->stop == SP_CMAES_RUNNING) {
-        if (s->cancel && *s->cancel) {
+        if (s->cancel && atomic_load_explicit(s->cancel, memory_order_relaxed)) {
             s->stop = SP_CMAES_CANCELED;    /* skip evaluating a population nobody wants */
             break;
         }

@@ -33,6 +33,7 @@
 #ifndef SP_CMAES_H
 #define SP_CMAES_H
 
+#include <stdatomic.h>
 #include <stdint.h>
 
 #include "error.h"
@@ -68,8 +69,10 @@ typedef struct {
                                 run ends (TOLX) when sigma * sqrt(C_ii) and sigma * |p_c,i|
                                 are below tol_x in every coordinate */
     int max_restarts;        /* >= 0; IPOP restarts, each doubling lambda; 0 = none */
-    const volatile int *cancel; /* optional: when *cancel != 0, tell() stops with
-                                   SP_CMAES_CANCELED */
+    const atomic_int *cancel; /* optional: when *cancel != 0, tell() stops with
+                                 SP_CMAES_CANCELED; another thread may set it (a
+                                 daemon's cancel request or deadline), so it is atomic
+                                 and read with a relaxed load once per generation */
 } sp_cmaes_options;
 
 /* Stop reasons. TOLFUN, TOLX, STAGNATION and CONDITION end a run locally and lead to an

@@ -11,6 +11,7 @@
 #ifndef SP_FIT_H
 #define SP_FIT_H
 
+#include <stdatomic.h>
 #include <stdint.h>
 
 #include "energy.h"
@@ -72,7 +73,8 @@ typedef struct {
     float param_cost;       /* selection: score = energy * (1 + param_cost * parameters) */
     float support_weight;   /*   + support_weight * support (below); see sp_fit_result */
     int support_samples;    /* template surface samples for the support term, default 512 */
-    const volatile int *cancel; /* optional: non-zero stops the fit (SP_ECANCELED) */
+    const atomic_int *cancel; /* optional: non-zero stops the fit (SP_ECANCELED); polled
+                                 once per CMA-ES generation of every start */
 } sp_fit_options;
 
 void sp_fit_options_default(sp_fit_options *o);

@@ -64,7 +64,7 @@ typedef struct {
                                evaluation's all-templates baseline) */
     int unscaled;           /* the scan is not in metres (a normalised data set): size is
                                no evidence, so it neither gates nor ranks candidates */
-    const volatile int *cancel;
+    const atomic_int *cancel; /* optional: non-zero stops the fits (SP_ECANCELED) */
 } sp_parse_options;
 
 void sp_parse_options_default(sp_parse_options *o);

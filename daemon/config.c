@@ -35,6 +35,10 @@ void sp_config_default(sp_config *c)
     c->linger_ms = 2000;
     c->heartbeat_ms = 10000;
     c->log_level = SP_LOG_INFO;
+    c->job_deadline_s = 300;
+    c->max_deadline_s = 3600;
+    c->max_job_memory = (size_t)1 << 30;
+    c->insecure = 0;
 }
 
 static int parse_long(const char *v, long lo, long hi, long *out)
@@ -146,6 +150,26 @@ int sp_config_set(sp_config *c, const char *key, const char *value, const char *
         c->log_level = level;
         return 0;
     }
+    if (strcmp(key, "curve_secret_key_file") == 0 || strcmp(key, "curve_allow_file") == 0) {
+        char *dst = key[6] == 's' ? c->curve_secret_key_file : c->curve_allow_file;
+        size_t len = strlen(value);
+        if (len >= SP_CONFIG_PATH_MAX)
+            return sp_fail(err, SP_EINVAL, "%s: %s: a file path under %d characters", where, key,
+                           SP_CONFIG_PATH_MAX);
+        memcpy(dst, value, len + 1); /* "" (from a flag) turns CURVE off again */
+        return 0;
+    }
+    if (strcmp(key, "insecure") == 0) {
+        if (strcmp(value, "true") && strcmp(value, "false") && strcmp(value, "1") &&
+            strcmp(value, "0"))
+            return sp_fail(err, SP_EINVAL, "%s: insecure = \"%s\": expected true or false", where,
+                           value);
+        c->insecure = value[0] == 't' || value[0] == '1';
+        return 0;
+    }
+    RANGE_SECONDS("job_deadline_s", job_deadline_s, 0.001, 86400)
+    RANGE_SECONDS("max_deadline_s", max_deadline_s, 0.001, 86400)
+    RANGE_SIZE("max_job_memory", max_job_memory, (size_t)64 << 10, (size_t)1 << 40)
     RANGE_INT("workers", workers, 0, 256)
     RANGE_INT("omp_threads", omp_threads, 0, 256)
     RANGE_INT("queue_length", queue_length, 0, 100000)
@@ -256,5 +280,69 @@ void sp_config_print(const sp_config *c, void (*line)(const char *text, void *ar
     P("linger_ms = %d", c->linger_ms);
     P("heartbeat_ms = %d", c->heartbeat_ms);
     P("log_level = %s", sp_log_level_name(c->log_level));
+    P("job_deadline_s = %g", c->job_deadline_s);
+    P("max_deadline_s = %g", c->max_deadline_s);
+    P("max_job_memory = %zu", c->max_job_memory);
+    /* paths only: the key files' contents never reach a log or a listing */
+    P("curve_secret_key_file = %s", c->curve_secret_key_file[0] ? c->curve_secret_key_file : "(none)");
+    P("curve_allow_file = %s", c->curve_allow_file[0] ? c->curve_allow_file : "(none)");
+    P("insecure = %s", c->insecure ? "true" : "false");
 #undef P
+}
+
+int sp_config_endpoint_local(const char *e)
+{
+    if (strncmp(e, "ipc://", 6) == 0 || strncmp(e, "inproc://", 9) == 0)
+        return 1;
+    if (strncmp(e, "tcp://", 6) != 0)
+        return 0;
+    const char *h = e + 6;
+    /* tcp://SOURCE;HOST:PORT binds are not ours to read: a source makes it non-local. */
+    if (strchr(h, ';'))
+        return 0;
+    char host[SP_CONFIG_ENDPOINT_MAX];
+    size_t len;
+    if (*h == '[') {
+        const char *close = strchr(h, ']');
+        if (!close)
+            return 0;
+        len = (size_t)(close - h - 1);
+        h++;
+    } else {
+        const char *colon = strrchr(h, ':');
+        len = colon ? (size_t)(colon - h) : strlen(h);
+    }
+    if (len == 0 || len >= sizeof host)
+        return 0;
+    memcpy(host, h, len);
+    host[len] = '\0';
+    if (strcmp(host, "localhost") == 0 || strcmp(host, "::1") == 0 || strcmp(host, "lo") == 0)
+        return 1;
+    /* 127.0.0.0/8 as four decimal parts */
+    unsigned a, b, cc, d;
+    char tail;
+    if (sscanf(host, "%u.%u.%u.%u%c", &a, &b, &cc, &d, &tail) == 4 && a == 127 && b < 256 &&
+        cc < 256 && d < 256)
+        return 1;
+    return 0;
+}
+
+int sp_config_validate(const sp_config *c, sp_error *err)
+{
+    int curve = c->curve_secret_key_file[0] != '\0';
+    if (curve != (c->curve_allow_file[0] != '\0'))
+        return sp_fail(err, SP_EINVAL, "CURVE needs both curve_secret_key_file and "
+                       "curve_allow_file (%s is set, %s is not)",
+                       curve ? "curve_secret_key_file" : "curve_allow_file",
+                       curve ? "curve_allow_file" : "curve_secret_key_file");
+    if (c->job_deadline_s > c->max_deadline_s)
+        return sp_fail(err, SP_EINVAL, "job_deadline_s = %g is over max_deadline_s = %g",
+                       c->job_deadline_s, c->max_deadline_s);
+    for (int i = 0; i < c->n_endpoints; i++)
+        if (!curve && !c->insecure && !sp_config_endpoint_local(c->endpoints[i]))
+            return sp_fail(err, SP_EINVAL, "endpoint %s is not loopback or ipc: refusing to serve "
+                           "it without CURVE (set curve_secret_key_file and curve_allow_file, or "
+                           "--insecure true to accept unauthenticated clients from the network)",
+                           c->endpoints[i]);
+    return 0;
 }

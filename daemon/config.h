@@ -41,6 +41,14 @@ typedef struct {
     int linger_ms;                    /* ZMQ_LINGER at exit: time to flush the last replies */
     int heartbeat_ms;                 /* ZMTP heartbeats to notice dead peers; 0: off */
     int log_level;                    /* SP_LOG_* */
+    /* per-job limits (issue 7) */
+    double job_deadline_s;            /* a job's deadline from its arrival, unless it asks */
+    double max_deadline_s;            /* the most a request's deadline_ms may ask for */
+    size_t max_job_memory;            /* a job's memory estimate (job.h) must be under this */
+    /* security (issue 7): CURVE with ZAP authentication against an allow-list */
+    char curve_secret_key_file[SP_CONFIG_PATH_MAX]; /* "" : no CURVE */
+    char curve_allow_file[SP_CONFIG_PATH_MAX];      /* client public keys, one a line */
+    int insecure;                     /* allow a non-loopback tcp endpoint without CURVE */
 } sp_config;
 
 void sp_config_default(sp_config *c);
@@ -52,6 +60,15 @@ int sp_config_set(sp_config *c, const char *key, const char *value, const char *
 
 /* Reads a config file on top of *c. */
 int sp_config_load(const char *path, sp_config *c, sp_error *err);
+
+/* The checks across keys, after every source was read: CURVE needs both the secret key
+ * file and the allow-list; a tcp endpoint on anything but a loopback address needs CURVE
+ * unless insecure is set. The message names the endpoint or key. */
+int sp_config_validate(const sp_config *c, sp_error *err);
+
+/* Whether a tcp:// endpoint's host is a loopback address (127.0.0.0/8, ::1, localhost);
+ * ipc:// is local too (1). */
+int sp_config_endpoint_local(const char *endpoint);
 
 /* Writes the settings as a config file would hold them (for --check and the log). */
 void sp_config_print(const sp_config *c, void (*line)(const char *text, void *arg), void *arg);

@@ -5,6 +5,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "field.h"
 #include "fit.h"
 #include "label.h"
 #include "pipeline.h"
@@ -37,7 +38,37 @@ static int *scratch_ints(sp_job_scratch *s, size_t n)
 
 void sp_job_cancel(sp_job *j)
 {
-    __atomic_store_n((int *)&j->cancel, 1, __ATOMIC_RELAXED);
+    atomic_store_explicit(&j->cancel, 1, memory_order_relaxed);
+}
+
+/* Per point n of the request and per point m kept for fitting (see sp_job_memory_estimate):
+ * fit holds xyz (12 n), the cloud preparation's index and scratch (12 n), labels, boxes
+ * and nearest (12 n), the reply's frames and their encoding (16 n); the kept cloud with
+ * its coarse copy (16 m) and up to SP_FIT_MAX_STARTS float scratch rows (256 m). parse
+ * holds xyz and the recovery's copy (24 n), the preparation (12 n), labels three times
+ * (12 n), the same fitting per candidate, the field and a mesh allowance. */
+#define EST_FIT_PER_POINT 52u
+#define EST_PARSE_PER_POINT 48u
+#define EST_PER_KEPT_POINT (16u + 4u * SP_FIT_MAX_STARTS)
+#define EST_FIXED ((size_t)256 << 10)        /* headers, template, result structs */
+#define EST_PARSE_MESH ((size_t)16 << 20)    /* a deformed collection mesh and its frames */
+
+size_t sp_job_memory_estimate(const sp_proto_request *req)
+{
+    size_t n = req->n_points;
+    if (req->type == SP_PROTO_T_FIT) {
+        size_t m = req->fit.max_points ? (size_t)req->fit.max_points : 2000;
+        if (m > n)
+            m = n;
+        return EST_FIXED + EST_FIT_PER_POINT * n + EST_PER_KEPT_POINT * m;
+    }
+    size_t m = req->parse.max_points ? (size_t)req->parse.max_points : 2000;
+    if (m > n)
+        m = n;
+    sp_field_options fo;
+    sp_field_options_default(&fo);
+    return EST_FIXED + EST_PARSE_PER_POINT * n + EST_PER_KEPT_POINT * m +
+           sp_field_size(&fo) * sizeof(float) + (req->parse.mesh ? EST_PARSE_MESH : 0);
 }
 
 static void fail(sp_job_output *out, int code, const char *msg)

@@ -12,6 +12,7 @@
 #ifndef SP_DAEMON_JOB_H
 #define SP_DAEMON_JOB_H
 
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -31,7 +32,7 @@ typedef struct {
     const sp_proto_request *req;    /* decoded and validated */
     const sp_modelset *models;        /* the set the job was admitted under (read-only) */
     const sp_template *tmpl;        /* fit: the template, resolved in models at admission */
-    const volatile int *cancel;     /* non-zero: stop as soon as possible */
+    const atomic_int *cancel;       /* non-zero: stop as soon as possible */
     double queue_ms;                /* admission to start */
 } sp_job_input;
 
@@ -47,7 +48,7 @@ typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_scratch *scratch, sp_jo
 sp_job_fn sp_job_function(int type);
 
 enum { SP_JOB_QUEUED, SP_JOB_RUNNING, SP_JOB_DONE };
-enum { SP_JOB_CANCEL_NONE, SP_JOB_CANCEL_REQUEST, SP_JOB_CANCEL_DRAIN };
+enum { SP_JOB_CANCEL_NONE, SP_JOB_CANCEL_REQUEST, SP_JOB_CANCEL_DRAIN, SP_JOB_CANCEL_DEADLINE };
 
 typedef struct sp_job {
     /* event-loop thread only */
@@ -57,6 +58,8 @@ typedef struct sp_job {
     int delimiter;                  /* the request came with an empty delimiter frame */
     uint64_t digest;
     double t_received;              /* monotonic seconds */
+    double deadline;                /* monotonic seconds: past it the job is stopped and
+                                       answered timeout */
     int cancel_reason;              /* SP_JOB_CANCEL_* */
     sp_proto_request req;
     sp_modelset *models;              /* one reference */
@@ -66,14 +69,23 @@ typedef struct sp_job {
     struct sp_job *qnext;
     int state;                      /* SP_JOB_* */
     double t_started;
-    /* written by the loop, read by the worker without a lock (see sp_job_cancel) */
-    volatile int cancel;
+    /* written by the loop (cancel, deadline), read by the worker once per optimiser
+     * generation: an atomic, so the store is seen whole and without a data race */
+    atomic_int cancel;
     /* written by the worker, read by the loop after the job is DONE */
     sp_job_output out;
 } sp_job;
 
-/* Tells a running job to stop. The flag is a plain int the optimiser polls once per
- * generation (core/cmaes.h); an atomic store keeps the write whole. */
+/* Tells a running job to stop: sets the atomic flag the optimiser polls once per
+ * generation (core/cmaes.h). Called by the loop thread for a cancel request, the drain
+ * deadline and the job's own deadline. */
 void sp_job_cancel(sp_job *j);
+
+/* An upper estimate of the bytes a fit or parse job of this request holds at its peak on
+ * a worker, from its point count and options: the decoded points, the fitter's kept
+ * cloud and per-start scratch, the labels, the reply and its encoding, and for parse the
+ * distance field, the recovery's copies and a mesh allowance. The daemon refuses a job
+ * over max_job_memory (too_much_memory) before it is queued. */
+size_t sp_job_memory_estimate(const sp_proto_request *req);
 
 #endif

@@ -44,6 +44,16 @@ static void usage(FILE *f)
 "  --linger-ms N             time to flush the last replies at exit (default 2000)\n"
 "  --heartbeat-ms N          ZMTP heartbeat interval, 0 off (default 10000)\n"
 "  --log-level L             error, warn, info or debug (default info)\n"
+"  --job-deadline-s S        a job's deadline from its arrival; past it the job is\n"
+"                            stopped and answered `timeout` (default 300)\n"
+"  --max-deadline-s S        the most a request's deadline_ms may ask (default 3600)\n"
+"  --max-job-memory N        a job whose memory estimate is over N is refused\n"
+"                            `too_much_memory` before it is queued (default 1G)\n"
+"  --curve-secret-key-file F the server's CURVE key pair (scanparse keygen); with\n"
+"  --curve-allow-file F      the client public keys let in (one a line): every\n"
+"                            endpoint then needs CURVE and an allowed key (ZAP)\n"
+"  --insecure                serve a non-loopback tcp endpoint without CURVE (refused\n"
+"                            otherwise; config: insecure = true)\n"
 "  --check                   load the settings and models, print the settings, exit\n"
 "  --help, --version\n"
 "\n"
@@ -92,6 +102,11 @@ int main(int argc, char **argv)
             check = 1;
             continue;
         }
+        /* --insecure alone says true (the one boolean flag that reads as a switch) */
+        if (strcmp(a, "--insecure") == 0 && (i + 1 >= argc || strncmp(argv[i + 1], "--", 2) == 0)) {
+            cfg.insecure = 1;
+            continue;
+        }
         if (strncmp(a, "--", 2) != 0) {
             fprintf(stderr, "scanparsed: unexpected argument \"%s\" (see --help)\n", a);
             return 2;
@@ -132,6 +147,10 @@ int main(int argc, char **argv)
     }
     if (cfg.n_endpoints == 0) {
         fprintf(stderr, "scanparsed: no endpoint to bind\n");
+        return 2;
+    }
+    if (sp_config_validate(&cfg, &err)) {
+        fprintf(stderr, "scanparsed: %s\n", err.msg);
         return 2;
     }
     sp_log_init(cfg.log_level);

@@ -36,6 +36,8 @@ typedef struct {
     ev_async done_async, reload_async;
     ev_signal sig_hup, sig_term, sig_int;
     ev_timer tick, drain_timer, grace_timer;
+    ev_timer deadline_timer;  /* at the earliest deadline of the jobs in flight */
+    double deadline_armed;    /* when it fires (monotonic s); 0 when stopped */
     sp_pool *pool;
     int workers, omp_threads;
     sp_modelset *models;     /* the set new jobs get */
@@ -241,6 +243,83 @@ static const char *cancel_message(server *s, int reason, char *buf, size_t cap)
     return buf;
 }
 
+/* ------------------------------------------------------------------ deadlines */
+
+/* A job past its deadline is answered timeout (not cached: the id may be tried again,
+ * with a longer deadline_ms). where says what it was doing. */
+static void answer_timeout(server *s, sp_job *j, const char *where)
+{
+    envelope env = job_envelope(j);
+    double ms = 1e3 * (mono_s() - j->t_received);
+    double limit_ms = 1e3 * (j->deadline - j->t_received);
+    char msg[SP_PROTO_MESSAGE_MAX];
+    snprintf(msg, sizeof msg, "the job's deadline of %.0f ms passed (%s after %.0f ms); "
+             "deadline_ms asks for more, up to %.0f ms", limit_ms, where, ms,
+             1e3 * s->cfg->max_deadline_s);
+    send_error(s, &env, j->req.job, j->req.type, SP_PROTO_TIMEOUT, msg, NULL);
+    s->stats.timed_out++;
+    sp_log(SP_LOG_WARN, j->req.job, "%s timed out: %s", sp_proto_type_name(j->req.type), msg);
+}
+
+/* Keeps the one deadline timer at the earliest deadline of the jobs in flight that are
+ * not stopping already. Jobs in flight are bounded (busy), so a scan is cheap. */
+static void deadline_arm(server *s)
+{
+    double first = 0;
+    for (sp_job *j = s->inflight; j; j = j->next)
+        if (j->cancel_reason == SP_JOB_CANCEL_NONE && (first == 0 || j->deadline < first))
+            first = j->deadline;
+    if (first == s->deadline_armed)
+        return;
+    ev_timer_stop(s->loop, &s->deadline_timer);
+    s->deadline_armed = first;
+    if (first > 0) {
+        double in = first - mono_s();
+        ev_timer_set(&s->deadline_timer, in > 0 ? in : 0, 0);
+        ev_timer_start(s->loop, &s->deadline_timer);
+    }
+}
+
+static void on_deadline(struct ev_loop *loop, ev_timer *w, int revents)
+{
+    (void)loop;
+    (void)revents;
+    server *s = w->data;
+    s->deadline_armed = 0;
+    double now = mono_s();
+    for (sp_job *j = s->inflight, *next; j; j = next) {
+        next = j->next;
+        if (j->cancel_reason != SP_JOB_CANCEL_NONE || j->deadline > now)
+            continue;
+        if (sp_pool_remove(s->pool, j) == 0) {
+            /* never started: answered now */
+            inflight_unlink(s, j);
+            answer_timeout(s, j, "still queued");
+            job_free(j);
+        } else {
+            /* running: the fitter stops within one generation; complete() answers */
+            j->cancel_reason = SP_JOB_CANCEL_DEADLINE;
+            sp_job_cancel(j);
+            sp_log(SP_LOG_DEBUG, j->req.job, "deadline passed while running: stopping it");
+        }
+    }
+    deadline_arm(s);
+    maybe_finish(s);
+}
+
+/* The daemon's checks on a job's size before it is queued: its memory estimate (job.h)
+ * against max_job_memory. 0 to go on; otherwise the request was refused. */
+static int check_job_memory(server *s, const envelope *env, const sp_proto_request *req)
+{
+    size_t need = sp_job_memory_estimate(req);
+    if (need <= s->cfg->max_job_memory)
+        return 0;
+    refuse(s, env, req->job, req->type, SP_PROTO_TOO_MUCH_MEMORY,
+           "the job would need about %zu bytes (%zu points), over this daemon's max_job_memory "
+           "of %zu bytes", need, req->n_points, s->cfg->max_job_memory);
+    return -1;
+}
+
 /* A worker finished j: reply, cache, count, free. */
 static void complete(server *s, sp_job *j)
 {
@@ -257,6 +336,8 @@ static void complete(server *s, sp_job *j)
         sp_log(SP_LOG_INFO, job, "%s %s: %zu points, done in %.1f ms (models generation %lu)",
                sp_proto_type_name(j->req.type), j->req.template_name, j->req.n_points, ms,
                j->models->generation);
+    } else if (code == SP_PROTO_CANCELED && j->cancel_reason == SP_JOB_CANCEL_DEADLINE) {
+        answer_timeout(s, j, "running");
     } else if (code == SP_PROTO_CANCELED) {
         char msg[SP_PROTO_MESSAGE_MAX];
         send_error(s, &env, job, j->req.type, code,
@@ -355,6 +436,10 @@ static void answer_status(server *s, const envelope *env, const sp_proto_request
     r->max_message_bytes = s->cfg->max_message_bytes;
     r->max_jobs_per_peer = s->cfg->max_jobs_per_peer;
     r->reply_cache_s = s->cfg->reply_cache_s;
+    r->job_deadline_s = s->cfg->job_deadline_s;
+    r->max_deadline_s = s->cfg->max_deadline_s;
+    r->max_job_memory = s->cfg->max_job_memory;
+    r->timed_out = st->timed_out;
     r->cache_entries = sp_cache_entries(s->cache);
     r->cache_bytes = sp_cache_bytes(s->cache);
     static const int types[] = {SP_PROTO_T_PING, SP_PROTO_T_STATUS, SP_PROTO_T_CANCEL,
@@ -463,6 +548,8 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
                sp_proto_type_name(req->type));
         return;
     }
+    if (check_job_memory(s, env, req))
+        return;
     int mine = inflight_of_peer(s, env->peer, env->peer_len);
     if (mine >= s->cfg->max_jobs_per_peer) {
         refuse(s, env, job, req->type, SP_PROTO_TOO_MANY_JOBS,
@@ -485,6 +572,8 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
     j->delimiter = env->delimiter;
     j->digest = digest;
     j->t_received = t_received;
+    j->deadline = t_received + (req->deadline_ms > 0 ? 1e-3 * (double)req->deadline_ms
+                                                     : s->cfg->job_deadline_s);
     j->req = *req;
     req->xyz = NULL; /* moved */
     req->n_points = 0;
@@ -496,6 +585,7 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
     sp_log(SP_LOG_DEBUG, j->req.job, "queued %s: %zu points (%d in flight)",
            sp_proto_type_name(j->req.type), j->req.n_points, s->n_inflight);
     sp_pool_submit(s->pool, j);
+    deadline_arm(s);
 }
 
 typedef struct {
@@ -567,7 +657,8 @@ static void handle_message(server *s, incoming *in)
                in->bytes, s->cfg->max_message_bytes);
         return;
     }
-    sp_proto_limits lim = {.max_points = s->cfg->max_points};
+    sp_proto_limits lim = {.max_points = s->cfg->max_points,
+                           .max_deadline_ms = (long)(1e3 * s->cfg->max_deadline_s)};
     sp_proto_request req;
     sp_proto_error perr;
     if (sp_proto_decode_request(frames, nf, &lim, &req, &perr)) {
@@ -927,6 +1018,7 @@ int sp_server_run(const sp_config *cfg)
     ev_signal_init(&s->sig_int, on_sigterm, SIGINT);
     ev_timer_init(&s->drain_timer, on_drain_deadline, 0, 0);
     ev_timer_init(&s->grace_timer, on_grace, 0, 0);
+    ev_timer_init(&s->deadline_timer, on_deadline, 0, 0);
     uint64_t wd_usec = 0;
     double tick = 1.0;
     if (sd_watchdog_enabled(0, &wd_usec) > 0 && wd_usec / 2 < 1000000)
@@ -934,7 +1026,7 @@ int sp_server_run(const sp_config *cfg)
     ev_timer_init(&s->tick, on_tick, tick, tick);
     s->prepare.data = s->check.data = s->done_async.data = s->reload_async.data = s;
     s->sig_hup.data = s->sig_term.data = s->sig_int.data = s;
-    s->drain_timer.data = s->grace_timer.data = s->tick.data = s;
+    s->drain_timer.data = s->grace_timer.data = s->tick.data = s->deadline_timer.data = s;
     ev_prepare_start(s->loop, &s->prepare);
     ev_check_start(s->loop, &s->check);
     ev_async_start(s->loop, &s->done_async);

@@ -13,6 +13,7 @@
 
 typedef struct {
     uint64_t received, accepted, done, failed, rejected, busy, cached, canceled;
+    uint64_t timed_out;               /* jobs answered timeout (their deadline passed) */
     uint64_t send_failed;             /* replies the socket refused (peer gone, HWM) */
     double latency_ms[SP_STATS_WINDOW];
     size_t n_latency, next_latency;

@@ -33,6 +33,8 @@ static const char *const code_names[SP_PROTO_N_CODES] = {
     [SP_PROTO_CANCELED] = "canceled",
     [SP_PROTO_FIT_FAILED] = "fit_failed",
     [SP_PROTO_INTERNAL] = "internal",
+    [SP_PROTO_TIMEOUT] = "timeout",
+    [SP_PROTO_TOO_MUCH_MEMORY] = "too_much_memory",
 };
 
 const char *sp_proto_code_name(int code)

@@ -37,6 +37,7 @@
 #define SP_PROTO_MAX_FIT_POINTS 100000   /* options.max_points */
 #define SP_PROTO_DEFAULT_MAX_POINTS 1048576
 #define SP_PROTO_DEFAULT_MAX_MESSAGE ((size_t)16 << 20)
+#define SP_PROTO_MAX_DEADLINE_MS 86400000L /* deadline_ms of a request: at most a day */
 
 /* Error codes (PROTOCOL.md section 5). 0 is success. */
 typedef enum {
@@ -64,6 +65,8 @@ typedef enum {
     SP_PROTO_CANCELED,
     SP_PROTO_FIT_FAILED,
     SP_PROTO_INTERNAL,
+    SP_PROTO_TIMEOUT,          /* the job's deadline passed (issue 7) */
+    SP_PROTO_TOO_MUCH_MEMORY,  /* the job's memory estimate is over the daemon's limit */
     SP_PROTO_N_CODES
 } sp_proto_code;
 
@@ -162,11 +165,16 @@ typedef struct {
     int has_sensor_origin;
     float sensor_origin[3];
     sp_proto_parse_options parse;
+    /* fit and parse: the job's own deadline in ms from its arrival; 0 when not given (the
+     * daemon's job_deadline_s applies) */
+    long deadline_ms;
 } sp_proto_request;
 
 /* What the decoder enforces beyond the protocol's fixed rules: the daemon's settings. */
 typedef struct {
     size_t max_points;         /* 0: SP_PROTO_DEFAULT_MAX_POINTS */
+    long max_deadline_ms;      /* deadline_ms above this is bad_field; 0: the protocol's
+                                  SP_PROTO_MAX_DEADLINE_MS */
 } sp_proto_limits;
 
 /* A request with the protocol's defaults filled in (options, pose none), type and job as
@@ -231,6 +239,7 @@ typedef struct {
     int workers, omp_threads;
     int queue_capacity, queued, running;
     uint64_t received, accepted, done, failed, rejected, busy, cached, canceled;
+    uint64_t timed_out;                 /* jobs answered timeout (0 from older daemons) */
     int latency_count;
     double p50_ms, p90_ms, p99_ms, max_ms;
     char models_dir[1024];
@@ -243,6 +252,9 @@ typedef struct {
     size_t max_points, max_message_bytes;
     int max_jobs_per_peer;
     double reply_cache_s;
+    /* issue 7's limits (0 when an older daemon leaves them out) */
+    double job_deadline_s, max_deadline_s;
+    size_t max_job_memory;
     size_t cache_entries, cache_bytes;
     int n_capabilities;
     int capabilities[8];                /* SP_PROTO_T_* */

@@ -96,6 +96,7 @@ int sp_proto_encode_status_reply(const char *job, const sp_proto_status_reply *r
     ADD(j, "busy", NUM(r->busy));
     ADD(j, "cached", NUM(r->cached));
     ADD(j, "canceled", NUM(r->canceled));
+    ADD(j, "timed_out", NUM(r->timed_out));
     ADD(root, "jobs", j);
     cJSON *l = cJSON_CreateObject();
     ADD(l, "count", NUM(r->latency_count));
@@ -128,6 +129,9 @@ int sp_proto_encode_status_reply(const char *job, const sp_proto_status_reply *r
     ADD(lim, "max_message_bytes", NUM(r->max_message_bytes));
     ADD(lim, "max_jobs_per_peer", NUM(r->max_jobs_per_peer));
     ADD(lim, "reply_cache_s", NUM(r->reply_cache_s));
+    ADD(lim, "job_deadline_s", NUM(r->job_deadline_s));
+    ADD(lim, "max_deadline_s", NUM(r->max_deadline_s));
+    ADD(lim, "max_job_memory", NUM(r->max_job_memory));
     ADD(root, "limits", lim);
     cJSON *c = cJSON_CreateObject();
     ADD(c, "entries", NUM(r->cache_entries));
@@ -428,6 +432,18 @@ static int get_d(const cJSON *o, const char *where, const char *name, double lo,
         if (rc_)                                                                    \
             return rc_;                                                             \
         (dst) = v_;                                                                 \
+    } while (0)
+
+/* The same for a field an older daemon may leave out (dst keeps its value then). */
+#define GET_OPT_INT(o, where, name, lo, hi, dst)                                    \
+    do {                                                                            \
+        double v_ = 0;                                                              \
+        int has_ = 0;                                                               \
+        int rc_ = pj_integer((o), (where), (name), 0, (lo), (hi), &v_, &has_, err); \
+        if (rc_)                                                                    \
+            return rc_;                                                             \
+        if (has_)                                                                   \
+            (dst) = v_;                                                             \
     } while (0)
 
 static int get_vec3f(const cJSON *o, const char *where, const char *name, float out[3],
@@ -739,6 +755,7 @@ static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_p
     GET_INT(j, "jobs", "busy", 0, SP_PROTO_MAX_SEED, s->busy);
     GET_INT(j, "jobs", "cached", 0, SP_PROTO_MAX_SEED, s->cached);
     GET_INT(j, "jobs", "canceled", 0, SP_PROTO_MAX_SEED, s->canceled);
+    GET_OPT_INT(j, "jobs", "timed_out", 0, SP_PROTO_MAX_SEED, s->timed_out);
     if ((rc = get_obj(root, "", "latency_ms", &l, err)))
         return rc;
     GET_INT(l, "latency_ms", "count", 0, 1e9, s->latency_count);
@@ -779,7 +796,12 @@ static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_p
     GET_INT(lim, "limits", "max_points", 0, SP_PROTO_MAX_SEED, s->max_points);
     GET_INT(lim, "limits", "max_message_bytes", 0, SP_PROTO_MAX_SEED, s->max_message_bytes);
     GET_INT(lim, "limits", "max_jobs_per_peer", 0, 1e9, s->max_jobs_per_peer);
+    GET_OPT_INT(lim, "limits", "max_job_memory", 0, SP_PROTO_MAX_SEED, s->max_job_memory);
     if ((rc = get_d(lim, "limits", "reply_cache_s", 0, BIG, &s->reply_cache_s, err)) ||
+        (rc = pj_number(lim, "limits", "job_deadline_s", 0, 0, BIG, &s->job_deadline_s, NULL,
+                        err)) ||
+        (rc = pj_number(lim, "limits", "max_deadline_s", 0, 0, BIG, &s->max_deadline_s, NULL,
+                        err)) ||
         (rc = get_obj(root, "", "cache", &c, err)))
         return rc;
     GET_INT(c, "cache", "entries", 0, SP_PROTO_MAX_SEED, s->cache_entries);

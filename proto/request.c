@@ -34,9 +34,11 @@ void sp_proto_request_clear(sp_proto_request *r)
 
 static const char *const fields_ping[] = {"v", "type", "job", NULL};
 static const char *const fields_cancel[] = {"v", "type", "job", "target", NULL};
-static const char *const fields_fit[] = {"v", "type", "job", "template", "points", "options", NULL};
+static const char *const fields_fit[] = {"v",       "type",        "job", "template", "points",
+                                         "options", "deadline_ms", NULL};
 static const char *const fields_parse[] = {"v",    "type",          "job",     "points", "family",
-                                           "pose", "sensor_origin", "options", NULL};
+                                           "pose", "sensor_origin", "options", "deadline_ms",
+                                           NULL};
 static const char *const fields_fit_options[] = {"seed", "starts", "restarts", "max_evals",
                                                  "max_points", NULL};
 static const char *const fields_parse_options[] = {"top_k", "seed", "max_points", "mesh",
@@ -58,6 +60,24 @@ static int decode_points_count(const cJSON *root, const sp_proto_limits *lim, si
     if (d > (double)max)
         return sp_proto_fail(err, SP_PROTO_TOO_MANY_POINTS, "points: %.0f, limit %zu", d, max);
     *n = (size_t)d;
+    return 0;
+}
+
+/* deadline_ms (fit and parse): 1 .. the daemon's maximum. */
+static int decode_deadline(const cJSON *root, const sp_proto_limits *lim, sp_proto_request *r,
+                           sp_proto_error *err)
+{
+    long max = lim && lim->max_deadline_ms > 0 ? lim->max_deadline_ms : SP_PROTO_MAX_DEADLINE_MS;
+    double d = 0;
+    int has = 0;
+    int rc = pj_integer(root, "", "deadline_ms", 0, 1, (double)SP_PROTO_MAX_DEADLINE_MS, &d, &has,
+                        err);
+    if (rc)
+        return rc;
+    if (has && d > (double)max)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "deadline_ms: %.0f, over this daemon's "
+                             "limit of %ld ms (max_deadline_s)", d, max);
+    r->deadline_ms = has ? (long)d : 0;
     return 0;
 }
 
@@ -280,10 +300,12 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
                        err);
         break;
     case SP_PROTO_T_FIT:
-        rc = decode_fit(root, lim, out, err);
+        if (!(rc = decode_fit(root, lim, out, err)))
+            rc = decode_deadline(root, lim, out, err);
         break;
     case SP_PROTO_T_PARSE:
-        rc = decode_parse(root, lim, out, err);
+        if (!(rc = decode_parse(root, lim, out, err)))
+            rc = decode_deadline(root, lim, out, err);
         break;
     default:
         break;
@@ -421,6 +443,8 @@ int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_pro
         bad |= pj_add(root, "template", cJSON_CreateString(r->template_name));
         bad |= pj_add(root, "points", pj_num((double)r->n_points));
         bad |= add_nonempty(root, "options", encode_fit_options(&r->fit));
+        if (r->deadline_ms)
+            bad |= pj_add(root, "deadline_ms", pj_num((double)r->deadline_ms));
         break;
     case SP_PROTO_T_PARSE:
         bad |= pj_add(root, "points", pj_num((double)r->n_points));
@@ -431,6 +455,8 @@ int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_pro
         if (r->has_sensor_origin)
             bad |= pj_add(root, "sensor_origin", pj_floats(r->sensor_origin, 3));
         bad |= add_nonempty(root, "options", encode_parse_options(&r->parse));
+        if (r->deadline_ms)
+            bad |= pj_add(root, "deadline_ms", pj_num((double)r->deadline_ms));
         break;
     default:
         break;

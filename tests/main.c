@@ -38,6 +38,11 @@ void sp_test_failf(const char *file, int line, const char *fmt, ...)
     current_failures++;
 }
 
+int sp_test_failures(void)
+{
+    return current_failures;
+}
+
 int sp_test_quick(void)
 {
     const char *q = getenv("SP_TEST_QUICK");

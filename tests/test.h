@@ -17,6 +17,8 @@ void sp_test_register(const char *name, sp_test_fn fn);
 void sp_test_failf(const char *file, int line, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
 int sp_test_quick(void);
+/* Failures recorded so far in the running test. */
+int sp_test_failures(void);
 
 #define TEST(name)                                                        \
     static void name(void);                                               \

@@ -10,6 +10,7 @@
 #include <limits.h>
 #include <math.h>
 #include <omp.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -447,19 +448,16 @@ TEST(cmaes_nan_fitness_counts_as_worst)
 static double cancel_after_100(const double *x, void *ctx, int worker)
 {
     (void)worker;
-    volatile int *flag = ctx;
-    int count;
-#pragma omp atomic capture
-    count = ++flag[1];
-    if (count >= 100)
-        flag[0] = 1;
+    atomic_int *flag = ctx;
+    if (atomic_fetch_add(&flag[1], 1) + 1 >= 100)
+        atomic_store(&flag[0], 1);
     return x[0] * x[0] + x[1] * x[1];
 }
 
 TEST(cmaes_cancel_flag_stops_with_canceled)
 {
     double x0[2] = { 1, 1 };
-    volatile int flag[2] = { 0, 0 };
+    atomic_int flag[2] = { 0, 0 };
     sp_cmaes_options o = { .dim = 2, .x0 = x0, .sigma0 = 0.5, .seed = 1,
                            .target_f = -INFINITY, .cancel = &flag[0] };
 
@@ -469,14 +467,14 @@ TEST(cmaes_cancel_flag_stops_with_canceled)
     double f[64] = {0};
     sp_cmaes_ask(s);
     CHECK_INT(sp_cmaes_tell(s, f), SP_CMAES_RUNNING);
-    flag[0] = 1;
+    atomic_store(&flag[0], 1);
     sp_cmaes_ask(s);
     CHECK_INT(sp_cmaes_tell(s, f), SP_CMAES_CANCELED);
     CHECK_INT(sp_cmaes_stop(s), SP_CMAES_CANCELED);
     sp_cmaes_destroy(&s);
 
     /* the driver: returns SP_ECANCELED, still with the best point so far */
-    flag[0] = 0;
+    atomic_store(&flag[0], 0);
     sp_error err = {0};
     sp_cmaes_result r;
     double x[2];

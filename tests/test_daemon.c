@@ -1557,3 +1557,131 @@ TEST(daemon_parse_matches_the_library_call_on_a_real_scan)
     daemon_cleanup(&d, 0);
     rm_tree(dir);
 }
+
+/* ------------------------------------------------------------------ per-job limits (issue 7) */
+
+TEST(daemon_deadline_stops_running_and_queued_jobs_with_timeout)
+{
+    daemon_t d;
+    scan_t s = {0};
+    /* The daemon's default deadline is long; the jobs ask for short ones themselves. */
+    const char *extra[] = {"--workers", "1", "--omp-threads", "1", "--job-deadline-s", "120",
+                           "--max-deadline-s", "600", NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    sp_client *c = connect_to(&d), *c2 = connect_to(&d);
+    REQUIRE(c && c2);
+    REQUIRE(scan_make(&s, 600) == 0);
+    /* A holder (~70 s of work) that asks for 400 ms, and a job queued behind it that asks
+     * for 150 ms: the queued one times out before it starts, the holder while it runs. */
+    sp_proto_request hold, queued;
+    fit_request(&hold, "dl-holder", &s, 1);
+    hold.deadline_ms = 400;
+    fit_request(&queued, "dl-queued", &s, 0);
+    queued.deadline_ms = 150;
+    long long t0 = now_ms();
+    CHECK(send_req(c, &hold) == 0);
+    CHECK(wait_queue(c2, 0, 1) == 0);
+    CHECK(send_req(c, &queued) == 0);
+    stash_t st = {0};
+    sp_proto_reply *q = await(c, &st, "dl-queued");
+    if (q && q->type == SP_PROTO_T_ERROR)
+        CHECK(strstr(q->message, "still queued") != NULL);
+    EXPECT_ERROR(q, SP_PROTO_TIMEOUT, "dl-queued");
+    sp_proto_reply *h = await(c, &st, "dl-holder");
+    if (h && h->type == SP_PROTO_T_ERROR)
+        CHECK(strstr(h->message, "running") != NULL);
+    EXPECT_ERROR(h, SP_PROTO_TIMEOUT, "dl-holder");
+    long long took = now_ms() - t0;
+    printf("    the 400 ms holder was answered timeout after %lld ms (70 s of work)\n", took);
+    CHECK(took < 30000); /* stopped long before its work was done */
+    /* A deadline over the daemon's maximum is refused before anything runs. */
+    sp_proto_request over;
+    fit_request(&over, "dl-over", &s, 0);
+    over.deadline_ms = 700000;
+    EXPECT_ERROR(ask(c, &over), SP_PROTO_BAD_FIELD, "dl-over");
+    /* The worker is free again: a job with a generous deadline is served, and a timed-out
+     * id may be sent again (timeouts are not cached). */
+    sp_proto_request again;
+    fit_request(&again, "dl-queued", &s, 0);
+    again.deadline_ms = 600000;
+    sp_proto_reply *ok = ask(c, &again);
+    EXPECT_OK(ok, SP_PROTO_T_FIT);
+    reply_free(ok);
+    CHECK(ping_ok(c2));
+    sp_proto_reply *sr = status(c2);
+    if (EXPECT_OK(sr, SP_PROTO_T_STATUS)) {
+        CHECK_INT(sr->status.timed_out, 2);
+        CHECK_NEAR(sr->status.job_deadline_s, 120, 0);
+        CHECK_NEAR(sr->status.max_deadline_s, 600, 0);
+        CHECK_INT(sr->status.queued, 0);
+        CHECK_INT(sr->status.running, 0);
+    }
+    reply_free(sr);
+    stash_free(&st);
+    CHECK_INT(daemon_stop(&d), 0);
+    sp_client_destroy(&c);
+    sp_client_destroy(&c2);
+    scan_free(&s);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+}
+
+TEST(daemon_default_deadline_applies_when_the_request_sets_none)
+{
+    daemon_t d;
+    scan_t s = {0};
+    const char *extra[] = {"--workers", "1", "--job-deadline-s", "0.3", NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    sp_client *c = connect_to(&d);
+    REQUIRE(c);
+    REQUIRE(scan_make(&s, 400) == 0);
+    sp_proto_request hold;
+    fit_request(&hold, "dd-holder", &s, 1);
+    EXPECT_ERROR(ask(c, &hold), SP_PROTO_TIMEOUT, "dd-holder");
+    CHECK(ping_ok(c));
+    CHECK_INT(daemon_stop(&d), 0);
+    sp_client_destroy(&c);
+    scan_free(&s);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+}
+
+TEST(daemon_refuses_a_job_whose_memory_estimate_is_over_the_limit)
+{
+    daemon_t d;
+    scan_t s = {0}, big = {0};
+    const char *extra[] = {"--workers", "1", "--max-job-memory", "2M", NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    sp_client *c = connect_to(&d);
+    REQUIRE(c);
+    REQUIRE(scan_make(&s, 400) == 0);
+    REQUIRE(scan_make(&big, 40000) == 0);
+    sp_proto_request r;
+    fit_request(&r, "mem-big", &big, 0);
+    sp_proto_reply *x = ask(c, &r);
+    if (x && x->type == SP_PROTO_T_ERROR) {
+        printf("    %zu points: %s\n", big.n, x->message);
+        CHECK(strstr(x->message, "max_job_memory") != NULL);
+    }
+    EXPECT_ERROR(x, SP_PROTO_TOO_MUCH_MEMORY, "mem-big");
+    fit_request(&r, "mem-small", &s, 0);
+    sp_proto_reply *ok = ask(c, &r);
+    EXPECT_OK(ok, SP_PROTO_T_FIT);
+    reply_free(ok);
+    sp_proto_reply *sr = status(c);
+    if (EXPECT_OK(sr, SP_PROTO_T_STATUS))
+        CHECK_INT(sr->status.max_job_memory, (size_t)2 << 20);
+    reply_free(sr);
+    CHECK_INT(daemon_stop(&d), 0);
+    sp_client_destroy(&c);
+    scan_free(&s);
+    scan_free(&big);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+}

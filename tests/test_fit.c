@@ -180,7 +180,7 @@ TEST(fit_stops_when_canceled)
     sp_template_start(&t, p);
     sp_template_instantiate(&t, p, truth);
     size_t n = synth_scan(truth, t.n_nodes, 7, 0.005, 0, xyz);
-    volatile int cancel = 1;
+    atomic_int cancel = 1;
     sp_fit_options o;
     sp_fit_options_default(&o);
     o.cancel = &cancel;
