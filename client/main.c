@@ -43,6 +43,9 @@ static void usage(FILE *f)
 "  status [--json]           the daemon's counters, queue, models and latencies\n"
 "  fit FILE --template NAME  fit one named template to the points of FILE\n"
 "  parse FILE                recover template, labels and mesh from a partial scan\n"
+"  keygen NAME               write a CURVE key pair: NAME.key (secret, mode 0600) and\n"
+"                            NAME.pub (its public half, for a daemon's allow-list or a\n"
+"                            client's --server-key)\n"
 "\n"
 "FILE: .ply, .pcd (ascii, binary, binary_compressed), .xyz, .obj (vertices); points with\n"
 "NaN coordinates (no depth) are dropped. fit expects the canonical frame (+Y up, metres).\n"
@@ -54,6 +57,10 @@ static void usage(FILE *f)
 "  --job ID         job id (default: made up, unique)\n"
 "  --out DIR        where result files go (default .)\n"
 "  --quiet          print only the `wrote:` lines and errors\n"
+"  --deadline S     (fit, parse) the job's own deadline in seconds; past it the daemon\n"
+"                   stops the job and answers timeout (default: the daemon's)\n"
+"  --server-key F   CURVE: the daemon's public key file (or $SCANPARSE_SERVER_KEY); with\n"
+"  --client-key F   this client's key pair file, NAME.key (or $SCANPARSE_CLIENT_KEY)\n"
 "fit options:  --seed N --starts N --restarts N --max-evals N --max-points N\n"
 "parse options: --family F --top-k N --seed N --max-points N --no-mesh --no-labels\n"
 "  --pose-matrix m00,m01,...,m33   (16 numbers, row-major, object to scan frame)\n"
@@ -73,6 +80,7 @@ static void usage(FILE *f)
 
 typedef struct {
     const char *endpoint, *out_dir, *job, *file;
+    const char *server_key, *client_key; /* CURVE key files; NULL: plain */
     double timeout_s;
     int retries, quiet, json;
     sp_proto_request req;
@@ -255,7 +263,21 @@ static int call(const args *a, sp_proto_request *req, sp_proto_reply *reply, sp_
     if (sp_proto_encode_request(req, &msg, &perr))
         return die(EXIT_USAGE, "request not sent: %s: %s", sp_proto_code_name(perr.code),
                    perr.msg);
-    sp_client *c = sp_client_new(a->endpoint, &perr);
+    sp_client_curve curve;
+    int use_curve = a->server_key || a->client_key;
+    if (use_curve) {
+        if (!a->server_key || !a->client_key) {
+            sp_proto_msg_clear(&msg);
+            return die(EXIT_USAGE, "CURVE needs both --server-key and --client-key");
+        }
+        if (sp_keys_read_public(a->server_key, curve.server_public, &perr) ||
+            sp_keys_read_secret(a->client_key, curve.public_key, curve.secret_key, &perr)) {
+            sp_proto_msg_clear(&msg);
+            return die(EXIT_USAGE, "%s", perr.msg);
+        }
+    }
+    sp_client *c = sp_client_new_curve(a->endpoint, use_curve ? &curve : NULL, &perr);
+    memset(&curve, 0, sizeof curve);
     if (!c) {
         sp_proto_msg_clear(&msg);
         return die(EXIT_NO_REPLY, "%s", perr.msg);
@@ -457,6 +479,23 @@ done:
     return rc;
 }
 
+/* keygen NAME: NAME.key (0600) and NAME.pub. Nothing of the secret is printed. */
+static int cmd_keygen(int argc, char **argv)
+{
+    if (argc != 3 || argv[2][0] == '-')
+        return die(EXIT_USAGE, "usage: scanparse keygen NAME (writes NAME.key and NAME.pub)");
+    sp_key_z85 pub, sec;
+    sp_proto_error perr;
+    if (sp_keys_generate(pub, sec, &perr))
+        return die(EXIT_OUTPUT, "%s", perr.msg);
+    int rc = sp_keys_write_pair(argv[2], pub, sec, &perr);
+    memset(sec, 0, sizeof sec);
+    if (rc)
+        return die(EXIT_OUTPUT, "%s", perr.msg);
+    printf("wrote: %s.key\nwrote: %s.pub\n", argv[2], argv[2]);
+    return 0;
+}
+
 /* ------------------------------------------------------------------ arguments */
 
 int main(int argc, char **argv)
@@ -474,8 +513,15 @@ int main(int argc, char **argv)
         printf("scanparse %s (protocol %d)\n", SP_SCANPARSE_VERSION, SP_PROTO_VERSION);
         return 0;
     }
+    if (strcmp(argv[1], "keygen") == 0)
+        return cmd_keygen(argc, argv);
     args a = {.endpoint = getenv("SCANPARSE_ENDPOINT"), .out_dir = ".", .timeout_s = 10,
-              .retries = 2};
+              .retries = 2, .server_key = getenv("SCANPARSE_SERVER_KEY"),
+              .client_key = getenv("SCANPARSE_CLIENT_KEY")};
+    if (a.server_key && !*a.server_key)
+        a.server_key = NULL;
+    if (a.client_key && !*a.client_key)
+        a.client_key = NULL;
     if (!a.endpoint || !*a.endpoint)
         a.endpoint = DEFAULT_ENDPOINT;
     const char *cmd = argv[1];
@@ -514,6 +560,18 @@ int main(int argc, char **argv)
         } else if (strcmp(o, "--endpoint") == 0) {
             NEED_VALUE();
             a.endpoint = v;
+        } else if (strcmp(o, "--server-key") == 0) {
+            NEED_VALUE();
+            a.server_key = v;
+        } else if (strcmp(o, "--client-key") == 0) {
+            NEED_VALUE();
+            a.client_key = v;
+        } else if (strcmp(o, "--deadline") == 0 && needs_file) {
+            NEED_VALUE();
+            if (parse_numbers(v, d, 1) || d[0] < 0.001 || d[0] > SP_PROTO_MAX_DEADLINE_MS / 1000)
+                return die(EXIT_USAGE, "--deadline %s: seconds, 0.001 .. %ld", v,
+                           SP_PROTO_MAX_DEADLINE_MS / 1000);
+            a.req.deadline_ms = (long)ceil(d[0] * 1000);
         } else if (strcmp(o, "--out") == 0) {
             NEED_VALUE();
             a.out_dir = v;

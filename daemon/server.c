@@ -15,11 +15,13 @@
 
 #include "cache.h"
 #include "job.h"
+#include "keys.h"
 #include "log.h"
 #include "modelset.h"
 #include "pool.h"
 #include "proto.h"
 #include "stats.h"
+#include "zap.h"
 
 /* identity, delimiter, header, payload frames: what a message may hold before the rest of
  * it is only counted */
@@ -42,6 +44,7 @@ typedef struct {
     int workers, omp_threads;
     sp_modelset *models;     /* the set new jobs get */
     sp_cache *cache;
+    sp_zap *zap;             /* the CURVE allow-list's handler; NULL without CURVE */
     sp_stats stats;
     sp_job *inflight;      /* every admitted job until its reply is sent */
     int n_inflight;
@@ -813,11 +816,30 @@ static void on_reload_done(struct ev_loop *loop, ev_async *w, int revents)
     }
 }
 
+/* SIGHUP re-reads the CURVE allow-list too (a bad file keeps the old list). */
+static void reload_allow_list(server *s)
+{
+    if (!s->zap)
+        return;
+    sp_error err = {0};
+    size_t n;
+    unsigned long a, d;
+    if (sp_zap_reload(s->zap, &err)) {
+        sp_log(SP_LOG_ERROR, NULL, "SIGHUP: the allow-list was not reloaded, the old one stays: "
+               "%s", err.msg);
+        return;
+    }
+    sp_zap_counts(s->zap, &n, &a, &d);
+    sp_log(SP_LOG_INFO, NULL, "SIGHUP: allow-list %s reloaded: %zu key%s", s->cfg->curve_allow_file,
+           n, n == 1 ? "" : "s");
+}
+
 static void on_sighup(struct ev_loop *loop, ev_signal *w, int revents)
 {
     (void)loop;
     (void)revents;
     server *s = w->data;
+    reload_allow_list(s);
     if (s->loading) {
         s->reload_again = 1; /* the files may have changed after the loader read them */
         return;
@@ -896,6 +918,48 @@ static void on_tick(struct ev_loop *loop, ev_timer *w, int revents)
 
 /* ------------------------------------------------------------------ setup */
 
+/* CURVE on every endpoint of the socket, with the ZAP handler checking client keys
+ * against the allow-list: set up before the first bind. The secret key is held only in
+ * this function's buffers and wiped after libzmq copied it. */
+static int setup_curve(server *s)
+{
+    const sp_config *c = s->cfg;
+    if (!c->curve_secret_key_file[0])
+        return 0;
+    sp_key_z85 pub, sec;
+    sp_proto_error perr;
+    if (sp_keys_read_secret(c->curve_secret_key_file, pub, sec, &perr)) {
+        sp_log(SP_LOG_ERROR, NULL, "CURVE: %s", perr.msg);
+        return -1;
+    }
+    unsigned char key[32];
+    int ok = sp_keys_z85_valid(sec, key);
+    memset(sec, 0, sizeof sec);
+    sp_error err = {0};
+    s->zap = ok ? sp_zap_start(s->zctx, c->curve_allow_file, &err) : NULL;
+    if (!s->zap) {
+        memset(key, 0, sizeof key);
+        sp_log(SP_LOG_ERROR, NULL, "CURVE: %s", ok ? err.msg : "bad secret key");
+        return -1;
+    }
+    int one = 1;
+    int rc = zmq_setsockopt(s->sock, ZMQ_CURVE_SERVER, &one, sizeof one) ||
+             zmq_setsockopt(s->sock, ZMQ_CURVE_SECRETKEY, key, sizeof key) ||
+             zmq_setsockopt(s->sock, ZMQ_ZAP_DOMAIN, SP_ZAP_DOMAIN, strlen(SP_ZAP_DOMAIN));
+    memset(key, 0, sizeof key);
+    if (rc) {
+        sp_log(SP_LOG_ERROR, NULL, "CURVE: zmq_setsockopt: %s", zmq_strerror(zmq_errno()));
+        return -1;
+    }
+    size_t n_keys;
+    unsigned long a, d;
+    sp_zap_counts(s->zap, &n_keys, &a, &d);
+    sp_log(SP_LOG_INFO, NULL, "CURVE on every endpoint: server key from %s, %zu client key%s "
+           "allowed (%s)", c->curve_secret_key_file, n_keys, n_keys == 1 ? "" : "s",
+           c->curve_allow_file);
+    return 0;
+}
+
 static int open_socket(server *s)
 {
     const sp_config *c = s->cfg;
@@ -945,6 +1009,8 @@ static int open_socket(server *s)
             return -1;
         }
     }
+    if (setup_curve(s))
+        return -1;
     for (int i = 0; i < c->n_endpoints; i++)
         if (zmq_bind(s->sock, c->endpoints[i])) {
             sp_log(SP_LOG_ERROR, NULL, "cannot bind %s: %s", c->endpoints[i],
@@ -959,8 +1025,9 @@ static void close_socket(server *s)
     if (s->sock)
         zmq_close(s->sock); /* waits up to linger_ms for the last replies to leave */
     if (s->zctx)
-        zmq_ctx_term(s->zctx);
+        zmq_ctx_term(s->zctx); /* ends the ZAP handler's wait too */
     s->sock = s->zctx = NULL;
+    sp_zap_stop(&s->zap);
 }
 
 int sp_server_run(const sp_config *cfg)

@@ -15,6 +15,8 @@ struct sp_client {
     char endpoint[512];
     char rid[24];          /* "sp-" and 16 hex digits */
     unsigned long counter; /* for job ids */
+    int has_curve;
+    sp_client_curve curve;
 };
 
 void sp_client_options_default(sp_client_options *o)
@@ -71,6 +73,13 @@ static int open_socket(sp_client *c, sp_proto_error *err)
         sp_proto_fail(err, SP_PROTO_INTERNAL, "zmq_setsockopt: %s", zmq_strerror(zmq_errno()));
         goto fail;
     }
+    if (c->has_curve &&
+        (zmq_setsockopt(c->sock, ZMQ_CURVE_SERVERKEY, c->curve.server_public, SP_KEY_Z85_LEN + 1) ||
+         zmq_setsockopt(c->sock, ZMQ_CURVE_PUBLICKEY, c->curve.public_key, SP_KEY_Z85_LEN + 1) ||
+         zmq_setsockopt(c->sock, ZMQ_CURVE_SECRETKEY, c->curve.secret_key, SP_KEY_Z85_LEN + 1))) {
+        sp_proto_fail(err, SP_PROTO_INTERNAL, "CURVE keys: %s", zmq_strerror(zmq_errno()));
+        goto fail;
+    }
     if (zmq_connect(c->sock, c->endpoint)) {
         sp_proto_fail(err, SP_PROTO_INTERNAL, "endpoint %s: %s", c->endpoint,
                       zmq_strerror(zmq_errno()));
@@ -85,6 +94,12 @@ fail:
 
 sp_client *sp_client_new(const char *endpoint, sp_proto_error *err)
 {
+    return sp_client_new_curve(endpoint, NULL, err);
+}
+
+sp_client *sp_client_new_curve(const char *endpoint, const sp_client_curve *curve,
+                               sp_proto_error *err)
+{
     if (!endpoint || strlen(endpoint) >= sizeof ((sp_client *)0)->endpoint) {
         sp_proto_fail(err, SP_PROTO_INTERNAL, "endpoint missing or too long");
         return NULL;
@@ -95,6 +110,17 @@ sp_client *sp_client_new(const char *endpoint, sp_proto_error *err)
         return NULL;
     }
     snprintf(c->endpoint, sizeof c->endpoint, "%s", endpoint);
+    if (curve) {
+        if (!sp_keys_z85_valid(curve->server_public, NULL) ||
+            !sp_keys_z85_valid(curve->public_key, NULL) ||
+            !sp_keys_z85_valid(curve->secret_key, NULL)) {
+            sp_proto_fail(err, SP_PROTO_BAD_FIELD, "CURVE: a key is not 40 characters of Z85");
+            free(c);
+            return NULL;
+        }
+        c->has_curve = 1;
+        c->curve = *curve;
+    }
     snprintf(c->rid, sizeof c->rid, "sp-%016llx", random_bits());
     c->ctx = zmq_ctx_new();
     if (!c->ctx) {
@@ -104,6 +130,7 @@ sp_client *sp_client_new(const char *endpoint, sp_proto_error *err)
     }
     if (open_socket(c, err)) {
         zmq_ctx_term(c->ctx);
+        memset(&c->curve, 0, sizeof c->curve);
         free(c);
         return NULL;
     }
@@ -118,6 +145,7 @@ void sp_client_destroy(sp_client **pc)
     if (c->sock)
         zmq_close(c->sock);
     zmq_ctx_term(c->ctx);
+    memset(&c->curve, 0, sizeof c->curve);
     free(c);
     *pc = NULL;
 }

@@ -12,6 +12,7 @@
 #ifndef SP_CLIENT_H
 #define SP_CLIENT_H
 
+#include "keys.h"
 #include "proto.h"
 
 /* Return values of sp_client_call and sp_client_recv besides 0 (a reply came). */
@@ -35,6 +36,19 @@ void sp_client_options_default(sp_client_options *o);
  * background, so an unreachable daemon shows only as ENOREPLY later. NULL with err filled
  * when the endpoint is malformed or ZeroMQ fails. */
 sp_client *sp_client_new(const char *endpoint, sp_proto_error *err);
+
+/* CURVE (a daemon with curve_secret_key_file): the daemon's public key and this client's
+ * key pair (keys.h; the pair's public half must be on the daemon's allow-list). */
+typedef struct {
+    sp_key_z85 server_public;
+    sp_key_z85 public_key, secret_key;
+} sp_client_curve;
+
+/* As sp_client_new, encrypted and authenticated with CURVE when curve is not NULL (a copy
+ * is kept for reconnects and wiped by sp_client_destroy). A daemon that refuses the key
+ * never answers: that shows as ENOREPLY. */
+sp_client *sp_client_new_curve(const char *endpoint, const sp_client_curve *curve,
+                               sp_proto_error *err);
 void sp_client_destroy(sp_client **c);
 const char *sp_client_routing_id(const sp_client *c);
 

@@ -1685,3 +1685,210 @@ TEST(daemon_refuses_a_job_whose_memory_estimate_is_over_the_limit)
     scan_free(&big);
     daemon_cleanup(&d, sp_test_failures() > 0);
 }
+
+/* ------------------------------------------------------------------ security (issue 7) */
+
+/* Runs the daemon binary with args (NULL-terminated) to its exit; the exit status. */
+static int run_daemon_to_exit(const char *const *args)
+{
+    char exe[PATH_MAX];
+    if (binary("daemon/scanparsed", exe, sizeof exe))
+        return -1;
+    const char *argv[16] = {exe};
+    int a = 1;
+    for (int k = 0; args[k] && a < 15; k++)
+        argv[a++] = args[k];
+    argv[a] = NULL;
+    fflush(stdout);
+    pid_t pid = fork();
+    if (pid == 0) {
+        int devnull = open("/dev/null", O_WRONLY);
+        dup2(devnull, 1);
+        dup2(devnull, 2);
+        execve(exe, (char *const *)argv, environ);
+        _exit(127);
+    }
+    int st;
+    waitpid(pid, &st, 0);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+TEST(daemon_refuses_a_network_endpoint_without_curve_unless_insecure)
+{
+    char exe[PATH_MAX];
+    if (binary("daemon/scanparsed", exe, sizeof exe))
+        return;
+    /* --check stops after the settings and models: nothing is bound */
+    const char *wild[] = {"--endpoint", "tcp://0.0.0.0:5999", "--models", "models/templates",
+                          "--check", NULL};
+    const char *iface[] = {"--endpoint", "tcp://eth0:5999", "--models", "models/templates",
+                           "--check", NULL};
+    const char *insecure[] = {"--endpoint", "tcp://0.0.0.0:5999", "--insecure", "--models",
+                              "models/templates", "--check", NULL};
+    const char *loop[] = {"--endpoint", "tcp://127.0.0.1:5999", "--endpoint",
+                          "tcp://[::1]:5999", "--models", "models/templates", "--check", NULL};
+    const char *half[] = {"--curve-allow-file", "/nonexistent", "--models", "models/templates",
+                          "--check", NULL};
+    CHECK_INT(run_daemon_to_exit(wild), 2);
+    CHECK_INT(run_daemon_to_exit(iface), 2);
+    CHECK_INT(run_daemon_to_exit(insecure), 0);
+    CHECK_INT(run_daemon_to_exit(loop), 0);
+    CHECK_INT(run_daemon_to_exit(half), 2);
+}
+
+/* Key files for a CURVE test: a server pair and two client pairs, A on the allow-list. */
+typedef struct {
+    char dir[64];
+    char server_key[PATH_MAX], allow[PATH_MAX];
+    sp_client_curve a, b;   /* a: allowed; b: a stranger */
+    sp_key_z85 server_secret;
+} curve_keys;
+
+static int curve_keys_make(curve_keys *k)
+{
+    memset(k, 0, sizeof *k);
+    snprintf(k->dir, sizeof k->dir, "/tmp/sp-keys-XXXXXX");
+    if (!mkdtemp(k->dir))
+        return -1;
+    sp_key_z85 spub;
+    sp_proto_error e;
+    char base[PATH_MAX];
+    snprintf(base, sizeof base, "%s/server", k->dir);
+    if (sp_keys_generate(spub, k->server_secret, &e) ||
+        sp_keys_write_pair(base, spub, k->server_secret, &e) ||
+        sp_keys_generate(k->a.public_key, k->a.secret_key, &e) ||
+        sp_keys_generate(k->b.public_key, k->b.secret_key, &e)) {
+        printf("    keys: %s\n", e.msg);
+        return -1;
+    }
+    snprintf(k->server_key, sizeof k->server_key, "%s/server.key", k->dir);
+    snprintf(k->allow, sizeof k->allow, "%s/allowed", k->dir);
+    /* the server's .pub file is what clients are given */
+    snprintf(base, sizeof base, "%s/server.pub", k->dir);
+    if (sp_keys_read_public(base, k->a.server_public, &e)) {
+        printf("    keys: %s\n", e.msg);
+        return -1;
+    }
+    memcpy(k->b.server_public, k->a.server_public, sizeof k->b.server_public);
+    char line[128];
+    snprintf(line, sizeof line, "# the clients let in\n%s robot-a\n", k->a.public_key);
+    return write_text(k->allow, line, "w");
+}
+
+/* Whether a ping on c is answered within ms (a refused client never is). */
+static int ping_within(sp_client *c, int ms)
+{
+    sp_proto_request r;
+    sp_proto_request_init(&r, SP_PROTO_T_PING, "curve-ping");
+    sp_proto_msg m = {0}, raw = {0};
+    sp_proto_error e;
+    if (encode(&r, &m))
+        return 0;
+    sp_client_options o = {.timeout_ms = ms, .retries = 0, .busy_retries = 0};
+    sp_proto_reply rep;
+    sp_proto_reply_init(&rep);
+    int rc = sp_client_call(c, &m, "curve-ping", &o, &rep, &raw, NULL, &e);
+    int ok = rc == 0 && rep.type == SP_PROTO_T_PING;
+    sp_proto_reply_clear(&rep);
+    sp_proto_msg_clear(&raw);
+    sp_proto_msg_clear(&m);
+    return ok;
+}
+
+TEST(daemon_curve_lets_in_allowed_keys_only_and_logs_no_key_material)
+{
+    curve_keys k;
+    REQUIRE(curve_keys_make(&k) == 0);
+    daemon_t d;
+    const char *extra[] = {"--curve-secret-key-file", k.server_key, "--curve-allow-file", k.allow,
+                           NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    if (rc > 0) {
+        rm_tree(k.dir);
+        return;
+    }
+    REQUIRE(rc == 0);
+    sp_proto_error e;
+    sp_client *a = sp_client_new_curve(d.endpoint, &k.a, &e);
+    sp_client *b = sp_client_new_curve(d.endpoint, &k.b, &e);
+    sp_client *plain = connect_to(&d);
+    REQUIRE(a && b && plain);
+    /* the allowed key is served, encrypted: a ping and a fit */
+    CHECK(ping_within(a, WAIT_MS));
+    scan_t s = {0};
+    REQUIRE(scan_make(&s, 400) == 0);
+    sp_proto_request fr;
+    fit_request(&fr, "curve-fit", &s, 0);
+    sp_proto_reply *fit = ask(a, &fr);
+    EXPECT_OK(fit, SP_PROTO_T_FIT);
+    reply_free(fit);
+    /* a stranger's key and a client without CURVE are never answered */
+    CHECK(!ping_within(b, 1500));
+    CHECK(!ping_within(plain, 500));
+    CHECK(log_has(&d, "is not in the allow-list"));
+    /* SIGHUP re-reads the allow-list: with B's key added, a new B client is let in */
+    char line[128];
+    snprintf(line, sizeof line, "public = %s\n", k.b.public_key);
+    CHECK(write_text(k.allow, line, "a") == 0);
+    kill(d.pid, SIGHUP);
+    CHECK(wait_notify(&d, "READY=1", WAIT_MS) == 0);
+    sp_client_destroy(&b);
+    b = sp_client_new_curve(d.endpoint, &k.b, &e);
+    CHECK(b && ping_within(b, WAIT_MS));
+    CHECK(ping_within(a, WAIT_MS));
+    CHECK_INT(daemon_stop(&d), 0);
+    /* no key material in the log: neither secret, nor the public keys themselves */
+    CHECK(!log_has(&d, k.server_secret));
+    CHECK(!log_has(&d, k.a.secret_key));
+    CHECK(!log_has(&d, k.b.secret_key));
+    CHECK(!log_has(&d, k.a.public_key));
+    CHECK(!log_has(&d, k.a.server_public));
+    sp_client_destroy(&a);
+    sp_client_destroy(&b);
+    sp_client_destroy(&plain);
+    scan_free(&s);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+    rm_tree(k.dir);
+}
+
+TEST(keys_files_round_trip_and_bad_ones_are_refused_by_name)
+{
+    char dir[] = "/tmp/sp-keyfiles-XXXXXX";
+    REQUIRE(mkdtemp(dir));
+    char base[128], path[160];
+    snprintf(base, sizeof base, "%s/k", dir);
+    sp_key_z85 pub, sec, pub2, sec2;
+    sp_proto_error e;
+    REQUIRE(sp_keys_generate(pub, sec, &e) == 0);
+    REQUIRE(sp_keys_write_pair(base, pub, sec, &e) == 0);
+    CHECK(sp_keys_write_pair(base, pub, sec, &e) != 0); /* never overwritten */
+    snprintf(path, sizeof path, "%s.key", base);
+    struct stat st;
+    CHECK(stat(path, &st) == 0 && (st.st_mode & 0777) == 0600);
+    CHECK(sp_keys_read_secret(path, pub2, sec2, &e) == 0);
+    CHECK(strcmp(pub, pub2) == 0 && strcmp(sec, sec2) == 0);
+    chmod(path, 0644);
+    CHECK(sp_keys_read_secret(path, pub2, sec2, &e) != 0);
+    CHECK(strstr(e.msg, "chmod 600") != NULL);
+    CHECK(strstr(e.msg, sec) == NULL);
+    snprintf(path, sizeof path, "%s.pub", base);
+    CHECK(sp_keys_read_public(path, pub2, &e) == 0 && strcmp(pub, pub2) == 0);
+    CHECK(sp_keys_read_secret(path, pub2, sec2, &e) != 0); /* a .pub has no secret */
+    /* allow-lists: keys in either form, names after them; bad lines named by number */
+    snprintf(path, sizeof path, "%s/allow", dir);
+    char text[256];
+    snprintf(text, sizeof text, "# ok\n%s robot-1\n\npublic = %s\n", pub, pub);
+    CHECK(write_text(path, text, "w") == 0);
+    unsigned char (*keys)[32] = NULL;
+    size_t n = 0;
+    CHECK(sp_keys_read_allow(path, 10, &keys, &n, &e) == 0 && n == 2);
+    free(keys);
+    CHECK(write_text(path, "not-a-key\n", "w") == 0);
+    CHECK(sp_keys_read_allow(path, 10, &keys, &n, &e) != 0 && strstr(e.msg, ":1:") != NULL);
+    CHECK(write_text(path, "# nobody\n", "w") == 0);
+    CHECK(sp_keys_read_allow(path, 10, &keys, &n, &e) != 0);
+    snprintf(text, sizeof text, "secret = %s\n", sec);
+    CHECK(write_text(path, text, "w") == 0);
+    CHECK(sp_keys_read_allow(path, 10, &keys, &n, &e) != 0 && strstr(e.msg, sec) == NULL);
+    rm_tree(dir);
+}
