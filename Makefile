@@ -230,3 +230,19 @@ uninstall-service:
 	rm -f $(DESTDIR)$(PREFIX)/bin/scanparsed $(DESTDIR)$(PREFIX)/bin/scanparse \
 	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
 	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse
+
+# --- reliability (issue 7): campaigns against the real daemon, sanitizer runs ------------
+# make reliability: load, soak and fault campaigns and the bad-input catalogue, against
+# build/daemon/scanparsed on loopback; writes reports/reliability.json and prints the
+# table (tests/reliability/reliability.c says what each campaign does). A few minutes.
+REL_BIN := $(BUILD)/tests/reliability/reliability
+all: $(REL_BIN)
+$(REL_BIN): $(BUILD)/tests/reliability/reliability.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(CLIENT_BIN)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+-include $(BUILD)/tests/reliability/reliability.d
+
+.PHONY: reliability test-tsan test-valgrind
+RELIABILITY_ARGS ?=
+reliability: $(REL_BIN) $(DAEMON_BIN) $(CLIENT_BIN)
+	@mkdir -p reports
+	$(REL_BIN) --build $(BUILD) --out reports/reliability.json $(RELIABILITY_ARGS)

@@ -1,6 +1,7 @@
 #include "server.h"
 
 #include <errno.h>
+#include <malloc.h>
 #include <ev.h>
 #include <pthread.h>
 #include <signal.h>
@@ -59,6 +60,7 @@ typedef struct {
     int has_last_reload;
     sp_proto_reload last_reload;
     double t0_mono;
+    uint64_t trimmed_at;     /* stats.received when memory was last handed back */
 } server;
 
 static double mono_s(void)
@@ -905,12 +907,24 @@ static void on_grace(struct ev_loop *loop, ev_timer *w, int revents)
     ev_break(loop, EVBREAK_ALL);
 }
 
+/* When idle after work, hands freed heap back to the system (glibc keeps it otherwise, in
+ * every worker thread's arena), so that a burst of large jobs or connections does not
+ * leave the daemon's resident memory at its peak for months. */
+static void trim_idle_memory(server *s)
+{
+    if (s->n_inflight || s->loading || s->stats.received == s->trimmed_at)
+        return;
+    s->trimmed_at = s->stats.received;
+    malloc_trim(0);
+}
+
 static void on_tick(struct ev_loop *loop, ev_timer *w, int revents)
 {
     (void)loop;
     (void)revents;
     server *s = w->data;
     sp_cache_prune(s->cache, mono_s());
+    trim_idle_memory(s);
     uint64_t usec;
     if (sd_watchdog_enabled(0, &usec) > 0)
         sd_notify(0, "WATCHDOG=1");
