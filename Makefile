@@ -262,8 +262,9 @@ reliability: $(REL_BIN) $(DAEMON_BIN) $(CLIENT_BIN)
 # make test-tsan: the daemon's integration tests (the tests that start the real daemon,
 # the broker and the key files) under ThreadSanitizer, with the TSan daemon, broker and
 # client of build/tsan. tests/tsan.supp says what is suppressed and why (libgomp's and
-# libzmq's own synchronisation is invisible to TSan). A report makes the daemon exit 66,
-# which its test sees as a failed stop.
+# libzmq's own synchronisation is invisible to TSan). OpenMP runs one thread per worker
+# there (libgomp's teams are invisible to TSan; the daemon's threads are what is checked).
+# A report makes the daemon exit 66, which its test sees as a failed stop.
 # daemon_parse is left out: it first generates the collection with the TSan build of
 # scanparse-gen (minutes there); the daemon code it runs is the fit tests' code.
 TSAN_TESTS ?= daemon_tcp daemon_ipc daemon_answers daemon_sighup daemon_sigterm daemon_drain \
@@ -277,7 +278,8 @@ test-tsan:
 	$(MAKE) BUILD=build/tsan OPT=-O1 SAN_FLAGS="-fsanitize=thread -fno-omit-frame-pointer" \
 	    build/tsan/tests/run_tests build/tsan/daemon/scanparsed build/tsan/client/scanparse \
 	    $(if $(BROKER_SRC),build/tsan/broker/scanparse-broker)
-	SP_TEST_QUICK=1 TSAN_OPTIONS="suppressions=$(CURDIR)/tests/tsan.supp exitcode=66 \
+	SP_TEST_QUICK=1 OMP_NUM_THREADS=1 SP_TEST_DAEMON_FLAGS="--omp-threads 1" \
+	    TSAN_OPTIONS="suppressions=$(CURDIR)/tests/tsan.supp exitcode=66 \
 	    halt_on_error=0 second_deadlock_stack=1" build/tsan/tests/run_tests $(TSAN_TESTS)
 
 # make test-valgrind: the daemon (of the plain build) under Valgrind memcheck for a few

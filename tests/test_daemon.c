@@ -349,6 +349,14 @@ static int daemon_start(daemon_t *d, int ipc, const char *models, const char *co
     argv[a++] = "debug";
     argv[a++] = "--linger-ms";
     argv[a++] = "5000";
+    /* SP_TEST_DAEMON_FLAGS: flags every test daemon gets before the test's own (make
+     * test-tsan gives --omp-threads 1: libgomp's thread team is invisible to TSan) */
+    char env_flags[256] = "";
+    const char *ef = getenv("SP_TEST_DAEMON_FLAGS");
+    snprintf(env_flags, sizeof env_flags, "%s", ef ? ef : "");
+    for (char *save = NULL, *tok = strtok_r(env_flags, " ", &save); tok && a < 40;
+         tok = strtok_r(NULL, " ", &save))
+        argv[a++] = tok;
     for (int i = 0; extra && extra[i] && a < 62; i++)
         argv[a++] = extra[i];
     argv[a] = NULL;
