@@ -353,11 +353,12 @@ static int cmd_status(args *a)
         printf("queue: %d queued, %d running, capacity %d\n", s->queued, s->running,
                s->queue_capacity);
         printf("jobs: %llu received, %llu accepted, %llu done, %llu failed, %llu rejected, "
-               "%llu busy, %llu cached, %llu canceled\n",
+               "%llu busy, %llu cached, %llu canceled, %llu timed out\n",
                (unsigned long long)s->received, (unsigned long long)s->accepted,
                (unsigned long long)s->done, (unsigned long long)s->failed,
                (unsigned long long)s->rejected, (unsigned long long)s->busy,
-               (unsigned long long)s->cached, (unsigned long long)s->canceled);
+               (unsigned long long)s->cached, (unsigned long long)s->canceled,
+               (unsigned long long)s->timed_out);
         printf("latency_ms: p50 %.1f, p90 %.1f, p99 %.1f, max %.1f over %d jobs\n", s->p50_ms,
                s->p90_ms, s->p99_ms, s->max_ms, s->latency_count);
         printf("models: %s generation %lu, %s, %d templates, %d families\n", s->models_dir,
@@ -366,8 +367,9 @@ static int cmd_status(args *a)
         if (s->has_last_reload)
             printf("last_reload: %s%s%s\n", s->last_reload.ok ? "ok" : "failed",
                    s->last_reload.ok ? "" : ": ", s->last_reload.error);
-        printf("limits: %zu points, %zu message bytes, %d jobs per peer\n", s->max_points,
-               s->max_message_bytes, s->max_jobs_per_peer);
+        printf("limits: %zu points, %zu message bytes, %d jobs per peer, deadline %g s (at most "
+               "%g s), %zu bytes per job\n", s->max_points, s->max_message_bytes,
+               s->max_jobs_per_peer, s->job_deadline_s, s->max_deadline_s, s->max_job_memory);
         printf("capabilities:");
         for (int i = 0; i < s->n_capabilities; i++)
             printf(" %s", sp_proto_type_name(s->capabilities[i]));

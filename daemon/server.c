@@ -582,7 +582,8 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
         refuse(s, env, job, req->type, SP_PROTO_INTERNAL, "no memory for a job");
         return;
     }
-    memcpy(j->hop, env->hop, env->hop_len);
+    if (env->hop_len) /* memcpy from NULL is undefined even for 0 bytes */
+        memcpy(j->hop, env->hop, env->hop_len);
     j->hop_len = env->hop_len;
     memcpy(j->peer, env->peer, env->peer_len);
     j->peer_len = env->peer_len;
