@@ -253,11 +253,21 @@ $(REL_BIN): $(BUILD)/tests/reliability/reliability.o $(PROTO_LIB) $(LIB) | $(DAE
 	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 -include $(BUILD)/tests/reliability/reliability.d
 
-.PHONY: reliability test-tsan test-valgrind
+.PHONY: reliability reliability-asan test-tsan test-valgrind
 RELIABILITY_ARGS ?=
 reliability: $(REL_BIN) $(DAEMON_BIN) $(CLIENT_BIN)
 	@mkdir -p reports
 	$(REL_BIN) --build $(BUILD) --out reports/reliability.json $(RELIABILITY_ARGS)
+
+# The same campaigns (fewer jobs) against the ASan+UBSan daemon of build/asan: every daemon
+# must exit 0, so no input, fault or load there made a memory error, UB or a leak. Its
+# report goes to build/asan/reliability.json (RSS is not judged under ASan). ~2 minutes.
+reliability-asan:
+	$(MAKE) BUILD=build/asan OPT=-O1 \
+	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
+	    build/asan/daemon/scanparsed build/asan/client/scanparse build/asan/tests/reliability/reliability
+	ASAN_OPTIONS=detect_leaks=1 build/asan/tests/reliability/reliability --build build/asan \
+	    --sanitizer --quick --soak-jobs 2000 --out build/asan/reliability.json
 
 # make test-tsan: the daemon's integration tests (the tests that start the real daemon,
 # the broker and the key files) under ThreadSanitizer, with the TSan daemon, broker and

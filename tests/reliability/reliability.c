@@ -2,6 +2,11 @@
  * the report `make reliability` writes (reports/reliability.json) and prints.
  *
  *   build/tests/reliability/reliability [--build DIR] [--out FILE] [--soak-jobs N] [--quick]
+ *                                       [--sanitizer]
+ *
+ * --quick sends fewer jobs per campaign; --sanitizer is for a daemon built with ASan (make
+ * reliability-asan): its exit status then also says there was no memory error or leak,
+ * and resident memory is reported but not judged (ASan's quarantine keeps freed blocks).
  *
  * Every campaign starts build/daemon/scanparsed (of --build) on a loopback tcp port with a
  * copy of models/templates, talks to it with the client library (proto/client.h) and stops
@@ -174,6 +179,8 @@ static long proc_fds(pid_t pid)
 static char g_build[PATH_MAX] = "build";
 static char g_work[PATH_MAX];   /* BUILD/reliability: logs, model copies, bad files */
 static int g_quick;
+static int g_sanitizer; /* --sanitizer: the daemon is an ASan build, whose quarantine keeps
+                           freed memory resident: RSS is reported, not judged */
 
 typedef struct {
     pid_t pid;
@@ -628,6 +635,8 @@ static void measure_before(campaign *c, const daemon_t *d)
 static int resources_back(const campaign *c, double share, long slack_kb)
 {
     long base = c->rss_mid > 0 ? c->rss_mid : c->rss_before;
+    if (g_sanitizer)
+        return c->fds_after <= c->fds_before;
     return c->fds_after <= c->fds_before &&
            c->rss_after <= base + (long)(share * (double)base) + slack_kb;
 }
@@ -1328,7 +1337,7 @@ static void run_soak(long jobs)
              g_soak.seconds);
     /* within 10%, no absolute slack */
     g_soak.ok = c->fds_after <= c->fds_before &&
-                (double)c->rss_after <= 1.10 * (double)c->rss_before;
+                (g_sanitizer || (double)c->rss_after <= 1.10 * (double)c->rss_before);
     finish(c, g_soak.ok && c->t.answered == c->t.sent);
 }
 
@@ -1428,6 +1437,7 @@ static int write_report(const char *out_path)
     cJSON_AddNumberToObject(ov, "bad_input_answered_as_expected", bad_ok);
     cJSON_AddNumberToObject(ov, "fuzz_targets_run", n_fuzz);
     cJSON_AddNumberToObject(ov, "fuzz_crashes", (double)fuzz_crashes);
+    cJSON_AddBoolToObject(ov, "sanitizer_build", g_sanitizer);
     cJSON_AddBoolToObject(ov, "ok", all_ok);
     cJSON_AddItemToObject(root, "overall", ov);
 
@@ -1537,9 +1547,11 @@ int main(int argc, char **argv)
             soak_jobs = atol(argv[++i]);
         else if (strcmp(argv[i], "--quick") == 0)
             g_quick = 1;
+        else if (strcmp(argv[i], "--sanitizer") == 0)
+            g_sanitizer = 1;
         else {
             fprintf(stderr, "usage: reliability [--build DIR] [--out FILE] [--soak-jobs N] "
-                    "[--quick]\n");
+                    "[--quick] [--sanitizer]\n");
             return 2;
         }
     }
