@@ -295,5 +295,5 @@ test-tsan:
 # make test-valgrind: the daemon (of the plain build) under Valgrind memcheck for a few
 # hundred fit jobs; fails on any memcheck error or definite leak (tests/valgrind_daemon.sh).
 VALGRIND_JOBS ?= 300
-test-valgrind: $(DAEMON_BIN) $(CLIENT_BIN) $(REL_BIN)
+test-valgrind: $(DAEMON_BIN) $(CLIENT_BIN)
 	tests/valgrind_daemon.sh $(BUILD) $(VALGRIND_JOBS)

@@ -1,7 +1,7 @@
 #!/bin/sh
 # valgrind_daemon.sh - the daemon under Valgrind memcheck for a few hundred jobs (make
-# test-valgrind): fit jobs from four concurrent clients (the reliability tool's client
-# code, its --soak-jobs campaign alone would be longer), a few bad requests, then SIGTERM.
+# test-valgrind): fit jobs of the shipped chair scan from four concurrent runs of the
+# client binary, a few bad requests (unknown template, a deadline that passes), SIGTERM.
 # Fails on any memcheck error (invalid read or write, uninitialised value, bad free) and on
 # definitely or indirectly lost memory at exit; thread stacks that libgomp and OpenBLAS
 # keep until exit are "possibly lost"/"still reachable" and not counted.
