@@ -336,3 +336,58 @@ uninstall-service:
 	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service \
 	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparse-broker.service
 	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse
+
+# --- reliability (issue 7): campaigns against the real daemon, sanitizer runs ------------
+# make reliability: load, soak and fault campaigns and the bad-input catalogue, against
+# build/daemon/scanparsed on loopback; writes reports/reliability.json and prints the
+# table (tests/reliability/reliability.c says what each campaign does). A few minutes.
+REL_BIN := $(BUILD)/tests/reliability/reliability
+all: $(REL_BIN)
+$(REL_BIN): $(BUILD)/tests/reliability/reliability.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(CLIENT_BIN)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+-include $(BUILD)/tests/reliability/reliability.d
+
+.PHONY: reliability reliability-asan test-tsan test-valgrind
+RELIABILITY_ARGS ?=
+reliability: $(REL_BIN) $(DAEMON_BIN) $(CLIENT_BIN)
+	@mkdir -p reports
+	$(REL_BIN) --build $(BUILD) --out reports/reliability.json $(RELIABILITY_ARGS)
+
+# The same campaigns (fewer jobs) against the ASan+UBSan daemon of build/asan: every daemon
+# must exit 0, so no input, fault or load there made a memory error, UB or a leak. Its
+# report goes to build/asan/reliability.json (RSS is not judged under ASan). ~2 minutes.
+reliability-asan:
+	$(MAKE) BUILD=build/asan OPT=-O1 \
+	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
+	    build/asan/daemon/scanparsed build/asan/client/scanparse build/asan/tests/reliability/reliability
+	ASAN_OPTIONS=detect_leaks=1 build/asan/tests/reliability/reliability --build build/asan \
+	    --sanitizer --quick --soak-jobs 2000 --out build/asan/reliability.json
+
+# make test-tsan: the daemon's integration tests (the tests that start the real daemon,
+# the broker and the key files) under ThreadSanitizer, with the TSan daemon, broker and
+# client of build/tsan. tests/tsan.supp says what is suppressed and why (libgomp's and
+# libzmq's own synchronisation is invisible to TSan). OpenMP runs one thread per worker
+# there (libgomp's teams are invisible to TSan; the daemon's threads are what is checked).
+# A report makes the daemon exit 66, which its test sees as a failed stop.
+# daemon_parse is left out: it first generates the collection with the TSan build of
+# scanparse-gen (minutes there); the daemon code it runs is the fit tests' code.
+TSAN_TESTS ?= daemon_tcp daemon_ipc daemon_answers daemon_sighup daemon_sigterm daemon_drain \
+              daemon_client daemon_reply daemon_refuses daemon_lazy daemon_deadline \
+              daemon_default daemon_curve broker keys
+# TSan instruments ifunc resolvers too, and the energy kernel's target_clones resolvers run
+# before TSan is up (a crash at load): that one file is built uninstrumented there (pure
+# arithmetic on buffers its caller owns).
+build/tsan/core/energy.o: override SAN_FLAGS = -fno-omit-frame-pointer
+test-tsan:
+	$(MAKE) BUILD=build/tsan OPT=-O1 SAN_FLAGS="-fsanitize=thread -fno-omit-frame-pointer" \
+	    build/tsan/tests/run_tests build/tsan/daemon/scanparsed build/tsan/client/scanparse \
+	    $(if $(BROKER_SRC),build/tsan/broker/scanparse-broker)
+	SP_TEST_QUICK=1 OMP_NUM_THREADS=1 SP_TEST_DAEMON_FLAGS="--omp-threads 1" \
+	    TSAN_OPTIONS="suppressions=$(CURDIR)/tests/tsan.supp exitcode=66 \
+	    halt_on_error=0 second_deadlock_stack=1" build/tsan/tests/run_tests $(TSAN_TESTS)
+
+# make test-valgrind: the daemon (of the plain build) under Valgrind memcheck for a few
+# hundred fit jobs; fails on any memcheck error or definite leak (tests/valgrind_daemon.sh).
+VALGRIND_JOBS ?= 300
+test-valgrind: $(DAEMON_BIN) $(CLIENT_BIN)
+	tests/valgrind_daemon.sh $(BUILD) $(VALGRIND_JOBS)

@@ -38,15 +38,15 @@ void sp_test_failf(const char *file, int line, const char *fmt, ...)
     current_failures++;
 }
 
+int sp_test_failures(void)
+{
+    return current_failures;
+}
+
 int sp_test_quick(void)
 {
     const char *q = getenv("SP_TEST_QUICK");
     return q && *q && strcmp(q, "0") != 0;
-}
-
-int sp_test_failures(void)
-{
-    return current_failures;
 }
 
 static int cmp_names(const void *a, const void *b)
