@@ -8,12 +8,28 @@
  * box in the file's frame (centre, size, yaw about +Y in degrees): without it the points
  * are taken to be in the canonical frame already. --unscaled: the file is not in metres
  * (PCN's demo scans are normalised), so size is no evidence. Writes DIR/template.json, points.ply,
- * mesh.obj and mesh.ply and prints a summary. */
+ * mesh.obj and mesh.ply and prints a summary.
+ *
+ *   scanparse-local scene FILE --boxes BOXES.json [--out DIR] [--models DIR]
+ *                   [--collection DIR] [--up x,y,z] [--yaw-unknown] [--complete]
+ *                   [--seed S] [--threads N]
+ *
+ * A whole sensor frame (core/scene.h) with the boxes of core/scenefile.h: writes
+ * DIR/scene.ply and scene.obj (the merged scene), objects.json (per object), frame.ply (the
+ * frame's points coloured by object) and, with --complete, completed.ply. */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include <errno.h>
+#include <math.h>
+#include <sys/stat.h>
+
+#include <cJSON.h>
+
 #include "pipeline.h"
+#include "scene.h"
+#include "scenefile.h"
 #include "pointio.h"
 #include "results.h"
 
@@ -33,11 +49,225 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: scanparse-local parse FILE [--out DIR] [--models DIR] [--collection DIR]\n"
                "         [--family F] [--box cx,cy,cz,sx,sy,sz,yaw_deg] [--sensor x,y,z]\n"
-               "         [--seed S] [--top-k K] [--no-mesh] [--unscaled]\n");
+               "         [--seed S] [--top-k K] [--no-mesh] [--unscaled]\n"
+               "       scanparse-local scene FILE --boxes BOXES.json [--out DIR] [--models DIR]\n"
+               "         [--collection DIR] [--up x,y,z] [--yaw-unknown] [--complete] [--seed S]\n"
+               "         [--threads N]\n");
+}
+
+static cJSON *vec3(const float *v)
+{
+    double d[3] = {v[0], v[1], v[2]};
+    return cJSON_CreateDoubleArray(d, 3);
+}
+
+/* The scene's summary and each object's result as one JSON document (caller frees). */
+static char *scene_json(const sp_scene_result *r, const sp_scene_boxes *bx)
+{
+    cJSON *root = cJSON_CreateObject();
+    cJSON *up = cJSON_AddObjectToObject(root, "up");
+    cJSON_AddItemToObject(up, "vector", vec3(r->up));
+    cJSON_AddBoolToObject(up, "estimated", r->up_estimated);
+    if (r->has_plane) {
+        cJSON *pl = cJSON_AddObjectToObject(up, "support_plane");
+        cJSON_AddItemToObject(pl, "normal", vec3(r->plane.normal));
+        cJSON_AddNumberToObject(pl, "d", r->plane.d);
+        cJSON_AddNumberToObject(pl, "inliers", (double)r->plane.inliers);
+        cJSON_AddNumberToObject(pl, "sampled", (double)r->plane.sampled);
+    }
+    if (!isnan(r->up_disagreement_deg))
+        cJSON_AddNumberToObject(up, "disagreement_deg", r->up_disagreement_deg);
+    if (r->warning[0])
+        cJSON_AddStringToObject(root, "warning", r->warning);
+    cJSON_AddNumberToObject(root, "seconds", r->seconds);
+    cJSON *objs = cJSON_AddArrayToObject(root, "objects");
+    for (int k = 0; k < r->n_objects; k++) {
+        const sp_scene_object *ob = &r->objects[k];
+        cJSON *o = cJSON_CreateObject();
+        cJSON_AddNumberToObject(o, "index", k);
+        cJSON_AddStringToObject(o, "name", bx->names[k]);
+        cJSON_AddStringToObject(o, "status", ob->code ? "error" : "ok");
+        if (ob->code)
+            cJSON_AddStringToObject(o, "error", ob->message);
+        cJSON_AddNumberToObject(o, "points", (double)ob->n_points);
+        cJSON_AddNumberToObject(o, "support_points", (double)ob->n_support);
+        cJSON_AddNumberToObject(o, "yaw", ob->yaw);
+        cJSON_AddNumberToObject(o, "yaw_deg", ob->yaw * 180 / 3.14159265358979);
+        if (ob->n_hypotheses > 1) {
+            cJSON *h = cJSON_AddArrayToObject(o, "yaw_hypotheses");
+            for (int i = 0; i < ob->n_hypotheses; i++) {
+                cJSON *x = cJSON_CreateObject();
+                cJSON_AddNumberToObject(x, "yaw_deg", ob->hypothesis_yaw[i] * 180 / 3.14159265358979);
+                if (isfinite(ob->hypothesis_score[i]))
+                    cJSON_AddNumberToObject(x, "score", ob->hypothesis_score[i]);
+                else
+                    cJSON_AddNullToObject(x, "score");
+                cJSON_AddItemToArray(h, x);
+            }
+        }
+        if (!ob->code) {
+            char *text = sp_results_json(&ob->result);
+            cJSON *res = text ? cJSON_Parse(text) : NULL;
+            free(text);
+            if (res)
+                cJSON_AddItemToObject(o, "result", res);
+        }
+        cJSON_AddItemToArray(objs, o);
+    }
+    char *text = cJSON_Print(root);
+    cJSON_Delete(root);
+    return text;
+}
+
+static int run_scene(int argc, char **argv)
+{
+    const char *file = argv[2], *out = "scene", *models_dir = "models",
+               *collection = "build/collection", *boxes_path = NULL;
+    sp_scene_options so;
+    sp_scene_options_default(&so);
+    float up[3];
+    int has_up = 0;
+    for (int i = 3; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--yaw-unknown")) {
+            so.yaw_unknown = 1;
+            continue;
+        }
+        if (!strcmp(a, "--complete")) {
+            so.complete = 1;
+            continue;
+        }
+        if (!v) {
+            fprintf(stderr, "scanparse-local: %s needs a value\n", a);
+            return 2;
+        }
+        i++;
+        if (!strcmp(a, "--out")) out = v;
+        else if (!strcmp(a, "--models")) models_dir = v;
+        else if (!strcmp(a, "--collection")) collection = v;
+        else if (!strcmp(a, "--boxes")) boxes_path = v;
+        else if (!strcmp(a, "--seed")) so.parse.seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--threads")) so.threads = atoi(v);
+        else if (!strcmp(a, "--up")) {
+            if (parse_floats(v, up, 3)) {
+                fprintf(stderr, "scanparse-local: --up wants x,y,z\n");
+                return 2;
+            }
+            has_up = 1;
+        } else {
+            fprintf(stderr, "scanparse-local: unknown option %s\n", a);
+            usage(stderr);
+            return 2;
+        }
+    }
+    if (!boxes_path) {
+        fprintf(stderr, "scanparse-local: scene needs --boxes FILE\n");
+        return 2;
+    }
+    sp_error err = {0};
+    sp_scene_boxes *bx = malloc(sizeof *bx);
+    sp_cloud_file cf = {0};
+    sp_points_options po = {.keep_nan = 1};
+    sp_models *m = NULL;
+    sp_scene_result r;
+    sp_scene_result_init(&r);
+    int rc = 1;
+    if (!bx) {
+        fprintf(stderr, "scanparse-local: no memory\n");
+        return 1;
+    }
+    if (sp_scene_boxes_read(boxes_path, bx, &err) || sp_points_read(file, &po, &cf, &err) ||
+        !(m = sp_models_load(models_dir, collection, &err))) {
+        fprintf(stderr, "scanparse-local: %s\n", err.msg);
+        goto done;
+    }
+    sp_scene_input in = {.xyz = cf.xyz, .n = cf.n, .boxes = bx->boxes, .n_boxes = bx->n,
+                         .has_up = has_up || bx->has_up};
+    if (cf.height > 1) {
+        in.width = cf.width;
+        in.height = cf.height;
+    }
+    memcpy(in.up, has_up ? up : bx->up, sizeof in.up);
+    if (sp_scene_parse(m, &in, &so, &r, &err)) {
+        fprintf(stderr, "scanparse-local: %s: %s\n", file, err.msg);
+        goto done;
+    }
+    if (mkdir(out, 0755) != 0 && errno != EEXIST) {
+        fprintf(stderr, "scanparse-local: %s: %s\n", out, strerror(errno));
+        goto done;
+    }
+    char path[1200];
+    char *text = scene_json(&r, bx);
+    snprintf(path, sizeof path, "%.1000s/objects.json", out);
+    FILE *f = fopen(path, "w");
+    if (!f || !text || fputs(text, f) < 0 || fclose(f) != 0) {
+        fprintf(stderr, "scanparse-local: cannot write %s\n", path);
+        free(text);
+        goto done;
+    }
+    free(text);
+    snprintf(path, sizeof path, "%.1000s/scene.ply", out);
+    if (sp_scene_write_merged(path, cf.xyz, cf.rgb, cf.n, r.point_object, &r.mesh, r.face_object, &err))
+        goto fail_write;
+    snprintf(path, sizeof path, "%.1000s/scene.obj", out);
+    if (sp_scene_write_merged(path, cf.xyz, cf.rgb, cf.n, r.point_object, &r.mesh, r.face_object, &err))
+        goto fail_write;
+    snprintf(path, sizeof path, "%.1000s/frame.ply", out);
+    {
+        /* the valid frame points, labelled by object (-1 background) */
+        size_t nv = 0;
+        float *v = malloc(3 * cf.n * sizeof *v + 12);
+        int32_t *l = malloc(cf.n * sizeof *l + 4);
+        for (size_t i = 0; v && l && i < cf.n; i++)
+            if (r.point_object[i] != SP_SCENE_NO_DEPTH) {
+                memcpy(v + 3 * nv, cf.xyz + 3 * i, 12);
+                l[nv++] = r.point_object[i];
+            }
+        int wrc = v && l ? sp_points_write_ply(path, v, nv, l, NULL, NULL, 0, &err)
+                         : sp_fail(&err, SP_ENOMEM, "no memory");
+        free(v);
+        free(l);
+        if (wrc)
+            goto fail_write;
+    }
+    if (so.complete) {
+        snprintf(path, sizeof path, "%.1000s/completed.ply", out);
+        if (sp_scene_write_completed(path, cf.xyz, cf.n, r.inferred_xyz, r.n_inferred, &err))
+            goto fail_write;
+    }
+    printf("%s: %zu points (%zu without depth), up (%.3f %.3f %.3f) %s, %.2f s\n", file, cf.n,
+           cf.n_nan, r.up[0], r.up[1], r.up[2], r.up_estimated ? "estimated" : "given", r.seconds);
+    if (r.warning[0])
+        printf("warning: %s\n", r.warning);
+    for (int k = 0; k < r.n_objects; k++) {
+        const sp_scene_object *ob = &r.objects[k];
+        if (ob->code)
+            printf("  box %d %-24s %6zu points: %s\n", k, bx->names[k], ob->n_points, ob->message);
+        else
+            printf("  box %d %-24s %6zu points: %s (%s), yaw %.0f deg, score %.4f\n", k,
+                   bx->names[k], ob->n_points, ob->result.template_name, ob->result.family,
+                   ob->yaw * 180 / 3.14159265358979, ob->result.score);
+    }
+    if (so.complete)
+        printf("completion: %zu inferred points\n", r.n_inferred);
+    printf("wrote %s/objects.json, scene.ply, scene.obj, frame.ply%s\n", out,
+           so.complete ? ", completed.ply" : "");
+    rc = 0;
+    goto done;
+fail_write:
+    fprintf(stderr, "scanparse-local: %s\n", err.msg);
+done:
+    sp_scene_result_clear(&r);
+    sp_models_destroy(&m);
+    sp_cloud_file_clear(&cf);
+    free(bx);
+    return rc;
 }
 
 int main(int argc, char **argv)
 {
+    if (argc >= 3 && !strcmp(argv[1], "scene"))
+        return run_scene(argc, argv);
     if (argc < 3 || strcmp(argv[1], "parse") != 0) {
         usage(argc > 1 && !strcmp(argv[1], "--help") ? stdout : stderr);
         return argc > 1 && !strcmp(argv[1], "--help") ? 0 : 2;
