@@ -22,6 +22,7 @@
 #include "meshio.h"
 #include "pointio.h"
 #include "proto.h"
+#include "scenecmd.h"
 
 enum {
     EXIT_OK = 0,
@@ -43,6 +44,9 @@ static void usage(FILE *f)
 "  status [--json]           the daemon's counters, queue, models and latencies\n"
 "  fit FILE --template NAME  fit one named template to the points of FILE\n"
 "  parse FILE                recover template, labels and mesh from a partial scan\n"
+"  scene FILE --boxes B.json a whole sensor frame and its object boxes (core/scenefile.h):\n"
+"                            writes scene.ply, scene.obj, objects.json [, completed.ply]\n"
+"                            options: --up x,y,z --yaw-unknown --complete --seed N --job ID\n"
 "\n"
 "FILE: .ply, .pcd (ascii, binary, binary_compressed), .xyz, .obj (vertices); points with\n"
 "NaN coordinates (no depth) are dropped. fit expects the canonical frame (+Y up, metres).\n"
@@ -479,6 +483,8 @@ int main(int argc, char **argv)
     if (!a.endpoint || !*a.endpoint)
         a.endpoint = DEFAULT_ENDPOINT;
     const char *cmd = argv[1];
+    if (strcmp(cmd, "scene") == 0)
+        return sp_client_scene_main(argc, argv, a.endpoint);
     int type = strcmp(cmd, "ping") == 0     ? SP_PROTO_T_PING
                : strcmp(cmd, "status") == 0 ? SP_PROTO_T_STATUS
                : strcmp(cmd, "fit") == 0    ? SP_PROTO_T_FIT

@@ -1,5 +1,6 @@
 #include "job.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -8,6 +9,7 @@
 #include "fit.h"
 #include "label.h"
 #include "pipeline.h"
+#include "scene.h"
 
 static double now_ms(void)
 {
@@ -316,11 +318,137 @@ done:
     free(r);
 }
 
+/* scene: every box of a frame (core/scene.h), objects on this worker's OpenMP threads. */
+static void run_scene(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
+{
+    (void)scratch;
+    const sp_proto_request *req = in->req;
+    const sp_models *models = in->models->recovery;
+    sp_scene_box *boxes = calloc((size_t)req->n_boxes + 1, sizeof *boxes);
+    sp_scene_result *res = malloc(sizeof *res);
+    sp_proto_scene_reply *r = calloc(1, sizeof *r);
+    if (!boxes || !res || !r) {
+        fail(out, SP_PROTO_INTERNAL, "no memory for the scene of a job");
+        free(boxes);
+        free(res);
+        free(r);
+        return;
+    }
+    sp_scene_result_init(res);
+    for (int k = 0; k < req->n_boxes; k++) {
+        memcpy(boxes[k].centre, req->boxes[k].centre, sizeof boxes[k].centre);
+        memcpy(boxes[k].size, req->boxes[k].size, sizeof boxes[k].size);
+        boxes[k].yaw = req->boxes[k].yaw;
+        snprintf(boxes[k].family, sizeof boxes[k].family, "%s", req->boxes[k].family);
+    }
+    sp_scene_input si = {.xyz = req->xyz, .n = req->n_points, .width = req->width,
+                         .height = req->height, .has_up = req->has_up, .boxes = boxes,
+                         .n_boxes = req->n_boxes};
+    memcpy(si.up, req->up, sizeof si.up);
+    sp_scene_options so;
+    sp_scene_options_default(&so);
+    so.parse.top_k = req->scene.top_k;
+    so.parse.seed = req->scene.seed;
+    if (req->scene.max_points)
+        so.parse.max_points = (size_t)req->scene.max_points;
+    so.parse.want_mesh = req->scene.mesh || req->scene.complete;
+    so.parse.cancel = in->cancel;
+    so.yaw_unknown = req->scene.yaw_unknown;
+    so.yaw_hypotheses = req->scene.yaw_hypotheses;
+    so.complete = req->scene.complete;
+    sp_error err = {0};
+    double t0 = now_ms();
+    int rc = sp_scene_parse(models, &si, &so, res, &err);
+    if (rc) {
+        fail(out, code_of(rc, rc == SP_EINVAL), err.msg);
+        goto done;
+    }
+    r->n_points = req->n_points;
+    memcpy(r->up, res->up, sizeof r->up);
+    r->up_estimated = res->up_estimated;
+    r->has_plane = res->has_plane;
+    memcpy(r->plane_normal, res->plane.normal, sizeof r->plane_normal);
+    r->plane_d = res->plane.d;
+    r->plane_inliers = res->plane.inliers;
+    r->has_disagreement = !isnan(res->up_disagreement_deg);
+    r->up_disagreement_deg = r->has_disagreement ? res->up_disagreement_deg : 0;
+    snprintf(r->warning, sizeof r->warning, "%s", res->warning);
+    r->n_objects = res->n_objects;
+    r->objects = calloc((size_t)res->n_objects + 1, sizeof *r->objects);
+    if (!r->objects) {
+        fail(out, SP_PROTO_INTERNAL, "no memory for the scene reply");
+        goto done;
+    }
+    size_t face = 0;
+    for (int k = 0; k < res->n_objects; k++) {
+        const sp_scene_object *ob = &res->objects[k];
+        sp_proto_scene_object *o = &r->objects[k];
+        o->ok = ob->code == 0;
+        snprintf(o->error, sizeof o->error, "%s", ob->message);
+        o->n_points = ob->n_points;
+        o->n_support = ob->n_support;
+        o->yaw = ob->yaw;
+        if (!o->ok)
+            continue;
+        snprintf(o->template_name, sizeof o->template_name, "%s", ob->result.template_name);
+        snprintf(o->family, sizeof o->family, "%s", ob->result.family);
+        snprintf(o->retrieved_shape, sizeof o->retrieved_shape, "%s", ob->result.shape_id);
+        o->energy = (float)ob->result.terms.total;
+        o->score = (float)ob->result.score;
+        for (int i = 0; i < 16; i++)
+            o->to_scene[i] = ob->result.to_caller[i];
+        o->n_labels = ob->result.n_labels < SP_PROTO_MAX_OBJECT_LABELS ? ob->result.n_labels
+                                                                       : SP_PROTO_MAX_OBJECT_LABELS;
+        for (int i = 0; i < o->n_labels; i++)
+            snprintf(o->labels[i], sizeof o->labels[i], "%s", ob->result.label_names[i]);
+        o->first_face = face;
+        o->n_faces = ob->result.mesh.n_faces;
+        face += o->n_faces;
+    }
+    r->n_mesh_labels = res->mesh.n_labels < SP_PROTO_MAX_LABELS ? res->mesh.n_labels
+                                                                : SP_PROTO_MAX_LABELS;
+    for (int i = 0; i < r->n_mesh_labels; i++)
+        snprintf(r->mesh_labels[i], sizeof r->mesh_labels[i], "%s", res->mesh.label_names[i]);
+    r->point_objects = res->point_object;
+    r->point_labels = res->point_label;
+    r->has_mesh = req->scene.mesh;
+    if (r->has_mesh) {
+        r->n_vertices = res->mesh.n_vertices;
+        r->n_faces = res->mesh.n_faces;
+        r->vertices = res->mesh.v;
+        r->faces = res->mesh.f;
+        r->face_objects = res->face_object;
+        r->face_labels = res->mesh.face_label;
+    }
+    r->n_inferred = res->n_inferred;
+    r->inferred = res->inferred_xyz;
+    r->inferred_objects = res->inferred_object;
+    snprintf(r->models.version, sizeof r->models.version, "%s", in->models->version);
+    r->models.generation = in->models->generation;
+    r->queue_ms = in->queue_ms;
+    r->total_ms = in->queue_ms + (now_ms() - t0);
+    sp_proto_error perr;
+    /* the reply borrows the result's arrays: encoded before the result is cleared */
+    if (sp_proto_encode_scene_reply(req->job, r, &out->reply, &perr)) {
+        fail(out, SP_PROTO_INTERNAL, perr.msg);
+        goto done;
+    }
+    out->code = SP_PROTO_OK;
+done:
+    if (r)
+        free(r->objects);
+    free(r);
+    sp_scene_result_clear(res);
+    free(res);
+    free(boxes);
+}
+
 sp_job_fn sp_job_function(int type)
 {
     switch (type) {
     case SP_PROTO_T_FIT: return run_fit;
     case SP_PROTO_T_PARSE: return run_parse;
+    case SP_PROTO_T_SCENE: return run_scene;
     default: return NULL;
     }
 }

@@ -358,10 +358,11 @@ static void answer_status(server *s, const envelope *env, const sp_proto_request
     r->cache_entries = sp_cache_entries(s->cache);
     r->cache_bytes = sp_cache_bytes(s->cache);
     static const int types[] = {SP_PROTO_T_PING, SP_PROTO_T_STATUS, SP_PROTO_T_CANCEL,
-                                SP_PROTO_T_FIT, SP_PROTO_T_PARSE};
+                                SP_PROTO_T_FIT, SP_PROTO_T_PARSE, SP_PROTO_T_SCENE};
     for (size_t i = 0; i < sizeof types / sizeof types[0]; i++)
         if (types[i] <= SP_PROTO_T_CANCEL ||
-            (sp_job_function(types[i]) && (types[i] != SP_PROTO_T_PARSE || s->models->recovery)))
+            (sp_job_function(types[i]) &&
+             ((types[i] != SP_PROTO_T_PARSE && types[i] != SP_PROTO_T_SCENE) || s->models->recovery)))
             r->capabilities[r->n_capabilities++] = types[i];
     sp_proto_msg msg = {0};
     sp_proto_error perr;
@@ -450,7 +451,14 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
                s->models->catalogue.n_families);
         return;
     }
-    if (req->type == SP_PROTO_T_PARSE && !s->models->recovery) {
+    for (int k = 0; req->type == SP_PROTO_T_SCENE && k < req->n_boxes; k++)
+        if (req->boxes[k].family[0] && !sp_catalogue_family(&s->models->catalogue, req->boxes[k].family)) {
+            refuse(s, env, job, req->type, SP_PROTO_UNKNOWN_FAMILY,
+                   "boxes[%d].family \"%s\" is not in the catalogue (%d families)", k,
+                   req->boxes[k].family, s->models->catalogue.n_families);
+            return;
+        }
+    if ((req->type == SP_PROTO_T_PARSE || req->type == SP_PROTO_T_SCENE) && !s->models->recovery) {
         refuse(s, env, job, req->type, SP_PROTO_UNAVAILABLE,
                "the model set %s is a bare template folder: parse needs a model folder with "
                "clusters.db (make models; --models models)", s->models->dir);

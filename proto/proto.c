@@ -53,7 +53,7 @@ int sp_proto_code_parse(const char *name)
 static const char *const type_names[] = {
     [SP_PROTO_T_NONE] = "none",     [SP_PROTO_T_PING] = "ping", [SP_PROTO_T_STATUS] = "status",
     [SP_PROTO_T_CANCEL] = "cancel", [SP_PROTO_T_FIT] = "fit",   [SP_PROTO_T_PARSE] = "parse",
-    [SP_PROTO_T_ERROR] = "error",
+    [SP_PROTO_T_SCENE] = "scene",   [SP_PROTO_T_ERROR] = "error",
 };
 
 const char *sp_proto_type_name(int type)
@@ -65,7 +65,7 @@ const char *sp_proto_type_name(int type)
 
 int sp_proto_type_parse(const char *name)
 {
-    for (int t = SP_PROTO_T_PING; t <= SP_PROTO_T_PARSE; t++)
+    for (int t = SP_PROTO_T_PING; t <= SP_PROTO_T_SCENE; t++)
         if (strcmp(name, type_names[t]) == 0)
             return t;
     return SP_PROTO_T_NONE;

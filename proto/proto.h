@@ -37,6 +37,9 @@
 #define SP_PROTO_MAX_FIT_POINTS 100000   /* options.max_points */
 #define SP_PROTO_DEFAULT_MAX_POINTS 1048576
 #define SP_PROTO_DEFAULT_MAX_MESSAGE ((size_t)16 << 20)
+#define SP_PROTO_MAX_SCENE_BOXES 64      /* boxes of one scene request */
+#define SP_PROTO_MAX_SCENE_HYPOTHESES 12 /* options.yaw_hypotheses */
+#define SP_PROTO_MAX_OBJECT_LABELS 8     /* part labels of one scene object */
 
 /* Error codes (PROTOCOL.md section 5). 0 is success. */
 typedef enum {
@@ -80,6 +83,7 @@ typedef enum {
     SP_PROTO_T_CANCEL,
     SP_PROTO_T_FIT,
     SP_PROTO_T_PARSE,
+    SP_PROTO_T_SCENE,
     SP_PROTO_T_ERROR
 } sp_proto_type;
 
@@ -145,6 +149,18 @@ typedef struct {
     float yaw;
 } sp_proto_pose;
 
+/* scene (PROTOCOL.md section 3): a box of a sensor frame, and the request's options */
+typedef struct {
+    float centre[3], size[3], yaw;
+    char family[SP_PROTO_NAME_MAX];  /* "" when not given */
+} sp_proto_scene_box;
+
+typedef struct {
+    int yaw_unknown, yaw_hypotheses, complete;
+    uint64_t seed;
+    int top_k, max_points, mesh;
+} sp_proto_scene_options;
+
 typedef struct {
     int type;                        /* SP_PROTO_T_*; set as soon as it could be read */
     char job[SP_PROTO_JOB_MAX + 1];  /* "" until read; echoed in error replies */
@@ -162,6 +178,13 @@ typedef struct {
     int has_sensor_origin;
     float sensor_origin[3];
     sp_proto_parse_options parse;
+    /* scene: the frame is n_points xyz (NaN allowed: no depth), organised when width > 0 */
+    uint32_t width, height;
+    int n_boxes;
+    sp_proto_scene_box boxes[SP_PROTO_MAX_SCENE_BOXES];
+    int has_up;
+    float up[3];
+    sp_proto_scene_options scene;
 } sp_proto_request;
 
 /* What the decoder enforces beyond the protocol's fixed rules: the daemon's settings. */
@@ -317,6 +340,51 @@ typedef struct {
     int32_t *face_labels;    /* n_faces, owned */
 } sp_proto_parse_reply;
 
+/* One object of a scene reply: its result in the scene's frame, or why it has none. */
+typedef struct {
+    int ok;
+    char error[SP_PROTO_MESSAGE_MAX];   /* when not ok */
+    size_t n_points, n_support;
+    float yaw;                          /* radians: the box's, or the chosen one */
+    char template_name[SP_PROTO_NAME_MAX];
+    char family[SP_PROTO_NAME_MAX];
+    char retrieved_shape[SP_PROTO_NAME_MAX * 2];   /* "" when none */
+    float energy, score;
+    double to_scene[16];                /* canonical object frame -> scene frame */
+    int n_labels;
+    char labels[SP_PROTO_MAX_OBJECT_LABELS][SP_PROTO_NAME_MAX];
+    size_t first_face, n_faces;         /* its faces in the merged mesh */
+} sp_proto_scene_object;
+
+typedef struct {
+    size_t n_points;
+    float up[3];
+    int up_estimated;
+    int has_plane;
+    float plane_normal[3], plane_d;
+    size_t plane_inliers;
+    int has_disagreement;
+    float up_disagreement_deg;
+    char warning[SP_PROTO_MESSAGE_MAX];  /* "" when none */
+    int n_objects;
+    sp_proto_scene_object *objects;      /* n_objects, owned */
+    int n_mesh_labels;
+    char mesh_labels[SP_PROTO_MAX_LABELS][SP_PROTO_NAME_MAX];
+    sp_proto_models_ref models;
+    double queue_ms, total_ms;
+    int32_t *point_objects;  /* n_points: object index, -1 background, -2 no depth; owned */
+    int32_t *point_labels;   /* n_points: index into that object's labels, or -1; owned */
+    int has_mesh;
+    size_t n_vertices, n_faces;
+    float *vertices;         /* 3 n_vertices, owned */
+    uint32_t *faces;         /* 3 n_faces, owned */
+    int32_t *face_objects;   /* n_faces, owned */
+    int32_t *face_labels;    /* n_faces: index into mesh_labels, or -1; owned */
+    size_t n_inferred;       /* scan completion (0 when not asked) */
+    float *inferred;         /* 3 n_inferred, owned */
+    int32_t *inferred_objects; /* n_inferred, owned */
+} sp_proto_scene_reply;
+
 typedef struct {
     int type;                        /* the request type answered, or SP_PROTO_T_ERROR */
     char job[SP_PROTO_JOB_MAX + 1];  /* "" when the reply's job was null */
@@ -331,6 +399,7 @@ typedef struct {
     sp_proto_cancel_reply cancel;
     sp_proto_fit_reply fit;
     sp_proto_parse_reply parse;
+    sp_proto_scene_reply scene;
 } sp_proto_reply;
 
 /* Encoders: out is cleared first; on failure it is empty and err says why (ENOMEM is
@@ -346,6 +415,9 @@ int sp_proto_encode_cancel_reply(const char *job, const sp_proto_cancel_reply *r
 int sp_proto_encode_fit_reply(const char *job, const sp_proto_fit_reply *r, sp_proto_msg *out,
                               sp_proto_error *err);
 int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
+                                sp_proto_msg *out, sp_proto_error *err);
+
+int sp_proto_encode_scene_reply(const char *job, const sp_proto_scene_reply *r,
                                 sp_proto_msg *out, sp_proto_error *err);
 
 /* Decodes any reply. On success *out is owned by the caller (sp_proto_reply_clear); an

@@ -7,6 +7,7 @@
 
 #include "proto.h"
 #include "protojson.h"
+#include "scenereply.h"
 
 #define BIG 1e30 /* range of reply numbers: anything finite a float holds */
 
@@ -24,6 +25,7 @@ void sp_proto_reply_clear(sp_proto_reply *r)
     free(r->parse.vertices);
     free(r->parse.faces);
     free(r->parse.face_labels);
+    sp_proto_scene_reply_clear(&r->scene);
     sp_proto_reply_init(r);
 }
 
@@ -39,7 +41,7 @@ int sp_proto_encode_error(const char *job, int request_type, int code, const cha
     int bad = !root;
     ADD(root, "code", cJSON_CreateString(sp_proto_code_name(code)));
     ADD(root, "message", cJSON_CreateString(message ? message : ""));
-    if (request_type >= SP_PROTO_T_PING && request_type <= SP_PROTO_T_PARSE)
+    if (request_type >= SP_PROTO_T_PING && request_type <= SP_PROTO_T_SCENE)
         ADD(root, "request", cJSON_CreateString(sp_proto_type_name(request_type)));
     if (code == SP_PROTO_BUSY && retry_after_ms >= 0)
         ADD(root, "retry_after_ms", NUM(retry_after_ms));
@@ -861,7 +863,8 @@ int sp_proto_decode_reply(const sp_proto_frame *frames, int n, sp_proto_reply *o
     if (!cJSON_IsNull(j) &&
         (rc = pj_string(root, "", "job", 1, out->job, sizeof out->job, pj_job_char, NULL, err)))
         goto done;
-    int expect_frames = out->type == SP_PROTO_T_FIT || out->type == SP_PROTO_T_PARSE;
+    int expect_frames = out->type == SP_PROTO_T_FIT || out->type == SP_PROTO_T_PARSE ||
+                        out->type == SP_PROTO_T_SCENE;
     if (!expect_frames && n != 1) {
         rc = sp_proto_fail(err, SP_PROTO_BAD_FRAMES, "%s reply: %d payload frames, expected 0",
                            tname, n - 1);
@@ -923,6 +926,9 @@ int sp_proto_decode_reply(const sp_proto_frame *frames, int n, sp_proto_reply *o
         break;
     case SP_PROTO_T_PARSE:
         rc = decode_parse_reply(root, frames, n, &out->parse, err);
+        break;
+    case SP_PROTO_T_SCENE:
+        rc = sp_proto_scene_decode_reply(root, frames, n, &out->scene, err);
         break;
     default:
         break;

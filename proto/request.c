@@ -21,6 +21,10 @@ void sp_proto_request_init(sp_proto_request *r, int type, const char *job)
     r->parse.seed = 1;
     r->parse.mesh = 1;
     r->parse.labels = 1;
+    r->scene.seed = 1;
+    r->scene.top_k = 3;
+    r->scene.mesh = 1;
+    r->scene.yaw_hypotheses = 4;
 }
 
 void sp_proto_request_clear(sp_proto_request *r)
@@ -42,6 +46,11 @@ static const char *const fields_fit_options[] = {"seed", "starts", "restarts", "
 static const char *const fields_parse_options[] = {"top_k", "seed", "max_points", "mesh",
                                                    "labels", NULL};
 static const char *const fields_pose[] = {"matrix", "box", NULL};
+static const char *const fields_scene[] = {"v", "type", "job", "points", "width", "height",
+                                           "boxes", "up", "options", NULL};
+static const char *const fields_scene_box[] = {"centre", "size", "yaw", "family", NULL};
+static const char *const fields_scene_options[] = {"yaw_unknown", "yaw_hypotheses", "complete",
+                                                   "seed", "top_k", "max_points", "mesh", NULL};
 static const char *const fields_box[] = {"centre", "size", "yaw", NULL};
 
 static int decode_points_count(const cJSON *root, const sp_proto_limits *lim, size_t *n,
@@ -203,10 +212,97 @@ static int decode_parse(const cJSON *root, const sp_proto_limits *lim, sp_proto_
     return 0;
 }
 
+/* scene: a frame and its boxes (PROTOCOL.md, scene). */
+static int decode_scene(const cJSON *root, const sp_proto_limits *lim, sp_proto_request *r,
+                        sp_proto_error *err)
+{
+    int rc;
+    if ((rc = decode_points_count(root, lim, &r->n_points, err)))
+        return rc;
+    double w = 0, h = 0;
+    int has_w, has_h;
+    if ((rc = pj_integer(root, "", "width", 0, 1, 1e6, &w, &has_w, err)) ||
+        (rc = pj_integer(root, "", "height", 0, 1, 1e6, &h, &has_h, err)))
+        return rc;
+    if (has_w != has_h)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "width and height: give both or neither");
+    if (has_w && w * h != (double)r->n_points)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "width x height: %.0f x %.0f is not the %zu "
+                             "points", w, h, r->n_points);
+    r->width = (uint32_t)w;
+    r->height = (uint32_t)h;
+    const cJSON *boxes;
+    if ((rc = pj_array(root, "", "boxes", 1, 1 << 20, &boxes, &r->n_boxes, err)))
+        return rc;
+    if (r->n_boxes > SP_PROTO_MAX_SCENE_BOXES)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "boxes: %d boxes, limit %d per scene "
+                             "(send the rest as another scene)", r->n_boxes,
+                             SP_PROTO_MAX_SCENE_BOXES);
+    int i = 0;
+    for (const cJSON *b = boxes->child; b; b = b->next, i++) {
+        char where[24];
+        snprintf(where, sizeof where, "boxes[%d]", i);
+        if (!cJSON_IsObject(b))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected an object", where);
+        if ((rc = pj_fields(b, where, fields_scene_box, 0, err)))
+            return rc;
+        double c[3], sz[3], yaw = 0;
+        sp_proto_scene_box *x = &r->boxes[i];
+        if ((rc = pj_numbers(b, where, "centre", 1, 3, -1e9, 1e9, c, NULL, err)) ||
+            (rc = pj_numbers(b, where, "size", 1, 3, 0, 1e9, sz, NULL, err)) ||
+            (rc = pj_number(b, where, "yaw", 0, -TWO_PI, TWO_PI, &yaw, NULL, err)) ||
+            (rc = pj_string(b, where, "family", 0, x->family, sizeof x->family, pj_name_char, NULL,
+                            err)))
+            return rc;
+        for (int k = 0; k < 3; k++) {
+            if (!(sz[k] > 0))
+                return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s.size[%d]: %g, must be > 0", where,
+                                     k, sz[k]);
+            x->centre[k] = (float)c[k];
+            x->size[k] = (float)sz[k];
+        }
+        x->yaw = (float)yaw;
+    }
+    double up[3];
+    if ((rc = pj_numbers(root, "", "up", 0, 3, -1e9, 1e9, up, &r->has_up, err)))
+        return rc;
+    if (r->has_up) {
+        if (up[0] * up[0] + up[1] * up[1] + up[2] * up[2] < 1e-12)
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "up: the zero vector is not a direction");
+        for (int k = 0; k < 3; k++)
+            r->up[k] = (float)up[k];
+    }
+    const cJSON *o;
+    if ((rc = pj_object(root, "", "options", 0, &o, err)))
+        return rc;
+    if (!o)
+        return 0;
+    if ((rc = pj_fields(o, "options", fields_scene_options, 0, err)))
+        return rc;
+    double hyp = r->scene.yaw_hypotheses, seed = (double)r->scene.seed, top_k = r->scene.top_k,
+           mp = r->scene.max_points;
+    if ((rc = pj_bool(o, "options", "yaw_unknown", 0, &r->scene.yaw_unknown, NULL, err)) ||
+        (rc = pj_integer(o, "options", "yaw_hypotheses", 0, 1, SP_PROTO_MAX_SCENE_HYPOTHESES, &hyp,
+                         NULL, err)) ||
+        (rc = pj_bool(o, "options", "complete", 0, &r->scene.complete, NULL, err)) ||
+        (rc = pj_integer(o, "options", "seed", 0, 0, SP_PROTO_MAX_SEED, &seed, NULL, err)) ||
+        (rc = pj_integer(o, "options", "top_k", 0, 1, SP_PROTO_MAX_TOP_K, &top_k, NULL, err)) ||
+        (rc = pj_integer(o, "options", "max_points", 0, 0, SP_PROTO_MAX_FIT_POINTS, &mp, NULL,
+                         err)) ||
+        (rc = pj_bool(o, "options", "mesh", 0, &r->scene.mesh, NULL, err)))
+        return rc;
+    r->scene.yaw_hypotheses = (int)hyp;
+    r->scene.seed = (uint64_t)seed;
+    r->scene.top_k = (int)top_k;
+    r->scene.max_points = (int)mp;
+    return 0;
+}
+
 static int decode_payload(const sp_proto_frame *frames, int n, sp_proto_request *r,
                           sp_proto_error *err)
 {
-    int want = (r->type == SP_PROTO_T_FIT || r->type == SP_PROTO_T_PARSE) ? 1 : 0;
+    int want = (r->type == SP_PROTO_T_FIT || r->type == SP_PROTO_T_PARSE ||
+                r->type == SP_PROTO_T_SCENE) ? 1 : 0;
     if (n - 1 != want)
         return sp_proto_fail(err, SP_PROTO_BAD_FRAMES, "%s: %d payload frame%s, expected %d",
                              sp_proto_type_name(r->type), n - 1, n - 1 == 1 ? "" : "s", want);
@@ -221,8 +317,10 @@ static int decode_payload(const sp_proto_frame *frames, int n, sp_proto_request 
     if (!r->xyz)
         return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for %zu points", r->n_points);
     pj_le32_read(r->xyz, frames[1].data, 3 * r->n_points);
+    /* a scene's frame says "no depth" with NaN; infinity is never a coordinate */
+    int nan_ok = r->type == SP_PROTO_T_SCENE;
     for (size_t i = 0; i < 3 * r->n_points; i++)
-        if (!isfinite(r->xyz[i]))
+        if (nan_ok ? isinf(r->xyz[i]) : !isfinite(r->xyz[i]))
             return sp_proto_fail(err, SP_PROTO_BAD_POINTS, "point %zu: coordinate %c is %s", i / 3,
                                  "xyz"[i % 3], isnan(r->xyz[i]) ? "NaN" : "infinite");
     return 0;
@@ -263,7 +361,7 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
         goto fail;
     if (type == SP_PROTO_T_NONE) {
         rc = sp_proto_fail(err, SP_PROTO_UNKNOWN_TYPE,
-                           "type \"%.15s\": expected ping, status, cancel, fit or parse", tname);
+                           "type \"%.15s\": expected ping, status, cancel, fit, parse or scene", tname);
         goto fail;
     }
     if ((rc = pj_string(root, "", "job", 1, job, sizeof job, pj_job_char, NULL, err)))
@@ -271,6 +369,7 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
     const char *const *allowed = type == SP_PROTO_T_CANCEL ? fields_cancel
                                  : type == SP_PROTO_T_FIT  ? fields_fit
                                  : type == SP_PROTO_T_PARSE ? fields_parse
+                                 : type == SP_PROTO_T_SCENE ? fields_scene
                                                             : fields_ping;
     if ((rc = pj_fields(root, "", allowed, 0, err)))
         goto fail;
@@ -284,6 +383,9 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
         break;
     case SP_PROTO_T_PARSE:
         rc = decode_parse(root, lim, out, err);
+        break;
+    case SP_PROTO_T_SCENE:
+        rc = decode_scene(root, lim, out, err);
         break;
     default:
         break;
@@ -384,6 +486,53 @@ static cJSON *encode_pose(const sp_proto_pose *p)
     return obj;
 }
 
+static cJSON *encode_scene_boxes(const sp_proto_request *r)
+{
+    cJSON *a = cJSON_CreateArray();
+    for (int i = 0; a && i < r->n_boxes && i < SP_PROTO_MAX_SCENE_BOXES; i++) {
+        const sp_proto_scene_box *b = &r->boxes[i];
+        cJSON *o = cJSON_CreateObject();
+        int bad = !o;
+        bad |= pj_add(o, "centre", pj_floats(b->centre, 3));
+        bad |= pj_add(o, "size", pj_floats(b->size, 3));
+        if (b->yaw != 0)
+            bad |= pj_add(o, "yaw", pj_float(b->yaw));
+        if (b->family[0])
+            bad |= pj_add(o, "family", cJSON_CreateString(b->family));
+        if (bad || !cJSON_AddItemToArray(a, o)) {
+            cJSON_Delete(o);
+            cJSON_Delete(a);
+            return NULL;
+        }
+    }
+    return a;
+}
+
+static cJSON *encode_scene_options(const sp_proto_scene_options *o)
+{
+    cJSON *obj = cJSON_CreateObject();
+    int bad = !obj;
+    if (o->yaw_unknown)
+        bad |= pj_add(obj, "yaw_unknown", cJSON_CreateTrue());
+    if (o->yaw_hypotheses != 4)
+        bad |= pj_add(obj, "yaw_hypotheses", pj_num(o->yaw_hypotheses));
+    if (o->complete)
+        bad |= pj_add(obj, "complete", cJSON_CreateTrue());
+    if (o->seed != 1)
+        bad |= pj_add(obj, "seed", pj_num((double)o->seed));
+    if (o->top_k != 3)
+        bad |= pj_add(obj, "top_k", pj_num(o->top_k));
+    if (o->max_points)
+        bad |= pj_add(obj, "max_points", pj_num(o->max_points));
+    if (!o->mesh)
+        bad |= pj_add(obj, "mesh", cJSON_CreateFalse());
+    if (bad) {
+        cJSON_Delete(obj);
+        return NULL;
+    }
+    return obj;
+}
+
 /* Adds an object member only when it has members (so that defaults stay out). */
 static int add_nonempty(cJSON *root, const char *name, cJSON *obj)
 {
@@ -399,12 +548,13 @@ static int add_nonempty(cJSON *root, const char *name, cJSON *obj)
 int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_proto_error *err)
 {
     sp_proto_msg_clear(out);
-    if (r->type < SP_PROTO_T_PING || r->type > SP_PROTO_T_PARSE)
+    if (r->type < SP_PROTO_T_PING || r->type > SP_PROTO_T_SCENE)
         return sp_proto_fail(err, SP_PROTO_UNKNOWN_TYPE, "request type %d", r->type);
     if (!sp_proto_job_valid(r->job))
         return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "job: \"%.70s\" is not a job id (1 to %d of "
                              "A-Z a-z 0-9 . _ : -)", r->job, SP_PROTO_JOB_MAX);
-    int points = r->type == SP_PROTO_T_FIT || r->type == SP_PROTO_T_PARSE;
+    int points = r->type == SP_PROTO_T_FIT || r->type == SP_PROTO_T_PARSE ||
+                 r->type == SP_PROTO_T_SCENE;
     if (points && !r->xyz && r->n_points)
         return sp_proto_fail(err, SP_PROTO_BAD_POINTS, "no point array for %zu points",
                              r->n_points);
@@ -431,6 +581,17 @@ int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_pro
         if (r->has_sensor_origin)
             bad |= pj_add(root, "sensor_origin", pj_floats(r->sensor_origin, 3));
         bad |= add_nonempty(root, "options", encode_parse_options(&r->parse));
+        break;
+    case SP_PROTO_T_SCENE:
+        bad |= pj_add(root, "points", pj_num((double)r->n_points));
+        if (r->width) {
+            bad |= pj_add(root, "width", pj_num(r->width));
+            bad |= pj_add(root, "height", pj_num(r->height));
+        }
+        bad |= pj_add(root, "boxes", encode_scene_boxes(r));
+        if (r->has_up)
+            bad |= pj_add(root, "up", pj_floats(r->up, 3));
+        bad |= add_nonempty(root, "options", encode_scene_options(&r->scene));
         break;
     default:
         break;
