@@ -28,7 +28,11 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <cJSON.h>
+
 #include "client.h"
+#include "fileio.h"
+#include "meshio.h"
 #include "pipeline.h"
 #include "pointio.h"
 #include "fit.h"
@@ -1554,6 +1558,95 @@ TEST(daemon_parse_matches_the_library_call_on_a_real_scan)
     sp_cloud_file_clear(&cf);
     CHECK_INT(daemon_stop(&d), 0);
     sp_client_destroy(&c);
+    daemon_cleanup(&d, 0);
+    rm_tree(dir);
+}
+
+/* scene over the wire on the two real sensor frames of the shared data (PCL's test data,
+ * not copied here: 3.6 MB), with the boxes placed by hand in tests/data/scenes/ and no
+ * family hints: the client binary writes the merged scene, which opens again, and the
+ * families that come out right are checked (tests/data/scenes/README.md says which do not,
+ * and why). Skipped when the frames are not there. */
+static const char *scene_family(const char *json_path, int index)
+{
+    static char family[64];
+    family[0] = '\0';
+    size_t n = 0;
+    sp_error err = {0};
+    char *text = sp_read_file(json_path, (size_t)16 << 20, &n, &err);
+    cJSON *root = text ? cJSON_Parse(text) : NULL;
+    cJSON *objs = cJSON_GetObjectItemCaseSensitive(root, "objects");
+    cJSON *o = cJSON_GetArrayItem(objs, index);
+    cJSON *f = cJSON_GetObjectItemCaseSensitive(o, "family");
+    if (cJSON_IsString(f))
+        snprintf(family, sizeof family, "%s", f->valuestring);
+    cJSON_Delete(root);
+    free(text);
+    return family;
+}
+
+TEST(daemon_scene_parses_real_frames_and_the_client_writes_the_merged_scene)
+{
+    const char *frames[2] = {"../shared/data/real/pcl-scans/office1.pcd",
+                             "../shared/data/real/pcl-scans/table_scene_mug_stereo_textured.pcd"};
+    const char *boxes[2] = {"tests/data/scenes/office1.boxes.nofamily.json",
+                            "tests/data/scenes/table_scene_mug_stereo_textured.boxes.json"};
+    if (access(frames[0], R_OK) || access(frames[1], R_OK)) {
+        printf("    skip: %s or %s is not there\n", frames[0], frames[1]);
+        return;
+    }
+    char gen[PATH_MAX], exe[PATH_MAX], cmd[PATH_MAX * 4], collection[PATH_MAX + 16];
+    if (binary("tools/scanparse-gen", gen, sizeof gen) || binary("client/scanparse", exe, sizeof exe))
+        return;
+    daemon_t d;
+    char dir[] = "/tmp/sp-scene-d-XXXXXX";
+    REQUIRE(mkdtemp(dir));
+    snprintf(collection, sizeof collection, "%s/collection", dir);
+    snprintf(cmd, sizeof cmd, "%s --out %s --per-family 200 --seed 2018 --format ply >/dev/null 2>&1",
+             gen, collection);
+    REQUIRE(system(cmd) == 0);
+    const char *extra[] = {"--workers", "1", "--collection", collection, NULL};
+    int rc = daemon_start(&d, 0, "path:models", extra);
+    if (rc > 0) {
+        rm_tree(dir);
+        return;
+    }
+    REQUIRE(rc == 0);
+    for (int s = 0; s < 2; s++) {
+        char out[PATH_MAX + 16], path[PATH_MAX + 64];
+        snprintf(out, sizeof out, "%s/scene%d", dir, s);
+        snprintf(cmd, sizeof cmd, "%s scene %s --boxes %s --out %s --endpoint %s --timeout 120 "
+                 "--complete", exe, frames[s], boxes[s], out, d.endpoint);
+        CHECK(system(cmd) == 0);
+        snprintf(path, sizeof path, "%s/scene.ply", out);
+        sp_cloud_file cf;
+        sp_error err = {0};
+        CHECK(sp_points_read(path, NULL, &cf, &err) == 0);
+        if (!err.code) {
+            CHECK(cf.n > 100000); /* the background points and the objects' meshes */
+            sp_cloud_file_clear(&cf);
+        }
+        snprintf(path, sizeof path, "%s/scene.obj", out);
+        sp_mesh m;
+        CHECK(sp_mesh_read(path, &m, &err) == 0);
+        if (!err.code) {
+            CHECK(m.n_faces > 100);
+            sp_mesh_clear(&m);
+        }
+        snprintf(path, sizeof path, "%s/completed.ply", out);
+        CHECK(access(path, R_OK) == 0);
+        snprintf(path, sizeof path, "%s/objects.json", out);
+        if (s == 0) {
+            const char *want[6] = {"chair", "monitor", "lamp", "desk", "dresser", "dresser"};
+            for (int k = 0; k < 6; k++)
+                printf("    office1 box %d: %s (true %s)\n", k, scene_family(path, k), want[k]);
+            CHECK(strcmp(scene_family(path, 1), "monitor") == 0);
+        } else {
+            printf("    mug scene box 0: %s\n", scene_family(path, 0));
+            CHECK(strcmp(scene_family(path, 0), "mug") == 0);
+        }
+    }
+    CHECK_INT(daemon_stop(&d), 0);
     daemon_cleanup(&d, 0);
     rm_tree(dir);
 }
