@@ -148,7 +148,7 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 # From the committed models, never rebuilding them (the held-out scans are regenerated
 # from the seed): about 10 minutes on 2 cores.
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
-      $(BUILD)/tools/train $(BUILD)/tools/evalrecovery \
+      $(BUILD)/tools/train $(BUILD)/tools/evalrecovery $(BUILD)/tools/evalscenes \
       $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
 	@mkdir -p reports $(BUILD)/scans
 	$(BUILD)/tools/evalcollection --db models/clusters.db --collection $(COLLECTION) \
@@ -160,6 +160,8 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	    --out models/net.weights --report reports/classifier.json
 	$(BUILD)/tools/evalrecovery --models models --collection $(COLLECTION) \
 	    --out reports/recovery.json --per-family 20
+	$(BUILD)/tools/evalscenes --models models --collection $(COLLECTION) \
+	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
 
 # Debian's python3 (python3-torch lives there), whatever else comes first on PATH.
 PYTHON ?= $(if $(wildcard /usr/bin/python3),/usr/bin/python3,python3)

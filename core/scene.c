@@ -29,6 +29,7 @@ void sp_scene_options_default(sp_scene_options *o)
     o->yaw_hypotheses = 4;
     o->complete_distance = 0.02f;
     o->floor_margin = 0.02f;
+    o->box_margin = 0.03f;
     o->up_warn_deg = 25.0f;
     sp_updir_options_default(&o->updir);
 }
@@ -126,9 +127,11 @@ static int check_input(const sp_scene_input *in, const sp_scene_options *o, size
         return sp_fail(err, SP_EINVAL, "yaw_hypotheses: %d, must be 1 to %d", o->yaw_hypotheses,
                        SP_SCENE_MAX_HYPOTHESES);
     if (!(o->complete_distance > 0) || !isfinite(o->complete_distance) ||
-        !(o->floor_margin >= 0) || !isfinite(o->floor_margin))
+        !(o->floor_margin >= 0) || !isfinite(o->floor_margin) || !(o->box_margin >= 0) ||
+        !isfinite(o->box_margin))
         return sp_fail(err, SP_EINVAL, "options: complete_distance %g must be > 0, floor_margin "
-                       "%g >= 0", o->complete_distance, o->floor_margin);
+                       "%g and box_margin %g >= 0", o->complete_distance, o->floor_margin,
+                       o->box_margin);
     *valid = 0;
     for (size_t i = 0; i < in->n; i++) {
         const float *p = in->xyz + 3 * i;
@@ -233,8 +236,9 @@ static int select_points(const sp_scene_input *in, const sp_scene_result *sr,
                 continue;
             float q[3];
             apply(pose, p, q);
-            if (fabsf(q[0]) > 0.5f * b->size[0] || fabsf(q[2]) > 0.5f * b->size[2] || q[1] < 0 ||
-                q[1] > b->size[1])
+            float g = o->box_margin;
+            if (fabsf(q[0]) > 0.5f * b->size[0] + g || fabsf(q[2]) > 0.5f * b->size[2] + g ||
+                q[1] < 0 || q[1] > b->size[1] + g)
                 continue;
             if (q[1] < o->floor_margin ||
                 (sr->up_estimated && fabsf(dot3(sr->plane.normal, p) + sr->plane.d) <= tol)) {
@@ -307,8 +311,11 @@ static void run_task(const sp_models *m, const sp_scene_input *in, const sp_scen
     memcpy(s.pose, t->pose, sizeof s.pose);
     memcpy(s.sensor, in->sensor, sizeof s.sensor);
     sp_error e = {0};
+    sp_parse_options po = o->parse;
+    if (o->exclude_shapes)
+        po.exclude_shape = o->exclude_shapes[t->object];
     sp_parse_result_init(&t->result);
-    t->code = sp_parse(m, &s, &o->parse, &t->result, &e);
+    t->code = sp_parse(m, &s, &po, &t->result, &e);
     if (t->code)
         snprintf(t->message, sizeof t->message, "box %d: %.200s", t->object, e.msg);
 }

@@ -21,7 +21,8 @@
  * Boxes. A box is what a detector hands over: its centre (scene frame), its size along
  * its own axes (width x, height along up, depth z; metres), its yaw (radians, the turn of
  * its front, +z, about up from the level frame's +z; the convention of sp_pose_from_box),
- * and optionally a family. An object's points are the valid frame points inside its box,
+ * and optionally a family. An object's points are the valid frame points inside its box
+ * (grown by box_margin on its sides and top),
  * less those within floor_margin of its bottom face (the floor or table it stands on) and,
  * when the up direction was estimated, those on the support plane. They are moved to the
  * canonical object frame (+Y up, front +Z, resting on y = 0) by the box's pose, parsed
@@ -83,9 +84,15 @@ typedef struct {
     int complete;                       /* scan completion */
     float complete_distance;            /* metres, default 0.02 */
     float floor_margin;                 /* metres above a box's bottom face dropped, default 0.02 */
+    float box_margin;                   /* metres a box is grown by on its sides and top when
+                                           its points are chosen, default 0.03: a detector's
+                                           box is tight, and half of a noisy face on it would
+                                           fall outside */
     float up_warn_deg;                  /* a given up this far from the support plane's normal
                                            gets a warning, default 25 */
     sp_updir_options updir;             /* the up estimate (and the check of a given up) */
+    const int *exclude_shapes;          /* per box, a collection shape to leave out of its
+                                           retrieval (evaluations), or NULL */
 } sp_scene_options;
 
 void sp_scene_options_default(sp_scene_options *o);
