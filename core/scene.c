@@ -241,7 +241,8 @@ static int select_points(const sp_scene_input *in, const sp_scene_result *sr,
                 q[1] < 0 || q[1] > b->size[1] + g)
                 continue;
             if (q[1] < o->floor_margin ||
-                (sr->up_estimated && fabsf(dot3(sr->plane.normal, p) + sr->plane.d) <= tol)) {
+                (sr->has_plane && (sr->up_estimated || sr->up_disagreement_deg <= 10.0f) &&
+                 fabsf(dot3(sr->plane.normal, p) + sr->plane.d) <= tol)) {
                 support++;
                 continue;
             }
@@ -290,6 +291,36 @@ static float footprint_yaw(const float level[9], const float *xyz, size_t n)
         }
     }
     return best * PI_F / 180;
+}
+
+/* The yaw (mod 90 degrees) the object's visible sides face, from the pixel normals of an
+ * organised frame: each near-vertical surface point votes with the azimuth of its normal,
+ * as the circular mean of four times the angle (faces 90 degrees apart agree). Returns 0
+ * when fewer than 50 points could vote (an unorganised frame, a round object). */
+static int facing_yaw(const sp_scene_input *in, const float level[9], const box_points *bp,
+                      float *yaw)
+{
+    if (!in->width || !in->height)
+        return 0;
+    double c = 0, s = 0;
+    size_t votes = 0;
+    for (size_t j = 0; j < bp->n; j++) {
+        float nrm[3];
+        if (!sp_updir_pixel_normal(in->xyz, in->width, in->height, bp->index[j], 2, nrm))
+            continue;
+        float nx = dot3(level, nrm), ny = dot3(level + 3, nrm), nz = dot3(level + 6, nrm);
+        float hz = nx * nx + nz * nz;
+        if (fabsf(ny) > 0.5f || hz < 1e-6f)
+            continue;
+        double a = 4.0 * atan2(nx, nz);
+        c += hz * cos(a);
+        s += hz * sin(a);
+        votes++;
+    }
+    if (votes < 50 || c * c + s * s < 1e-12)
+        return 0;
+    *yaw = (float)(atan2(s, c) / 4.0);
+    return 1;
 }
 
 /* A task: one object under one yaw hypothesis. */
@@ -577,8 +608,9 @@ int sp_scene_parse(const sp_models *m, const sp_scene_input *in, const sp_scene_
                      bps[k].n == 1 ? "" : "s", bps[k].n_support, SP_SCENE_MIN_OBJECT_POINTS);
             continue;
         }
-        float yaw0 = opt->yaw_unknown ? footprint_yaw(out->level, bps[k].xyz, bps[k].n)
-                                      : in->boxes[k].yaw;
+        float yaw0 = in->boxes[k].yaw;
+        if (opt->yaw_unknown && !facing_yaw(in, out->level, &bps[k], &yaw0))
+            yaw0 = footprint_yaw(out->level, bps[k].xyz, bps[k].n);
         ob->n_hypotheses = H;
         for (int h = 0; h < H; h++) {
             task *t = &tasks[n_tasks++];
@@ -612,17 +644,24 @@ int sp_scene_parse(const sp_models *m, const sp_scene_input *in, const sp_scene_
             goto free_tasks;
         }
         sp_scene_object *ob = &out->objects[t->object];
-        ob->hypothesis_score[t->hypothesis] = t->code ? INFINITY : t->result.score;
+        /* the fit's energy decides between turns of the same points (the selection score's
+         * support term favours whichever turn hides more of the template, measured: 31%
+         * within 20 degrees on evalscenes' yaw scans against 33% by energy) */
+        ob->hypothesis_score[t->hypothesis] = t->code ? INFINITY : t->result.terms.total;
     }
     for (int k = 0; k < nb; k++) {
         sp_scene_object *ob = &out->objects[k];
         if (ob->code)
             continue;
         task *best = NULL;
-        for (int i = 0; i < n_tasks; i++)
-            if (tasks[i].object == k && (!best || (best->code && !tasks[i].code) ||
-                                         (!tasks[i].code && tasks[i].result.score < best->result.score)))
+        for (int i = 0; i < n_tasks; i++) {
+            if (tasks[i].object != k)
+                continue;
+            double e = ob->hypothesis_score[tasks[i].hypothesis];
+            if (!best || (best->code && !tasks[i].code) ||
+                (!tasks[i].code && e < ob->hypothesis_score[best->hypothesis]))
                 best = &tasks[i];
+        }
         if (best->code) {
             ob->code = best->code;
             snprintf(ob->message, sizeof ob->message, "%s", best->message);

@@ -23,18 +23,21 @@
  * its front, +z, about up from the level frame's +z; the convention of sp_pose_from_box),
  * and optionally a family. An object's points are the valid frame points inside its box
  * (grown by box_margin on its sides and top),
- * less those within floor_margin of its bottom face (the floor or table it stands on) and,
- * when the up direction was estimated, those on the support plane. They are moved to the
+ * less those within floor_margin of its bottom face (the floor or table it stands on) and
+ * those on the support plane (the estimated one, or, with up given, the plane found within
+ * 10 degrees of it). They are moved to the
  * canonical object frame (+Y up, front +Z, resting on y = 0) by the box's pose, parsed
  * (sp_parse), and the result comes back in the scene frame. Where boxes overlap, each
  * object is fitted to all the points of its box; a point's label goes to the object whose
  * fitted parts are nearest to it (the deeper box on a tie).
  *
- * Unknown yaw (yaw_unknown). The box's footprint orientation is taken from its points (the
- * yaw, modulo 90 degrees, of the smallest-area rectangle around them seen from above), and
- * yaw_hypotheses turns about up spaced evenly from it are each parsed; the lowest selection
- * score (sp_parse's: energy with its parameter and support terms) wins, and the chosen yaw
- * is reported. Man-made objects stand square to their footprint, so 4 hypotheses find the
+ * Unknown yaw (yaw_unknown). The box's orientation modulo 90 degrees is taken from its
+ * points: on an organised frame, the circular mean (of four times the angle) of the
+ * azimuths of its near-vertical surface normals, weighted by their horizontal part; else
+ * (or with fewer than 50 such points) the yaw of the smallest-area rectangle around the
+ * points seen from above. Then
+ * yaw_hypotheses turns about up spaced evenly from it are each parsed; the lowest energy of
+ * the chosen fit (sp_parse's terms.total) wins, and the chosen yaw is reported. Man-made objects stand square to their footprint, so 4 hypotheses find the
  * front up to the object's own symmetry.
  *
  * Scan completion (complete). Points are sampled on each recovered mesh (four per observed
@@ -105,7 +108,8 @@ typedef struct {
     float yaw;                          /* the yaw used: the box's, or the chosen one */
     int n_hypotheses;                   /* yaws tried (1 unless yaw_unknown) */
     float hypothesis_yaw[SP_SCENE_MAX_HYPOTHESES];
-    double hypothesis_score[SP_SCENE_MAX_HYPOTHESES]; /* INFINITY where the parse failed */
+    double hypothesis_score[SP_SCENE_MAX_HYPOTHESES]; /* the fit's energy; INFINITY where
+                                                         the parse failed */
     float pose[16];                     /* scene -> canonical object frame (row-major) */
     sp_parse_result result;             /* in the scene frame; point_labels index the
                                            object's own points (n_points of them) */

@@ -116,8 +116,8 @@ static size_t count_inliers(const float *pts, const float *nrm, size_t m, const 
 
 /* The surface normal at pixel i of an organised frame, from the points step pixels away
  * left, right, above and below; 0 when one of them is missing. */
-static int pixel_normal(const float *xyz, uint32_t w, uint32_t h, size_t i, int step,
-                        float out[3])
+int sp_updir_pixel_normal(const float *xyz, uint32_t w, uint32_t h, size_t i, int step,
+                          float out[3])
 {
     size_t r = i / w, c = i % w, s = (size_t)step;
     if (r < s || c < s || r + s >= h || c + s >= w)
@@ -183,7 +183,7 @@ int sp_updir_estimate(const float *xyz, size_t n, const sp_updir_options *opt, s
             next += stride;
             if (organised) {
                 float q[3];
-                if (!pixel_normal(xyz, opt->width, opt->height, i, opt->normal_step, q))
+                if (!sp_updir_pixel_normal(xyz, opt->width, opt->height, i, opt->normal_step, q))
                     continue; /* no surface to judge: left out */
                 memcpy(nrm + 3 * k, q, sizeof q);
             }

@@ -61,6 +61,12 @@ void sp_updir_options_default(sp_updir_options *o);
 int sp_updir_estimate(const float *xyz, size_t n, const sp_updir_options *o, sp_plane *out,
                       sp_error *err);
 
+/* The unit surface normal at pixel i of an organised frame (w x h, row-major xyz), from
+ * the points step pixels left, right, above and below; 0 when one is missing (NaN) or
+ * off the image, 1 with out filled. */
+int sp_updir_pixel_normal(const float *xyz, uint32_t w, uint32_t h, size_t i, int step,
+                          float out[3]);
+
 /* The angle in degrees between two directions (0 to 180; 180 for a zero vector). */
 float sp_updir_angle_deg(const float a[3], const float b[3]);
 

@@ -487,3 +487,57 @@ TEST(scene_boxes_file_reads_boxes_and_refuses_unknown_members)
     CHECK(strstr(err.msg, "box 0: centre must be an array of 3") != NULL);
     free(b);
 }
+
+TEST(scene_unknown_yaw_finds_a_turned_table_up_to_its_symmetry)
+{
+    sp_models *m = models(0);
+    REQUIRE(m);
+    camera cam = camera_at(1.6f, 3.0f, 0.5f);
+    sp_box b[5];
+    table_boxes(0, 0, b);
+    /* the table's surface turned by 30 degrees about the world's up, then the frame */
+    size_t n = 4000;
+    float *pts = malloc(3 * n * sizeof *pts);
+    n = sp_boxes_sample_surface(b, 5, n, 3, pts);
+    cloud c = {0};
+    float t = (float)(30 * PI / 180);
+    for (size_t i = 0; i < n; i++) {
+        float *p = pts + 3 * i, w[3] = {cosf(t) * p[0] + sinf(t) * p[2], p[1],
+                                        -sinf(t) * p[0] + cosf(t) * p[2]}, q[3];
+        to_camera(&cam, w, q);
+        push(&c, q);
+    }
+    free(pts);
+    sp_scene_box boxes[1] = {scene_box(&cam, 0, 0, 1.3f, 0.76f, 1.3f, NULL)};
+    float up[3];
+    camera_up(&cam, up);
+    sp_scene_input in = {.xyz = c.xyz, .n = c.n, .boxes = boxes, .n_boxes = 1, .has_up = 1,
+                         .up = {up[0], up[1], up[2]}};
+    sp_scene_options o;
+    options(&o, 0);
+    o.yaw_unknown = 1;
+    sp_scene_result r;
+    sp_error err = {0};
+    REQUIRE(sp_scene_parse(m, &in, &o, &r, &err) == 0);
+    REQUIRE(r.objects[0].code == 0);
+    CHECK_INT(r.objects[0].n_hypotheses, 4);
+    /* the level frame of a camera that looks along -Z is the world's turned half a turn */
+    float level[9];
+    sp_scene_level_frame(r.up, level);
+    float f[3] = {0, 0, 1}, fc[3];
+    for (int i = 0; i < 3; i++)
+        fc[i] = cam.rot[3 * i] * sinf(t) + cam.rot[3 * i + 2] * cosf(t);
+    (void)f;
+    float truth = atan2f(fc[0] * level[0] + fc[1] * level[1] + fc[2] * level[2],
+                         fc[0] * level[6] + fc[1] * level[7] + fc[2] * level[8]);
+    double d = fmod(fabs((double)r.objects[0].yaw - truth), PI);
+    d = fmin(d, PI - d) * 180 / PI;
+    printf("    chosen yaw %.1f deg, true %.1f deg: %.1f deg off (modulo 180)\n",
+           r.objects[0].yaw * 180 / PI, truth * 180 / PI, d);
+    CHECK(d < 10);
+    printf("    %s (%s)\n", r.objects[0].result.template_name, r.objects[0].result.family);
+    CHECK(strcmp(r.objects[0].result.template_name, "table_four_legs") == 0);
+    sp_scene_result_clear(&r);
+    sp_models_destroy(&m);
+    free(c.xyz);
+}
