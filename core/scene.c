@@ -14,6 +14,8 @@
 
 #define PI_F 3.14159265358979f
 #define COORD_LIMIT 1e6f
+#define SUPPORT_NEAR 0.08f  /* metres: a plane this near a box's bottom is what it stands on */
+#define SUPPORT_CLAIM 0.02f /* metres: a floor-level point this near a fitted part is the object's */
 
 static double now(void)
 {
@@ -217,7 +219,19 @@ typedef struct {
     size_t *index;          /* n frame indices, owned (freed by the scene call) */
     float *xyz;             /* 3 n, scene frame, owned */
     size_t n_support;
+    size_t *support;        /* n_support frame indices of the dropped floor points, owned */
 } box_points;
+
+/* How far from the support plane a point still belongs to it: the fit's tolerance, or
+ * 2.5 sigma of the plane's own depth noise at the point's range (a Kinect's floor at 4 m is
+ * +-2.4 cm), at most SUPPORT_NEAR. */
+static float support_tolerance(const sp_scene_result *sr, const sp_scene_input *in,
+                               const float p[3], float tol)
+{
+    float q[3] = {p[0] - in->sensor[0], p[1] - in->sensor[1], p[2] - in->sensor[2]};
+    float t = 2.5f * sr->plane.noise_k * dot3(q, q);
+    return fminf(fmaxf(t, tol), SUPPORT_NEAR);
+}
 
 /* The valid points inside box b (in its canonical frame: |x| <= w/2, 0 <= y <= h,
  * |z| <= d/2), less the support ones. */
@@ -228,6 +242,15 @@ static int select_points(const sp_scene_input *in, const sp_scene_result *sr,
     memset(bp, 0, sizeof *bp);
     size_t cap = 0;
     float tol = o->updir.tolerance;
+    /* the support plane is this box's only where it passes near the box's bottom (a desk
+     * top is the support of a lamp on it, not of the wardrobe beside the desk) */
+    int use_plane = sr->has_plane && (sr->up_estimated || sr->up_disagreement_deg <= 10.0f);
+    if (use_plane) {
+        float p0[3] = {-sr->plane.d * sr->plane.normal[0], -sr->plane.d * sr->plane.normal[1],
+                       -sr->plane.d * sr->plane.normal[2]}, q0[3];
+        apply(pose, p0, q0);
+        use_plane = fabsf(q0[1]) <= SUPPORT_NEAR;
+    }
     for (int pass = 0; pass < 2; pass++) {
         size_t k = 0, support = 0;
         for (size_t i = 0; i < in->n; i++) {
@@ -241,8 +264,10 @@ static int select_points(const sp_scene_input *in, const sp_scene_result *sr,
                 q[1] < 0 || q[1] > b->size[1] + g)
                 continue;
             if (q[1] < o->floor_margin ||
-                (sr->has_plane && (sr->up_estimated || sr->up_disagreement_deg <= 10.0f) &&
-                 fabsf(dot3(sr->plane.normal, p) + sr->plane.d) <= tol)) {
+                (use_plane && fabsf(dot3(sr->plane.normal, p) + sr->plane.d) <=
+                                  support_tolerance(sr, in, p, tol))) {
+                if (pass == 1)
+                    bp->support[support] = i;
                 support++;
                 continue;
             }
@@ -256,8 +281,9 @@ static int select_points(const sp_scene_input *in, const sp_scene_result *sr,
             cap = k;
             bp->index = malloc((cap + 1) * sizeof *bp->index);
             bp->xyz = malloc((3 * cap + 3) * sizeof *bp->xyz);
-            if (!bp->index || !bp->xyz)
-                return sp_fail(err, SP_ENOMEM, "no memory for %zu box points", cap);
+            bp->support = malloc((support + 1) * sizeof *bp->support);
+            if (!bp->index || !bp->xyz || !bp->support)
+                return sp_fail(err, SP_ENOMEM, "no memory for %zu box points", cap + support);
         }
         bp->n = k;
         bp->n_support = support;
@@ -390,6 +416,40 @@ static int label_points(const sp_scene_input *in, sp_scene_result *out, box_poin
                 dist[i] = d;
                 out->point_object[i] = k;
                 out->point_label[i] = ob->result.point_labels[j];
+            }
+        }
+    }
+    /* the floor-level points left out of the fit (leg tips, a base on the floor) join the
+     * object where its fitted parts reach them */
+    for (int k = 0; k < out->n_objects; k++) {
+        sp_scene_object *ob = &out->objects[k];
+        if (ob->code)
+            continue;
+        int box_label[SP_TEMPLATE_MAX_NODES];
+        for (int b = 0; b < ob->result.n_boxes; b++) {
+            box_label[b] = -1;
+            for (int l = 0; l < ob->result.n_labels; l++)
+                if (!strcmp(ob->result.box_labels[b], ob->result.label_names[l]))
+                    box_label[b] = l;
+        }
+        for (size_t j = 0; j < bps[k].n_support; j++) {
+            size_t i = bps[k].support[j];
+            if (out->point_object[i] != SP_SCENE_BACKGROUND && dist[i] <= 0)
+                continue;
+            float q[3];
+            apply(ob->pose, in->xyz + 3 * i, q);
+            int best = -1;
+            float bd = INFINITY;
+            for (int b = 0; b < ob->result.n_boxes; b++) {
+                float d = sp_box_solid_distance(&ob->result.boxes[b], q);
+                if (d < bd)
+                    bd = d, best = b;
+            }
+            if (best >= 0 && bd <= support_tolerance(out, in, in->xyz + 3 * i, SUPPORT_CLAIM) &&
+                bd < dist[i]) {
+                dist[i] = bd;
+                out->point_object[i] = k;
+                out->point_label[i] = box_label[best];
             }
         }
     }
@@ -683,6 +743,7 @@ free_tasks:
     for (int k = 0; bps && k < nb; k++) {
         free(bps[k].index);
         free(bps[k].xyz);
+        free(bps[k].support);
     }
     free(tasks);
     free(bps);

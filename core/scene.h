@@ -25,11 +25,15 @@
  * (grown by box_margin on its sides and top),
  * less those within floor_margin of its bottom face (the floor or table it stands on) and
  * those on the support plane (the estimated one, or, with up given, the plane found within
- * 10 degrees of it). They are moved to the
+ * 10 degrees of it) where that plane passes within 8 cm of the box's bottom; "on" the plane
+ * is within the estimate's tolerance or 2.5 sigma of the plane's own measured depth noise
+ * at the point's range (sp_plane.noise_k), whichever is larger, at most 8 cm. They are moved to the
  * canonical object frame (+Y up, front +Z, resting on y = 0) by the box's pose, parsed
  * (sp_parse), and the result comes back in the scene frame. Where boxes overlap, each
  * object is fitted to all the points of its box; a point's label goes to the object whose
- * fitted parts are nearest to it (the deeper box on a tie).
+ * fitted parts are nearest to it (the deeper box on a tie). The floor-level points left out
+ * of a fit are labelled too where its fitted parts reach them (within 2 cm, or the floor's
+ * noise there: leg tips).
  *
  * Unknown yaw (yaw_unknown). The box's orientation modulo 90 degrees is taken from its
  * points: on an organised frame, the circular mean (of four times the angle) of the

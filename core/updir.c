@@ -19,6 +19,12 @@ void sp_updir_options_default(sp_updir_options *o)
     o->normal_max_deg = 30.0f;
 }
 
+static int float_cmp(const void *a, const void *b)
+{
+    float x = *(const float *)a, y = *(const float *)b;
+    return x < y ? -1 : x > y;
+}
+
 static int finite3p(const float *p)
 {
     return isfinite(p[0]) && isfinite(p[1]) && isfinite(p[2]);
@@ -272,6 +278,26 @@ int sp_updir_estimate(const float *xyz, size_t n, const sp_updir_options *opt, s
     out->inliers = count_inliers(pts, nrm, m, best_n, best_d, opt->tolerance, cos_max);
     out->sampled = m;
     out->tilt_deg = norm3(opt->prior) > 0 ? sp_updir_angle_deg(best_n, opt->prior) : 0.0f;
+    /* noise: the points within three tolerances of the plane (and facing its way), each
+     * |distance| / r^2; the median, scaled to a Gaussian's sigma */
+    float *ratio = malloc((m + 1) * sizeof *ratio); /* owned here */
+    size_t nr = 0;
+    for (size_t i = 0; ratio && i < m; i++) {
+        const float *p = pts + 3 * i;
+        float dist = fabsf(dot3(best_n, p) + best_d);
+        if (dist > 3 * opt->tolerance || (nrm && fabsf(dot3(nrm + 3 * i, best_n)) < cos_max))
+            continue;
+        float q[3] = {p[0] - opt->sensor[0], p[1] - opt->sensor[1], p[2] - opt->sensor[2]};
+        float r2 = dot3(q, q);
+        if (r2 > 1e-6f)
+            ratio[nr++] = dist / r2;
+    }
+    if (nr >= SP_UPDIR_MIN_INLIERS) {
+        qsort(ratio, nr, sizeof *ratio, float_cmp);
+        size_t kth = nr / 2;
+        out->noise_k = 1.4826f * ratio[kth];
+    }
+    free(ratio);
     free(pts);
     free(nrm);
     return 0;

@@ -37,6 +37,9 @@ typedef struct {
     size_t inliers;      /* sampled points within tolerance of the final plane */
     size_t sampled;      /* valid points the estimate looked at */
     float tilt_deg;      /* angle between normal and the prior (0 without a prior) */
+    float noise_k;       /* the plane's depth noise: sigma(r) = noise_k r^2 at range r from
+                            the sensor, from the spread of the points near it (median of
+                            |distance| / r^2, times 1.4826); 0 when not measured */
 } sp_plane;
 
 typedef struct {

@@ -182,6 +182,9 @@ TEST(updir_finds_the_floor_of_a_tilted_camera_frame)
     CHECK(sp_updir_angle_deg(p.normal, truth) < 2.0f);
     CHECK_NEAR(p.d, 1.4, 0.03); /* the camera is 1.4 m above the floor */
     CHECK(p.inliers > 5000);
+    /* the floor's 5 mm noise, seen from 1.5 to 5 m, as sigma = k r^2 */
+    printf("    floor noise k %.2e per metre\n", p.noise_k);
+    CHECK(p.noise_k > 1e-4f && p.noise_k < 3e-3f);
     /* a prior that excludes the floor finds no support plane, and says so */
     o.prior[0] = 1, o.prior[1] = 0, o.prior[2] = 0;
     o.max_tilt_deg = 10;
@@ -224,7 +227,9 @@ TEST(scene_parses_a_table_in_place_and_labels_its_points)
         labelled += r.point_object[i] == 0 && r.point_label[i] >= 0 &&
                     r.point_label[i] < r.objects[0].result.n_labels;
     }
-    CHECK_INT(obj, r.objects[0].n_points);
+    /* its fitted points, and the floor-level ones its legs reach */
+    CHECK(obj >= r.objects[0].n_points);
+    CHECK(obj <= r.objects[0].n_points + r.objects[0].n_support);
     CHECK_INT(labelled, obj);
     CHECK(bg >= 6400 - 200);
     /* the mesh is in the scene frame, around the box's centre */

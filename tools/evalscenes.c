@@ -329,7 +329,8 @@ static cJSON *figures_json(const figures *f)
 
 /* One scene under the three conditions. */
 static int eval_scene(const sp_models *m, const sp_cdb *db, scene *s, sp_rng *r,
-                      figures fig[N_COND][N_FLOOR + 1], double *up_err, sp_error *err)
+                      figures fig[N_COND][N_FLOOR + 1], double *up_err, double seconds[N_COND],
+                      sp_error *err)
 {
     const sp_catalogue *cat = sp_models_catalogue(m);
     sp_scene_box boxes[2][MAX_OBJ];
@@ -385,6 +386,7 @@ static int eval_scene(const sp_models *m, const sp_cdb *db, scene *s, sp_rng *r,
             break;
         if (c == 0)
             up_err[0] += sp_updir_angle_deg(res.up, s->up_cam);
+        seconds[c] += res.seconds;
         for (int i = 0; i < s->n; i++) {
             const char *truth = db->shapes[s->obj[i].shape].family;
             int fi = 0;
@@ -431,6 +433,7 @@ static int eval_scene(const sp_models *m, const sp_cdb *db, scene *s, sp_rng *r,
         int ok = xyz && sp_parse(m, &si, &po, &pr, &perr) == 0;
         int right = ok && !strcmp(pr.family, truth);
         if (ok) {
+            seconds[ONE_BY_ONE] += pr.seconds.total;
             iou = object_iou(s, i, pix[i], npix[i], pr.point_labels, &pr,
                              sp_catalogue_family(cat, truth));
             ch = chamfer(&pr.mesh, s, i, err);
@@ -512,7 +515,7 @@ int main(int argc, char **argv)
     sp_rng r;
     sp_rng_seed(&r, seed);
     int n_scenes = (n_pick + PER_SCENE - 1) / PER_SCENE, rc = 0;
-    double up_err = 0;
+    double up_err = 0, seconds[N_COND] = {0};
     sp_progress pr;
     sp_progress_start(&pr, "scenes", n_scenes, 0);
     for (int k = 0; k < n_scenes && rc == 0; k++) {
@@ -521,7 +524,7 @@ int main(int argc, char **argv)
         rc = build_scene(&db, collection, pick + k * PER_SCENE, n, &r, seed + 101u * (uint64_t)k,
                          &s, &err);
         if (rc == 0)
-            rc = eval_scene(m, &db, &s, &r, fig, &up_err, &err);
+            rc = eval_scene(m, &db, &s, &r, fig, &up_err, seconds, &err);
         scene_clear(&s);
         sp_progress_update(&pr, k + 1);
     }
@@ -608,7 +611,15 @@ int main(int argc, char **argv)
            t_known / yn, t_known > 0 ? t_unknown / t_known : 0);
     printf("up estimate: mean error %.2f deg over %d scenes\n", up_err / (n_scenes ? n_scenes : 1),
            n_scenes);
+    for (int c = 0; c < N_COND; c++)
+        printf("%s: %.2f s per scene of %d objects\n", cond_names[c],
+               seconds[c] / (n_scenes ? n_scenes : 1), PER_SCENE);
     cJSON *root = cJSON_CreateObject();
+    /* DESIGN.md 9: overall and families are the main figures (scenes with the true boxes) */
+    cJSON_AddItemToObject(root, "overall", figures_json(&fig[TRUE_BOXES][N_FLOOR]));
+    cJSON *main_fams = cJSON_AddObjectToObject(root, "families");
+    for (int f = 0; f < N_FLOOR; f++)
+        cJSON_AddItemToObject(main_fams, floor_families[f], figures_json(&fig[TRUE_BOXES][f]));
     cJSON_AddNumberToObject(root, "scenes", n_scenes);
     cJSON_AddNumberToObject(root, "objects_per_scene", PER_SCENE);
     cJSON_AddNumberToObject(root, "up_error_deg_mean", up_err / (n_scenes ? n_scenes : 1));
@@ -618,6 +629,8 @@ int main(int argc, char **argv)
         for (int f = 0; f < N_FLOOR; f++)
             cJSON_AddItemToObject(fams, floor_families[f], figures_json(&fig[c][f]));
         cJSON_AddItemToObject(o, "overall", figures_json(&fig[c][N_FLOOR]));
+        /* a scene call covers its three objects; one by one is the sum of their parses */
+        cJSON_AddNumberToObject(o, "seconds_per_scene", seconds[c] / (n_scenes ? n_scenes : 1));
     }
     cJSON *y = cJSON_AddObjectToObject(root, "yaw_recovery");
     cJSON_AddNumberToObject(y, "scans", yaw_n);
