@@ -1693,6 +1693,7 @@ TEST(daemon_scene_parses_real_frames_and_the_client_writes_the_merged_scene)
             for (int k = 0; k < 6; k++)
                 printf("    office1 box %d: %s (true %s)\n", k, scene_family(path, k), want[k]);
             CHECK(strcmp(scene_family(path, 1), "monitor") == 0);
+            CHECK(strcmp(scene_family(path, 3), "desk") == 0);
         } else {
             printf("    mug scene box 0: %s\n", scene_family(path, 0));
             CHECK(strcmp(scene_family(path, 0), "mug") == 0);
