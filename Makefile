@@ -13,10 +13,11 @@ PKG_CFLAGS := -I/usr/include/cjson -I/usr/include/x86_64-linux-gnu/openblas-pthr
 PKG_LIBS   := -lcjson -lopenblas
 
 CFLAGS   += -std=c11 $(OPT) -g -Wall -Wextra -Werror -fopenmp -D_POSIX_C_SOURCE=200809L -fno-math-errno \
-            -Icore -Iproto -Itools/lib $(PKG_CFLAGS) $(SAN_FLAGS)
+            -Icore -Iproto -Irender -Itools/lib $(PKG_CFLAGS) $(SAN_FLAGS)
 LDFLAGS  += -fopenmp $(SAN_FLAGS)
 LDLIBS   += $(PKG_LIBS) -lm
 SERVICE_LIBS := -lzmq -lev -lsystemd -lpthread
+RENDER_LIBS  := -lz
 
 CORE_SRC  := $(sort $(wildcard core/*.c))
 TEST_SRC  := $(sort $(wildcard tests/*.c))
@@ -27,6 +28,7 @@ TLIB_SRC  := $(sort $(wildcard tools/lib/*.c))
 PROTO_SRC := $(sort $(wildcard proto/*.c))
 DAEMON_SRC := $(sort $(wildcard daemon/*.c))
 CLIENT_SRC := $(sort $(wildcard client/*.c))
+RENDER_SRC := $(sort $(wildcard render/*.c))
 BROKER_SRC := $(sort $(wildcard broker/*.c))
 
 CORE_OBJ  := $(CORE_SRC:%.c=$(BUILD)/%.o)
@@ -39,6 +41,7 @@ TLIB      := $(BUILD)/libsptools.a
 PROTO_OBJ := $(PROTO_SRC:%.c=$(BUILD)/%.o)
 DAEMON_OBJ := $(DAEMON_SRC:%.c=$(BUILD)/%.o)
 CLIENT_OBJ := $(CLIENT_SRC:%.c=$(BUILD)/%.o)
+RENDER_OBJ := $(RENDER_SRC:%.c=$(BUILD)/%.o)
 BROKER_OBJ := $(BROKER_SRC:%.c=$(BUILD)/%.o)
 
 # Multi-file programs: each folder links into one binary, built only when it has sources.
@@ -46,6 +49,8 @@ GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
 PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
 DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
 CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
+# The rasteriser and PNG files (render/): the client's `render` and the contact sheets.
+RENDER_LIB := $(if $(RENDER_SRC),$(BUILD)/libscanrender.a)
 BROKER_BIN := $(if $(BROKER_SRC),$(BUILD)/broker/scanparse-broker)
 
 LIB        := $(BUILD)/libscanparse.a
@@ -55,8 +60,8 @@ TEST_BIN   := $(BUILD)/tests/run_tests
 
 .PHONY: all test test-asan bench models eval collection install uninstall clean
 
-all: $(LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) $(CLIENT_BIN) \
-     $(BROKER_BIN)
+all: $(LIB) $(RENDER_LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) \
+     $(CLIENT_BIN) $(BROKER_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -70,8 +75,8 @@ $(LIB): $(CORE_OBJ)
 	rm -f $@
 	ar rcs $@ $^
 
-$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(LIB)
-	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) -o $@
+$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
 
 $(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
 	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
@@ -89,6 +94,10 @@ $(TLIB): $(TLIB_OBJ)
 $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
 
+# The contact sheets of make eval draw results with render/.
+$(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
+
 $(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $(GEN_OBJ) $(TLIB) $(LIB) $(LDLIBS) -o $@
 
@@ -105,8 +114,14 @@ $(BROKER_OBJ): CFLAGS += -Idaemon
 $(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
 	$(CC) $(LDFLAGS) $^ $(SERVICE_LIBS) -o $@
 
-$(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(LIB)
-	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+$(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) \
+	    $(RENDER_LIBS) -o $@
+
+$(BUILD)/libscanrender.a: $(RENDER_OBJ)
+	@mkdir -p $(dir $@)
+	rm -f $@
+	ar rcs $@ $^
 
 # The generator's and the models path's tests run the tools of their own build folder.
 $(TEST_BIN): | $(GEN_BIN) $(TOOL_BIN)
@@ -158,8 +173,9 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 # from the seed): about 10 minutes on 2 cores.
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
       $(BUILD)/tools/train $(BUILD)/tools/evalrecovery $(BUILD)/tools/evalscenes \
+      $(BUILD)/tools/contactsheet \
       $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
-	@mkdir -p reports $(BUILD)/scans
+	@mkdir -p reports $(BUILD)/scans $(BUILD)/eval
 	$(BUILD)/tools/evalcollection --db models/clusters.db --collection $(COLLECTION) \
 	    --out reports/collection.json
 	$(BUILD)/tools/fitcheck --cases 20 --json reports/fitting.json
@@ -167,8 +183,11 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	    --collection $(COLLECTION) --out $(BUILD)/scans/dataset.bin --seed $(SEED)
 	$(BUILD)/tools/train --eval-only --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
 	    --out models/net.weights --report reports/classifier.json
+	rm -rf $(BUILD)/eval/results
 	$(BUILD)/tools/evalrecovery --models models --collection $(COLLECTION) \
-	    --out reports/recovery.json --per-family 20
+	    --out reports/recovery.json --per-family 20 --results $(BUILD)/eval/results
+	$(BUILD)/tools/contactsheet --results $(BUILD)/eval/results --collection $(COLLECTION) \
+	    --db models/clusters.db --out reports/contact
 	$(BUILD)/tools/evalscenes --models models --collection $(COLLECTION) \
 	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
 
@@ -180,22 +199,95 @@ bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
 	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
 	@echo "# bench/torch_compare.py"; $(PYTHON) bench/torch_compare.py
 
-install: all
+# The Python client's tests (client/python: Debian's python3-zmq and python3-numpy) against
+# a real daemon of this build; its parse round trip needs the default collection.
+.PHONY: test-python
+test-python: $(DAEMON_BIN) $(CLIENT_BIN) $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
+	cd client/python && SCANPARSE_BUILD=$(abspath $(BUILD)) SCANPARSE_COLLECTION=$(abspath $(COLLECTION)) \
+	    PYTHONDONTWRITEBYTECODE=1 $(PYTHON) -m unittest discover -s tests -v
+
+# Khronos' glTF validator (npm), for tests/test_gltf.c: optional, never needed by CI; it
+# goes into build/npm, not into the system.
+.PHONY: gltf-validator
+gltf-validator:
+	@mkdir -p $(BUILD)/npm
+	npm install --no-audit --no-fund --prefix $(BUILD)/npm gltf-validator
+
+# make install PREFIX=/usr DESTDIR=... lays out what a Debian package holds (the lists are
+# in INSTALL_* below and in `make install-list`): programs in bin/ (scanparsed too: users
+# and tests run it as well as systemd), the model builders in lib/scanparse/ (build steps,
+# not everyday commands), the models and the collection under share/scanparse/, manual
+# pages under share/man/, the library and headers, the Python client under
+# lib/python3/dist-packages, the unit under lib/systemd/system and the config under
+# $(SYSCONFDIR)/scanparse (kept by uninstall when it is there: it is the admin's).
+SYSCONFDIR  ?= /etc
+# Where Debian's python3 looks: /usr/lib/python3/dist-packages for PREFIX=/usr, else
+# PREFIX/lib/python3.X/dist-packages (/usr/local/lib/python3.11/dist-packages on Debian 12).
+PYTHON_SITE ?= $(if $(filter /usr,$(PREFIX)),/usr/lib/python3/dist-packages,$(PREFIX)/lib/python$(shell \
+    $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')/dist-packages)
+INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
+INSTALL_LIBEXEC := buildmodels makescans train
+INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
+INSTALL_MAN8 := scanparsed.8 scanparse-broker.8
+
+install: all $(GEN_DIR)/collection.json
 	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \
-	    $(DESTDIR)$(PREFIX)/share/scanparse/templates
+	    $(DESTDIR)$(PREFIX)/share/scanparse/models/templates $(DESTDIR)$(PREFIX)/lib/scanparse \
+	    $(DESTDIR)$(PREFIX)/share/man/man1 $(DESTDIR)$(PREFIX)/share/man/man8 \
+	    $(DESTDIR)$(PYTHON_SITE)/scanparse_client
 	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
 	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
-	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/templates/
+	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
+	install -m 644 models/clusters.db models/net.weights models/README.md \
+	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
+	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
+	    $(DESTDIR)$(PREFIX)/bin/
+	install -m 755 $(addprefix $(BUILD)/tools/,$(INSTALL_LIBEXEC)) $(DESTDIR)$(PREFIX)/lib/scanparse/
+	install -m 644 $(addprefix man/,$(INSTALL_MAN1)) $(DESTDIR)$(PREFIX)/share/man/man1/
+	install -m 644 $(addprefix man/,$(INSTALL_MAN8)) $(DESTDIR)$(PREFIX)/share/man/man8/
+	install -m 644 client/python/scanparse_client/*.py $(DESTDIR)$(PYTHON_SITE)/scanparse_client/
+	rm -rf $(DESTDIR)$(PREFIX)/share/scanparse/collection
+	cp -R $(GEN_DIR) $(DESTDIR)$(PREFIX)/share/scanparse/collection
+	chmod -R u=rwX,go=rX $(DESTDIR)$(PREFIX)/share/scanparse/collection
 
 uninstall:
-	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a
-	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse
+	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
+	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
+	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse \
+	    $(DESTDIR)$(PREFIX)/lib/scanparse $(DESTDIR)$(PYTHON_SITE)/scanparse_client
+
+# What `make install` puts where (relative to DESTDIR), one path a line: tests/install.sh
+# checks the tree against it.
+.PHONY: install-list test-install
+install-list:
+	@for f in $(INSTALL_BIN); do echo $(PREFIX)/bin/$$f; done
+	@for f in $(INSTALL_LIBEXEC); do echo $(PREFIX)/lib/scanparse/$$f; done
+	@for f in $(INSTALL_MAN1); do echo $(PREFIX)/share/man/man1/$$f; done
+	@for f in $(INSTALL_MAN8); do echo $(PREFIX)/share/man/man8/$$f; done
+	@echo $(PREFIX)/lib/libscanparse.a
+	@echo $(PREFIX)/include/scanparse/pipeline.h
+	@echo $(PREFIX)/share/scanparse/models/clusters.db
+	@echo $(PREFIX)/share/scanparse/models/net.weights
+	@echo $(PREFIX)/share/scanparse/models/templates/families.json
+	@echo $(PREFIX)/share/scanparse/collection/collection.json
+	@echo $(PREFIX)/share/doc/scanparse/PROTOCOL.md
+	@echo $(PYTHON_SITE)/scanparse_client/__init__.py
+	@echo $(PREFIX)/lib/systemd/system/scanparsed.service
+	@echo $(SYSCONFDIR)/scanparse/scanparsed.conf
+
+# Installs into a fresh folder, checks the listed files, runs the installed programs there
+# (scanparsed --check loads the installed models), uninstalls and checks what is left.
+test-install: all $(GEN_DIR)/collection.json
+	tests/install.sh
 
 clean:
 	rm -rf build
 
 -include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
-         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(BROKER_OBJ:.o=.d) $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
+         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(RENDER_OBJ:.o=.d) $(BROKER_OBJ:.o=.d) \
+         $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
          $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
 
 # --- service: protocol, daemon, client (issue 6) ----------------------------------------
@@ -223,19 +315,22 @@ demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
 	    ls -l $(DEMO_DIR); exit $$rc
 
 # Installed by `make install` too: binaries, the unit and an example config (kept when one
-# is there already). The unit expects PREFIX=/usr/local (edit ExecStart otherwise).
+# is there already). The units and the config get PREFIX and SYSCONFDIR written in.
 install: install-service
 install-service: $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/lib/systemd/system \
-	    $(DESTDIR)/etc/scanparse $(DESTDIR)$(PREFIX)/share/scanparse/templates \
-	    $(DESTDIR)$(PREFIX)/share/doc/scanparse
+	    $(DESTDIR)$(SYSCONFDIR)/scanparse $(DESTDIR)$(PREFIX)/share/doc/scanparse
 	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(DESTDIR)$(PREFIX)/bin/
-	install -m 644 systemd/scanparsed.service systemd/scanparse-broker.service \
-	    $(DESTDIR)$(PREFIX)/lib/systemd/system/
-	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/templates/
+	for u in scanparsed scanparse-broker; do \
+	    sed -e 's|/usr/local|$(PREFIX)|g' -e 's|/etc/scanparse|$(SYSCONFDIR)/scanparse|g' \
+	        systemd/$$u.service > $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service && \
+	    chmod 644 $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service || exit 1; \
+	done
 	install -m 644 proto/PROTOCOL.md $(DESTDIR)$(PREFIX)/share/doc/scanparse/
-	test -e $(DESTDIR)/etc/scanparse/scanparsed.conf || \
-	    install -m 644 systemd/scanparsed.conf $(DESTDIR)/etc/scanparse/scanparsed.conf
+	test -e $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf || { \
+	    sed -e 's|/usr/local|$(PREFIX)|g' systemd/scanparsed.conf \
+	        > $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf && \
+	    chmod 644 $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf; }
 
 uninstall: uninstall-service
 uninstall-service:
