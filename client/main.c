@@ -24,6 +24,7 @@
 #include "meshio.h"
 #include "pointio.h"
 #include "proto.h"
+#include "scenecmd.h"
 #include "render.h"
 
 enum {
@@ -46,6 +47,9 @@ static void usage(FILE *f)
 "  status [--json]           the daemon's counters, queue, models and latencies\n"
 "  fit FILE --template NAME  fit one named template to the points of FILE\n"
 "  parse FILE                recover template, labels and mesh from a partial scan\n"
+"  scene FILE --boxes B.json a whole sensor frame and its object boxes (core/scenefile.h):\n"
+"                            writes scene.ply, scene.obj, objects.json [, completed.ply]\n"
+"                            options: --up x,y,z --yaw-unknown --complete --seed N --job ID\n"
 "  render DIR                draw a result folder (of parse, fit or scanparse-local) as PNG\n"
 "  keygen NAME               write a CURVE key pair: NAME.key (secret, mode 0600) and\n"
 "                            NAME.pub (its public half, for a daemon's allow-list or a\n"
@@ -620,6 +624,8 @@ int main(int argc, char **argv)
     if (!a.endpoint || !*a.endpoint)
         a.endpoint = DEFAULT_ENDPOINT;
     const char *cmd = argv[1];
+    if (strcmp(cmd, "scene") == 0)
+        return sp_client_scene_main(argc, argv, a.endpoint);
     if (strcmp(cmd, "render") == 0)
         return cmd_render(argc, argv);
     int type = strcmp(cmd, "ping") == 0     ? SP_PROTO_T_PING

@@ -270,7 +270,7 @@ TEST(meshio_obj_o_names_win_over_g_names_once_seen)
 
 TEST(meshio_real_armchair_obj_has_counts_and_three_parts)
 {
-    const char *path = "../shared/data/real/kaolin/armchair.obj";
+    const char *path = "tests/data/kaolin/armchair.obj";
     if (access(path, R_OK) != 0) {
         printf("    note: %s is missing; test skipped\n", path);
         return;

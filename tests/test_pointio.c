@@ -119,7 +119,7 @@ static int have(const char *path)
 
 TEST(pointio_real_pcn_chair_ascii_pcd_has_1193_points)
 {
-    const char *path = "../shared/data/real/pcn-partial/chair.pcd";
+    const char *path = "tests/data/pcn-partial/chair.pcd";
     if (!have(path))
         return;
     sp_cloud_file c;
@@ -140,7 +140,7 @@ TEST(pointio_real_pcn_chair_ascii_pcd_has_1193_points)
 
 TEST(pointio_real_milk_binary_compressed_pcd_is_consistent_with_header)
 {
-    const char *path = "../shared/data/real/pcl-scans/milk.pcd";
+    const char *path = "tests/data/pcl-scans/milk.pcd";
     if (!have(path))
         return;
     sp_cloud_file c;
@@ -157,7 +157,7 @@ TEST(pointio_real_milk_binary_compressed_pcd_is_consistent_with_header)
 
 TEST(pointio_real_organised_stereo_scan_drops_or_keeps_nan_pixels)
 {
-    const char *path = "../shared/data/real/pcl-scans/table_scene_mug_stereo_textured.pcd";
+    const char *path = "tests/data/pcl-scans/table_scene_mug_stereo_textured.pcd";
     if (!have(path))
         return;
     sp_cloud_file c;
