@@ -49,7 +49,7 @@ static const char *const fields_parse_options[] = {"top_k", "seed",   "max_point
                                                    "labels", "unscaled", NULL};
 static const char *const fields_pose[] = {"matrix", "box", NULL};
 static const char *const fields_scene[] = {"v", "type", "job", "points", "width", "height",
-                                           "boxes", "up", "options", NULL};
+                                           "boxes", "up", "options", "deadline_ms", NULL};
 static const char *const fields_scene_box[] = {"centre", "size", "yaw", "family", NULL};
 static const char *const fields_scene_options[] = {"yaw_unknown", "yaw_hypotheses", "complete",
                                                    "seed", "top_k", "max_points", "mesh", NULL};
@@ -72,7 +72,7 @@ static int decode_points_count(const cJSON *root, const sp_proto_limits *lim, si
     return 0;
 }
 
-/* deadline_ms (fit and parse): 1 .. the daemon's maximum. */
+/* deadline_ms (fit, parse and scene): 1 .. the daemon's maximum. */
 static int decode_deadline(const cJSON *root, const sp_proto_limits *lim, sp_proto_request *r,
                            sp_proto_error *err)
 {
@@ -408,7 +408,8 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
             rc = decode_deadline(root, lim, out, err);
         break;
     case SP_PROTO_T_SCENE:
-        rc = decode_scene(root, lim, out, err);
+        if (!(rc = decode_scene(root, lim, out, err)))
+            rc = decode_deadline(root, lim, out, err);
         break;
     default:
         break;
@@ -621,6 +622,8 @@ int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_pro
         if (r->has_up)
             bad |= pj_add(root, "up", pj_floats(r->up, 3));
         bad |= add_nonempty(root, "options", encode_scene_options(&r->scene));
+        if (r->deadline_ms)
+            bad |= pj_add(root, "deadline_ms", pj_num((double)r->deadline_ms));
         break;
     default:
         break;

@@ -57,6 +57,7 @@ TEST(proto_scene_request_round_trips_boxes_up_options_and_nan_points)
     q->scene.complete = 1;
     q->scene.seed = 77;
     q->scene.mesh = 0;
+    q->deadline_ms = 2500;
     sp_proto_msg m = {0};
     sp_proto_error e = {0};
     REQUIRE(sp_proto_encode_request(q, &m, &e) == 0);
@@ -70,6 +71,7 @@ TEST(proto_scene_request_round_trips_boxes_up_options_and_nan_points)
     CHECK(memcmp(r->boxes, q->boxes, 2 * sizeof r->boxes[0]) == 0);
     CHECK(r->has_up && r->up[1] == -1);
     CHECK(r->scene.yaw_unknown && r->scene.complete && !r->scene.mesh);
+    CHECK(r->deadline_ms == 2500);
     CHECK_INT(r->scene.yaw_hypotheses, 8);
     CHECK_INT(r->scene.seed, 77);
     int same = 1;
