@@ -230,3 +230,56 @@ uninstall-service:
 	rm -f $(DESTDIR)$(PREFIX)/bin/scanparsed $(DESTDIR)$(PREFIX)/bin/scanparse \
 	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service
 	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse
+
+# --- fuzzing (issue 7): libFuzzer harnesses of the parsers that meet outside bytes --------
+# fuzz/README.md says what each target covers. `make fuzz` builds build/fuzz/fuzz_<target>
+# (clang, ASan+UBSan) and runs each target FUZZ_SECONDS, one after another, at nice 10;
+# `make fuzz-ci` runs each FUZZ_CI_SECONDS. Each run writes build/fuzz/<target>.json (its
+# executions, seconds, crashes, corpus) and fails the target on any crash, hang, leak or
+# sanitizer report. FUZZ_TARGETS=pcd picks targets.
+FUZZ_CC         ?= clang
+FUZZ_BUILD      := $(BUILD)/fuzz
+FUZZ_TARGETS    ?= proto pcd ply xyz obj off template clusterdb net config
+FUZZ_SECONDS    ?= 300
+FUZZ_CI_SECONDS ?= 15
+FUZZ_SAN        := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+FUZZ_CFLAGS     := -std=c11 -O1 -g -Wall -Wextra -Werror -Wno-unknown-pragmas \
+                   -D_POSIX_C_SOURCE=200809L -Icore -Iproto -Idaemon -Ifuzz $(PKG_CFLAGS) \
+                   $(FUZZ_SAN) -fsanitize=fuzzer-no-link
+# The parsers and what they need (no OpenMP: the fitting code is not linked).
+FUZZ_LIB_SRC    := core/error.c core/fileio.c core/token.c core/mesh.c core/meshio.c \
+                   core/pointio.c core/geometry.c core/rng.c core/template.c core/lebuf.c \
+                   core/clusterdb.c core/net.c proto/proto.c proto/protojson.c \
+                   proto/request.c proto/reply.c daemon/config.c daemon/log.c
+FUZZ_LIB_OBJ    := $(FUZZ_LIB_SRC:%.c=$(FUZZ_BUILD)/obj/%.o)
+FUZZ_LIB        := $(FUZZ_BUILD)/libparsers.a
+FUZZ_BIN        := $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/fuzz_%)
+
+.PHONY: fuzz fuzz-ci fuzz-build
+
+$(FUZZ_BUILD)/obj/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -MMD -MP -c $< -o $@
+
+$(FUZZ_LIB): $(FUZZ_LIB_OBJ)
+	rm -f $@
+	ar rcs $@ $^
+
+$(FUZZ_BUILD)/fuzz_%: $(FUZZ_BUILD)/obj/fuzz/fuzz_%.o $(FUZZ_LIB)
+	$(FUZZ_CC) $(FUZZ_SAN) -fsanitize=fuzzer $^ $(PKG_LIBS) -lm -o $@
+
+fuzz-build: $(FUZZ_BIN)
+
+fuzz: fuzz-build
+	@fail=0; for t in $(FUZZ_TARGETS); do \
+	    fuzz/run.sh $$t $(FUZZ_SECONDS) $(FUZZ_BUILD) || fail=1; done; exit $$fail
+
+fuzz-ci: fuzz-build
+	@fail=0; for t in $(FUZZ_TARGETS); do \
+	    fuzz/run.sh $$t $(FUZZ_CI_SECONDS) $(FUZZ_BUILD) || fail=1; done; exit $$fail
+
+-include $(FUZZ_LIB_OBJ:.o=.d) $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/obj/fuzz/fuzz_%.d)
+
+# The generator of the binary seed files (run by hand, see fuzz/seeds.c): gcc, no fuzzer.
+$(FUZZ_BUILD)/seeds: $(BUILD)/fuzz/seeds.o $(PROTO_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) -o $@

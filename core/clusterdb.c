@@ -10,6 +10,13 @@
 #include "lebuf.h"
 
 #define CDB_FILE_MAX ((size_t)1 << 31)
+/* The fewest bytes each record takes in the file (models/README.md): a template's name and
+ * parameter count; a shape's five strings, best fit, cluster, frame and fit count, and one
+ * fit without parameters; a cluster's template and size. */
+#define CDB_TEMPLATE_MIN ((size_t)SP_NAME_MAX + 4)
+#define CDB_SHAPE_MIN ((size_t)SP_CDB_ID_MAX + SP_CDB_SOURCE_MAX + 3 * SP_NAME_MAX + 4 + 4 + 16 + \
+                       4 + 16)
+#define CDB_CLUSTER_MIN ((size_t)8)
 
 void sp_cdb_init(sp_cdb *db)
 {
@@ -298,6 +305,19 @@ static void decode(rbuf *r, sp_cdb *db)
     db->n_clusters = get_index(r, SP_CDB_MAX_CLUSTERS + 1, "cluster count");
     if (r->failed)
         return;
+    /* The counts must fit in the bytes left before anything is sized by them: a damaged
+     * header could otherwise ask for gigabytes (a million shapes of 13 kB each) from a
+     * file of a few hundred bytes. */
+    size_t need = (size_t)db->n_templates * CDB_TEMPLATE_MIN + (size_t)db->n_shapes * CDB_SHAPE_MIN +
+                  (size_t)db->n_clusters * CDB_CLUSTER_MIN;
+    if (need > r->n - r->at) {
+        sp_fail(r->err, SP_EFORMAT, "%s: byte %zu: %d templates, %d shapes and %d clusters "
+                "need at least %zu bytes, %zu are left: truncated or damaged", r->path, r->at,
+                db->n_templates, db->n_shapes, db->n_clusters, need, r->n - r->at);
+        r->failed = 1;
+        db->n_templates = db->n_shapes = db->n_clusters = 0;
+        return;
+    }
     db->template_names = calloc((size_t)db->n_templates + 1, sizeof *db->template_names);
     db->template_params = calloc((size_t)db->n_templates + 1, sizeof *db->template_params);
     db->shapes = calloc((size_t)db->n_shapes + 1, sizeof *db->shapes);
@@ -319,14 +339,14 @@ static void decode(rbuf *r, sp_cdb *db)
         decode_cluster(r, db, &db->clusters[c]);
 }
 
-int sp_cdb_read(const char *path, sp_cdb *db, sp_error *err)
+static int read_db(const char *path, const sp_bytes *mem, sp_cdb *db, sp_error *err)
 {
     sp_error local;
     if (!err)
         err = &local;
     sp_cdb_init(db);
     size_t len = 0;
-    unsigned char *data = (unsigned char *)sp_read_file(path, CDB_FILE_MAX, &len, err);
+    unsigned char *data = (unsigned char *)sp_read_input(path, mem, CDB_FILE_MAX, &len, err);
     if (!data)
         return err->code;
     if (len < 12) {
@@ -351,4 +371,15 @@ int sp_cdb_read(const char *path, sp_cdb *db, sp_error *err)
         return err->code;
     }
     return 0;
+}
+
+int sp_cdb_read(const char *path, sp_cdb *db, sp_error *err)
+{
+    return read_db(path, NULL, db, err);
+}
+
+int sp_cdb_read_mem(const char *name, const void *data, size_t len, sp_cdb *db, sp_error *err)
+{
+    sp_bytes mem = {.data = data, .len = len};
+    return read_db(name, &mem, db, err);
 }

@@ -73,6 +73,8 @@ int sp_cdb_write(const sp_cdb *db, const char *path, sp_error *err);
 /* Reads and validates a database; on failure *db is empty and err names the file, the
  * byte offset and the problem. The caller owns *db on success. */
 int sp_cdb_read(const char *path, sp_cdb *db, sp_error *err);
+/* The same over len bytes at data (not kept); name stands for the path in messages. */
+int sp_cdb_read_mem(const char *name, const void *data, size_t len, sp_cdb *db, sp_error *err);
 
 /* CRC-32 (IEEE 802.3, as zlib computes it) of a buffer, continuing from crc (0 to start). */
 uint32_t sp_crc32(uint32_t crc, const void *data, size_t n);

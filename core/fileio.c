@@ -46,3 +46,25 @@ fail:
     fclose(f);
     return NULL;
 }
+
+char *sp_read_input(const char *path, const sp_bytes *mem, size_t max_bytes, size_t *len,
+                    sp_error *err)
+{
+    if (!mem)
+        return sp_read_file(path, max_bytes, len, err);
+    if (mem->len > max_bytes) {
+        sp_fail(err, SP_ELIMIT, "%s: %zu bytes, limit %zu", path, mem->len, max_bytes);
+        return NULL;
+    }
+    char *buf = malloc(mem->len + 1);
+    if (!buf) {
+        sp_fail(err, SP_ENOMEM, "%s: no memory for %zu bytes", path, mem->len);
+        return NULL;
+    }
+    if (mem->len)
+        memcpy(buf, mem->data, mem->len);
+    buf[mem->len] = '\0';
+    if (len)
+        *len = mem->len;
+    return buf;
+}

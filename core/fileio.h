@@ -13,4 +13,17 @@
  * the byte count when len is not NULL. Files over max_bytes are refused (SP_ELIMIT). */
 char *sp_read_file(const char *path, size_t max_bytes, size_t *len, sp_error *err);
 
+/* Bytes in memory that stand in for a file (a message body, a fuzzer's input): the
+ * readers' *_mem entry points take them, with a name that messages use as the path. */
+typedef struct {
+    const void *data;
+    size_t len;
+} sp_bytes;
+
+/* sp_read_file(path) when mem is NULL; otherwise a NUL-terminated copy of mem's bytes
+ * (owned by the caller), refused like a file when over max_bytes, and path only names
+ * them in messages. So one reader serves files and memory with the same checks. */
+char *sp_read_input(const char *path, const sp_bytes *mem, size_t max_bytes, size_t *len,
+                    sp_error *err);
+
 #endif

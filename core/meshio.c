@@ -18,9 +18,10 @@
 /* Reads path into memory; an empty file is an error, and so is a NUL byte in a file that
  * must be text (a binary file given to a text reader would otherwise fail later with a
  * puzzling message). */
-static char *load(const char *path, int text_only, size_t *len, sp_error *err)
+static char *load(const char *path, const sp_bytes *mem, int text_only, size_t *len,
+                  sp_error *err)
 {
-    char *buf = sp_read_file(path, SP_MESHIO_MAX_FILE_BYTES, len, err);
+    char *buf = sp_read_input(path, mem, SP_MESHIO_MAX_FILE_BYTES, len, err);
     if (!buf)
         return NULL;
     if (*len == 0) {
@@ -231,14 +232,14 @@ static int obj_corner(const text *t, const sp_mesh *m, const char *ts, const cha
     return 0;
 }
 
-int sp_mesh_read_obj(const char *path, sp_mesh *out, sp_error *err)
+static int read_obj(const char *path, const sp_bytes *mem, sp_mesh *out, sp_error *err)
 {
     sp_error local;
     if (!err)
         err = &local;
     sp_mesh_init(out);
     size_t len;
-    char *buf = load(path, 1, &len, err);
+    char *buf = load(path, mem, 1, &len, err);
     if (!buf)
         return err->code;
     text t;
@@ -318,6 +319,11 @@ fail:
     return rc;
 }
 
+int sp_mesh_read_obj(const char *path, sp_mesh *out, sp_error *err)
+{
+    return read_obj(path, NULL, out, err);
+}
+
 /* ---- OFF ------------------------------------------------------------------------------ */
 
 /* A count from the tokens after q. */
@@ -338,14 +344,14 @@ static int text_count(const text *t, const char **q, const char *what, size_t li
     return 0;
 }
 
-int sp_mesh_read_off(const char *path, sp_mesh *out, sp_error *err)
+static int read_off(const char *path, const sp_bytes *mem, sp_mesh *out, sp_error *err)
 {
     sp_error local;
     if (!err)
         err = &local;
     sp_mesh_init(out);
     size_t len;
-    char *buf = load(path, 1, &len, err);
+    char *buf = load(path, mem, 1, &len, err);
     if (!buf)
         return err->code;
     text t;
@@ -470,6 +476,11 @@ fail:
     free(buf);
     sp_mesh_clear(out);
     return rc;
+}
+
+int sp_mesh_read_off(const char *path, sp_mesh *out, sp_error *err)
+{
+    return read_off(path, NULL, out, err);
 }
 
 /* ---- PLY ------------------------------------------------------------------------------ */
@@ -1109,14 +1120,15 @@ done:
     return rc;
 }
 
-int sp_ply_read(const char *path, int flags, sp_ply *out, sp_error *err)
+static int ply_read(const char *path, const sp_bytes *mem, int flags, sp_ply *out,
+                    sp_error *err)
 {
     sp_error local;
     if (!err)
         err = &local;
     memset(out, 0, sizeof *out);
     size_t len;
-    char *buf = load(path, 0, &len, err);
+    char *buf = load(path, mem, 0, &len, err);
     if (!buf)
         return err->code;
     int rc = 0;
@@ -1158,15 +1170,27 @@ fail:
     return rc;
 }
 
+int sp_ply_read(const char *path, int flags, sp_ply *out, sp_error *err)
+{
+    return ply_read(path, NULL, flags, out, err);
+}
+
+int sp_ply_read_mem(const char *name, const void *data, size_t len, int flags, sp_ply *out,
+                    sp_error *err)
+{
+    sp_bytes mem = {.data = data, .len = len};
+    return ply_read(name, &mem, flags, out, err);
+}
+
 /* A mesh from what a PLY file holds: label values become label names (see meshio.h). */
-int sp_mesh_read_ply(const char *path, sp_mesh *out, sp_error *err)
+static int read_ply(const char *path, const sp_bytes *mem, sp_mesh *out, sp_error *err)
 {
     sp_error local;
     if (!err)
         err = &local;
     sp_mesh_init(out);
     sp_ply p;
-    int rc = sp_ply_read(path, SP_PLY_FACES, &p, err);
+    int rc = ply_read(path, mem, SP_PLY_FACES, &p, err);
     if (rc)
         return rc;
     if (p.n_triangles == 0) {
@@ -1254,6 +1278,11 @@ fail:
     sp_ply_clear(&p);
     sp_mesh_clear(out);
     return rc;
+}
+
+int sp_mesh_read_ply(const char *path, sp_mesh *out, sp_error *err)
+{
+    return read_ply(path, NULL, out, err);
 }
 
 /* ---- Writers -------------------------------------------------------------------------- */
@@ -1474,19 +1503,31 @@ int sp_ply_write(const char *path, const sp_ply_out *p, sp_error *err)
 
 /* ---- Dispatch ------------------------------------------------------------------------- */
 
-int sp_mesh_read(const char *path, sp_mesh *out, sp_error *err)
+static int read_any(const char *path, const sp_bytes *mem, sp_mesh *out, sp_error *err)
 {
     char ext[8];
     extension(path, ext);
     if (strcmp(ext, "obj") == 0)
-        return sp_mesh_read_obj(path, out, err);
+        return read_obj(path, mem, out, err);
     if (strcmp(ext, "off") == 0)
-        return sp_mesh_read_off(path, out, err);
+        return read_off(path, mem, out, err);
     if (strcmp(ext, "ply") == 0)
-        return sp_mesh_read_ply(path, out, err);
+        return read_ply(path, mem, out, err);
     sp_mesh_init(out);
     return sp_fail(err, SP_EINVAL, "%s: unknown mesh file extension '%s' (expected .obj, .off "
                    "or .ply)", path, ext);
+}
+
+int sp_mesh_read(const char *path, sp_mesh *out, sp_error *err)
+{
+    return read_any(path, NULL, out, err);
+}
+
+int sp_mesh_read_mem(const char *name, const void *data, size_t len, sp_mesh *out,
+                     sp_error *err)
+{
+    sp_bytes mem = {.data = data, .len = len};
+    return read_any(name, &mem, out, err);
 }
 
 int sp_mesh_write(const char *path, const sp_mesh *m, sp_error *err)

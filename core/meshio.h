@@ -64,6 +64,10 @@
  * valid mesh owned by the caller (sp_mesh_clear) with at least one face; on failure it is
  * an empty mesh and err says what and where. */
 int sp_mesh_read(const char *path, sp_mesh *out, sp_error *err);
+/* The same readers over len bytes at data (not kept; no NUL needed), the format chosen by
+ * name's extension as for a path; name stands for the path in messages. */
+int sp_mesh_read_mem(const char *name, const void *data, size_t len, sp_mesh *out,
+                     sp_error *err);
 int sp_mesh_read_obj(const char *path, sp_mesh *out, sp_error *err);
 int sp_mesh_read_off(const char *path, sp_mesh *out, sp_error *err);
 int sp_mesh_read_ply(const char *path, sp_mesh *out, sp_error *err);
@@ -101,6 +105,8 @@ enum {
 /* Reads a PLY file. Infinite coordinates are always an error, NaN ones unless
  * SP_PLY_ALLOW_NAN. On failure *out is empty. */
 int sp_ply_read(const char *path, int flags, sp_ply *out, sp_error *err);
+int sp_ply_read_mem(const char *name, const void *data, size_t len, int flags, sp_ply *out,
+                    sp_error *err);
 void sp_ply_clear(sp_ply *p);
 
 /* What to write: borrowed arrays; NULL ones are left out of the file (a NULL label array

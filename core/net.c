@@ -1485,13 +1485,14 @@ static int same_arch(const sp_net_arch *a, const sp_net_arch *b)
 }
 
 /* Reads path into a new net; with t, also the optimiser state, into t and its net. */
-static sp_net *read_file(const char *path, sp_net_train *t, sp_error *err)
+static sp_net *read_file(const char *path, const sp_bytes *mem, sp_net_train *t,
+                         sp_error *err)
 {
     sp_error local;
     if (!err)
         err = &local;
     size_t len = 0;
-    unsigned char *data = (unsigned char *)sp_read_file(path, NET_FILE_MAX, &len, err);
+    unsigned char *data = (unsigned char *)sp_read_input(path, mem, NET_FILE_MAX, &len, err);
     if (!data)
         return NULL;
     sp_net *net = NULL;
@@ -1698,7 +1699,13 @@ fail:
 
 sp_net *sp_net_load(const char *path, sp_error *err)
 {
-    return read_file(path, NULL, err);
+    return read_file(path, NULL, NULL, err);
+}
+
+sp_net *sp_net_load_mem(const char *name, const void *data, size_t len, sp_error *err)
+{
+    sp_bytes mem = {.data = data, .len = len};
+    return read_file(name, &mem, NULL, err);
 }
 
 int sp_net_train_resume(sp_net_train *t, const char *path, sp_error *err)
@@ -1706,7 +1713,7 @@ int sp_net_train_resume(sp_net_train *t, const char *path, sp_error *err)
     sp_error local;
     if (!err)
         err = &local;
-    sp_net *net = read_file(path, t, err);
+    sp_net *net = read_file(path, NULL, t, err);
     if (!net)
         return err->code;
     sp_net_destroy(&net);

@@ -140,6 +140,8 @@ int sp_net_save(const sp_net *net, const char *path, sp_error *err);
  * and size, finite values, CRC-32. Otherwise NULL, and err names the file, the byte offset
  * and what was wrong. The caller owns the net. */
 sp_net *sp_net_load(const char *path, sp_error *err);
+/* The same over len bytes at data (not kept); name stands for the path in messages. */
+sp_net *sp_net_load_mem(const char *name, const void *data, size_t len, sp_error *err);
 
 /* --- inference ------------------------------------------------------------------------ */
 

@@ -16,9 +16,9 @@
 
 /* ---- Files and lines ------------------------------------------------------------------ */
 
-static char *load(const char *path, size_t *len, sp_error *err)
+static char *load(const char *path, const sp_bytes *mem, size_t *len, sp_error *err)
 {
-    char *buf = sp_read_file(path, SP_POINTIO_MAX_FILE_BYTES, len, err);
+    char *buf = sp_read_input(path, mem, SP_POINTIO_MAX_FILE_BYTES, len, err);
     if (buf && *len == 0) {
         sp_fail(err, SP_EFORMAT, "%s: empty file", path);
         free(buf);
@@ -204,8 +204,9 @@ static int line_xyz(const text *t, const char **q, float p[3], sp_error *err)
 
 /* ---- XYZ and OBJ ---------------------------------------------------------------------- */
 
-static int read_text_points(const char *path, const sp_points_options *opt, int obj,
-                            sp_cloud_file *out, sp_error *err)
+static int read_text_points(const char *path, const sp_bytes *mem,
+                            const sp_points_options *opt, int obj, sp_cloud_file *out,
+                            sp_error *err)
 {
     sp_error local;
     if (!err)
@@ -214,7 +215,7 @@ static int read_text_points(const char *path, const sp_points_options *opt, int 
         opt = &default_options;
     memset(out, 0, sizeof *out);
     size_t len, cap = 0;
-    char *buf = load(path, &len, err);
+    char *buf = load(path, mem, &len, err);
     if (!buf)
         return err->code;
     int rc = check_text(path, buf, 0, len, err);
@@ -244,19 +245,19 @@ static int read_text_points(const char *path, const sp_points_options *opt, int 
 int sp_points_read_xyz(const char *path, const sp_points_options *opt, sp_cloud_file *out,
                        sp_error *err)
 {
-    return read_text_points(path, opt, 0, out, err);
+    return read_text_points(path, NULL, opt, 0, out, err);
 }
 
 int sp_points_read_obj(const char *path, const sp_points_options *opt, sp_cloud_file *out,
                        sp_error *err)
 {
-    return read_text_points(path, opt, 1, out, err);
+    return read_text_points(path, NULL, opt, 1, out, err);
 }
 
 /* ---- PLY -------------------------------------------------------------------------------- */
 
-int sp_points_read_ply(const char *path, const sp_points_options *opt, sp_cloud_file *out,
-                       sp_error *err)
+static int read_ply(const char *path, const sp_bytes *mem, const sp_points_options *opt,
+                    sp_cloud_file *out, sp_error *err)
 {
     sp_error local;
     if (!err)
@@ -265,7 +266,8 @@ int sp_points_read_ply(const char *path, const sp_points_options *opt, sp_cloud_
         opt = &default_options;
     memset(out, 0, sizeof *out);
     sp_ply p;
-    int rc = sp_ply_read(path, SP_PLY_ALLOW_NAN, &p, err);
+    int rc = mem ? sp_ply_read_mem(path, mem->data, mem->len, SP_PLY_ALLOW_NAN, &p, err)
+                 : sp_ply_read(path, SP_PLY_ALLOW_NAN, &p, err);
     if (rc)
         return rc;
     out->n = p.n_vertices;
@@ -281,6 +283,12 @@ int sp_points_read_ply(const char *path, const sp_points_options *opt, sp_cloud_
     if ((rc = finish(path, opt, out, err)))
         sp_cloud_file_clear(out);
     return rc;
+}
+
+int sp_points_read_ply(const char *path, const sp_points_options *opt, sp_cloud_file *out,
+                       sp_error *err)
+{
+    return read_ply(path, NULL, opt, out, err);
 }
 
 /* ---- LZF ------------------------------------------------------------------------------ */
@@ -703,8 +711,8 @@ static int pcd_extract(const char *path, const pcd_header *h, const uint8_t *dat
     return 0;
 }
 
-int sp_points_read_pcd(const char *path, const sp_points_options *opt, sp_cloud_file *out,
-                       sp_error *err)
+static int read_pcd(const char *path, const sp_bytes *mem, const sp_points_options *opt,
+                    sp_cloud_file *out, sp_error *err)
 {
     sp_error local;
     if (!err)
@@ -713,7 +721,7 @@ int sp_points_read_pcd(const char *path, const sp_points_options *opt, sp_cloud_
         opt = &default_options;
     memset(out, 0, sizeof *out);
     size_t len;
-    char *buf = load(path, &len, err);
+    char *buf = load(path, mem, &len, err);
     if (!buf)
         return err->code;
     uint8_t *raw = NULL;
@@ -811,10 +819,16 @@ done:
     return rc;
 }
 
+int sp_points_read_pcd(const char *path, const sp_points_options *opt, sp_cloud_file *out,
+                       sp_error *err)
+{
+    return read_pcd(path, NULL, opt, out, err);
+}
+
 /* ---- Dispatch ------------------------------------------------------------------------- */
 
-int sp_points_read(const char *path, const sp_points_options *opt, sp_cloud_file *out,
-                   sp_error *err)
+static int read_any(const char *path, const sp_bytes *mem, const sp_points_options *opt,
+                    sp_cloud_file *out, sp_error *err)
 {
     const char *slash = strrchr(path, '/'), *dot = strrchr(path, '.');
     char ext[8] = "";
@@ -825,16 +839,29 @@ int sp_points_read(const char *path, const sp_points_options *opt, sp_cloud_file
         ext[i] = '\0';
     }
     if (strcmp(ext, "ply") == 0)
-        return sp_points_read_ply(path, opt, out, err);
+        return read_ply(path, mem, opt, out, err);
     if (strcmp(ext, "pcd") == 0)
-        return sp_points_read_pcd(path, opt, out, err);
+        return read_pcd(path, mem, opt, out, err);
     if (strcmp(ext, "xyz") == 0)
-        return sp_points_read_xyz(path, opt, out, err);
+        return read_text_points(path, mem, opt, 0, out, err);
     if (strcmp(ext, "obj") == 0)
-        return sp_points_read_obj(path, opt, out, err);
+        return read_text_points(path, mem, opt, 1, out, err);
     memset(out, 0, sizeof *out);
     return sp_fail(err, SP_EINVAL, "%s: unknown point file extension '%s' (expected .ply, "
                    ".pcd, .xyz or .obj)", path, ext);
+}
+
+int sp_points_read(const char *path, const sp_points_options *opt, sp_cloud_file *out,
+                   sp_error *err)
+{
+    return read_any(path, NULL, opt, out, err);
+}
+
+int sp_points_read_mem(const char *name, const void *data, size_t len,
+                       const sp_points_options *opt, sp_cloud_file *out, sp_error *err)
+{
+    sp_bytes mem = {.data = data, .len = len};
+    return read_any(name, &mem, opt, out, err);
 }
 
 /* ---- Writers -------------------------------------------------------------------------- */

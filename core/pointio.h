@@ -62,6 +62,10 @@ typedef struct {
  * success the caller owns *out (sp_cloud_file_clear); on failure *out is empty. */
 int sp_points_read(const char *path, const sp_points_options *opt, sp_cloud_file *out,
                    sp_error *err);
+/* The same readers over len bytes at data (not kept; no NUL needed), the format chosen by
+ * name's extension as for a path; name stands for the path in messages. */
+int sp_points_read_mem(const char *name, const void *data, size_t len,
+                       const sp_points_options *opt, sp_cloud_file *out, sp_error *err);
 int sp_points_read_ply(const char *path, const sp_points_options *opt, sp_cloud_file *out,
                        sp_error *err);
 int sp_points_read_pcd(const char *path, const sp_points_options *opt, sp_cloud_file *out,

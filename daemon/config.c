@@ -176,9 +176,9 @@ static char *trim(char *s)
     return s;
 }
 
-int sp_config_load(const char *path, sp_config *c, sp_error *err)
+static int load(const char *path, const sp_bytes *mem, sp_config *c, sp_error *err)
 {
-    char *text = sp_read_file(path, CONFIG_FILE_MAX, NULL, err);
+    char *text = sp_read_input(path, mem, CONFIG_FILE_MAX, NULL, err);
     if (!text)
         return err ? err->code : SP_EIO;
     /* The file's endpoints replace the defaults; several endpoint lines add up. */
@@ -229,6 +229,18 @@ int sp_config_load(const char *path, sp_config *c, sp_error *err)
     }
     free(text);
     return rc;
+}
+
+int sp_config_load(const char *path, sp_config *c, sp_error *err)
+{
+    return load(path, NULL, c, err);
+}
+
+int sp_config_load_mem(const char *name, const void *data, size_t len, sp_config *c,
+                       sp_error *err)
+{
+    sp_bytes mem = {.data = data, .len = len};
+    return load(name, &mem, c, err);
 }
 
 void sp_config_print(const sp_config *c, void (*line)(const char *text, void *arg), void *arg)

@@ -52,6 +52,9 @@ int sp_config_set(sp_config *c, const char *key, const char *value, const char *
 
 /* Reads a config file on top of *c. */
 int sp_config_load(const char *path, sp_config *c, sp_error *err);
+/* The same over len bytes at data (not kept); name stands for the path in messages. */
+int sp_config_load_mem(const char *name, const void *data, size_t len, sp_config *c,
+                       sp_error *err);
 
 /* Writes the settings as a config file would hold them (for --check and the log). */
 void sp_config_print(const sp_config *c, void (*line)(const char *text, void *arg), void *arg);

@@ -1,0 +1,39 @@
+/* fuzz_obj - the OBJ mesh reader (core/meshio.c) on arbitrary bytes, through the in-memory entry point (the same code as
+ * a file read), and the OBJ point reader (core/pointio.c: its `v` lines). A mesh that reads must be valid: every face index below the vertex
+ * count, every face label a label of the mesh or none; anything else aborts, as does any
+ * sanitizer report. */
+#include <stdint.h>
+#include <stdlib.h>
+
+#include "meshio.h"
+#include "pointio.h"
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    sp_error err;
+    sp_mesh *m = malloc(sizeof *m);
+    sp_cloud_file *c = malloc(sizeof *c);
+    if (!m || !c)
+        goto done;
+    if (sp_mesh_read_mem("fuzz.obj", data, size, m, &err) == 0) {
+        for (size_t i = 0; i < 3 * m->n_faces; i++)
+            if (m->f[i] >= m->n_vertices)
+                abort();
+        for (size_t i = 0; i < m->n_faces; i++)
+            if (m->face_label[i] != SP_LABEL_NONE &&
+                (m->face_label[i] < 0 || m->face_label[i] >= m->n_labels))
+                abort();
+        sp_mesh_clear(m);
+    }
+    if (sp_points_read_mem("fuzz.obj", data, size, NULL, c, &err) == 0) {
+        if (c->n > c->n_file)
+            abort();
+        sp_cloud_file_clear(c);
+    }
+done:
+    free(m);
+    free(c);
+    return 0;
+}
