@@ -90,6 +90,11 @@ static int fail_at(ctx *c, const char *node, const char *field, const char *fmt,
 static int check_keys(ctx *c, const cJSON *obj, const char *node, const char *const *allowed)
 {
     for (const cJSON *it = obj->child; it; it = it->next) {
+        /* cJSON keeps both copies of a repeated key and lookups see the first: refuse it
+         * rather than ignore the second silently. */
+        for (const cJSON *before = obj->child; before != it; before = before->next)
+            if (strcmp(before->string, it->string) == 0)
+                return fail_at(c, node, it->string, "given twice");
         int ok = 0;
         for (const char *const *a = allowed; *a; a++)
             if (strcmp(it->string, *a) == 0)
@@ -591,13 +596,21 @@ int sp_template_parse(const char *json, const char *where, sp_template *out, sp_
     sp_error local;
     ctx c = {.where = where ? where : "template", .template_name = "", .err = err ? err : &local};
     memset(out, 0, sizeof *out);
-    cJSON *root = cJSON_Parse(json);
-    if (!root) {
-        const char *at = cJSON_GetErrorPtr();
+    const char *end = NULL;
+    cJSON *root = cJSON_ParseWithOpts(json, &end, 0);
+    const char *rest = end;
+    while (root && rest && *rest && strchr(" \t\r\n", *rest))
+        rest++;
+    if (!root || (rest && *rest)) {
+        /* cJSON stops at the first thing wrong, or after the value when text follows it
+         * (a stray brace, a second object): both are an error, with the line. */
+        const char *at = root ? rest : end;
         int line = 1;
         for (const char *p = json; at && p < at && *p; p++)
             line += *p == '\n';
-        return fail_at(&c, NULL, NULL, "not valid JSON (near line %d)", line);
+        cJSON_Delete(root);
+        return fail_at(&c, NULL, NULL, root ? "text after the JSON value (line %d)"
+                                            : "not valid JSON (near line %d)", line);
     }
     int rc = build(&c, root, out);
     cJSON_Delete(root);
@@ -608,9 +621,18 @@ int sp_template_parse(const char *json, const char *where, sp_template *out, sp_
 
 int sp_template_load(const char *path, sp_template *out, sp_error *err)
 {
-    char *text = sp_read_file(path, TEMPLATE_FILE_MAX, NULL, err);
+    size_t len = 0;
+    char *text = sp_read_file(path, TEMPLATE_FILE_MAX, &len, err);
     if (!text)
         return err ? err->code : SP_EIO;
+    /* The parser reads to the first NUL: one inside the file would hide what follows. */
+    const char *nul = memchr(text, '\0', len);
+    if (nul) {
+        int rc = sp_fail(err, SP_EFORMAT, "%s: byte %zu: NUL byte, not a text file", path,
+                         (size_t)(nul - text));
+        free(text);
+        return rc;
+    }
     int rc = sp_template_parse(text, path, out, err);
     free(text);
     return rc;

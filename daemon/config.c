@@ -178,9 +178,21 @@ static char *trim(char *s)
 
 static int load(const char *path, const sp_bytes *mem, sp_config *c, sp_error *err)
 {
-    char *text = sp_read_input(path, mem, CONFIG_FILE_MAX, NULL, err);
+    size_t len = 0;
+    char *text = sp_read_input(path, mem, CONFIG_FILE_MAX, &len, err);
     if (!text)
         return err ? err->code : SP_EIO;
+    /* A NUL byte would end the text early and drop the lines after it unseen. */
+    const char *nul = memchr(text, '\0', len);
+    if (nul) {
+        int line = 1;
+        for (const char *p = text; p < nul; p++)
+            line += *p == '\n';
+        int rc = sp_fail(err, SP_EFORMAT, "%.1000s:%d: NUL byte at byte %zu: not a text file",
+                         path, line, (size_t)(nul - text));
+        free(text);
+        return rc;
+    }
     /* The file's endpoints replace the defaults; several endpoint lines add up. */
     int file_endpoints = 0;
     int rc = 0, line_no = 0;

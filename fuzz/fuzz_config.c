@@ -1,7 +1,9 @@
 /* fuzz_config - the daemon's config file parser (daemon/config.c: `key = value` lines,
  * sizes with K/M/G, times in seconds) on arbitrary bytes, read on top of the defaults as
  * the daemon does. A config that loads must print (sp_config_print, as --check does) and
- * hold at least one endpoint; anything else aborts, as does any sanitizer report. */
+ * hold at least one endpoint, and a file holding a NUL byte must be refused (it used to end
+ * the text there, dropping the lines after it unseen); anything else aborts, as does any
+ * sanitizer report. */
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -22,7 +24,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         return 0;
     sp_config_default(c);
     sp_error err;
-    if (sp_config_load_mem("fuzz.conf", data, size, c, &err) == 0) {
+    int rc = sp_config_load_mem("fuzz.conf", data, size, c, &err);
+    if (rc == 0 && memchr(data, '\0', size))
+        abort(); /* a NUL byte hid the rest of the file */
+    if (rc == 0) {
         if (c->n_endpoints < 1 || c->n_endpoints > SP_CONFIG_MAX_ENDPOINTS)
             abort();
         size_t bytes = 0;

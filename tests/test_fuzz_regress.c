@@ -2,10 +2,16 @@
  * leaked or blew up memory, fed back through the same public readers a user calls (the
  * file path API on the committed bytes in tests/fuzz-regress/, or inline bytes), with the
  * clear error each must now give. Each test fails without its fix. */
+#include <fcntl.h>
+#include <limits.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include "clusterdb.h"
+#include "fileio.h"
+#include "template.h"
 #include "test.h"
 
 #define REGRESS "tests/fuzz-regress/"
@@ -22,4 +28,114 @@ TEST(fuzz_clusterdb_counts_are_checked_against_the_file_before_allocating)
                         "least") != NULL);
     CHECK_INT(db.n_shapes, 0);
     CHECK(db.shapes == NULL);
+}
+
+/* A template file with text after its JSON object (a stray brace) loaded as if the text
+ * were not there: cJSON stops after the first value. It must be refused, with the line. */
+TEST(fuzz_template_text_after_the_json_value_is_refused)
+{
+    size_t len;
+    char *good = sp_read_file("models/templates/mug_plain.json", 1 << 20, &len, NULL);
+    REQUIRE(good != NULL);
+    sp_template t;
+    sp_error e = {0};
+    REQUIRE(sp_template_parse(good, "mug_plain.json", &t, &e) == 0);
+    char *bad = malloc(len + 16);
+    REQUIRE(bad != NULL);
+    snprintf(bad, len + 16, "%s}\n", good);
+    CHECK_INT(sp_template_parse(bad, "mug_plain.json", &t, &e), SP_EFORMAT);
+    CHECK(strstr(e.msg, "mug_plain.json: text after the JSON value (line 11)") != NULL);
+    snprintf(bad, len + 16, "%s \n\t\r\n", good);   /* white space after it is fine */
+    CHECK_INT(sp_template_parse(bad, "mug_plain.json", &t, &e), 0);
+    free(bad);
+    free(good);
+}
+
+/* A key given twice: cJSON keeps both and the loader saw only the first. */
+TEST(fuzz_template_key_given_twice_is_refused)
+{
+    const char *json =
+        "{\"name\": \"cup\", \"families\": [\"mug\"], \"nodes\": [\n"
+        "  {\"name\": \"body\", \"label\": \"body\",\n"
+        "   \"size\": {\"x\": [0.3, 0.7, 0.5], \"y\": [0.3, 0.8, 0.6], \"z\": [0.3, 0.7, 0.5],"
+        " \"y\": [0.1, 0.2, 0.15]},\n"
+        "   \"centre\": {\"x\": [-0.1, 0.1, 0], \"y\": [-0.1, 0.1, 0], \"z\": [-0.1, 0.1, 0]}}]}";
+    sp_template t;
+    sp_error e = {0};
+    CHECK_INT(sp_template_parse(json, "cup.json", &t, &e), SP_EFORMAT);
+    CHECK(strstr(e.msg, "cup.json: template cup: node body: field y: given twice") != NULL);
+    /* the same without the second y loads */
+    char once[1024];
+    snprintf(once, sizeof once, "%s", json);
+    char *dup = strstr(once, ", \"y\": [0.1, 0.2, 0.15]");
+    REQUIRE(dup != NULL);
+    memmove(dup, dup + strlen(", \"y\": [0.1, 0.2, 0.15]"), strlen(dup) - 23 + 1);
+    CHECK_INT(sp_template_parse(once, "cup.json", &t, &e), 0);
+}
+
+/* A template file with a NUL byte: the JSON parser stopped there, so the loader saw a
+ * truncated text (or, as here, a valid object with the rest ignored). */
+TEST(fuzz_template_file_with_a_nul_byte_is_refused)
+{
+    sp_template t;
+    sp_error e = {0};
+    CHECK_INT(sp_template_load(REGRESS "template_nul.json", &t, &e), SP_EFORMAT);
+    CHECK(strstr(e.msg, "template_nul.json: byte 360: NUL byte, not a text file") != NULL);
+}
+
+/* The runner is BUILD/tests/run_tests; the daemon of the same build is BUILD/daemon/. */
+static int daemon_binary(char *out, size_t cap)
+{
+    char exe[PATH_MAX];
+    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
+    if (n <= 0)
+        return -1;
+    exe[n] = '\0';
+    for (int i = 0; i < 2; i++) {
+        char *slash = strrchr(exe, '/');
+        if (!slash)
+            return -1;
+        *slash = '\0';
+    }
+    snprintf(out, cap, "%.3000s/daemon/scanparsed", exe);
+    if (access(out, X_OK)) {
+        printf("    skip: %s is not built\n", out);
+        return -1;
+    }
+    return 0;
+}
+
+/* A config file with a NUL byte: the parser stopped at it and dropped the lines after it
+ * (here a bad max_points) unseen. The daemon must refuse the file at start (exit 2) and
+ * say where. The config parser lives in the daemon, so the test runs the real one. */
+TEST(fuzz_config_file_with_a_nul_byte_is_refused)
+{
+    char exe[PATH_MAX + 32];
+    if (daemon_binary(exe, sizeof exe))
+        return;
+    int fd[2];
+    REQUIRE(pipe(fd) == 0);
+    pid_t pid = fork();
+    REQUIRE(pid >= 0);
+    if (pid == 0) {
+        int devnull = open("/dev/null", O_WRONLY);
+        dup2(devnull, 1);
+        dup2(fd[1], 2);
+        close(fd[0]);
+        execl(exe, exe, "--config", REGRESS "config_nul.conf", "--models", "/nonexistent",
+              "--check", (char *)NULL);
+        _exit(127);
+    }
+    close(fd[1]);
+    char out[1024];
+    size_t got = 0;
+    ssize_t r;
+    while (got < sizeof out - 1 && (r = read(fd[0], out + got, sizeof out - 1 - got)) > 0)
+        got += (size_t)r;
+    out[got] = '\0';
+    close(fd[0]);
+    int st;
+    REQUIRE(waitpid(pid, &st, 0) == pid);
+    CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 2);
+    CHECK(strstr(out, "config_nul.conf:2: NUL byte at byte 12: not a text file") != NULL);
 }
