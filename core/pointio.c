@@ -293,6 +293,9 @@ int sp_points_read_ply(const char *path, const sp_points_options *opt, sp_cloud_
 
 /* ---- LZF ------------------------------------------------------------------------------ */
 
+/* Output bytes per input byte of the densest LZF item (a 3-byte back reference of 264). */
+#define LZF_MAX_EXPANSION 88
+
 int sp_lzf_decompress(const uint8_t *in, size_t n_in, uint8_t *out, size_t n_out,
                       sp_error *err)
 {
@@ -788,6 +791,15 @@ static int read_pcd(const char *path, const sp_bytes *mem, const sp_points_optio
         if (csize > avail - 8) {
             rc = sp_fail(err, SP_EFORMAT, "%s: byte %zu: truncated: compressed size %zu, only "
                          "%zu bytes follow", path, off, csize, avail - 8);
+            goto done;
+        }
+        /* LZF's largest item is a 3-byte back reference copying 264 bytes, so a stream
+         * expands at most 88 times: refuse a size no stream of csize bytes can give before
+         * allocating it (a few bytes of header could otherwise ask for gigabytes). */
+        if (usize / LZF_MAX_EXPANSION > csize) {
+            rc = sp_fail(err, SP_EFORMAT, "%s: byte %zu: uncompressed size %zu cannot come "
+                         "from %zu bytes of LZF data (at most %d times as many)", path, off + 4,
+                         usize, csize, LZF_MAX_EXPANSION);
             goto done;
         }
         if (!(raw = malloc(usize))) {

@@ -21,12 +21,13 @@ mkdir -p "$corpus" "$art"
 if [ -n "$(ls -A "$art")" ]; then
     rm -rf "$art.previous" && mv "$art" "$art.previous" && mkdir -p "$art"
 fi
-# -timeout: an input running 10 s is a hang; -rss_limit_mb: one over 2 GiB is a
-# memory blow-up (a header count allocated before it was checked against the data);
-# -max_len: room for a few kB of header and payload beyond the largest seed.
+# -timeout: an input running 10 s is a hang; -malloc_limit_mb: one allocation over
+# 256 MiB from an input of at most 64 kB (-max_len) is a header count trusted before it
+# was checked against the data; -rss_limit_mb: the process over 2 GiB in all.
 start=$(date +%s.%N)
 nice -n 10 "$bin" -max_total_time="$secs" -print_final_stats=1 -timeout=10 \
-    -rss_limit_mb=2048 -max_len=65536 -artifact_prefix="$art/" "$corpus" "$seeds" \
+    -malloc_limit_mb=256 -rss_limit_mb=2048 -max_len=65536 -artifact_prefix="$art/" \
+    "$corpus" "$seeds" \
     >"$log" 2>&1
 rc=$?
 end=$(date +%s.%N)

@@ -11,6 +11,7 @@
 
 #include "clusterdb.h"
 #include "fileio.h"
+#include "pointio.h"
 #include "template.h"
 #include "test.h"
 
@@ -138,4 +139,18 @@ TEST(fuzz_config_file_with_a_nul_byte_is_refused)
     REQUIRE(waitpid(pid, &st, 0) == pid);
     CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 2);
     CHECK(strstr(out, "config_nul.conf:2: NUL byte at byte 12: not a text file") != NULL);
+}
+
+/* A 158-byte binary_compressed PCD claiming 50 million points and 600 MB uncompressed: the
+ * reader allocated the 600 MB before finding the 4-byte stream short. LZF expands at most
+ * 88 times, so the size is refused first (fuzz target pcd, -malloc_limit_mb=256). */
+TEST(fuzz_pcd_uncompressed_size_beyond_what_the_lzf_stream_can_hold_is_refused)
+{
+    sp_cloud_file c;
+    sp_error e = {0};
+    CHECK_INT(sp_points_read(REGRESS "pcd_lzf_size_beyond_stream.pcd", NULL, &c, &e),
+              SP_EFORMAT);
+    CHECK(strstr(e.msg, "pcd_lzf_size_beyond_stream.pcd: byte 150: uncompressed size "
+                        "600000000 cannot come from 4 bytes of LZF data") != NULL);
+    CHECK(c.xyz == NULL && c.n == 0);
 }
