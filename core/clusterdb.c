@@ -238,16 +238,17 @@ static void decode_shape(rbuf *r, sp_cdb *db, sp_cdb_shape *s)
     s->n_fits = get_index(r, SP_CDB_MAX_FITS + 1, "fit count");
     if (r->failed)
         return;
-    if (s->n_fits < 1 || (int)best >= s->n_fits) {
+    /* Compared unsigned: read as int, 2^31 and above became negative and passed. */
+    if (s->n_fits < 1 || best >= (uint32_t)s->n_fits) {
         bad(r, "%s: byte %zu: %s %ld is not one of the shape's fits", "best fit", (long)best);
         return;
     }
     s->best_fit = (int)best;
-    s->cluster = cluster == UINT32_MAX ? -1 : (int)cluster;
-    if (s->cluster >= db->n_clusters) {
+    if (cluster != UINT32_MAX && cluster >= (uint32_t)db->n_clusters) {
         bad(r, "%s: byte %zu: %s %ld out of range", "cluster", (long)cluster);
         return;
     }
+    s->cluster = cluster == UINT32_MAX ? -1 : (int)cluster;
     for (int f = 0; f < s->n_fits && !r->failed; f++) {
         sp_cdb_fit *fit = &s->fits[f];
         fit->template_index = get_index(r, db->n_templates, "fit template");

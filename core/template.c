@@ -11,6 +11,8 @@
 #include "fileio.h"
 
 #define TEMPLATE_FILE_MAX (1u << 20)
+/* Largest magnitude of a range bound (models/templates/README.md). */
+#define TEMPLATE_RANGE_MAX 1000.0
 
 static const char *const axis_names[3] = {"x", "y", "z"};
 
@@ -376,9 +378,15 @@ static int read_range(ctx *c, const char *node, const char *field, const cJSON *
         const cJSON *e = cJSON_GetArrayItem(v, k);
         if (!cJSON_IsNumber(e) || !isfinite(e->valuedouble))
             return fail_at(c, node, field, "range values must be finite numbers");
+        /* The unit is the object's diagonal: a bound past this is a typo, and would turn
+         * into an infinite float (or an infinite box once added to its parent's). */
+        if (fabs(e->valuedouble) > TEMPLATE_RANGE_MAX)
+            return fail_at(c, node, field, "range value %g beyond +-%g (the unit is the "
+                           "object's diagonal)", e->valuedouble, TEMPLATE_RANGE_MAX);
         x[k] = e->valuedouble;
     }
-    if (!(x[0] < x[1]))
+    /* Compared as stored: bounds a float cannot tell apart are an empty range too. */
+    if (!((float)x[0] < (float)x[1]))
         return fail_at(c, node, field, "empty range [%g, %g]: lo must be below hi", x[0], x[1]);
     if (kind == SP_PARAM_SIZE && x[0] <= 0.0)
         return fail_at(c, node, field, "non-positive size range [%g, %g]: a size's lo "

@@ -24,8 +24,11 @@ fi
 # -timeout: an input running 10 s is a hang; -malloc_limit_mb: one allocation over
 # 256 MiB from an input of at most 64 kB (-max_len) is a header count trusted before it
 # was checked against the data; -rss_limit_mb: the process over 2 GiB in all.
+dict=
+[ -f "fuzz/dict/$t.dict" ] && dict="-dict=fuzz/dict/$t.dict"
 start=$(date +%s.%N)
-nice -n 10 "$bin" -max_total_time="$secs" -print_final_stats=1 -timeout=10 \
+# shellcheck disable=SC2086
+nice -n 10 "$bin" $dict -max_total_time="$secs" -print_final_stats=1 -timeout=10 \
     -malloc_limit_mb=256 -rss_limit_mb=2048 -max_len=65536 -artifact_prefix="$art/" \
     "$corpus" "$seeds" \
     >"$log" 2>&1

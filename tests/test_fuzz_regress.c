@@ -154,3 +154,37 @@ TEST(fuzz_pcd_uncompressed_size_beyond_what_the_lzf_stream_can_hold_is_refused)
                         "600000000 cannot come from 4 bytes of LZF data") != NULL);
     CHECK(c.xyz == NULL && c.n == 0);
 }
+
+/* A template whose offset range reaches 2.2e111: finite as a double, infinite once stored
+ * as a float, so an instance at the top of the range had an infinite box (fuzz target
+ * template's oracle). Bounds beyond +-1000 (the unit is the object's diagonal) are refused,
+ * and so are bounds a float cannot tell apart. */
+TEST(fuzz_template_range_bounds_must_be_sane_floats)
+{
+    sp_template t;
+    sp_error e = {0};
+    CHECK_INT(sp_template_load(REGRESS "template_range_beyond_float.json", &t, &e), SP_EFORMAT);
+    CHECK(strstr(e.msg, "template chair_arms: node leg_lb: field offset.x: range value "
+                        "2.22222e+111 beyond +-1000") != NULL);
+    const char *tight =
+        "{\"name\": \"cup\", \"families\": [\"mug\"], \"nodes\": [\n"
+        "  {\"name\": \"body\", \"label\": \"body\",\n"
+        "   \"size\": {\"x\": [0.3, 0.7, 0.5], \"y\": [0.3, 0.30000000001], \"z\": [0.3, 0.7]},\n"
+        "   \"centre\": {\"x\": [-0.1, 0.1], \"y\": [-0.1, 0.1], \"z\": [-0.1, 0.1]}}]}";
+    CHECK_INT(sp_template_parse(tight, "cup.json", &t, &e), SP_EFORMAT);
+    CHECK(strstr(e.msg, "node body: field size.y: empty range") != NULL);
+}
+
+/* Cluster database shapes whose best fit (0xff000000) or cluster (2^31) index was read as
+ * an int, became negative, and passed the range check (fuzz target clusterdb's oracle):
+ * the loader promised indices in range and returned a negative one. */
+TEST(fuzz_clusterdb_indices_of_2_to_the_31_and_above_are_out_of_range)
+{
+    sp_cdb db;
+    sp_error e = {0};
+    CHECK_INT(sp_cdb_read(REGRESS "clusterdb_best_fit_2e31.db", &db, &e), SP_EFORMAT);
+    CHECK(strstr(e.msg, "byte 628: best fit 4278190080 is not one of the shape's fits") != NULL);
+    CHECK_INT(sp_cdb_read(REGRESS "clusterdb_cluster_2e31.db", &db, &e), SP_EFORMAT);
+    CHECK(strstr(e.msg, "byte 628: cluster 2147483648 out of range") != NULL);
+    CHECK(db.shapes == NULL);
+}
