@@ -60,7 +60,8 @@ printf 'fuzz %-10s %10s executions %7s s  %s crashes  corpus %s files\n' "$t" "$
     "$seconds" "$crashes" "$files"
 if [ "$crashes" -ne 0 ]; then
     echo "fuzz/run.sh: $t found a problem; see $log and $art/" >&2
-    grep -E "^==[0-9]+==ERROR|SUMMARY|runtime error|Test unit written" "$log" | head -5 >&2
+    grep -E -A14 "^==[0-9]+== ?ERROR|runtime error" "$log" | head -30 >&2
+    grep -E "^SUMMARY|Test unit written" "$log" >&2
     exit 1
 fi
 exit 0
