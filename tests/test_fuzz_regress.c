@@ -143,7 +143,8 @@ TEST(fuzz_config_file_with_a_nul_byte_is_refused)
 
 /* A 158-byte binary_compressed PCD claiming 50 million points and 600 MB uncompressed: the
  * reader allocated the 600 MB before finding the 4-byte stream short. LZF expands at most
- * 88 times, so the size is refused first (fuzz target pcd, -malloc_limit_mb=256). */
+ * 88 times, so the size is refused first (found by review; the pcd target reports the
+ * input as out-of-memory under run.sh's -malloc_limit_mb=256). */
 TEST(fuzz_pcd_uncompressed_size_beyond_what_the_lzf_stream_can_hold_is_refused)
 {
     sp_cloud_file c;
