@@ -213,11 +213,23 @@ static char *trim(char *s)
     return s;
 }
 
-int sp_config_load(const char *path, sp_config *c, sp_error *err)
+static int load(const char *path, const sp_bytes *mem, sp_config *c, sp_error *err)
 {
-    char *text = sp_read_file(path, CONFIG_FILE_MAX, NULL, err);
+    size_t len = 0;
+    char *text = sp_read_input(path, mem, CONFIG_FILE_MAX, &len, err);
     if (!text)
         return err ? err->code : SP_EIO;
+    /* A NUL byte would end the text early and drop the lines after it unseen. */
+    const char *nul = memchr(text, '\0', len);
+    if (nul) {
+        int line = 1;
+        for (const char *p = text; p < nul; p++)
+            line += *p == '\n';
+        int rc = sp_fail(err, SP_EFORMAT, "%.1000s:%d: NUL byte at byte %zu: not a text file",
+                         path, line, (size_t)(nul - text));
+        free(text);
+        return rc;
+    }
     /* The file's endpoints replace the defaults; several endpoint lines add up. */
     int file_endpoints = 0;
     int rc = 0, line_no = 0;
@@ -266,6 +278,18 @@ int sp_config_load(const char *path, sp_config *c, sp_error *err)
     }
     free(text);
     return rc;
+}
+
+int sp_config_load(const char *path, sp_config *c, sp_error *err)
+{
+    return load(path, NULL, c, err);
+}
+
+int sp_config_load_mem(const char *name, const void *data, size_t len, sp_config *c,
+                       sp_error *err)
+{
+    sp_bytes mem = {.data = data, .len = len};
+    return load(name, &mem, c, err);
 }
 
 void sp_config_print(const sp_config *c, void (*line)(const char *text, void *arg), void *arg)

@@ -65,6 +65,9 @@ int sp_config_set(sp_config *c, const char *key, const char *value, const char *
 
 /* Reads a config file on top of *c. */
 int sp_config_load(const char *path, sp_config *c, sp_error *err);
+/* The same over len bytes at data (not kept); name stands for the path in messages. */
+int sp_config_load_mem(const char *name, const void *data, size_t len, sp_config *c,
+                       sp_error *err);
 
 /* The checks across keys, after every source was read: CURVE needs both the secret key
  * file and the allow-list; a bound tcp endpoint on anything but a loopback address needs
