@@ -1538,24 +1538,37 @@ TEST(daemon_lazy_pirate_retries_of_a_long_job_wait_for_it_and_compute_it_once)
 /* parse over the wire against the library call on the same scan and the same models: the
  * shipped model folder (models/), with the default collection regenerated into the
  * daemon's folder by the generator of this build (the cluster database names its meshes). */
+/* The default collection regenerated into dir/collection by this build's generator, and a
+ * daemon of one worker serving models/ with it. 0 when it is ready, 1 when a binary is not
+ * built (dir is then removed), -1 on failure. */
+static int start_parse_daemon(daemon_t *d, const char *dir, char *collection, size_t cap)
+{
+    char gen[PATH_MAX], cmd[PATH_MAX * 3];
+    if (binary("tools/scanparse-gen", gen, sizeof gen)) {
+        rm_tree(dir);
+        return 1;
+    }
+    snprintf(collection, cap, "%s/collection", dir);
+    snprintf(cmd, sizeof cmd, "%s --out %s --per-family 200 --seed 2018 --format ply >/dev/null 2>&1",
+             gen, collection);
+    if (system(cmd) != 0)
+        return -1;
+    const char *extra[] = {"--workers", "1", "--collection", collection, NULL};
+    int rc = daemon_start(d, 0, "path:models", extra);
+    if (rc > 0)
+        rm_tree(dir);
+    return rc;
+}
+
 TEST(daemon_parse_matches_the_library_call_on_a_real_scan)
 {
-    char gen[PATH_MAX], cmd[PATH_MAX * 3], collection[PATH_MAX + 16];
-    if (binary("tools/scanparse-gen", gen, sizeof gen))
-        return;
+    char collection[PATH_MAX + 16];
     daemon_t d;
     char dir[] = "/tmp/sp-parse-XXXXXX";
     REQUIRE(mkdtemp(dir));
-    snprintf(collection, sizeof collection, "%s/collection", dir);
-    snprintf(cmd, sizeof cmd, "%s --out %s --per-family 200 --seed 2018 --format ply >/dev/null 2>&1",
-             gen, collection);
-    REQUIRE(system(cmd) == 0);
-    const char *extra[] = {"--workers", "1", "--collection", collection, NULL};
-    int rc = daemon_start(&d, 0, "path:models", extra);
-    if (rc > 0) {
-        rm_tree(dir);
+    int rc = start_parse_daemon(&d, dir, collection, sizeof collection);
+    if (rc > 0)
         return;
-    }
     REQUIRE(rc == 0);
     sp_client *c = connect_to(&d);
     REQUIRE(c);
@@ -1986,22 +1999,15 @@ TEST(daemon_scene_parses_real_frames_and_the_client_writes_the_merged_scene)
     const char *boxes[2] = {"tests/data/scenes/office1.boxes.nofamily.json",
                             "tests/data/scenes/table_scene_mug_stereo_textured.boxes.json"};
     REQUIRE(access(frames[0], R_OK) == 0 && access(frames[1], R_OK) == 0);
-    char gen[PATH_MAX], exe[PATH_MAX], cmd[PATH_MAX * 4], collection[PATH_MAX + 16];
-    if (binary("tools/scanparse-gen", gen, sizeof gen) || binary("client/scanparse", exe, sizeof exe))
+    char exe[PATH_MAX], cmd[PATH_MAX * 4], collection[PATH_MAX + 16];
+    if (binary("client/scanparse", exe, sizeof exe))
         return;
     daemon_t d;
     char dir[] = "/tmp/sp-scene-d-XXXXXX";
     REQUIRE(mkdtemp(dir));
-    snprintf(collection, sizeof collection, "%s/collection", dir);
-    snprintf(cmd, sizeof cmd, "%s --out %s --per-family 200 --seed 2018 --format ply >/dev/null 2>&1",
-             gen, collection);
-    REQUIRE(system(cmd) == 0);
-    const char *extra[] = {"--workers", "1", "--collection", collection, NULL};
-    int rc = daemon_start(&d, 0, "path:models", extra);
-    if (rc > 0) {
-        rm_tree(dir);
+    int rc = start_parse_daemon(&d, dir, collection, sizeof collection);
+    if (rc > 0)
         return;
-    }
     REQUIRE(rc == 0);
     for (int s = 0; s < 2; s++) {
         char out[PATH_MAX + 16], path[PATH_MAX + 64];

@@ -28,6 +28,7 @@
 #include "dataset.h"
 #include "meshio.h"
 #include "pipeline.h"
+#include "chamfer.h"
 #include "progress.h"
 #include "results.h"
 #include "sample.h"
@@ -61,30 +62,13 @@ static figures *row(table *t, const char *family)
     return f;
 }
 
-/* Mean of squared nearest-neighbour distances from a to b (brute force; a few thousand). */
-static double one_way(const float *a, size_t na, const float *b, size_t nb)
-{
-    double sum = 0;
-    for (size_t i = 0; i < na; i++) {
-        float best = INFINITY;
-        for (size_t j = 0; j < nb; j++) {
-            float dx = a[3 * i] - b[3 * j], dy = a[3 * i + 1] - b[3 * j + 1], dz = a[3 * i + 2] - b[3 * j + 2];
-            float d = dx * dx + dy * dy + dz * dz;
-            best = d < best ? d : best;
-        }
-        sum += best;
-    }
-    return na ? sum / (double)na : 0;
-}
-
 /* Symmetric Chamfer on the true shape normalised to unit bounding-box diagonal. */
 static double chamfer(const sp_mesh *recovered, const sp_samples *truth, double diag, sp_error *err)
 {
     sp_samples s;
     if (recovered->n_faces == 0 || sp_sample_surface(recovered, CHAMFER_POINTS, 5, &s, err))
         return NAN;
-    double c = (one_way(s.xyz, s.n, truth->xyz, truth->n) + one_way(truth->xyz, truth->n, s.xyz, s.n)) /
-               (diag * diag);
+    double c = sp_chamfer_points(s.xyz, s.n, truth->xyz, truth->n) / (diag * diag);
     sp_samples_clear(&s);
     return c;
 }

@@ -35,6 +35,7 @@
 #include "label.h"
 #include "meshio.h"
 #include "pipeline.h"
+#include "chamfer.h"
 #include "progress.h"
 #include "rng.h"
 #include "sample.h"
@@ -240,21 +241,6 @@ static sp_scene_box true_box(const scene *s, int i, const float level[9])
     return b;
 }
 
-static double one_way(const float *a, size_t na, const float *b, size_t nb)
-{
-    double sum = 0;
-    for (size_t i = 0; i < na; i++) {
-        float best = INFINITY;
-        for (size_t j = 0; j < nb; j++) {
-            float dx = a[3 * i] - b[3 * j], dy = a[3 * i + 1] - b[3 * j + 1], dz = a[3 * i + 2] - b[3 * j + 2];
-            float d = dx * dx + dy * dy + dz * dz;
-            best = d < best ? d : best;
-        }
-        sum += best;
-    }
-    return na ? sum / (double)na : 0;
-}
-
 /* Chamfer of a recovered mesh (camera frame) to the true object (its world mesh). */
 static double chamfer(const sp_mesh *rec, const scene *s, int i, sp_error *err)
 {
@@ -272,7 +258,7 @@ static double chamfer(const sp_mesh *rec, const scene *s, int i, sp_error *err)
     }
     sp_bounds tb = sp_mesh_bounds(truth);
     double diag = sp_bounds_diagonal(&tb);
-    double c = (one_way(a.xyz, a.n, t.xyz, t.n) + one_way(t.xyz, t.n, a.xyz, a.n)) / (diag * diag);
+    double c = sp_chamfer_points(a.xyz, a.n, t.xyz, t.n) / (diag * diag);
     sp_samples_clear(&a);
     sp_samples_clear(&t);
     return c;
