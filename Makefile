@@ -303,13 +303,17 @@ $(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 # fitted through the client, the result files listed, the daemon stopped.
 DEMO_DIR      ?= $(BUILD)/demo
 DEMO_ENDPOINT ?= tcp://127.0.0.1:5599
+# PCN's chair faces +X and is not in metres: its box (as a detector would give it, turned
+# 90 degrees about +Y) and --unscaled say so.
+DEMO_POSE := --pose-box -0.0003,-0.0022,-0.0002,0.456,0.739,0.478,1.5708 --unscaled
 demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
 	@rm -rf $(DEMO_DIR) && mkdir -p $(DEMO_DIR)
 	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models --collection $(GEN_DIR) \
 	    2>$(DEMO_DIR)/daemon.log & echo $$! > $(DEMO_DIR)/daemon.pid
 	@$(CLIENT_BIN) ping --endpoint $(DEMO_ENDPOINT) --timeout 1 --retries 20
 	@$(CLIENT_BIN) parse tests/data/pcn-partial/chair.pcd --endpoint $(DEMO_ENDPOINT) \
-	    --timeout 30 --out $(DEMO_DIR); rc=$$?; \
+	    --timeout 30 --out $(DEMO_DIR) $(DEMO_POSE) && \
+	    $(CLIENT_BIN) render $(DEMO_DIR) --out $(DEMO_DIR)/chair.view.png; rc=$$?; \
 	    kill -TERM `cat $(DEMO_DIR)/daemon.pid`; \
 	    while kill -0 `cat $(DEMO_DIR)/daemon.pid` 2>/dev/null; do sleep 0.1; done; \
 	    ls -l $(DEMO_DIR); exit $$rc
