@@ -12,6 +12,7 @@ retries of PROTOCOL.md section 6, exactly as the C client (proto/client.c) does 
 One Client belongs to one thread.
 """
 import itertools
+import math
 import os
 import time
 
@@ -98,7 +99,8 @@ class Client:
             resend = False
             while not resend:
                 left = deadline - time.monotonic()
-                events = dict(poller.poll(max(0, int(left * 1000)))) if left > 0 else {}
+                # rounded up: a poll cut short by the rounding must not count as a timeout
+                events = dict(poller.poll(math.ceil(left * 1000))) if left > 0 else {}
                 if self._socket not in events:
                     if timeouts < self.retries:
                         timeouts += 1
