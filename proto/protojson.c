@@ -269,6 +269,16 @@ int pj_string(const cJSON *obj, const char *where, const char *name, int require
     return 0;
 }
 
+int pj_get_float(const cJSON *obj, const char *where, const char *name, float *out,
+                 sp_proto_error *err)
+{
+    double d;
+    int rc = pj_number(obj, where, name, 1, -1e30, 1e30, &d, NULL, err);
+    if (!rc)
+        *out = (float)d;
+    return rc;
+}
+
 int pj_numbers(const cJSON *obj, const char *where, const char *name, int required, size_t n,
                double lo, double hi, double *out, int *present, sp_proto_error *err)
 {

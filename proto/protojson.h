@@ -34,6 +34,10 @@ int pj_bool(const cJSON *obj, const char *where, const char *name, int required,
 /* A string of 1..cap-1 bytes whose every byte passes ok (NULL: any printable UTF-8). */
 int pj_string(const cJSON *obj, const char *where, const char *name, int required, char *out,
               size_t cap, int (*ok)(int c), int *present, sp_proto_error *err);
+/* A required number a float holds (|x| <= 1e30), stored as float: the replies' coordinates
+ * and energies. */
+int pj_get_float(const cJSON *obj, const char *where, const char *name, float *out,
+                 sp_proto_error *err);
 /* An array of exactly n finite numbers in [lo, hi]. */
 int pj_numbers(const cJSON *obj, const char *where, const char *name, int required, size_t n,
                double lo, double hi, double *out, int *present, sp_proto_error *err);

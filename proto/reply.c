@@ -410,16 +410,6 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
 
 /* ================================================================== decoding */
 
-static int get_f(const cJSON *o, const char *where, const char *name, float *out,
-                 sp_proto_error *err)
-{
-    double d;
-    int rc = pj_number(o, where, name, 1, -BIG, BIG, &d, NULL, err);
-    if (!rc)
-        *out = (float)d;
-    return rc;
-}
-
 static int get_d(const cJSON *o, const char *where, const char *name, double lo, double hi,
                  double *out, sp_proto_error *err)
 {
@@ -487,11 +477,11 @@ static int decode_energy(const cJSON *root, sp_proto_energy *e, sp_proto_error *
 {
     const cJSON *o;
     int rc;
-    if ((rc = get_obj(root, "", "energy", &o, err)) || (rc = get_f(o, "energy", "proj", &e->proj, err)) ||
-        (rc = get_f(o, "energy", "bbox", &e->bbox, err)) ||
-        (rc = get_f(o, "energy", "min", &e->min, err)) ||
-        (rc = get_f(o, "energy", "disent", &e->disent, err)) ||
-        (rc = get_f(o, "energy", "total", &e->total, err)))
+    if ((rc = get_obj(root, "", "energy", &o, err)) || (rc = pj_get_float(o, "energy", "proj", &e->proj, err)) ||
+        (rc = pj_get_float(o, "energy", "bbox", &e->bbox, err)) ||
+        (rc = pj_get_float(o, "energy", "min", &e->min, err)) ||
+        (rc = pj_get_float(o, "energy", "disent", &e->disent, err)) ||
+        (rc = pj_get_float(o, "energy", "total", &e->total, err)))
         return rc;
     return 0;
 }
@@ -573,14 +563,14 @@ static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int
         (rc = decode_params(t, r->param_names, r->params, &r->n_params, err)) ||
         (rc = decode_boxes(t, r->boxes, &r->n_boxes, err)) ||
         (rc = decode_energy(root, &r->energy, err)) ||
-        (rc = get_f(root, "", "support", &r->support, err)) ||
+        (rc = pj_get_float(root, "", "support", &r->support, err)) ||
         (rc = get_d(root, "", "score", -BIG, BIG, &r->score, err)))
         return rc;
     GET_INT(root, "", "evaluations", 0, SP_PROTO_MAX_SEED, r->evaluations);
     GET_INT(root, "", "best_start", 0, SP_PROTO_MAX_FIT_STARTS, r->best_start);
     if ((rc = get_obj(root, "", "frame", &f, err)) ||
         (rc = get_vec3f(f, "frame", "centre", r->frame_centre, err)) ||
-        (rc = get_f(f, "frame", "scale", &r->frame_scale, err)) ||
+        (rc = pj_get_float(f, "frame", "scale", &r->frame_scale, err)) ||
         (rc = get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
                           sizeof r->labels[0], &r->n_labels, err)) ||
         (rc = decode_models(root, &r->models, err)) ||
@@ -637,7 +627,7 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
         if (!e)
             return sp_proto_fail(err, SP_PROTO_MISSING_FIELD, "missing field %s.energy", where);
         if (!cJSON_IsNull(e)) {
-            if ((rc = get_f(c, where, "energy", &k->energy, err)))
+            if ((rc = pj_get_float(c, where, "energy", &k->energy, err)))
                 return rc;
             k->has_energy = 1;
         }
@@ -660,7 +650,7 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
         if (!dist)
             return sp_proto_fail(err, SP_PROTO_MISSING_FIELD, "missing field retrieved.distance");
         if (!cJSON_IsNull(dist)) {
-            if ((rc = get_f(rt, "retrieved", "distance", &r->retrieved_distance, err)))
+            if ((rc = pj_get_float(rt, "retrieved", "distance", &r->retrieved_distance, err)))
                 return rc;
             r->has_distance = 1;
         }

@@ -200,16 +200,6 @@ static int get_strings(const cJSON *o, const char *where, const char *name, int 
     return 0;
 }
 
-static int get_f(const cJSON *o, const char *where, const char *name, float *out,
-                 sp_proto_error *err)
-{
-    double d;
-    int rc = pj_number(o, where, name, 1, -BIG, BIG, &d, NULL, err);
-    if (!rc)
-        *out = (float)d;
-    return rc;
-}
-
 static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_proto_error *err)
 {
     char where[24], status[8];
@@ -222,7 +212,7 @@ static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_pro
     o->ok = strcmp(status, "ok") == 0;
     GET_INT(c, where, "points", 0, SP_PROTO_MAX_SEED, o->n_points);
     GET_INT(c, where, "support_points", 0, SP_PROTO_MAX_SEED, o->n_support);
-    if ((rc = get_f(c, where, "yaw", &o->yaw, err)))
+    if ((rc = pj_get_float(c, where, "yaw", &o->yaw, err)))
         return rc;
     if (!o->ok)
         return pj_string(c, where, "error", 1, o->error, sizeof o->error, NULL, NULL, err);
@@ -231,8 +221,8 @@ static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_pro
     if ((rc = pj_string(c, where, "template", 1, o->template_name, sizeof o->template_name, NULL,
                         NULL, err)) ||
         (rc = pj_string(c, where, "family", 1, o->family, sizeof o->family, NULL, NULL, err)) ||
-        (rc = get_f(c, where, "energy", &o->energy, err)) ||
-        (rc = get_f(c, where, "score", &o->score, err)) ||
+        (rc = pj_get_float(c, where, "energy", &o->energy, err)) ||
+        (rc = pj_get_float(c, where, "score", &o->score, err)) ||
         (rc = pj_numbers(c, where, "to_scene", 1, 16, -BIG, BIG, o->to_scene, NULL, err)) ||
         (rc = get_strings(c, where, "labels", SP_PROTO_MAX_OBJECT_LABELS, o->labels[0],
                           sizeof o->labels[0], &o->n_labels, err)) ||
@@ -292,7 +282,7 @@ int sp_proto_scene_decode_reply(const cJSON *root, const sp_proto_frame *frames,
     if (cJSON_IsObject(pl)) {
         r->has_plane = 1;
         if ((rc = pj_numbers(pl, "up.plane", "normal", 1, 3, -BIG, BIG, v, NULL, err)) ||
-            (rc = get_f(pl, "up.plane", "d", &r->plane_d, err)))
+            (rc = pj_get_float(pl, "up.plane", "d", &r->plane_d, err)))
             return rc;
         for (int k = 0; k < 3; k++)
             r->plane_normal[k] = (float)v[k];
