@@ -24,6 +24,12 @@
 #define SP_PROTO_JOB_MAX 64              /* characters of a job id */
 #define SP_PROTO_NAME_MAX 48             /* template and family names, NUL included */
 #define SP_PROTO_MESSAGE_MAX 256         /* error messages, NUL included */
+/* The largest coordinate magnitude a request may carry (metres). The fitter normalises a
+ * cloud by its bounding-box centre and diagonal in float: with every |coordinate| <= 1e15
+ * the extent is <= 2e15, its square summed over three axes <= 1.2e31 and over a million
+ * points <= 1.2e37, all below FLT_MAX (3.4e38); past it the diagonal (or the sums) can
+ * overflow and the normalised cloud is no longer finite. Larger is bad_points. */
+#define SP_PROTO_MAX_COORD 1e15
 #define SP_PROTO_MIN_POINTS 8            /* fewer points carry no structure (core's minimum) */
 #define SP_PROTO_MAX_BOXES 32            /* boxes in a reply (template nodes) */
 #define SP_PROTO_MAX_PARAMS 96

@@ -87,6 +87,73 @@ static int find_duplicate(const cJSON *item, sp_proto_error *err)
     return 0;
 }
 
+/* Strings whole. cJSON hands out every string and field name as a C string, so one that
+ * held an escaped NUL (\u0000) would be read up to it: "ab\u0000cd" as "ab", a key
+ * "options\u0000typo" as "options". The frame has no raw NUL byte (utf8_bad_byte), so a
+ * NUL in a decoded string can only come from that escape: finding it in the source text
+ * makes every C string of the tree exactly as long as its JSON string, and every later
+ * comparison (strcmp, strlen) compares the whole value. The tree is walked in document
+ * order beside the text's string tokens (cJSON has checked the syntax, so outside a
+ * string a quote only ever opens the next one), which names the field for the message. */
+typedef struct {
+    const char *s;
+    size_t n, pos;
+} pj_tokens;
+
+/* The next string token; *nul is set when it holds a \u0000 escape. -1 when none is left
+ * (not reached for text cJSON parsed). */
+static int next_string(pj_tokens *t, int *nul)
+{
+    size_t i = t->pos;
+    while (i < t->n && t->s[i] != '"')
+        i++;
+    if (i >= t->n)
+        return -1;
+    *nul = 0;
+    for (i++; i < t->n && t->s[i] != '"'; i++)
+        if (t->s[i] == '\\') {
+            if (i + 5 < t->n && t->s[i + 1] == 'u' && memcmp(t->s + i + 2, "0000", 4) == 0)
+                *nul = 1;
+            i++; /* the escaped character, a quote included */
+        }
+    t->pos = i + 1;
+    return 0;
+}
+
+static int strings_whole(const cJSON *item, pj_tokens *t, char *where, size_t cap,
+                         sp_proto_error *err)
+{
+    size_t len = strlen(where);
+    int i = 0, nul;
+    for (const cJSON *c = item->child; c; c = c->next, i++) {
+        if (cJSON_IsObject(item)) {
+            if (next_string(t, &nul))
+                return sp_proto_fail(err, SP_PROTO_MALFORMED, "header: lost in the text");
+            if (nul)
+                return sp_proto_fail(err, SP_PROTO_BAD_FIELD,
+                                     "%s%sfield name \"%.64s\\u0000...\" holds an escaped NUL "
+                                     "(\\u0000)", where, len ? ": " : "", c->string ? c->string : "");
+            snprintf(where + len, cap - len, "%s%.64s", len ? "." : "", c->string ? c->string : "");
+        } else {
+            snprintf(where + len, cap - len, "[%d]", i);
+        }
+        if (cJSON_IsString(c)) {
+            if (next_string(t, &nul))
+                return sp_proto_fail(err, SP_PROTO_MALFORMED, "header: lost in the text");
+            if (nul)
+                return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: an escaped NUL (\\u0000) "
+                                     "after character %zu; strings hold no NUL", where,
+                                     strlen(c->valuestring ? c->valuestring : ""));
+        } else if (cJSON_IsObject(c) || cJSON_IsArray(c)) {
+            int rc = strings_whole(c, t, where, cap, err);
+            if (rc)
+                return rc;
+        }
+        where[len] = '\0';
+    }
+    return 0;
+}
+
 int pj_parse_header(const sp_proto_frame *f, cJSON **out, sp_proto_error *err)
 {
     *out = NULL;
@@ -119,6 +186,11 @@ int pj_parse_header(const sp_proto_frame *f, cJSON **out, sp_proto_error *err)
         return sp_proto_fail(err, SP_PROTO_MALFORMED, "header frame is JSON but not an object");
     }
     int rc = find_duplicate(root, err);
+    if (!rc) {
+        pj_tokens t = {(const char *)s, used, 0};
+        char where[256] = "";
+        rc = strings_whole(root, &t, where, sizeof where, err);
+    }
     if (rc) {
         cJSON_Delete(root);
         return rc;
@@ -360,7 +432,8 @@ int pj_job_char(int c)
 /* cJSON prints doubles with 15 significant digits and calls that a round trip when the
  * value comes back within a relative epsilon, which loses the last bits (2^53 - 1 prints
  * as 9.00719925474099e+15). Numbers are printed here instead, as raw JSON text: the
- * shortest form that reads back exactly, and null for what JSON cannot hold. */
+ * shortest form that reads back exactly, and a raw null for what JSON cannot hold, which
+ * pj_finish refuses to print (a reply carries finite numbers only). */
 cJSON *pj_num(double d)
 {
     char buf[40];
@@ -447,11 +520,46 @@ cJSON *pj_reply_header(int type, const char *job, int ok)
     return root;
 }
 
+/* pj_num and pj_float write a non-finite value as the raw text null, and they are the
+ * only writers of raw items: a raw null in a tree is a number JSON cannot carry. A reply
+ * is never sent with one (a null box centre is no answer); where names the first. */
+static int find_nonfinite(const cJSON *item, char *where, size_t cap)
+{
+    size_t len = strlen(where);
+    int i = 0;
+    for (const cJSON *c = item->child; c; c = c->next, i++) {
+        if (cJSON_IsObject(item))
+            snprintf(where + len, cap - len, "%s%.64s", len ? "." : "", c->string ? c->string : "");
+        else
+            snprintf(where + len, cap - len, "[%d]", i);
+        if ((cJSON_IsRaw(c) && c->valuestring && strcmp(c->valuestring, "null") == 0) ||
+            ((cJSON_IsObject(c) || cJSON_IsArray(c)) && find_nonfinite(c, where, cap)))
+            return 1;
+        where[len] = '\0';
+    }
+    return 0;
+}
+
+int pj_frame_finite(const float *v, size_t n, const char *name, sp_proto_error *err)
+{
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(v[i]))
+            return sp_proto_fail(err, SP_PROTO_INTERNAL, "the reply's %s[%zu] is not finite "
+                                 "(%g); not sent", name, i, (double)v[i]);
+    return 0;
+}
+
 int pj_finish(cJSON *root, sp_proto_msg *out, sp_proto_error *err)
 {
     sp_proto_msg_clear(out);
     if (!root)
         return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory to build the header");
+    char where[256] = "";
+    if (find_nonfinite(root, where, sizeof where)) {
+        cJSON_Delete(root);
+        return sp_proto_fail(err, SP_PROTO_INTERNAL, "the reply's %s is not a finite number; "
+                             "not sent", where);
+    }
     char *text = cJSON_PrintUnformatted(root);
     cJSON_Delete(root);
     if (!text)

@@ -62,8 +62,13 @@ int pj_add(cJSON *obj, const char *name, cJSON *item);  /* takes item; -1 on NUL
 /* The envelope of every reply header: v, type, job (null when ""), status. */
 cJSON *pj_reply_header(int type, const char *job, int ok);
 
-/* Prints root into frame 0 of out (out cleared first) and frees root. */
+/* Prints root into frame 0 of out (out cleared first) and frees root. A tree holding a
+ * non-finite number (a pj_num or pj_float of NaN or infinity) is not printed: INTERNAL,
+ * naming the field. */
 int pj_finish(cJSON *root, sp_proto_msg *out, sp_proto_error *err);
+
+/* INTERNAL naming name[i] when a float of a reply frame is not finite, else 0. */
+int pj_frame_finite(const float *v, size_t n, const char *name, sp_proto_error *err);
 
 /* Little-endian 32-bit arrays in and out of frames: n elements of 4 bytes. */
 void pj_le32_read(void *dst, const void *src, size_t n);

@@ -391,6 +391,11 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
         cJSON_Delete(root);
         root = NULL;
     }
+    if (r->has_mesh && (rc = pj_frame_finite(r->vertices, 3 * r->n_vertices, "mesh_vertices",
+                                             err))) {
+        cJSON_Delete(root);
+        return rc;
+    }
     if ((rc = pj_finish(root, out, err)))
         return rc;
     int fail = 0;

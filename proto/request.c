@@ -340,10 +340,17 @@ static int decode_payload(const sp_proto_frame *frames, int n, sp_proto_request 
     pj_le32_read(r->xyz, frames[1].data, 3 * r->n_points);
     /* a scene's frame says "no depth" with NaN; infinity is never a coordinate */
     int nan_ok = r->type == SP_PROTO_T_SCENE;
-    for (size_t i = 0; i < 3 * r->n_points; i++)
+    for (size_t i = 0; i < 3 * r->n_points; i++) {
         if (nan_ok ? isinf(r->xyz[i]) : !isfinite(r->xyz[i]))
             return sp_proto_fail(err, SP_PROTO_BAD_POINTS, "point %zu: coordinate %c is %s", i / 3,
                                  "xyz"[i % 3], isnan(r->xyz[i]) ? "NaN" : "infinite");
+        if (fabs((double)r->xyz[i]) > SP_PROTO_MAX_COORD)
+            return sp_proto_fail(err, SP_PROTO_BAD_POINTS, "point %zu: coordinate %c is %g, "
+                                 "beyond +-%g m: the cloud's extent could not be represented in "
+                                 "float after normalisation (its squared diagonal would "
+                                 "overflow)", i / 3, "xyz"[i % 3], (double)r->xyz[i],
+                                 SP_PROTO_MAX_COORD);
+    }
     return 0;
 }
 

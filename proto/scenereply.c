@@ -152,7 +152,15 @@ int sp_proto_encode_scene_reply(const char *job, const sp_proto_scene_reply *r,
         cJSON_Delete(root);
         root = NULL;
     }
-    int rc = pj_finish(root, out, err);
+    int rc = 0;
+    if ((r->has_mesh && (rc = pj_frame_finite(r->vertices, 3 * r->n_vertices, "mesh_vertices",
+                                              err))) ||
+        (r->n_inferred && (rc = pj_frame_finite(r->inferred, 3 * r->n_inferred,
+                                                "inferred_points", err)))) {
+        cJSON_Delete(root);
+        return rc;
+    }
+    rc = pj_finish(root, out, err);
     if (rc)
         return rc;
     int fail = add_frame(out, r->point_objects, r->n_points) ||
