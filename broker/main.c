@@ -120,20 +120,20 @@ static int parse_args(int argc, char **argv, options *o)
 }
 
 /* The frontend does not set ROUTER_MANDATORY: a reply for a client that has gone must be
- * dropped, not stop the proxy. ROUTER_HANDOVER lets a client that reconnects with its
- * routing id (a retry) take its replies over from the dead connection. */
+ * dropped, not stop the proxy. ROUTER_HANDOVER stays off (as in the daemon): a second
+ * connection that presents a routing id in use is not served, so that no socket takes
+ * over another client's replies; a retrying client closes its old socket first. */
 static void *open_socket(void *ctx, int type, const char *endpoint, int hwm, const char *role)
 {
     void *sock = zmq_socket(ctx, type);
-    int one = 1, linger = 0;
+    int linger = 0;
     if (!sock) {
         sp_log(SP_LOG_ERROR, NULL, "%s socket: %s", role, zmq_strerror(zmq_errno()));
         return NULL;
     }
     if (zmq_setsockopt(sock, ZMQ_SNDHWM, &hwm, sizeof hwm) ||
         zmq_setsockopt(sock, ZMQ_RCVHWM, &hwm, sizeof hwm) ||
-        zmq_setsockopt(sock, ZMQ_LINGER, &linger, sizeof linger) ||
-        (type == ZMQ_ROUTER && zmq_setsockopt(sock, ZMQ_ROUTER_HANDOVER, &one, sizeof one))) {
+        zmq_setsockopt(sock, ZMQ_LINGER, &linger, sizeof linger)) {
         sp_log(SP_LOG_ERROR, NULL, "%s socket options: %s", role, zmq_strerror(zmq_errno()));
         goto fail;
     }

@@ -103,7 +103,7 @@ void sp_cache_prune(sp_cache *c, double now)
         unlink_entry(c, c->oldest);
 }
 
-const sp_cache_hit *sp_cache_find(sp_cache *c, const void *peer, size_t peer_len,
+sp_cache_hit *sp_cache_find(sp_cache *c, const void *peer, size_t peer_len,
                                   const char *job, double now)
 {
     sp_cache_prune(c, now);
@@ -114,7 +114,8 @@ const sp_cache_hit *sp_cache_find(sp_cache *c, const void *peer, size_t peer_len
 }
 
 int sp_cache_put(sp_cache *c, const void *peer, size_t peer_len, const char *job,
-                 uint64_t digest, const sp_proto_msg *reply, double now)
+                 uint64_t digest, const sp_proto_msg *reply, int sent_fd, unsigned sent_gen,
+                 double now)
 {
     sp_cache_prune(c, now);
     size_t bytes = sizeof(entry) + sp_proto_msg_bytes(reply);
@@ -143,6 +144,8 @@ int sp_cache_put(sp_cache *c, const void *peer, size_t peer_len, const char *job
     memcpy(e->peer, peer, peer_len);
     strcpy(e->job, job);
     e->hit.digest = digest;
+    e->hit.sent_fd = sent_fd;
+    e->hit.sent_gen = sent_gen;
     size_t b = h & (c->n_buckets - 1);
     e->chain = c->buckets[b];
     c->buckets[b] = e;

@@ -48,6 +48,10 @@ typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_scratch *scratch, sp_jo
 sp_job_fn sp_job_function(int type);
 
 enum { SP_JOB_QUEUED, SP_JOB_RUNNING, SP_JOB_DONE };
+
+/* A job's owner: a kind byte ('k' a CURVE key, 'b' a client behind a trusted broker, 'd' a
+ * direct client's routing id) and up to 255 bytes. */
+#define SP_JOB_OWNER_MAX 256
 enum { SP_JOB_CANCEL_NONE, SP_JOB_CANCEL_REQUEST, SP_JOB_CANCEL_DRAIN, SP_JOB_CANCEL_DEADLINE };
 
 typedef struct sp_job {
@@ -58,6 +62,12 @@ typedef struct sp_job {
     unsigned char peer[256];        /* the client's routing id */
     size_t peer_len;
     int delimiter;                  /* the request came with an empty delimiter frame */
+    unsigned char owner[SP_JOB_OWNER_MAX]; /* who the job belongs to (server.c: the CURVE
+                                       key, or the routing id without CURVE) */
+    size_t owner_len;
+    int conn_fd;                    /* the connection the reply goes back on, and its */
+    unsigned conn_gen;              /* generation: another connection on the same fd (or
+                                       the routing id taken over) never gets the reply */
     uint64_t digest;
     double t_received;              /* monotonic seconds */
     double deadline;                /* monotonic seconds: past it the job is stopped and

@@ -9,6 +9,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/random.h>
 #include <systemd/sd-daemon.h>
 #include <time.h>
 #include <unistd.h>
@@ -46,6 +47,16 @@ typedef struct {
     sp_modelset *models;     /* the set new jobs get */
     sp_cache *cache;
     sp_zap *zap;             /* the CURVE allow-list's handler; NULL without CURVE */
+    /* Connections (see "owners and connections" below): the socket monitor's events keep
+     * a generation per descriptor, bumped at every connect and disconnect. */
+    void *mon;               /* PAIR on the ROUTER's monitor */
+    unsigned *conn_gen;      /* owned; conn_cap entries */
+    unsigned char *conn_up;  /* owned; a connection is open on the fd */
+    int conn_cap;
+    /* the routing ids this daemon gave its broker connections (ZMQ_CONNECT_ROUTING_ID):
+     * random, so that only a configured broker's messages are read as envelopes */
+    unsigned char broker_id[SP_CONFIG_MAX_ENDPOINTS][17];
+    int n_broker_ids;
     sp_stats stats;
     sp_job *inflight;      /* every admitted job until its reply is sent */
     int n_inflight;
@@ -108,12 +119,94 @@ typedef struct {
     const unsigned char *peer;
     size_t peer_len;
     int delimiter;
+    unsigned char owner[SP_JOB_OWNER_MAX]; /* who sent it (read_envelope) */
+    size_t owner_len;
+    int conn_fd;             /* the connection it came on, -1 when not known */
+    unsigned conn_gen;
 } envelope;
+
+/* ------------------------------------------------------------------ owners and connections
+ *
+ * A job belongs to its owner, never to a routing id alone: with CURVE the client's public
+ * key (ZAP's User-Id, which zap.c sets to the key's Z85 text), through a configured broker
+ * the client's routing id there (the broker is trusted to keep its clients apart), and
+ * without CURVE the routing id (the trust model of a loopback or ipc daemon: PROTOCOL.md
+ * section 1). Replies of jobs, cache hits, cancel and max_jobs_per_peer follow the owner.
+ *
+ * A reply goes back on the connection the job came in on (or the one its last identical
+ * retry came in on), and only while that connection is open: ROUTER_HANDOVER is off, so
+ * no second connection takes a routing id while its connection lives, and once it has
+ * closed (the monitor's DISCONNECTED for its descriptor bumps the generation) the reply is
+ * not sent to whoever holds the routing id now; it waits in the reply cache for its
+ * owner's retry. Broker connections are exempt: their routing ids are the daemon's own. */
+static void conn_note(server *s, int fd, int up)
+{
+    if (fd < 0)
+        return;
+    if (fd >= s->conn_cap) {
+        int cap = s->conn_cap ? s->conn_cap : 1024;
+        while (cap <= fd)
+            cap *= 2;
+        unsigned *g = realloc(s->conn_gen, (size_t)cap * sizeof *g);
+        if (g)
+            s->conn_gen = g;
+        unsigned char *u = g ? realloc(s->conn_up, (size_t)cap) : NULL;
+        if (!g || !u) {
+            sp_log(SP_LOG_ERROR, NULL, "no memory to track connection %d", fd);
+            return;
+        }
+        s->conn_up = u;
+        memset(s->conn_gen + s->conn_cap, 0, (size_t)(cap - s->conn_cap) * sizeof *g);
+        memset(s->conn_up + s->conn_cap, 0, (size_t)(cap - s->conn_cap));
+        s->conn_cap = cap;
+    }
+    s->conn_gen[fd]++;
+    s->conn_up[fd] = (unsigned char)up;
+}
+
+/* Reads the monitor's events waiting: [event u16, value u32][address]. */
+static void conn_events(server *s)
+{
+    while (s->mon) {
+        zmq_msg_t ev, addr;
+        zmq_msg_init(&ev);
+        if (zmq_msg_recv(&ev, s->mon, ZMQ_DONTWAIT) < 0) {
+            zmq_msg_close(&ev);
+            return;
+        }
+        zmq_msg_init(&addr);
+        if (zmq_msg_more(&ev))
+            zmq_msg_recv(&addr, s->mon, 0);
+        if (zmq_msg_size(&ev) >= 6) {
+            uint16_t e;
+            int32_t fd;
+            memcpy(&e, zmq_msg_data(&ev), 2);
+            memcpy(&fd, (const char *)zmq_msg_data(&ev) + 2, 4);
+            if (e == ZMQ_EVENT_ACCEPTED || e == ZMQ_EVENT_CONNECTED)
+                conn_note(s, fd, 1);
+            else if (e == ZMQ_EVENT_DISCONNECTED)
+                conn_note(s, fd, 0);
+        }
+        zmq_msg_close(&addr);
+        zmq_msg_close(&ev);
+    }
+}
+
+static int conn_open(server *s, int fd, unsigned gen)
+{
+    conn_events(s);
+    return fd >= 0 && fd < s->conn_cap && s->conn_up[fd] && s->conn_gen[fd] == gen;
+}
+
+static int same_owner(const unsigned char *a, size_t na, const unsigned char *b, size_t nb)
+{
+    return na == nb && memcmp(a, b, na) == 0;
+}
 
 /* Sends frames behind the envelope. A peer that has gone (ROUTER_MANDATORY makes that an
  * error) or whose queue is full (HWM) costs its reply, which is logged and counted. */
-static void send_frames(server *s, const envelope *env, const sp_proto_frame *f, int n,
-                        const char *job)
+static int send_frames(server *s, const envelope *env, const sp_proto_frame *f, int n,
+                       const char *job)
 {
     int rc = 0;
     if (env->hop_len)
@@ -133,12 +226,27 @@ static void send_frames(server *s, const envelope *env, const sp_proto_frame *f,
                e == EHOSTUNREACH ? "the peer has gone"
                : e == EAGAIN     ? "the peer's queue is full (hwm)"
                                  : zmq_strerror(e));
+        return -1;
     }
+    return 0;
 }
 
-static void send_msg(server *s, const envelope *env, const sp_proto_msg *m, const char *job)
+static int send_msg(server *s, const envelope *env, const sp_proto_msg *m, const char *job)
 {
-    send_frames(s, env, m->f, m->n, job);
+    return send_frames(s, env, m->f, m->n, job);
+}
+
+/* A job's reply: on the connection it belongs to, while that is open (see above). 0 when
+ * sent. */
+static int deliver(server *s, const envelope *env, const sp_proto_msg *m, const char *job)
+{
+    if (!env->hop_len && !conn_open(s, env->conn_fd, env->conn_gen)) {
+        s->stats.send_failed++;
+        sp_log(SP_LOG_INFO, job, "reply not sent: the connection the job came on has closed "
+               "(a retry of its owner gets it from the reply cache)");
+        return -1;
+    }
+    return send_msg(s, env, m, job);
 }
 
 /* Encodes and sends an error reply; out (may be NULL) keeps the encoded message. */
@@ -209,21 +317,20 @@ static void inflight_unlink(server *s, sp_job *j)
 
 /* Jobs in flight are at most workers + queue_length (busy bounds them), so a scan is as
  * cheap as a table and has nothing to keep in step. */
-static sp_job *inflight_find(server *s, const unsigned char *peer, size_t peer_len,
-                             const char *job)
+static sp_job *inflight_find(server *s, const envelope *env, const char *job)
 {
     for (sp_job *j = s->inflight; j; j = j->next)
-        if (j->peer_len == peer_len && memcmp(j->peer, peer, peer_len) == 0 &&
+        if (same_owner(j->owner, j->owner_len, env->owner, env->owner_len) &&
             strcmp(j->req.job, job) == 0)
             return j;
     return NULL;
 }
 
-static int inflight_of_peer(server *s, const unsigned char *peer, size_t peer_len)
+static int inflight_of_owner(server *s, const envelope *env)
 {
     int n = 0;
     for (sp_job *j = s->inflight; j; j = j->next)
-        n += j->peer_len == peer_len && memcmp(j->peer, peer, peer_len) == 0;
+        n += same_owner(j->owner, j->owner_len, env->owner, env->owner_len);
     return n;
 }
 
@@ -237,7 +344,38 @@ static void job_free(sp_job *j)
 
 static envelope job_envelope(const sp_job *j)
 {
-    return (envelope){j->hop, j->hop_len, j->peer, j->peer_len, j->delimiter};
+    envelope e = {j->hop, j->hop_len, j->peer, j->peer_len, j->delimiter, {0}, j->owner_len,
+                  j->conn_fd, j->conn_gen};
+    memcpy(e.owner, j->owner, j->owner_len);
+    return e;
+}
+
+/* Where a job's reply goes: the envelope and connection it came with (or, for a retry of
+ * it, the retry's). */
+static void job_bind(sp_job *j, const envelope *env)
+{
+    if (env->hop_len) /* no broker: env->hop is NULL, and memcpy wants a pointer even for 0 */
+        memcpy(j->hop, env->hop, env->hop_len);
+    j->hop_len = env->hop_len;
+    memcpy(j->peer, env->peer, env->peer_len);
+    j->peer_len = env->peer_len;
+    j->delimiter = env->delimiter;
+    j->conn_fd = env->conn_fd;
+    j->conn_gen = env->conn_gen;
+}
+
+/* An error reply to an admitted job: on its own connection only (deliver). */
+static void send_job_error(server *s, const sp_job *j, int code, const char *message)
+{
+    envelope env = job_envelope(j);
+    sp_proto_msg m = {0};
+    sp_proto_error perr;
+    if (sp_proto_encode_error(j->req.job, j->req.type, code, message, -1, &m, &perr)) {
+        sp_log(SP_LOG_ERROR, j->req.job, "cannot encode an error reply: %s", perr.msg);
+        return;
+    }
+    deliver(s, &env, &m, j->req.job);
+    sp_proto_msg_clear(&m);
 }
 
 static void maybe_finish(server *s)
@@ -264,14 +402,13 @@ static const char *cancel_message(server *s, int reason, char *buf, size_t cap)
  * with a longer deadline_ms). where says what it was doing. */
 static void answer_timeout(server *s, sp_job *j, const char *where)
 {
-    envelope env = job_envelope(j);
     double ms = 1e3 * (mono_s() - j->t_received);
     double limit_ms = 1e3 * (j->deadline - j->t_received);
     char msg[SP_PROTO_MESSAGE_MAX];
     snprintf(msg, sizeof msg, "the job's deadline of %.0f ms passed (%s after %.0f ms); "
              "deadline_ms asks for more, up to %.0f ms", limit_ms, where, ms,
              1e3 * s->cfg->max_deadline_s);
-    send_error(s, &env, j->req.job, j->req.type, SP_PROTO_TIMEOUT, msg, NULL);
+    send_job_error(s, j, SP_PROTO_TIMEOUT, msg);
     s->stats.timed_out++;
     sp_log(SP_LOG_WARN, j->req.job, "%s timed out: %s", sp_proto_type_name(j->req.type), msg);
 }
@@ -344,8 +481,9 @@ static void complete(server *s, sp_job *j)
     double ms = 1e3 * (mono_s() - j->t_received);
     int code = j->out.code;
     if (code == SP_PROTO_OK) {
-        send_msg(s, &env, &j->out.reply, job);
-        sp_cache_put(s->cache, j->peer, j->peer_len, job, j->digest, &j->out.reply, mono_s());
+        int sent = deliver(s, &env, &j->out.reply, job) == 0;
+        sp_cache_put(s->cache, j->owner, j->owner_len, job, j->digest, &j->out.reply,
+                     sent ? j->conn_fd : -1, j->conn_gen, mono_s());
         s->stats.done++;
         sp_stats_latency(&s->stats, ms);
         sp_log(SP_LOG_INFO, job, "%s %s: %zu points, done in %.1f ms (models generation %lu)",
@@ -355,8 +493,7 @@ static void complete(server *s, sp_job *j)
         answer_timeout(s, j, "running");
     } else if (code == SP_PROTO_CANCELED) {
         char msg[SP_PROTO_MESSAGE_MAX];
-        send_error(s, &env, job, j->req.type, code,
-                   cancel_message(s, j->cancel_reason, msg, sizeof msg), NULL);
+        send_job_error(s, j, code, cancel_message(s, j->cancel_reason, msg, sizeof msg));
         s->stats.canceled++;
         sp_log(SP_LOG_INFO, job, "%s canceled after %.1f ms: %s", sp_proto_type_name(j->req.type),
                ms, msg);
@@ -364,9 +501,15 @@ static void complete(server *s, sp_job *j)
         /* What the input decides again on a retry is cached like a result; a failure of the
          * daemon's own (no memory) is not, so that a retry may succeed. */
         sp_proto_msg m = {0};
-        send_error(s, &env, job, j->req.type, code, j->out.message, &m);
-        if (code != SP_PROTO_INTERNAL)
-            sp_cache_put(s->cache, j->peer, j->peer_len, job, j->digest, &m, mono_s());
+        sp_proto_error perr;
+        int sent = 0;
+        if (sp_proto_encode_error(job, j->req.type, code, j->out.message, -1, &m, &perr))
+            sp_log(SP_LOG_ERROR, job, "cannot encode an error reply: %s", perr.msg);
+        else
+            sent = deliver(s, &env, &m, job) == 0;
+        if (code != SP_PROTO_INTERNAL && m.n)
+            sp_cache_put(s->cache, j->owner, j->owner_len, job, j->digest, &m,
+                         sent ? j->conn_fd : -1, j->conn_gen, mono_s());
         sp_proto_msg_clear(&m);
         s->stats.failed++;
         sp_log(SP_LOG_WARN, job, "%s failed after %.1f ms: %s: %s",
@@ -477,13 +620,11 @@ static void answer_status(server *s, const envelope *env, const sp_proto_request
 static void answer_cancel(server *s, const envelope *env, const sp_proto_request *req)
 {
     sp_proto_cancel_reply r = {.state = SP_PROTO_CANCEL_NOT_FOUND};
-    sp_job *j = inflight_find(s, env->peer, env->peer_len, req->target);
+    sp_job *j = inflight_find(s, env, req->target);
     if (j && sp_pool_remove(s->pool, j) == 0) {
         /* Never started: answered now, under its own id, before the cancel reply. */
         inflight_unlink(s, j);
-        envelope jenv = job_envelope(j);
-        send_error(s, &jenv, j->req.job, j->req.type, SP_PROTO_CANCELED,
-                   "canceled by request before it started", NULL);
+        send_job_error(s, j, SP_PROTO_CANCELED, "canceled by request before it started");
         s->stats.canceled++;
         sp_log(SP_LOG_INFO, j->req.job, "canceled while queued");
         job_free(j);
@@ -511,20 +652,37 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
 {
     const char *job = req->job;
     uint64_t digest = sp_proto_digest(frames, n_frames);
-    const sp_cache_hit *hit = sp_cache_find(s->cache, env->peer, env->peer_len, job, mono_s());
+    sp_cache_hit *hit = sp_cache_find(s->cache, env->owner, env->owner_len, job, mono_s());
     if (hit) {
-        if (hit->digest == digest) {
-            send_msg(s, env, &hit->reply, job);
-            s->stats.cached++;
-            sp_log(SP_LOG_INFO, job, "answered from the reply cache (a retry)");
-        } else {
+        if (hit->digest != digest) {
             refuse(s, env, job, req->type, SP_PROTO_JOB_ID_REUSED,
                    "job id %s was used by this peer for a different request within the last "
                    "%g s; use a new id", job, s->cfg->reply_cache_s);
+        } else if (!env->hop_len && hit->sent_fd == env->conn_fd &&
+                   conn_open(s, hit->sent_fd, hit->sent_gen) && hit->sent_gen == env->conn_gen) {
+            /* The reply went out on this very connection, which is still open: it is on
+             * its way (a retry sent too early), and a second copy would be a duplicate. */
+            s->stats.cached++;
+            sp_log(SP_LOG_INFO, job, "a retry on the connection its reply was sent on: not "
+                   "sent twice");
+        } else if (send_msg(s, env, &hit->reply, job) == 0) {
+            hit->sent_fd = env->conn_fd;
+            hit->sent_gen = env->conn_gen;
+            s->stats.cached++;
+            sp_log(SP_LOG_INFO, job, "answered from the reply cache (a retry)");
         }
         return;
     }
-    if (inflight_find(s, env->peer, env->peer_len, job)) {
+    sp_job *running = inflight_find(s, env, job);
+    if (running && running->digest != digest) {
+        refuse(s, env, job, req->type, SP_PROTO_JOB_ID_REUSED,
+               "job %s of this peer is in flight for a different request (another digest); "
+               "use a new id", job);
+        return;
+    }
+    if (running) {
+        /* the same request again (a retry): its reply goes where the retry came from */
+        job_bind(running, env);
         refuse(s, env, job, req->type, SP_PROTO_JOB_RUNNING,
                "job %s of this peer is still in flight; its reply will follow", job);
         return;
@@ -573,7 +731,7 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
     }
     if (check_job_memory(s, env, req))
         return;
-    int mine = inflight_of_peer(s, env->peer, env->peer_len);
+    int mine = inflight_of_owner(s, env);
     if (mine >= s->cfg->max_jobs_per_peer) {
         refuse(s, env, job, req->type, SP_PROTO_TOO_MANY_JOBS,
                "this peer has %d jobs in flight, limit %d", mine, s->cfg->max_jobs_per_peer);
@@ -590,12 +748,9 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
         refuse(s, env, job, req->type, SP_PROTO_INTERNAL, "no memory for a job");
         return;
     }
-    if (env->hop_len) /* no broker: env->hop is NULL, and memcpy wants a pointer even for 0 */
-        memcpy(j->hop, env->hop, env->hop_len);
-    j->hop_len = env->hop_len;
-    memcpy(j->peer, env->peer, env->peer_len);
-    j->peer_len = env->peer_len;
-    j->delimiter = env->delimiter;
+    job_bind(j, env);
+    memcpy(j->owner, env->owner, env->owner_len);
+    j->owner_len = env->owner_len;
     j->digest = digest;
     j->t_received = t_received;
     j->deadline = t_received + (req->deadline_ms > 0 ? 1e-3 * (double)req->deadline_ms
@@ -619,6 +774,9 @@ typedef struct {
     int n;          /* parts kept */
     int extra;      /* parts past MAX_PARTS, read and dropped */
     size_t bytes;   /* of every part after the routing id */
+    int fd;         /* the connection it came on (ZMQ_SRCFD), and its generation then */
+    unsigned gen;
+    char user[64];  /* ZAP's User-Id: the CURVE key (Z85); "" without CURVE */
 } incoming;
 
 /* Reads one whole message (all its parts). -1 when none was waiting. */
@@ -626,6 +784,9 @@ static int receive(server *s, incoming *in)
 {
     in->n = in->extra = 0;
     in->bytes = 0;
+    in->fd = -1;
+    in->gen = 0;
+    in->user[0] = '\0';
     int more = 1;
     while (more) {
         zmq_msg_t scratch, *m = in->n < MAX_PARTS ? &in->part[in->n] : &scratch;
@@ -635,6 +796,16 @@ static int receive(server *s, incoming *in)
             return in->n ? 0 : -1; /* a message arrives whole, so only the first can fail */
         }
         more = zmq_msg_more(m);
+        if (in->n == 1) {
+            /* The connection's metadata, from the first frame after the routing id (libzmq
+             * leaves it off a routing id it prefetched for ZMQ_EVENTS): its descriptor,
+             * and with CURVE the User-Id ZAP gave it. */
+            const char *uid = zmq_msg_gets(m, "User-Id");
+            snprintf(in->user, sizeof in->user, "%s", uid ? uid : "");
+            in->fd = zmq_msg_get(m, ZMQ_SRCFD);
+            conn_events(s); /* the connect event came before the message */
+            in->gen = in->fd >= 0 && in->fd < s->conn_cap ? s->conn_gen[in->fd] : 0;
+        }
         if (in->n > 0)
             in->bytes += zmq_msg_size(m);
         if (m == &scratch) {
@@ -663,22 +834,52 @@ static int is_empty_part(const incoming *in, int i)
  * A broker hop is only looked for when the daemon connects to brokers, and only where a
  * second routing id and the delimiter follow: a direct client's header frame is JSON and
  * never empty, so [peer, header, ...] cannot be taken for one. */
+static int from_broker(const server *s, const zmq_msg_t *id)
+{
+    for (int i = 0; i < s->n_broker_ids; i++)
+        if (zmq_msg_size((zmq_msg_t *)id) == sizeof s->broker_id[i] &&
+            memcmp(zmq_msg_data((zmq_msg_t *)id), s->broker_id[i], sizeof s->broker_id[i]) == 0)
+            return 1;
+    return 0;
+}
+
+/* The owner (see "owners and connections"): kind byte, then the key or routing id. */
+static void set_owner(envelope *env, char kind, const void *id, size_t n)
+{
+    if (n > SP_JOB_OWNER_MAX - 1)
+        n = SP_JOB_OWNER_MAX - 1;
+    env->owner[0] = (unsigned char)kind;
+    memcpy(env->owner + 1, id, n);
+    env->owner_len = n + 1;
+}
+
+/* A hop is only read from the daemon's own broker connections (their routing ids are
+ * random and its own), and only where a second routing id and the delimiter follow; a
+ * direct client that sends [id, "", header] the other way round is a direct client. */
 static int read_envelope(const server *s, incoming *in, envelope *env)
 {
     zmq_msg_t *p = in->part;
-    *env = (envelope){NULL, 0, zmq_msg_data(&p[0]), zmq_msg_size(&p[0]), 0};
+    memset(env, 0, sizeof *env);
+    env->peer = zmq_msg_data(&p[0]);
+    env->peer_len = zmq_msg_size(&p[0]);
+    env->conn_fd = in->fd;
+    env->conn_gen = in->gen;
+    if (in->user[0])
+        set_owner(env, 'k', in->user, strlen(in->user));
+    else
+        set_owner(env, 'd', env->peer, env->peer_len);
     if (is_empty_part(in, 1)) {
         env->delimiter = 1;
         return 2;
     }
-    if (s->cfg->n_connects > 0 && in->n > 2 && is_empty_part(in, 2) &&
-        zmq_msg_size(&p[1]) <= sizeof ((sp_job *)0)->peer &&
-        *(const char *)zmq_msg_data(&p[1]) != '{') {
+    if (from_broker(s, &p[0]) && in->n > 2 && is_empty_part(in, 2) &&
+        zmq_msg_size(&p[1]) <= sizeof ((sp_job *)0)->peer && zmq_msg_size(&p[1]) > 0) {
         env->hop = env->peer;
         env->hop_len = env->peer_len;
         env->peer = zmq_msg_data(&p[1]);
         env->peer_len = zmq_msg_size(&p[1]);
         env->delimiter = 1;
+        set_owner(env, 'b', env->peer, env->peer_len);
         return 3;
     }
     return 1;
@@ -929,8 +1130,7 @@ static void on_drain_deadline(struct ev_loop *loop, ev_timer *w, int revents)
         next = j->next;
         if (sp_pool_remove(s->pool, j) == 0) {
             inflight_unlink(s, j);
-            envelope env = job_envelope(j);
-            send_error(s, &env, j->req.job, j->req.type, SP_PROTO_CANCELED, msg, NULL);
+            send_job_error(s, j, SP_PROTO_CANCELED, msg);
             s->stats.canceled++;
             job_free(j);
         } else {
@@ -1049,7 +1249,6 @@ static int open_socket(server *s)
         const char *name;
     } opts[] = {
         {ZMQ_ROUTER_MANDATORY, &one, sizeof one, "ROUTER_MANDATORY"},
-        {ZMQ_ROUTER_HANDOVER, &one, sizeof one, "ROUTER_HANDOVER"},
         {ZMQ_MAXMSGSIZE, &maxmsg, sizeof maxmsg, "MAXMSGSIZE"},
         {ZMQ_LINGER, &linger, sizeof linger, "LINGER"},
         {ZMQ_SNDHWM, &hwm, sizeof hwm, "SNDHWM"},
@@ -1072,6 +1271,17 @@ static int open_socket(server *s)
     }
     if (setup_curve(s))
         return -1;
+    /* ROUTER_HANDOVER stays off (libzmq's default): a second connection that presents a
+     * routing id in use is refused while the first lives, so a routing id never moves to
+     * another socket under a job's feet. The monitor tells the loop when connections come
+     * and go (see "owners and connections"); it is watched before the first bind. */
+    if (zmq_socket_monitor(s->sock, "inproc://scanparsed-monitor",
+                           ZMQ_EVENT_ACCEPTED | ZMQ_EVENT_CONNECTED | ZMQ_EVENT_DISCONNECTED) ||
+        !(s->mon = zmq_socket(s->zctx, ZMQ_PAIR)) ||
+        zmq_connect(s->mon, "inproc://scanparsed-monitor")) {
+        sp_log(SP_LOG_ERROR, NULL, "zmq socket monitor: %s", zmq_strerror(zmq_errno()));
+        return -1;
+    }
     for (int i = 0; i < c->n_endpoints; i++)
         if (zmq_bind(s->sock, c->endpoints[i])) {
             sp_log(SP_LOG_ERROR, NULL, "cannot bind %s: %s", c->endpoints[i],
@@ -1079,17 +1289,32 @@ static int open_socket(server *s)
             return -1;
         }
     /* A broker's backend: libzmq reconnects by itself when the broker restarts. */
-    for (int i = 0; i < c->n_connects; i++)
+    for (int i = 0; i < c->n_connects; i++) {
+        unsigned char *id = s->broker_id[s->n_broker_ids];
+        id[0] = 0xff; /* never a C client's "sp-", and random after it */
+        if (getrandom(id + 1, sizeof s->broker_id[0] - 1, 0) != (ssize_t)sizeof s->broker_id[0] - 1 ||
+            zmq_setsockopt(s->sock, ZMQ_CONNECT_ROUTING_ID, id, sizeof s->broker_id[0])) {
+            sp_log(SP_LOG_ERROR, NULL, "broker connection %s: no routing id: %s", c->connects[i],
+                   strerror(errno));
+            return -1;
+        }
+        s->n_broker_ids++;
         if (zmq_connect(s->sock, c->connects[i])) {
             sp_log(SP_LOG_ERROR, NULL, "cannot connect to %s: %s", c->connects[i],
                    zmq_strerror(zmq_errno()));
             return -1;
         }
+    }
     return 0;
 }
 
 static void close_socket(server *s)
 {
+    if (s->sock)
+        zmq_socket_monitor(s->sock, NULL, 0);
+    if (s->mon)
+        zmq_close(s->mon);
+    s->mon = NULL;
     if (s->sock)
         zmq_close(s->sock); /* waits up to linger_ms for the last replies to leave */
     if (s->zctx)
@@ -1223,6 +1448,8 @@ out:
     }
     sp_cache_destroy(&s->cache);
     sp_modelset_unref(&s->models);
+    free(s->conn_gen);
+    free(s->conn_up);
     if (rc == 0)
         sp_log(SP_LOG_INFO, NULL, "stopped: %llu jobs done, %llu failed, %llu canceled, %llu "
                "refused", (unsigned long long)s->stats.done, (unsigned long long)s->stats.failed,

@@ -134,11 +134,14 @@ static void *zap_main(void *arg)
             send_reply(z->sock, &p[1], "400", "CURVE only", "");
         } else {
             const unsigned char *key = zmq_msg_data(&p[6]);
-            char user[16];
+            char user[16], id[41];
             snprintf(user, sizeof user, "%08x", (unsigned)fingerprint(key, 32));
-            if (allowed_key(z, key)) {
+            if (allowed_key(z, key) && zmq_z85_encode(id, key, 32)) {
+                /* The User-Id every message of this connection carries: the whole public
+                 * key (Z85), which the daemon makes the owner of the client's jobs. A
+                 * fingerprint would let two keys share an owner. */
                 sp_log(SP_LOG_DEBUG, NULL, "CURVE client from %s let in (key %s)", address, user);
-                send_reply(z->sock, &p[1], "200", "OK", user);
+                send_reply(z->sock, &p[1], "200", "OK", id);
             } else {
                 unsigned long more;
                 if (log_refusal_now(&more))

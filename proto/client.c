@@ -160,6 +160,14 @@ int sp_client_reconnect(sp_client *c, sp_proto_error *err)
     if (c->sock)
         zmq_close(c->sock);
     c->sock = NULL;
+    /* The daemon refuses a second connection with a routing id in use (it keeps
+     * ROUTER_HANDOVER off, so that no socket can take another's replies): ending the
+     * context closes the old connection now (linger 0), before the new one presents the
+     * same id, instead of whenever libzmq's I/O thread gets to it. */
+    zmq_ctx_term(c->ctx);
+    c->ctx = zmq_ctx_new();
+    if (!c->ctx)
+        return sp_proto_fail(err, SP_PROTO_INTERNAL, "zmq_ctx_new: %s", zmq_strerror(zmq_errno()));
     return open_socket(c, err);
 }
 

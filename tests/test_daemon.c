@@ -41,10 +41,10 @@
 #include "synth.h"
 #include "template.h"
 #include "test.h"
+#include "test_daemon.h"
 
 extern char **environ;
 
-#define WAIT_MS 60000 /* a failure bound for any one reply or event (ASan runs are slow) */
 
 /* ------------------------------------------------------------------ binaries and files */
 
@@ -66,7 +66,7 @@ static int build_dir(char *out, size_t cap)
     return 0;
 }
 
-static int binary(const char *rel, char *out, size_t cap)
+int binary(const char *rel, char *out, size_t cap)
 {
     char dir[PATH_MAX];
     if (build_dir(dir, sizeof dir))
@@ -80,7 +80,7 @@ static int binary(const char *rel, char *out, size_t cap)
     return 0;
 }
 
-static void rm_tree(const char *path)
+void rm_tree(const char *path)
 {
     DIR *d = opendir(path);
     if (d) {
@@ -99,7 +99,7 @@ static void rm_tree(const char *path)
     }
 }
 
-static int copy_file(const char *from, const char *to)
+int copy_file(const char *from, const char *to)
 {
     FILE *in = fopen(from, "rb"), *out = in ? fopen(to, "wb") : NULL;
     int rc = in && out ? 0 : -1;
@@ -116,7 +116,7 @@ static int copy_file(const char *from, const char *to)
 }
 
 /* A copy of models/templates that a test may change. */
-static int copy_models(const char *to)
+int copy_models(const char *to)
 {
     if (mkdir(to, 0700))
         return -1;
@@ -137,7 +137,7 @@ static int copy_models(const char *to)
     return rc;
 }
 
-static int write_text(const char *path, const char *text, const char *mode)
+int write_text(const char *path, const char *text, const char *mode)
 {
     FILE *f = fopen(path, mode);
     if (!f)
@@ -153,7 +153,7 @@ static long long now_ms(void)
     return (long long)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
 }
 
-static void sleep_ms(int ms)
+void sleep_ms(int ms)
 {
     struct timespec ts = {0, (long)ms * 1000000L};
     nanosleep(&ts, NULL);
@@ -176,19 +176,8 @@ static int free_port(void)
 
 /* ------------------------------------------------------------------ the daemon process */
 
-typedef struct {
-    pid_t pid;
-    int exited, status;
-    char dir[64];
-    char endpoint[PATH_MAX];
-    char log[PATH_MAX];
-    char models[PATH_MAX];
-    int notify_fd;
-    char notes[16384];      /* every sd_notify datagram received, in order */
-    size_t notes_len, notes_read;
-} daemon_t;
 
-static void print_log(const daemon_t *d)
+void print_log(const daemon_t *d)
 {
     FILE *f = fopen(d->log, "r");
     if (!f)
@@ -201,7 +190,7 @@ static void print_log(const daemon_t *d)
     fclose(f);
 }
 
-static int log_has(const daemon_t *d, const char *text)
+int log_has(const daemon_t *d, const char *text)
 {
     FILE *f = fopen(d->log, "r");
     char line[1024];
@@ -247,7 +236,7 @@ static int child_gone(daemon_t *d)
 }
 
 /* Waits until a notify line `what` arrives after those already consumed. */
-static int wait_notify(daemon_t *d, const char *what, int timeout_ms)
+int wait_notify(daemon_t *d, const char *what, int timeout_ms)
 {
     long long end = now_ms() + timeout_ms;
     for (;;) {
@@ -313,7 +302,7 @@ static pid_t spawn(daemon_t *d, const char *exe, const char *const *argv, char *
 
 /* Starts the daemon with the given extra flags (NULL-terminated); ipc picks an ipc
  * endpoint in the test folder instead of tcp. Returns 0 once it said READY=1. */
-static int daemon_start(daemon_t *d, int ipc, const char *models, const char *const *extra)
+int daemon_start(daemon_t *d, int ipc, const char *models, const char *const *extra)
 {
     memset(d, 0, sizeof *d);
     d->notify_fd = -1;
@@ -392,7 +381,7 @@ static int daemon_start(daemon_t *d, int ipc, const char *models, const char *co
 }
 
 /* Waits for the daemon to exit by itself; SIGKILL after timeout_ms. */
-static int daemon_wait_exit(daemon_t *d, int timeout_ms)
+int daemon_wait_exit(daemon_t *d, int timeout_ms)
 {
     long long end = now_ms() + timeout_ms;
     while (!child_gone(d)) {
@@ -408,7 +397,7 @@ static int daemon_wait_exit(daemon_t *d, int timeout_ms)
 }
 
 /* SIGTERM, then the exit status (0 expected). */
-static int daemon_stop(daemon_t *d)
+int daemon_stop(daemon_t *d)
 {
     if (!d->pid || d->exited)
         return d->exited && WIFEXITED(d->status) ? WEXITSTATUS(d->status) : -1;
@@ -419,7 +408,7 @@ static int daemon_stop(daemon_t *d)
 }
 
 /* Kills what is left and removes the folder; prints the log when the test failed. */
-static void daemon_cleanup(daemon_t *d, int failed)
+void daemon_cleanup(daemon_t *d, int failed)
 {
     if (d->pid && !d->exited) {
         kill(d->pid, SIGKILL);
@@ -456,26 +445,21 @@ static float *chair_scan(size_t k, uint64_t seed, size_t *n, const sp_template *
     return xyz;
 }
 
-typedef struct {
-    float *xyz;
-    size_t n;
-    sp_catalogue cat;
-} scan_t;
 
-static int scan_make(scan_t *s, size_t k)
+int scan_make(scan_t *s, size_t k)
 {
     s->xyz = chair_scan(k, 5, &s->n, NULL, &s->cat);
     return s->xyz ? 0 : -1;
 }
 
-static void scan_free(scan_t *s)
+void scan_free(scan_t *s)
 {
     free(s->xyz);
     sp_catalogue_clear(&s->cat);
 }
 
 /* A fit request; holder makes it ~70 s of work (canceled by the test when done with it). */
-static void fit_request(sp_proto_request *r, const char *job, const scan_t *s, int holder)
+void fit_request(sp_proto_request *r, const char *job, const scan_t *s, int holder)
 {
     sp_proto_request_init(r, SP_PROTO_T_FIT, job);
     strcpy(r->template_name, "chair_four_legs");
@@ -491,7 +475,7 @@ static void fit_request(sp_proto_request *r, const char *job, const scan_t *s, i
     }
 }
 
-static int encode(const sp_proto_request *r, sp_proto_msg *m)
+int encode(const sp_proto_request *r, sp_proto_msg *m)
 {
     sp_proto_error e = {0};
     int rc = sp_proto_encode_request(r, m, &e);
@@ -501,7 +485,7 @@ static int encode(const sp_proto_request *r, sp_proto_msg *m)
 }
 
 /* Sends an encoded request without waiting. */
-static int send_req(sp_client *c, const sp_proto_request *r)
+int send_req(sp_client *c, const sp_proto_request *r)
 {
     sp_proto_msg m = {0};
     if (encode(r, &m))
@@ -513,7 +497,7 @@ static int send_req(sp_client *c, const sp_proto_request *r)
 }
 
 /* Receives the next reply on c (any job), decoded. */
-static int recv_reply(sp_client *c, sp_proto_reply *r, sp_proto_msg *raw)
+int recv_reply(sp_client *c, sp_proto_reply *r, sp_proto_msg *raw)
 {
     sp_proto_msg m = {0};
     sp_proto_error e = {0};
@@ -535,10 +519,6 @@ static int recv_reply(sp_client *c, sp_proto_reply *r, sp_proto_msg *raw)
 
 /* The reply to a given job id, from the next replies on c; others are kept in order in
  * *stash (up to 8) so a test may look at them after. */
-typedef struct {
-    int n;
-    sp_proto_reply *r[8];
-} stash_t;
 
 static sp_proto_reply *take_stashed(stash_t *st, const char *job)
 {
@@ -552,7 +532,7 @@ static sp_proto_reply *take_stashed(stash_t *st, const char *job)
     return NULL;
 }
 
-static sp_proto_reply *await(sp_client *c, stash_t *st, const char *job)
+sp_proto_reply *await(sp_client *c, stash_t *st, const char *job)
 {
     sp_proto_reply *r = st ? take_stashed(st, job) : NULL;
     while (!r) {
@@ -574,7 +554,7 @@ static sp_proto_reply *await(sp_client *c, stash_t *st, const char *job)
     return r;
 }
 
-static void reply_free(sp_proto_reply *r)
+void reply_free(sp_proto_reply *r)
 {
     if (r) {
         sp_proto_reply_clear(r);
@@ -582,21 +562,21 @@ static void reply_free(sp_proto_reply *r)
     }
 }
 
-static void stash_free(stash_t *st)
+void stash_free(stash_t *st)
 {
     while (st->n)
         reply_free(st->r[--st->n]);
 }
 
 /* One request, its reply (on a fresh job id per call site). */
-static sp_proto_reply *ask(sp_client *c, const sp_proto_request *r)
+sp_proto_reply *ask(sp_client *c, const sp_proto_request *r)
 {
     if (send_req(c, r))
         return NULL;
     return await(c, NULL, r->job);
 }
 
-static sp_proto_reply *ask_simple(sp_client *c, int type, const char *job, const char *target)
+sp_proto_reply *ask_simple(sp_client *c, int type, const char *job, const char *target)
 {
     sp_proto_request r;
     sp_proto_request_init(&r, type, job);
@@ -605,7 +585,7 @@ static sp_proto_reply *ask_simple(sp_client *c, int type, const char *job, const
     return ask(c, &r);
 }
 
-static int expect_error(sp_proto_reply *r, int code, const char *job, int line)
+int expect_error(sp_proto_reply *r, int code, const char *job, int line)
 {
     int ok = r && r->type == SP_PROTO_T_ERROR && r->code == code && (!job || !strcmp(r->job, job));
     if (!ok)
@@ -618,9 +598,8 @@ static int expect_error(sp_proto_reply *r, int code, const char *job, int line)
     return ok;
 }
 
-#define EXPECT_ERROR(r, code, job) expect_error((r), (code), (job), __LINE__)
 
-static int expect_ok(sp_proto_reply *r, int type, int line)
+int expect_ok(sp_proto_reply *r, int type, int line)
 {
     int ok = r && r->type == type;
     if (!ok)
@@ -631,10 +610,9 @@ static int expect_ok(sp_proto_reply *r, int type, int line)
     return ok;
 }
 
-#define EXPECT_OK(r, type) expect_ok((r), (type), __LINE__)
 
 /* Sends a cancel and returns its reply; replies to other jobs that come first are kept. */
-static sp_proto_reply *cancel_job(sp_client *c, stash_t *st, const char *id, const char *target)
+sp_proto_reply *cancel_job(sp_client *c, stash_t *st, const char *id, const char *target)
 {
     sp_proto_request r;
     sp_proto_request_init(&r, SP_PROTO_T_CANCEL, id);
@@ -644,7 +622,7 @@ static sp_proto_reply *cancel_job(sp_client *c, stash_t *st, const char *id, con
     return await(c, st, id);
 }
 
-static sp_proto_reply *status(sp_client *c)
+sp_proto_reply *status(sp_client *c)
 {
     static unsigned long counter;
     char job[32];
@@ -653,7 +631,7 @@ static sp_proto_reply *status(sp_client *c)
 }
 
 /* Polls status until queued and running are as given (a condition, not a delay). */
-static int wait_queue(sp_client *c, int queued, int running)
+int wait_queue(sp_client *c, int queued, int running)
 {
     long long end = now_ms() + WAIT_MS;
     int q = -1, rn = -1;
@@ -675,7 +653,7 @@ static int wait_queue(sp_client *c, int queued, int running)
     return -1;
 }
 
-static sp_client *connect_to(const daemon_t *d)
+sp_client *connect_to(const daemon_t *d)
 {
     sp_proto_error e = {0};
     sp_client *c = sp_client_new(d->endpoint, &e);
@@ -684,7 +662,7 @@ static sp_client *connect_to(const daemon_t *d)
     return c;
 }
 
-static int ping_ok(sp_client *c)
+int ping_ok(sp_client *c)
 {
     static unsigned long counter;
     char job[32];
@@ -966,7 +944,8 @@ TEST(daemon_answers_every_kind_of_bad_request_with_its_code_and_keeps_serving)
     fit_request(&dup, "b-holder", &s, 0);
     CHECK(send_req(c, &hold) == 0);
     CHECK(wait_queue(c2, 0, 1) == 0);
-    BAD(ask(c, &dup), SP_PROTO_JOB_RUNNING, "b-holder");
+    BAD(ask(c, &hold), SP_PROTO_JOB_RUNNING, "b-holder");
+    BAD(ask(c, &dup), SP_PROTO_JOB_ID_REUSED, "b-holder"); /* another request, same id */
     CHECK(send_req(c, &hold2) == 0);
     CHECK(wait_queue(c2, 1, 1) == 0);
     BAD(ask(c, &third), SP_PROTO_TOO_MANY_JOBS, "b-third");
@@ -1541,7 +1520,7 @@ TEST(daemon_lazy_pirate_retries_of_a_long_job_wait_for_it_and_compute_it_once)
 /* The default collection regenerated into dir/collection by this build's generator, and a
  * daemon of one worker serving models/ with it. 0 when it is ready, 1 when a binary is not
  * built (dir is then removed), -1 on failure. */
-static int start_parse_daemon(daemon_t *d, const char *dir, char *collection, size_t cap)
+int start_parse_daemon(daemon_t *d, const char *dir, char *collection, size_t cap)
 {
     char gen[PATH_MAX], cmd[PATH_MAX * 3];
     if (binary("tools/scanparse-gen", gen, sizeof gen)) {
@@ -1813,15 +1792,8 @@ TEST(daemon_refuses_a_network_endpoint_without_curve_unless_insecure)
     CHECK_INT(run_daemon_to_exit(half), 2);
 }
 
-/* Key files for a CURVE test: a server pair and two client pairs, A on the allow-list. */
-typedef struct {
-    char dir[64];
-    char server_key[PATH_MAX], allow[PATH_MAX];
-    sp_client_curve a, b;   /* a: allowed; b: a stranger */
-    sp_key_z85 server_secret;
-} curve_keys;
 
-static int curve_keys_make(curve_keys *k)
+int curve_keys_make(curve_keys *k)
 {
     memset(k, 0, sizeof *k);
     snprintf(k->dir, sizeof k->dir, "/tmp/sp-keys-XXXXXX");
