@@ -1,49 +1,73 @@
 #include "fileio.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+static const char *file_kind(mode_t m)
+{
+    return S_ISFIFO(m)  ? "a FIFO"
+           : S_ISDIR(m) ? "a directory"
+           : S_ISCHR(m) ? "a character device"
+           : S_ISBLK(m) ? "a block device"
+           : S_ISSOCK(m) ? "a socket"
+                         : "not a regular file";
+}
+
+/* Only regular files are read: a FIFO (or a device) would block the reader, or feed it
+ * without end, so the file is opened without blocking and looked at (fstat) before a
+ * byte is read; the size cap holds whatever the file claims, the read stops at it. */
 char *sp_read_file(const char *path, size_t max_bytes, size_t *len, sp_error *err)
 {
     char *buf = NULL;
-    FILE *f = fopen(path, "rb");
-    if (!f) {
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) {
         sp_fail(err, SP_EIO, "%s: %s", path, strerror(errno));
         return NULL;
     }
-    if (fseek(f, 0, SEEK_END) != 0) {
-        sp_fail(err, SP_EIO, "%s: cannot seek: %s", path, strerror(errno));
+    struct stat st;
+    if (fstat(fd, &st) != 0) {
+        sp_fail(err, SP_EIO, "%s: cannot stat: %s", path, strerror(errno));
         goto fail;
     }
-    long size = ftell(f);
-    if (size < 0) {
-        sp_fail(err, SP_EIO, "%s: cannot tell size: %s", path, strerror(errno));
+    if (!S_ISREG(st.st_mode)) {
+        sp_fail(err, SP_EIO, "%s: %s, not a regular file: not read", path, file_kind(st.st_mode));
         goto fail;
     }
-    if ((size_t)size > max_bytes) {
-        sp_fail(err, SP_ELIMIT, "%s: %ld bytes, limit %zu", path, size, max_bytes);
+    if ((unsigned long long)st.st_size > max_bytes) {
+        sp_fail(err, SP_ELIMIT, "%s: %lld bytes, limit %zu", path, (long long)st.st_size,
+                max_bytes);
         goto fail;
     }
-    rewind(f);
-    buf = malloc((size_t)size + 1);
+    size_t size = (size_t)st.st_size, got = 0;
+    buf = malloc(size + 1);
     if (!buf) {
-        sp_fail(err, SP_ENOMEM, "%s: no memory for %ld bytes", path, size);
+        sp_fail(err, SP_ENOMEM, "%s: no memory for %zu bytes", path, size);
         goto fail;
     }
-    if (fread(buf, 1, (size_t)size, f) != (size_t)size) {
-        sp_fail(err, SP_EIO, "%s: short read", path);
-        goto fail;
+    while (got < size) {
+        ssize_t r = read(fd, buf + got, size - got);
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r <= 0) {
+            sp_fail(err, SP_EIO, "%s: short read (%zu of %zu bytes)%s%s", path, got, size,
+                    r < 0 ? ": " : "", r < 0 ? strerror(errno) : "");
+            goto fail;
+        }
+        got += (size_t)r;
     }
     buf[size] = '\0';
     if (len)
-        *len = (size_t)size;
-    fclose(f);
+        *len = size;
+    close(fd);
     return buf;
 fail:
     free(buf);
-    fclose(f);
+    close(fd);
     return NULL;
 }
 

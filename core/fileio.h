@@ -10,7 +10,9 @@
 #include "error.h"
 
 /* Reads a whole file into a NUL-terminated buffer owned by the caller (free); *len gets
- * the byte count when len is not NULL. Files over max_bytes are refused (SP_ELIMIT). */
+ * the byte count when len is not NULL. Files over max_bytes are refused (SP_ELIMIT);
+ * anything but a regular file (a FIFO, a device, a directory) is refused (SP_EIO) without
+ * blocking. */
 char *sp_read_file(const char *path, size_t max_bytes, size_t *len, sp_error *err);
 
 /* Bytes in memory that stand in for a file (a message body, a fuzzer's input): the

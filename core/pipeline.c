@@ -1,10 +1,12 @@
 #include "pipeline.h"
 
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "clusterdb.h"
 #include "deform.h"
@@ -135,9 +137,13 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
     uint32_t dcrc = file_crc(path);
     snprintf(path, sizeof path, "%.1000s/net.weights", dir);
     uint32_t ncrc = 0;
-    FILE *probe = fopen(path, "rb");
-    if (probe) {
-        fclose(probe);
+    /* Only a missing net.weights means "no classifier": one that is there and cannot be
+     * read (not a regular file, no permission) fails the load. */
+    if (access(path, F_OK) != 0 && errno != ENOENT) {
+        sp_fail(err, SP_EIO, "%s: %s", path, strerror(errno));
+        goto fail;
+    }
+    if (access(path, F_OK) == 0) {
         if (!(m->net = sp_net_load(path, err)))
             goto fail;
         if (sp_net_n_outputs(m->net) != m->db.n_clusters) {
@@ -542,6 +548,15 @@ static void to_caller(sp_parse_result *out)
         apply(out->to_caller, out->boxes[i].c, out->box_centre_caller[i]);
 }
 
+/* Between stages: the cancel flag (a deadline or a cancel request) stops the parse there,
+ * not only inside the fitter. */
+static int stop_asked(const sp_parse_options *o, const char *stage, sp_error *err)
+{
+    if (o->cancel && atomic_load_explicit(o->cancel, memory_order_relaxed))
+        return sp_fail(err, SP_ECANCELED, "canceled before %s", stage);
+    return 0;
+}
+
 int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_options *opt,
              sp_parse_result *out, sp_error *err)
 {
@@ -584,7 +599,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     else
         all_templates(m, scan->family, log_scale, cands, &n_cands);
     out->seconds.classify = now() - t;
-    if (rc)
+    if (rc || (rc = stop_asked(opt, "fitting", err)))
         goto done;
     if (n_cands == 0) {
         rc = sp_fail(err, SP_EINVAL, "no cluster of the model set serves %s",
@@ -612,6 +627,8 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     out->score = best.score;
     /* retrieval: among the chosen clusters of the winning template (every cluster of it
      * without a classifier) */
+    if ((rc = stop_asked(opt, "retrieval", err)))
+        goto done;
     t = now();
     sp_retrieval rv = sp_retrieve(&m->db, tp, best.params, log_scale, cands[best_cand].clusters,
                                   cands[best_cand].n_clusters, opt->exclude_shape);
@@ -629,6 +646,8 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         snprintf(out->shape_family, sizeof out->shape_family, "%s", m->db.shapes[rv.shape].family);
     }
     /* deformation */
+    if ((rc = stop_asked(opt, "deformation", err)))
+        goto done;
     t = now();
     if (opt->want_mesh && rv.shape >= 0 &&
         (rc = deform_mesh(m, tp, rv.shape, rv.fit, out->boxes, out, err)))

@@ -372,6 +372,12 @@ static void run_task(const sp_models *m, const sp_scene_input *in, const sp_scen
     if (o->exclude_shapes)
         po.exclude_shape = o->exclude_shapes[t->object];
     sp_parse_result_init(&t->result);
+    if (po.cancel && atomic_load_explicit(po.cancel, memory_order_relaxed)) {
+        /* canceled (deadline, cancel request): the objects not started are not begun */
+        t->code = SP_ECANCELED;
+        snprintf(t->message, sizeof t->message, "canceled before box %d", t->object);
+        return;
+    }
     t->code = sp_parse(m, &s, &po, &t->result, &e);
     if (t->code)
         snprintf(t->message, sizeof t->message, "box %d: %.200s", t->object, e.msg);
@@ -731,6 +737,10 @@ int sp_scene_parse(const sp_models *m, const sp_scene_input *in, const sp_scene_
         sp_parse_result_init(&best->result);
         ob->yaw = best->yaw;
         memcpy(ob->pose, best->pose, sizeof ob->pose);
+    }
+    if (opt->parse.cancel && atomic_load_explicit(opt->parse.cancel, memory_order_relaxed)) {
+        rc = sp_fail(err, SP_ECANCELED, "canceled before the labels and the merged mesh");
+        goto free_tasks;
     }
     if ((rc = label_points(in, out, bps, err)) || (rc = merge_meshes(out, err)))
         goto free_tasks;

@@ -40,6 +40,11 @@ void sp_config_default(sp_config *c)
     c->max_deadline_s = 3600;
     c->max_job_memory = (size_t)1 << 30;
     c->insecure = 0;
+    c->max_pending_reply_bytes = (size_t)64 << 20;
+    c->max_pending_reply_total = (size_t)256 << 20;
+    c->handshake_ms = 5000;
+    c->allow_degraded_reload = 0;
+    c->reload_timeout_s = 120;
 }
 
 static int parse_long(const char *v, long lo, long hi, long *out)
@@ -172,14 +177,21 @@ int sp_config_set(sp_config *c, const char *key, const char *value, const char *
         memcpy(dst, value, len + 1); /* "" (from a flag) turns CURVE off again */
         return 0;
     }
-    if (strcmp(key, "insecure") == 0) {
+    if (strcmp(key, "insecure") == 0 || strcmp(key, "allow_degraded_reload") == 0) {
         if (strcmp(value, "true") && strcmp(value, "false") && strcmp(value, "1") &&
             strcmp(value, "0"))
-            return sp_fail(err, SP_EINVAL, "%s: insecure = \"%s\": expected true or false", where,
-                           value);
-        c->insecure = value[0] == 't' || value[0] == '1';
+            return sp_fail(err, SP_EINVAL, "%s: %s = \"%s\": expected true or false", where,
+                           key, value);
+        *(key[0] == 'i' ? &c->insecure : &c->allow_degraded_reload) =
+            value[0] == 't' || value[0] == '1';
         return 0;
     }
+    RANGE_SIZE("max_pending_reply_bytes", max_pending_reply_bytes, (size_t)64 << 10,
+               (size_t)1 << 40)
+    RANGE_SIZE("max_pending_reply_total", max_pending_reply_total, (size_t)64 << 10,
+               (size_t)1 << 42)
+    RANGE_INT("handshake_ms", handshake_ms, 0, 3600000)
+    RANGE_SECONDS("reload_timeout_s", reload_timeout_s, 0.1, 86400)
     RANGE_SECONDS("job_deadline_s", job_deadline_s, 0.001, 86400)
     RANGE_SECONDS("max_deadline_s", max_deadline_s, 0.001, 86400)
     RANGE_SIZE("max_job_memory", max_job_memory, (size_t)64 << 10, (size_t)1 << 40)
@@ -328,6 +340,11 @@ void sp_config_print(const sp_config *c, void (*line)(const char *text, void *ar
     P("curve_secret_key_file = %s", c->curve_secret_key_file[0] ? c->curve_secret_key_file : "(none)");
     P("curve_allow_file = %s", c->curve_allow_file[0] ? c->curve_allow_file : "(none)");
     P("insecure = %s", c->insecure ? "true" : "false");
+    P("max_pending_reply_bytes = %zu", c->max_pending_reply_bytes);
+    P("max_pending_reply_total = %zu", c->max_pending_reply_total);
+    P("handshake_ms = %d", c->handshake_ms);
+    P("allow_degraded_reload = %s", c->allow_degraded_reload ? "true" : "false");
+    P("reload_timeout_s = %g", c->reload_timeout_s);
 #undef P
 }
 

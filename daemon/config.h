@@ -54,6 +54,14 @@ typedef struct {
     char curve_secret_key_file[SP_CONFIG_PATH_MAX]; /* "" : no CURVE */
     char curve_allow_file[SP_CONFIG_PATH_MAX];      /* client public keys, one a line */
     int insecure;                     /* allow a non-loopback tcp endpoint without CURVE */
+    /* totals (issue 18) */
+    size_t max_pending_reply_bytes;   /* replies sent and not yet read, per connection */
+    size_t max_pending_reply_total;   /* the same over all connections */
+    int handshake_ms;                 /* ZMQ_HANDSHAKE_IVL: a connection that has not
+                                         finished its handshake by then is dropped */
+    int allow_degraded_reload;        /* a reload may drop a component the running set has
+                                         (the classifier); off: such a reload fails */
+    double reload_timeout_s;          /* a reload that has not finished by then is given up */
 } sp_config;
 
 void sp_config_default(sp_config *c);

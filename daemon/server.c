@@ -1,7 +1,9 @@
 #include "server.h"
 
 #include <errno.h>
+#include <linux/tcp.h> /* struct tcp_info with tcpi_bytes_acked (glibc's lacks it) */
 #include <malloc.h>
+#include <netinet/in.h>
 #include <ev.h>
 #include <pthread.h>
 #include <signal.h>
@@ -10,6 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/random.h>
+#include <sys/resource.h>
 #include <systemd/sd-daemon.h>
 #include <time.h>
 #include <unistd.h>
@@ -52,6 +55,9 @@ typedef struct {
     void *mon;               /* PAIR on the ROUTER's monitor */
     unsigned *conn_gen;      /* owned; conn_cap entries */
     unsigned char *conn_up;  /* owned; a connection is open on the fd */
+    uint64_t *conn_sent;     /* owned: reply bytes sent on the fd's connection */
+    uint64_t *conn_pend;     /* owned: of those, not yet taken by the reader (last seen) */
+    uint64_t pending_total;  /* the sum of conn_pend */
     int conn_cap;
     /* the routing ids this daemon gave its broker connections (ZMQ_CONNECT_ROUTING_ID):
      * random, so that only a configured broker's messages are read as envelopes */
@@ -64,6 +70,9 @@ typedef struct {
     /* reload: the loader thread writes loaded and load_err, the loop reads them after
      * pthread_join */
     int loading, reload_again;
+    int load_abandoned;      /* the loader ran past reload_timeout_s: its result is dropped */
+    double load_started;     /* monotonic s */
+    ev_timer reload_timer;
     pthread_t loader;
     unsigned long load_generation;
     sp_modelset *loaded;
@@ -151,17 +160,58 @@ static void conn_note(server *s, int fd, int up)
         if (g)
             s->conn_gen = g;
         unsigned char *u = g ? realloc(s->conn_up, (size_t)cap) : NULL;
-        if (!g || !u) {
+        if (u)
+            s->conn_up = u;
+        uint64_t *sent = u ? realloc(s->conn_sent, (size_t)cap * sizeof *sent) : NULL;
+        if (sent)
+            s->conn_sent = sent;
+        uint64_t *pend = sent ? realloc(s->conn_pend, (size_t)cap * sizeof *pend) : NULL;
+        if (!pend) {
             sp_log(SP_LOG_ERROR, NULL, "no memory to track connection %d", fd);
             return;
         }
-        s->conn_up = u;
-        memset(s->conn_gen + s->conn_cap, 0, (size_t)(cap - s->conn_cap) * sizeof *g);
-        memset(s->conn_up + s->conn_cap, 0, (size_t)(cap - s->conn_cap));
+        s->conn_pend = pend;
+        size_t add = (size_t)(cap - s->conn_cap);
+        memset(s->conn_gen + s->conn_cap, 0, add * sizeof *g);
+        memset(s->conn_up + s->conn_cap, 0, add);
+        memset(s->conn_sent + s->conn_cap, 0, add * sizeof *sent);
+        memset(s->conn_pend + s->conn_cap, 0, add * sizeof *pend);
         s->conn_cap = cap;
     }
     s->conn_gen[fd]++;
     s->conn_up[fd] = (unsigned char)up;
+    s->pending_total -= s->conn_pend[fd];
+    s->conn_pend[fd] = 0;
+    s->conn_sent[fd] = 0;
+}
+
+/* Replies waiting for slow readers. libzmq queues what the reader has not taken (its
+ * SNDHWM counts messages, not bytes) and says nothing of it; the kernel does: TCP_INFO's
+ * bytes_acked is what the peer's kernel has received. Reply bytes sent on a connection
+ * less that are pending, held by libzmq or the send buffer (an estimate from below: the
+ * acked count also holds ZMTP framing and heartbeats). Connections that are not tcp (ipc)
+ * report nothing and are not bounded. */
+static uint64_t conn_pending(server *s, int fd)
+{
+    if (fd < 0 || fd >= s->conn_cap)
+        return 0;
+    struct tcp_info ti;
+    socklen_t len = sizeof ti;
+    uint64_t pend = 0;
+    if (s->conn_up[fd] && getsockopt(fd, IPPROTO_TCP, TCP_INFO, &ti, &len) == 0 &&
+        len >= offsetof(struct tcp_info, tcpi_bytes_acked) + sizeof ti.tcpi_bytes_acked)
+        pend = s->conn_sent[fd] > ti.tcpi_bytes_acked ? s->conn_sent[fd] - ti.tcpi_bytes_acked : 0;
+    s->pending_total += pend - s->conn_pend[fd];
+    s->conn_pend[fd] = pend;
+    return pend;
+}
+
+static size_t msg_bytes(const sp_proto_msg *m)
+{
+    size_t n = 0;
+    for (int i = 0; i < m->n; i++)
+        n += m->f[i].size;
+    return n;
 }
 
 /* Reads the monitor's events waiting: [event u16, value u32][address]. */
@@ -215,8 +265,14 @@ static int send_frames(server *s, const envelope *env, const sp_proto_frame *f, 
         rc = zmq_send(s->sock, env->peer, env->peer_len, ZMQ_SNDMORE | ZMQ_DONTWAIT);
     if (rc >= 0 && env->delimiter)
         rc = zmq_send(s->sock, "", 0, ZMQ_SNDMORE | ZMQ_DONTWAIT);
-    for (int i = 0; rc >= 0 && i < n; i++)
+    size_t bytes = 0;
+    for (int i = 0; rc >= 0 && i < n; i++) {
         rc = zmq_send(s->sock, f[i].data, f[i].size, ZMQ_DONTWAIT | (i + 1 < n ? ZMQ_SNDMORE : 0));
+        bytes += f[i].size;
+    }
+    if (rc >= 0 && !env->hop_len && env->conn_fd >= 0 && env->conn_fd < s->conn_cap &&
+        env->conn_gen == s->conn_gen[env->conn_fd])
+        s->conn_sent[env->conn_fd] += bytes;
     if (rc < 0) {
         int e = zmq_errno();
         char pn[80];
@@ -246,7 +302,37 @@ static int deliver(server *s, const envelope *env, const sp_proto_msg *m, const 
                "(a retry of its owner gets it from the reply cache)");
         return -1;
     }
-    return send_msg(s, env, m, job);
+    if (!env->hop_len) {
+        /* The bounds on replies waiting for slow readers: one reply always goes out to a
+         * connection with nothing pending (else a big one never could). */
+        size_t bytes = msg_bytes(m);
+        uint64_t pend = conn_pending(s, env->conn_fd);
+        if (pend && pend + bytes > s->cfg->max_pending_reply_bytes) {
+            s->stats.replies_dropped++;
+            sp_log(SP_LOG_WARN, job, "reply of %zu bytes not sent: its reader has %llu bytes of "
+                   "replies not yet taken, limit %zu (max_pending_reply_bytes); a retry gets it "
+                   "from the reply cache", bytes, (unsigned long long)pend,
+                   s->cfg->max_pending_reply_bytes);
+            return -1;
+        }
+        if (s->pending_total + bytes > s->cfg->max_pending_reply_total) {
+            for (int fd = 0; fd < s->conn_cap; fd++) /* the others' counts may be stale */
+                if (s->conn_pend[fd])
+                    conn_pending(s, fd);
+            if (s->pending_total && s->pending_total + bytes > s->cfg->max_pending_reply_total) {
+                s->stats.replies_dropped++;
+                sp_log(SP_LOG_WARN, job, "reply of %zu bytes not sent: %llu bytes of replies wait "
+                       "for slow readers, limit %zu (max_pending_reply_total); a retry gets it "
+                       "from the reply cache", bytes, (unsigned long long)s->pending_total,
+                       s->cfg->max_pending_reply_total);
+                return -1;
+            }
+        }
+    }
+    int rc = send_msg(s, env, m, job);
+    if (rc == 0 && !env->hop_len)
+        conn_pending(s, env->conn_fd);
+    return rc;
 }
 
 /* Encodes and sends an error reply; out (may be NULL) keeps the encoded message. */
@@ -598,6 +684,8 @@ static void answer_status(server *s, const envelope *env, const sp_proto_request
     r->max_deadline_s = s->cfg->max_deadline_s;
     r->max_job_memory = s->cfg->max_job_memory;
     r->timed_out = st->timed_out;
+    r->replies_dropped = st->replies_dropped;
+    r->pending_reply_bytes = s->pending_total;
     r->cache_entries = sp_cache_entries(s->cache);
     r->cache_bytes = sp_cache_bytes(s->cache);
     static const int types[] = {SP_PROTO_T_PING, SP_PROTO_T_STATUS, SP_PROTO_T_CANCEL,
@@ -773,6 +861,7 @@ typedef struct {
     zmq_msg_t part[MAX_PARTS];
     int n;          /* parts kept */
     int extra;      /* parts past MAX_PARTS, read and dropped */
+    int dropped;    /* parts past max_message_bytes, read and dropped */
     size_t bytes;   /* of every part after the routing id */
     int fd;         /* the connection it came on (ZMQ_SRCFD), and its generation then */
     unsigned gen;
@@ -782,7 +871,7 @@ typedef struct {
 /* Reads one whole message (all its parts). -1 when none was waiting. */
 static int receive(server *s, incoming *in)
 {
-    in->n = in->extra = 0;
+    in->n = in->extra = in->dropped = 0;
     in->bytes = 0;
     in->fd = -1;
     in->gen = 0;
@@ -808,6 +897,13 @@ static int receive(server *s, incoming *in)
         }
         if (in->n > 0)
             in->bytes += zmq_msg_size(m);
+        if (m != &scratch && in->n >= 4 && in->bytes > s->cfg->max_message_bytes) {
+            /* past the limit: the rest of the message is counted and let go at once (what
+             * is kept, the envelope and the header, still names the job in the refusal) */
+            zmq_msg_close(m);
+            in->dropped++;
+            continue;
+        }
         if (m == &scratch) {
             in->extra++;
             zmq_msg_close(m);
@@ -899,7 +995,7 @@ static void handle_message(server *s, incoming *in)
     int type = SP_PROTO_T_NONE;
     if (nf > 0)
         sp_proto_peek_request(&frames[0], job, &type);
-    int total = nf + in->extra;
+    int total = nf + in->extra + in->dropped;
     if (total > SP_PROTO_MAX_FRAMES + 1) {
         refuse(s, &env, job, type, SP_PROTO_BAD_FRAMES, "%d frames, at most %d (a header and %d "
                "payload frames)", total, SP_PROTO_MAX_FRAMES + 1, SP_PROTO_MAX_FRAMES);
@@ -988,6 +1084,37 @@ static void on_io(struct ev_loop *loop, ev_io *w, int revents)
 
 /* ------------------------------------------------------------------ reload */
 
+/* What a new model set would lose of the running one, or NULL: the recovery models, or
+ * the classifier (a reload must not degrade parse silently, e.g. when net.weights went). */
+static const char *lost_component(const sp_modelset *old, const sp_modelset *new_set)
+{
+    if (old->recovery && !new_set->recovery)
+        return "the recovery models (clusters.db)";
+    if (old->recovery && sp_models_has_classifier(old->recovery) &&
+        !sp_models_has_classifier(new_set->recovery))
+        return "the classifier (net.weights)";
+    return NULL;
+}
+
+static void on_reload_deadline(struct ev_loop *loop, ev_timer *w, int revents)
+{
+    (void)loop;
+    (void)revents;
+    server *s = w->data;
+    if (!s->loading || s->load_abandoned)
+        return;
+    s->load_abandoned = 1;
+    s->has_last_reload = 1;
+    s->last_reload.at = wall_s();
+    s->last_reload.ok = 0;
+    snprintf(s->last_reload.error, sizeof s->last_reload.error, "still loading after %g s "
+             "(reload_timeout_s): given up; generation %lu keeps serving", s->cfg->reload_timeout_s,
+             s->models->generation);
+    sp_log(SP_LOG_ERROR, NULL, "reload of %s: %s", s->cfg->models, s->last_reload.error);
+    sd_notifyf(0, "READY=1\nSTATUS=serving generation %lu; the last reload was given up",
+               s->models->generation);
+}
+
 static void *loader_main(void *arg)
 {
     server *s = arg;
@@ -1025,6 +1152,9 @@ static void start_reload(server *s)
         return;
     }
     s->loading = 1;
+    s->load_started = mono_s();
+    ev_timer_set(&s->reload_timer, s->cfg->reload_timeout_s, 0);
+    ev_timer_start(s->loop, &s->reload_timer);
 }
 
 static void on_reload_done(struct ev_loop *loop, ev_async *w, int revents)
@@ -1036,8 +1166,31 @@ static void on_reload_done(struct ev_loop *loop, ev_async *w, int revents)
         return;
     pthread_join(s->loader, NULL);
     s->loading = 0;
+    ev_timer_stop(s->loop, &s->reload_timer);
+    if (s->load_abandoned) {
+        /* given up on at its deadline and answered then: what it loaded is not used */
+        s->load_abandoned = 0;
+        sp_log(SP_LOG_WARN, NULL, "the reload given up on after %.0f s has ended; its result "
+               "is dropped", mono_s() - s->load_started);
+        sp_modelset_unref(&s->loaded);
+        if (s->reload_again) {
+            s->reload_again = 0;
+            start_reload(s);
+        }
+        return;
+    }
     s->has_last_reload = 1;
     s->last_reload.at = wall_s();
+    const char *lost = s->loaded ? lost_component(s->models, s->loaded) : NULL;
+    if (lost && !s->cfg->allow_degraded_reload) {
+        snprintf(s->load_err.msg, sizeof s->load_err.msg, "the new model set lacks %s, which "
+                 "generation %lu has: not swapped in (allow_degraded_reload = true accepts "
+                 "such a reload)", lost, s->models->generation);
+        sp_modelset_unref(&s->loaded);
+    } else if (lost) {
+        sp_log(SP_LOG_WARN, NULL, "reload: the new model set lacks %s; taken as asked "
+               "(allow_degraded_reload)", lost);
+    }
     if (s->loaded) {
         sp_modelset *old = s->models;
         int holders = old->refs - 1;
@@ -1092,6 +1245,8 @@ static void on_sighup(struct ev_loop *loop, ev_signal *w, int revents)
     reload_allow_list(s);
     if (s->loading) {
         s->reload_again = 1; /* the files may have changed after the loader read them */
+        sp_log(SP_LOG_INFO, NULL, "SIGHUP: a reload is running (for %.0f s%s); another follows "
+               "it", mono_s() - s->load_started, s->load_abandoned ? ", given up on" : "");
         return;
     }
     start_reload(s);
@@ -1230,16 +1385,29 @@ static int open_socket(server *s)
     sigfillset(&all);
     pthread_sigmask(SIG_BLOCK, &all, &old);
     s->zctx = zmq_ctx_new();
+    /* libzmq's own table of sockets (not connections) is sized by this: the daemon's
+     * ROUTER, the ZAP handler's and the monitor's need few, but the default (1023) is
+     * also where libzmq stops; keep it in step with the descriptors the process has. */
+    struct rlimit rl;
+    if (s->zctx && getrlimit(RLIMIT_NOFILE, &rl) == 0) {
+        int n = rl.rlim_cur > 65536 ? 65536 : (int)rl.rlim_cur;
+        if (n > 1023)
+            zmq_ctx_set(s->zctx, ZMQ_MAX_SOCKETS, n);
+    }
     s->sock = s->zctx ? zmq_socket(s->zctx, ZMQ_ROUTER) : NULL;
     pthread_sigmask(SIG_SETMASK, &old, NULL);
     if (!s->sock) {
         sp_log(SP_LOG_ERROR, NULL, "zmq: %s", zmq_strerror(zmq_errno()));
         return -1;
     }
-    int one = 1, linger = c->linger_ms, hwm = c->hwm;
-    /* Frames past this drop the connection (libzmq's guard); messages between the limit
-     * and this are read and answered too_large. */
-    size_t slack = c->max_message_bytes > ((size_t)1 << 20) ? c->max_message_bytes
+    int one = 1, linger = c->linger_ms, hwm = c->hwm, handshake = c->handshake_ms;
+    /* A frame over the whole message's limit and a little more (the smaller of the limit
+     * and 1 MiB, so that a frame just over it is still answered too_large) drops the
+     * connection: libzmq's guard, checked before the frame is allocated. Frames under it
+     * are counted as they are read, and a message over the limit is let go part by part
+     * and answered too_large. libzmq hands a message over only whole and its
+     * ZMQ_MAXMSGSIZE bounds each frame, not the message: that is the bound there is. */
+    size_t slack = c->max_message_bytes < ((size_t)1 << 20) ? c->max_message_bytes
                                                             : ((size_t)1 << 20);
     int64_t maxmsg = (int64_t)(c->max_message_bytes + slack);
     struct {
@@ -1254,6 +1422,9 @@ static int open_socket(server *s)
         {ZMQ_SNDHWM, &hwm, sizeof hwm, "SNDHWM"},
         {ZMQ_RCVHWM, &hwm, sizeof hwm, "RCVHWM"},
         {ZMQ_TCP_KEEPALIVE, &one, sizeof one, "TCP_KEEPALIVE"},
+        /* a connection that has not finished its handshake by then is dropped: idle ones
+         * cannot sit on descriptors that clients need */
+        {ZMQ_HANDSHAKE_IVL, &handshake, sizeof handshake, "HANDSHAKE_IVL"},
     };
     for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
         if (zmq_setsockopt(s->sock, opts[i].opt, opts[i].val, opts[i].len)) {
@@ -1343,6 +1514,19 @@ int sp_server_run(const sp_config *cfg)
         sp_log(SP_LOG_WARN, NULL, "%d workers x %d OpenMP threads is more than the %ld cores",
                s->workers, s->omp_threads, cores);
     signal(SIGPIPE, SIG_IGN);
+    /* Descriptors: every connection holds one, and the soft limit is often 1,024 (so
+     * 1,100 idle connections would leave no room for a ping). Up to the hard limit. */
+    struct rlimit rl;
+    if (getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur < rl.rlim_max) {
+        rlim_t was = rl.rlim_cur;
+        rl.rlim_cur = rl.rlim_max;
+        if (setrlimit(RLIMIT_NOFILE, &rl) == 0)
+            sp_log(SP_LOG_INFO, NULL, "open files: the soft limit raised from %llu to the hard "
+                   "limit, %llu", (unsigned long long)was, (unsigned long long)rl.rlim_max);
+        else
+            sp_log(SP_LOG_WARN, NULL, "open files: cannot raise the soft limit %llu: %s",
+                   (unsigned long long)was, strerror(errno));
+    }
 
     sp_error err = {0};
     if (sp_modelset_load(cfg->models, cfg->collection, 1, &s->models, &err)) {
@@ -1379,6 +1563,7 @@ int sp_server_run(const sp_config *cfg)
     ev_timer_init(&s->drain_timer, on_drain_deadline, 0, 0);
     ev_timer_init(&s->grace_timer, on_grace, 0, 0);
     ev_timer_init(&s->deadline_timer, on_deadline, 0, 0);
+    ev_timer_init(&s->reload_timer, on_reload_deadline, 0, 0);
     uint64_t wd_usec = 0;
     double tick = 1.0;
     if (sd_watchdog_enabled(0, &wd_usec) > 0 && wd_usec / 2 < 1000000)
@@ -1387,6 +1572,7 @@ int sp_server_run(const sp_config *cfg)
     s->prepare.data = s->check.data = s->done_async.data = s->reload_async.data = s;
     s->sig_hup.data = s->sig_term.data = s->sig_int.data = s;
     s->drain_timer.data = s->grace_timer.data = s->tick.data = s->deadline_timer.data = s;
+    s->reload_timer.data = s;
     ev_prepare_start(s->loop, &s->prepare);
     ev_check_start(s->loop, &s->check);
     ev_async_start(s->loop, &s->done_async);
@@ -1422,6 +1608,13 @@ int sp_server_run(const sp_config *cfg)
 
     ev_run(s->loop, 0);
     rc = s->exit_code;
+    if (s->loading && !s->abandon) {
+        /* A loader still reading (a file that hangs) must not hold the exit: the jobs are
+         * answered, the thread ends with the process. */
+        sp_log(SP_LOG_WARN, NULL, "a model reload is still running after %.0f s; exiting "
+               "without waiting for it", mono_s() - s->load_started);
+        s->abandon = 1;
+    }
 
     if (s->abandon) {
         /* Workers are stuck in jobs that ignore their cancel flag: the replies sent so far
@@ -1450,6 +1643,8 @@ out:
     sp_modelset_unref(&s->models);
     free(s->conn_gen);
     free(s->conn_up);
+    free(s->conn_sent);
+    free(s->conn_pend);
     if (rc == 0)
         sp_log(SP_LOG_INFO, NULL, "stopped: %llu jobs done, %llu failed, %llu canceled, %llu "
                "refused", (unsigned long long)s->stats.done, (unsigned long long)s->stats.failed,

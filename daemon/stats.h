@@ -15,6 +15,7 @@ typedef struct {
     uint64_t received, accepted, done, failed, rejected, busy, cached, canceled;
     uint64_t timed_out;               /* jobs answered timeout (their deadline passed) */
     uint64_t send_failed;             /* replies the socket refused (peer gone, HWM) */
+    uint64_t replies_dropped;         /* replies not sent: their readers were too slow */
     double latency_ms[SP_STATS_WINDOW];
     size_t n_latency, next_latency;
 } sp_stats;

@@ -270,6 +270,9 @@ typedef struct {
     int queue_capacity, queued, running;
     uint64_t received, accepted, done, failed, rejected, busy, cached, canceled;
     uint64_t timed_out;                 /* jobs answered timeout (0 from older daemons) */
+    uint64_t replies_dropped;           /* replies not sent: their reader was too slow
+                                           (pending-reply bounds; 0 from older daemons) */
+    uint64_t pending_reply_bytes;       /* replies sent and not yet taken by their readers */
     int latency_count;
     double p50_ms, p90_ms, p99_ms, max_ms;
     char models_dir[1024];

@@ -99,6 +99,8 @@ int sp_proto_encode_status_reply(const char *job, const sp_proto_status_reply *r
     ADD(j, "cached", NUM(r->cached));
     ADD(j, "canceled", NUM(r->canceled));
     ADD(j, "timed_out", NUM(r->timed_out));
+    ADD(j, "replies_dropped", NUM(r->replies_dropped));
+    ADD(j, "pending_reply_bytes", NUM(r->pending_reply_bytes));
     ADD(root, "jobs", j);
     cJSON *l = cJSON_CreateObject();
     ADD(l, "count", NUM(r->latency_count));
@@ -753,6 +755,8 @@ static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_p
     GET_INT(j, "jobs", "cached", 0, SP_PROTO_MAX_SEED, s->cached);
     GET_INT(j, "jobs", "canceled", 0, SP_PROTO_MAX_SEED, s->canceled);
     GET_OPT_INT(j, "jobs", "timed_out", 0, SP_PROTO_MAX_SEED, s->timed_out);
+    GET_OPT_INT(j, "jobs", "replies_dropped", 0, SP_PROTO_MAX_SEED, s->replies_dropped);
+    GET_OPT_INT(j, "jobs", "pending_reply_bytes", 0, SP_PROTO_MAX_SEED, s->pending_reply_bytes);
     if ((rc = get_obj(root, "", "latency_ms", &l, err)))
         return rc;
     GET_INT(l, "latency_ms", "count", 0, 1e9, s->latency_count);

@@ -6,12 +6,17 @@
  * helpers are tests/test_daemon.c's (test_daemon.h). */
 #include <errno.h>
 #include <fcntl.h>
+#include <math.h>
+#include <netinet/in.h>
 #include <poll.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
 #include <zmq.h>
@@ -47,12 +52,26 @@ typedef struct {
 
 /* A DEALER on endpoint with the given routing id (NULL: libzmq's), with CURVE when keys
  * is not NULL. */
+static int raw_open_hwm(raw_t *r, const char *endpoint, const char *id,
+                        const sp_client_curve *keys, int rcvhwm, int rcvbuf);
+
 static int raw_open(raw_t *r, const char *endpoint, const char *id, const sp_client_curve *keys)
+{
+    return raw_open_hwm(r, endpoint, id, keys, 0, 0);
+}
+
+/* rcvhwm, rcvbuf (0: libzmq's): a reader that stops taking messages after rcvhwm of them
+ * and lets the kernel hold little more, so that the daemon sees a slow reader. */
+static int raw_open_hwm(raw_t *r, const char *endpoint, const char *id,
+                        const sp_client_curve *keys, int rcvhwm, int rcvbuf)
 {
     r->ctx = zmq_ctx_new();
     r->sock = zmq_socket(r->ctx, ZMQ_DEALER);
     int linger = 0;
     if (!r->sock || zmq_setsockopt(r->sock, ZMQ_LINGER, &linger, sizeof linger))
+        return -1;
+    if ((rcvhwm && zmq_setsockopt(r->sock, ZMQ_RCVHWM, &rcvhwm, sizeof rcvhwm)) ||
+        (rcvbuf && zmq_setsockopt(r->sock, ZMQ_RCVBUF, &rcvbuf, sizeof rcvbuf)))
         return -1;
     if (id && zmq_setsockopt(r->sock, ZMQ_ROUTING_ID, id, strlen(id)))
         return -1;
@@ -323,4 +342,497 @@ TEST(daemon_a_different_request_under_a_job_id_in_flight_is_job_id_reused)
     CHECK_INT(daemon_stop(&d), 0);
     scan_free(&s);
     daemon_cleanup(&d, sp_test_failures() > 0);
+}
+
+/* ------------------------------------------------------------------ totals */
+
+/* A /proc/PID/status field in KiB (VmRSS, VmHWM), or -1. */
+static long proc_kib(pid_t pid, const char *field)
+{
+    char path[64], line[256];
+    snprintf(path, sizeof path, "/proc/%d/status", (int)pid);
+    FILE *f = fopen(path, "r");
+    long v = -1;
+    size_t n = strlen(field);
+    while (f && fgets(line, sizeof line, f))
+        if (strncmp(line, field, n) == 0 && line[n] == ':')
+            v = strtol(line + n + 1, NULL, 10);
+    if (f)
+        fclose(f);
+    return v;
+}
+
+TEST(daemon_a_message_of_40_frames_of_24_mib_is_refused_without_holding_it)
+{
+    daemon_t d;
+    const char *extra[] = {"--max-message-bytes", "16M", NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    sp_client *c = connect_to(&d);
+    raw_t big = {0};
+    const size_t frame = (size_t)24 << 20, limit = (size_t)16 << 20;
+    char *buf = calloc(1, frame); /* shared by every frame: zmq_send_const copies nothing */
+    NEED(c && buf && ping_ok(c));
+    long base = proc_kib(d.pid, "VmHWM");
+    NEED(base > 0);
+    NEED(raw_open(&big, d.endpoint, NULL, NULL) == 0);
+    const char *hdr = "{\"v\":1,\"type\":\"fit\",\"job\":\"huge\",\"template\":\"chair_four_legs\","
+                      "\"points\":8}";
+    NEED(zmq_send(big.sock, "", 0, ZMQ_SNDMORE) == 0);
+    NEED(zmq_send(big.sock, hdr, strlen(hdr), ZMQ_SNDMORE) >= 0);
+    for (int i = 0; i < 40; i++)
+        NEED(zmq_send_const(big.sock, buf, frame, i + 1 < 40 ? ZMQ_SNDMORE : 0) >= 0);
+    for (int i = 0; i < 15; i++)
+        sleep_ms(100); /* the sender's I/O thread pushes what the daemon lets it */
+    raw_close(&big);
+    CHECK(ping_ok(c)); /* the daemon lives and serves */
+    long peak = proc_kib(d.pid, "VmHWM");
+    printf("    daemon peak RSS: %ld KiB before, %ld KiB after the 960 MiB message (limit %zu "
+           "MiB: bound %zu MiB above)\n", base, peak, limit >> 20, 2 * (limit >> 20));
+    CHECK(peak - base < (long)(2 * limit / 1024));
+    /* a message of frames each under the limit but over it in all is answered too_large */
+    {
+        sp_proto_frame f[4] = {{(void *)hdr, strlen(hdr)}, {buf, 6 << 20}, {buf, 6 << 20},
+                               {buf, 6 << 20}};
+        sp_proto_error e;
+        NEED(sp_client_send(c, f, 4, 0, &e) == 0);
+        sp_proto_reply r;
+        NEED(recv_reply(c, &r, NULL) == 0);
+        CHECK(r.type == SP_PROTO_T_ERROR && r.code == SP_PROTO_TOO_LARGE && !strcmp(r.job, "huge"));
+        sp_proto_reply_clear(&r);
+    }
+done:
+    raw_close(&big);
+    free(buf);
+    sp_client_destroy(&c);
+    CHECK_INT(daemon_stop(&d), 0);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+}
+
+TEST(daemon_replies_for_a_reader_that_never_reads_are_capped_and_counted)
+{
+    daemon_t d;
+    const char *extra[] = {"--max-pending-reply-bytes", "16M", "--max-pending-reply-total", "32M",
+                           "--max-jobs-per-peer", "300", "--queue-length", "300", "--workers",
+                           "2", "--omp-threads", "1", NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    const size_t n = 200000;
+    const int jobs = sp_test_quick() ? 60 : 240, wave = 8;
+    float *xyz = malloc(12 * n);
+    sp_client *c = connect_to(&d);
+    raw_t slow = {0};
+    scan_t s = {0};
+    NEED(xyz && c && scan_make(&s, 4000) == 0);
+    for (size_t i = 0; i < n; i++) /* the chair scan, repeated with a little jitter */
+        for (int a = 0; a < 3; a++)
+            xyz[3 * i + a] = s.xyz[3 * (i % s.n) + a] + 1e-4f * (float)((i * 7 + a) % 13);
+    sp_proto_reply *st = status(c);
+    NEED(st && st->type == SP_PROTO_T_STATUS);
+    reply_free(st);
+    long base = proc_kib(d.pid, "VmRSS");
+    /* libzmq would read every reply into the client's own queue: it takes one, and its
+     * kernel little more, so the replies wait on the daemon's side */
+    NEED(raw_open_hwm(&slow, d.endpoint, "never-reads", NULL, 1, 64 << 10) == 0);
+    int done = 0;
+    for (int sent = 0; sent < jobs;) {
+        for (int k = 0; k < wave && sent < jobs; k++, sent++) {
+            sp_proto_request r;
+            char id[32];
+            snprintf(id, sizeof id, "unread-%d", sent);
+            sp_proto_request_init(&r, SP_PROTO_T_FIT, id);
+            strcpy(r.template_name, "chair_four_legs");
+            r.xyz = xyz;
+            r.n_points = n;
+            r.fit.starts = 1;
+            r.fit.max_evals = 200;
+            r.fit.max_points = 500;
+            NEED(raw_send(&slow, &r) == 0);
+        }
+        long long end = ms_now() + WAIT_MS;
+        while (done < sent && ms_now() < end) {
+            st = status(c);
+            NEED(st && st->type == SP_PROTO_T_STATUS);
+            done = (int)(st->status.done + st->status.failed);
+            reply_free(st);
+            if (done < sent)
+                sleep_ms(20);
+        }
+        NEED(done == sent);
+    }
+    st = status(c);
+    NEED(st && st->type == SP_PROTO_T_STATUS);
+    long rss = proc_kib(d.pid, "VmRSS");
+    printf("    %d replies of %zu points (%.1f MiB each) to a reader that never reads: %llu "
+           "dropped, %.1f MiB pending; daemon RSS %ld -> %ld KiB\n", jobs, n, 8.0 * n / 1048576.0,
+           (unsigned long long)st->status.replies_dropped,
+           st->status.pending_reply_bytes / 1048576.0, base, rss);
+    CHECK(st->status.replies_dropped >= (uint64_t)(jobs - 24));
+    CHECK(st->status.pending_reply_bytes <= (uint64_t)(18 << 20));
+    CHECK(rss - base < 160 * 1024); /* 32 MiB of replies at most, the rest allocator slack */
+    reply_free(st);
+    CHECK(log_has(&d, "max_pending_reply_bytes"));
+done:
+    raw_close(&slow);
+    sp_client_destroy(&c);
+    CHECK_INT(daemon_stop(&d), 0);
+    scan_free(&s);
+    free(xyz);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+}
+
+/* ------------------------------------------------------------------ descriptors */
+
+TEST(daemon_ping_is_answered_within_100_ms_under_1100_idle_connections)
+{
+    /* The daemon starts with the soft limit many systems give (1,024): it must raise it
+     * itself. This process keeps its own limit for the idle connections. */
+    struct rlimit mine, low;
+    REQUIRE(getrlimit(RLIMIT_NOFILE, &mine) == 0);
+    if (mine.rlim_max < 4096) {
+        printf("    skip: the hard limit on open files is %llu here\n",
+               (unsigned long long)mine.rlim_max);
+        return;
+    }
+    low = mine;
+    low.rlim_cur = 1024;
+    REQUIRE(setrlimit(RLIMIT_NOFILE, &low) == 0);
+    daemon_t d;
+    const char *extra[] = {"--handshake-ms", "3000", NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    setrlimit(RLIMIT_NOFILE, &mine);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    enum { IDLE = 1100 };
+    int *fds = malloc(IDLE * sizeof *fds), opened = 0;
+    sp_client *c = NULL;
+    NEED(fds);
+    int port = atoi(strrchr(d.endpoint, ':') + 1);
+    struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                            .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+    for (; opened < IDLE; opened++) {
+        fds[opened] = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+        NEED(fds[opened] >= 0);
+        NEED(connect(fds[opened], (struct sockaddr *)&a, sizeof a) == 0);
+    }
+    sleep_ms(300); /* the daemon accepts what it can */
+    c = connect_to(&d);
+    NEED(c);
+    sp_proto_request q;
+    sp_proto_request_init(&q, SP_PROTO_T_PING, "first-ping");
+    sp_proto_msg m = {0}, raw = {0};
+    sp_proto_error e;
+    NEED(encode(&q, &m) == 0);
+    sp_client_options o = {.timeout_ms = 2000, .retries = 0, .busy_retries = 0};
+    sp_proto_reply rep;
+    sp_proto_reply_init(&rep);
+    long long t0 = ms_now();
+    rc = sp_client_call(c, &m, "first-ping", &o, &rep, &raw, NULL, &e);
+    long long first_ms = ms_now() - t0;
+    sp_proto_reply_clear(&rep);
+    sp_proto_msg_clear(&raw);
+    sp_proto_msg_clear(&m);
+    CHECK_INT(rc, 0); /* a new client gets in and is answered */
+    long long worst = 0;
+    for (int i = 0; i < 20 && rc == 0; i++) {
+        t0 = ms_now();
+        CHECK(ping_ok(c));
+        long long dt = ms_now() - t0;
+        worst = dt > worst ? dt : worst;
+    }
+    printf("    %d idle connections: first ping (with the connect) %lld ms, then at most %lld ms\n",
+           IDLE, first_ms, worst);
+    CHECK(worst < 100);
+    /* the idle ones never finish a handshake: dropped after handshake_ms */
+    int closed = 0;
+    long long end = ms_now() + 15000;
+    while (closed < IDLE && ms_now() < end) {
+        closed = 0;
+        for (int i = 0; i < IDLE; i++) {
+            char b[64];
+            struct pollfd p = {.fd = fds[i], .events = POLLIN};
+            /* ZMTP's greeting may come first; a closed one reads 0 */
+            while (poll(&p, 1, 0) > 0 && recv(fds[i], b, sizeof b, MSG_DONTWAIT) > 0)
+                ;
+            ssize_t r = recv(fds[i], b, sizeof b, MSG_DONTWAIT | MSG_PEEK);
+            closed += r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK);
+        }
+        if (closed < IDLE)
+            sleep_ms(200);
+    }
+    printf("    after the handshake interval: %d of %d idle connections dropped\n", closed, IDLE);
+    CHECK_INT(closed, IDLE);
+    CHECK(log_has(&d, "open files: the soft limit raised from 1024"));
+done:
+    for (int i = 0; i < opened; i++)
+        close(fds[i]);
+    free(fds);
+    sp_client_destroy(&c);
+    CHECK_INT(daemon_stop(&d), 0);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+}
+
+/* ------------------------------------------------------------------ reloads */
+
+/* A model folder the test may break: templates/, clusters.db and net.weights copied from
+ * models/ into dir/models. 0, or 1 when models/ has no classifier (skip). */
+static int full_models_copy(const char *dir, char *out, size_t cap)
+{
+    if (access("models/net.weights", R_OK) || access("models/clusters.db", R_OK)) {
+        printf("    skip: models/ has no net.weights or clusters.db (make models)\n");
+        return 1;
+    }
+    char path[PATH_MAX];
+    snprintf(out, cap, "%s/models", dir);
+    snprintf(path, sizeof path, "%.3000s/templates", out);
+    if (mkdir(out, 0700) || copy_models(path))
+        return -1;
+    snprintf(path, sizeof path, "%.3000s/clusters.db", out);
+    if (copy_file("models/clusters.db", path))
+        return -1;
+    snprintf(path, sizeof path, "%.3000s/net.weights", out);
+    return copy_file("models/net.weights", path);
+}
+
+/* SIGHUP and the reload's end (READY=1 follows RELOADING=1 either way): its status. */
+static sp_proto_reply *reload_and_status(daemon_t *d, sp_client *c)
+{
+    kill(d->pid, SIGHUP);
+    if (wait_notify(d, "RELOADING=1", WAIT_MS) || wait_notify(d, "READY=1", WAIT_MS))
+        return NULL;
+    return status(c);
+}
+
+TEST(daemon_reloads_that_would_degrade_or_hang_fail_and_sigterm_still_exits)
+{
+    char dir[] = "/tmp/sp-reload-XXXXXX", models[PATH_MAX], path[PATH_MAX], arg[PATH_MAX + 8];
+    REQUIRE(mkdtemp(dir));
+    int rc = full_models_copy(dir, models, sizeof models);
+    if (rc) {
+        rm_tree(dir);
+        CHECK(rc > 0);
+        return;
+    }
+    daemon_t d;
+    snprintf(arg, sizeof arg, "path:%s", models);
+    const char *extra[] = {"--collection", "models/collection", "--reload-timeout-s", "20", NULL};
+    rc = daemon_start(&d, 0, arg, extra);
+    if (rc) {
+        rm_tree(dir);
+        CHECK(rc > 0);
+        return;
+    }
+    sp_client *c = connect_to(&d);
+    sp_proto_reply *st = NULL;
+    NEED(c && ping_ok(c));
+    /* 1. net.weights gone: the reload would serve parse without the classifier */
+    snprintf(path, sizeof path, "%.3000s/net.weights", models);
+    char saved[PATH_MAX];
+    snprintf(saved, sizeof saved, "%s/net.weights.saved", dir);
+    NEED(rename(path, saved) == 0);
+    st = reload_and_status(&d, c);
+    NEED(st && st->type == SP_PROTO_T_STATUS && st->status.has_last_reload);
+    CHECK(!st->status.last_reload.ok);
+    CHECK(strstr(st->status.last_reload.error, "classifier") != NULL);
+    CHECK_INT(st->status.models_generation, 1);
+    reply_free(st);
+    /* 2. net.weights unreadable: a directory in its place (the tests run as root, which
+     * mode 000 does not stop, so the read is made to fail this way) */
+    NEED(mkdir(path, 0700) == 0);
+    st = reload_and_status(&d, c);
+    NEED(st && st->type == SP_PROTO_T_STATUS);
+    CHECK(!st->status.last_reload.ok);
+    CHECK(strstr(st->status.last_reload.error, "net.weights") != NULL);
+    CHECK_INT(st->status.models_generation, 1);
+    reply_free(st);
+    NEED(rmdir(path) == 0 && rename(saved, path) == 0);
+    /* 3. a FIFO among the templates: refused at once, never read (nobody writes to it) */
+    char fifo[PATH_MAX];
+    snprintf(fifo, sizeof fifo, "%.3000s/templates/stuck.json", models);
+    NEED(mkfifo(fifo, 0600) == 0);
+    long long t0 = ms_now();
+    st = reload_and_status(&d, c);
+    long long fifo_ms = ms_now() - t0;
+    NEED(st && st->type == SP_PROTO_T_STATUS);
+    CHECK(!st->status.last_reload.ok);
+    CHECK(strstr(st->status.last_reload.error, "FIFO") != NULL);
+    printf("    a reload with a FIFO in templates/ failed in %lld ms: %s\n", fifo_ms,
+           st->status.last_reload.error);
+    reply_free(st);
+    st = NULL;
+    CHECK(ping_ok(c));
+    /* 4. SIGTERM right after another SIGHUP with the FIFO still there: exits 0, in time */
+    kill(d.pid, SIGHUP);
+    t0 = ms_now();
+    CHECK_INT(daemon_stop(&d), 0);
+    long long stop_ms = ms_now() - t0;
+    printf("    SIGTERM after that reload: exited in %lld ms\n", stop_ms);
+    CHECK(stop_ms < 10000);
+done:
+    reply_free(st);
+    sp_client_destroy(&c);
+    if (!d.exited)
+        CHECK_INT(daemon_stop(&d), 0);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+    rm_tree(dir);
+}
+
+TEST(daemon_a_reload_that_loses_the_classifier_is_taken_when_asked_for)
+{
+    char dir[] = "/tmp/sp-reload-XXXXXX", models[PATH_MAX], path[PATH_MAX], arg[PATH_MAX + 8];
+    REQUIRE(mkdtemp(dir));
+    int rc = full_models_copy(dir, models, sizeof models);
+    if (rc) {
+        rm_tree(dir);
+        CHECK(rc > 0);
+        return;
+    }
+    daemon_t d;
+    snprintf(arg, sizeof arg, "path:%s", models);
+    const char *extra[] = {"--collection", "models/collection", "--allow-degraded-reload",
+                           "true", NULL};
+    rc = daemon_start(&d, 0, arg, extra);
+    if (rc) {
+        rm_tree(dir);
+        CHECK(rc > 0);
+        return;
+    }
+    sp_client *c = connect_to(&d);
+    sp_proto_reply *st = NULL;
+    NEED(c);
+    snprintf(path, sizeof path, "%.3000s/net.weights", models);
+    NEED(unlink(path) == 0);
+    st = reload_and_status(&d, c);
+    NEED(st && st->type == SP_PROTO_T_STATUS);
+    CHECK(st->status.last_reload.ok);
+    CHECK_INT(st->status.models_generation, 2);
+    CHECK(log_has(&d, "lacks the classifier"));
+done:
+    reply_free(st);
+    sp_client_destroy(&c);
+    CHECK_INT(daemon_stop(&d), 0);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+    rm_tree(dir);
+}
+
+/* ------------------------------------------------------------------ deadlines */
+
+/* 64 chairs side by side in one frame (+Y up), a box around each: far more work than a
+ * second (each object is a whole parse). xyz is the caller's. */
+static float *scene_of_64(const scan_t *s, sp_proto_request *r, const char *job)
+{
+    float lo[3] = {1e9f, 1e9f, 1e9f}, hi[3] = {-1e9f, -1e9f, -1e9f};
+    for (size_t i = 0; i < s->n; i++)
+        for (int a = 0; a < 3; a++) {
+            lo[a] = fminf(lo[a], s->xyz[3 * i + a]);
+            hi[a] = fmaxf(hi[a], s->xyz[3 * i + a]);
+        }
+    float *xyz = malloc(64 * 12 * s->n);
+    if (!xyz)
+        return NULL;
+    sp_proto_request_init(r, SP_PROTO_T_SCENE, job);
+    r->n_points = 64 * s->n;
+    r->xyz = xyz;
+    r->n_boxes = 64;
+    r->has_up = 1;
+    r->up[1] = 1;
+    r->scene.mesh = 0;
+    for (int k = 0; k < 64; k++) {
+        float off[3] = {3.0f * (float)(k % 8), 0, 3.0f * (float)(k / 8)};
+        for (size_t i = 0; i < s->n; i++)
+            for (int a = 0; a < 3; a++)
+                xyz[3 * (k * s->n + i) + a] = s->xyz[3 * i + a] + off[a];
+        for (int a = 0; a < 3; a++) {
+            r->boxes[k].centre[a] = off[a] + 0.5f * (lo[a] + hi[a]);
+            r->boxes[k].size[a] = hi[a] - lo[a] + 0.02f;
+        }
+    }
+    return xyz;
+}
+
+TEST(daemon_a_scene_of_64_boxes_stops_at_its_deadline_at_cancel_and_at_sigterm)
+{
+    char dir[] = "/tmp/sp-scene-XXXXXX", models[PATH_MAX], arg[PATH_MAX + 8];
+    REQUIRE(mkdtemp(dir));
+    int rc = full_models_copy(dir, models, sizeof models);
+    if (rc) {
+        rm_tree(dir);
+        CHECK(rc > 0);
+        return;
+    }
+    daemon_t d;
+    snprintf(arg, sizeof arg, "path:%s", models);
+    const char *extra[] = {"--collection", "models/collection", "--workers", "1",
+                           "--drain-timeout-s", "0.3", NULL};
+    rc = daemon_start(&d, 0, arg, extra);
+    if (rc) {
+        rm_tree(dir);
+        CHECK(rc > 0);
+        return;
+    }
+    scan_t s = {0};
+    sp_client *c = connect_to(&d);
+    sp_proto_request r;
+    float *xyz = NULL;
+    sp_proto_reply *rep = NULL;
+    stash_t st = {0};
+    NEED(c && scan_make(&s, 400) == 0);
+    /* 1. a deadline of 1 s: answered timeout within 1.2 s of sending */
+    NEED((xyz = scene_of_64(&s, &r, "scene-deadline")) != NULL);
+    r.deadline_ms = 1000;
+    long long t0 = ms_now();
+    NEED(send_req(c, &r) == 0);
+    rep = await(c, NULL, "scene-deadline");
+    long long deadline_ms = ms_now() - t0;
+    CHECK(rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_TIMEOUT);
+    reply_free(rep);
+    rep = NULL;
+    /* 2. canceled while running: its reply within 1.2 s of the cancel */
+    memcpy(r.job, "scene-cancel", sizeof "scene-cancel");
+    r.deadline_ms = 0;
+    NEED(send_req(c, &r) == 0);
+    NEED(wait_queue(c, 0, 1) == 0);
+    sleep_ms(300);
+    t0 = ms_now();
+    sp_proto_reply *cr = cancel_job(c, &st, "cancel-scene", "scene-cancel");
+    CHECK(cr && cr->type == SP_PROTO_T_CANCEL && cr->cancel.state == SP_PROTO_CANCEL_RUNNING);
+    reply_free(cr);
+    rep = await(c, &st, "scene-cancel");
+    long long cancel_ms = ms_now() - t0;
+    CHECK(rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_CANCELED);
+    reply_free(rep);
+    rep = NULL;
+    /* 3. SIGTERM while one runs: the drain deadline (0.3 s) cancels it, it is answered
+     * canceled, and the daemon exits 0 */
+    memcpy(r.job, "scene-term", sizeof "scene-term");
+    NEED(send_req(c, &r) == 0);
+    NEED(wait_queue(c, 0, 1) == 0);
+    t0 = ms_now();
+    kill(d.pid, SIGTERM);
+    rep = await(c, &st, "scene-term");
+    long long term_ms = ms_now() - t0;
+    CHECK(rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_CANCELED);
+    CHECK(daemon_wait_exit(&d, WAIT_MS) == 0);
+    CHECK(WIFEXITED(d.status) && WEXITSTATUS(d.status) == 0);
+    printf("    a scene of 64 boxes (%zu points): timeout answered %lld ms after sending with "
+           "deadline_ms 1000; canceled answered %lld ms after the cancel; on SIGTERM (drain "
+           "0.3 s) %lld ms after the signal\n", r.n_points, deadline_ms, cancel_ms, term_ms);
+    CHECK(deadline_ms <= 1200);
+    CHECK(cancel_ms <= 1200);
+    CHECK(term_ms <= 1500);
+done:
+    reply_free(rep);
+    stash_free(&st);
+    sp_client_destroy(&c);
+    if (!d.exited)
+        CHECK_INT(daemon_stop(&d), 0);
+    free(xyz);
+    scan_free(&s);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+    rm_tree(dir);
 }
