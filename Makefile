@@ -1,6 +1,8 @@
-# scanparse - one plain Makefile. Targets: all (default), test, test-asan, bench, models,
-# eval, install, uninstall, clean. Parallel-safe: every rule writes only its own target,
-# and objects of different build flavours live in different folders under build/.
+# scanparse - one plain Makefile. Targets: all (default), test, test-asan, test-tsan,
+# test-valgrind, test-install, test-python, check-layers, bench, models, eval, reliability,
+# fuzz, fuzz-ci, demo, install, uninstall, clean. Parallel-safe: every rule writes only
+# its own target, and objects of different build flavours live in different folders under
+# build/. docs/ARCHITECTURE.md draws the layers that the include flags below enforce.
 
 BUILD      ?= build
 PREFIX     ?= /usr/local
@@ -8,88 +10,170 @@ DESTDIR    ?=
 CC         ?= gcc
 OPT        ?= -O2
 SAN_FLAGS  ?=
+# Debian's python3 (python3-torch lives there), whatever else comes first on PATH.
+PYTHON     ?= $(if $(wildcard /usr/bin/python3),/usr/bin/python3,python3)
 
-PKG_CFLAGS := -I/usr/include/cjson -I/usr/include/x86_64-linux-gnu/openblas-pthread
-PKG_LIBS   := -lcjson -lopenblas
+# --- packages: asked of pkg-config (tools/debian-packages.txt installs them) -------------
+# Debian 12's libev-dev ships no .pc file: -lev and the default include path then.
+PKGS := libcjson openblas libzmq libsystemd zlib
+ifneq ($(filter-out clean,$(or $(MAKECMDGOALS),all)),)
+ifneq ($(shell pkg-config --exists $(PKGS) && echo ok),ok)
+$(error pkg-config does not find all of $(PKGS): tools/debian-deps installs them)
+endif
+endif
+CJSON_CFLAGS   := $(shell pkg-config --cflags libcjson)
+CJSON_LIBS     := $(shell pkg-config --libs libcjson)
+BLAS_CFLAGS    := $(shell pkg-config --cflags openblas)
+BLAS_LIBS      := $(shell pkg-config --libs openblas)
+ZMQ_CFLAGS     := $(shell pkg-config --cflags libzmq)
+ZMQ_LIBS       := $(shell pkg-config --libs libzmq)
+EV_CFLAGS      := $(shell pkg-config --cflags libev 2>/dev/null)
+EV_LIBS        := $(or $(shell pkg-config --libs libev 2>/dev/null),-lev)
+SYSTEMD_CFLAGS := $(shell pkg-config --cflags libsystemd)
+SYSTEMD_LIBS   := $(shell pkg-config --libs libsystemd)
+ZLIB_CFLAGS    := $(shell pkg-config --cflags zlib)
+ZLIB_LIBS      := $(shell pkg-config --libs zlib)
 
-CFLAGS   += -std=c11 $(OPT) -g -Wall -Wextra -Werror -fopenmp -D_POSIX_C_SOURCE=200809L -fno-math-errno \
-            -Icore -Iproto -Irender -Itools/lib $(PKG_CFLAGS) $(SAN_FLAGS)
+WARN_FLAGS := -Wall -Wextra -Werror -Wshadow -Wmissing-prototypes -Wstrict-prototypes
+CFLAGS   += -std=c11 $(OPT) -g $(WARN_FLAGS) -fopenmp -D_POSIX_C_SOURCE=200809L -fno-math-errno \
+            $(SAN_FLAGS)
 LDFLAGS  += -fopenmp $(SAN_FLAGS)
-LDLIBS   += $(PKG_LIBS) -lm
-SERVICE_LIBS := -lzmq -lev -lsystemd -lpthread
-RENDER_LIBS  := -lz
+LDLIBS   += $(CJSON_LIBS) $(BLAS_LIBS) -lm
+SERVICE_LIBS := $(ZMQ_LIBS) $(EV_LIBS) $(SYSTEMD_LIBS) -lpthread
+RENDER_LIBS  := $(ZLIB_LIBS)
 
-CORE_SRC  := $(sort $(wildcard core/*.c))
-TEST_SRC  := $(sort $(wildcard tests/*.c))
-BENCH_SRC := $(sort $(wildcard bench/*.c))
-TOOL_SRC  := $(sort $(wildcard tools/*.c))
-GEN_SRC   := $(sort $(wildcard tools/gen/*.c))
-TLIB_SRC  := $(sort $(wildcard tools/lib/*.c))
-PROTO_SRC := $(sort $(wildcard proto/*.c))
+# --- layers: what each folder's objects may include ---------------------------------------
+# The arrows of docs/ARCHITECTURE.md, enforced: an object is compiled with the include
+# folders of its own layer and of the layers it may depend on, and no others, so an
+# include across a forbidden arrow fails to compile (check-layers proves it). Headers of
+# a layer are reached only through these flags (no "../" includes; check-layers greps).
+#   core   -> libc, libm, OpenMP, cJSON (its data files), BLAS (the network)
+#   proto  -> cJSON, libzmq (the client library)
+#   render -> core, zlib
+#   daemon -> proto, core, libev, libzmq, libsystemd
+#   client -> proto, render, core
+#   broker -> the daemon's log module, proto, libzmq, libsystemd
+#   tools  -> tools/lib, render, core; tools/gen -> tools/lib, core
+#   bench  -> proto, core;  tests -> everything they test
+CORE_INC   := -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS)
+PROTO_INC  := -Iproto $(CJSON_CFLAGS) $(ZMQ_CFLAGS)
+RENDER_INC := -Irender -Icore $(CJSON_CFLAGS) $(ZLIB_CFLAGS)
+DAEMON_INC := -Idaemon -Iproto -Icore $(CJSON_CFLAGS) $(ZMQ_CFLAGS) $(EV_CFLAGS) $(SYSTEMD_CFLAGS)
+CLIENT_INC := -Iclient -Iproto -Irender -Icore $(CJSON_CFLAGS)
+BROKER_INC := -Ibroker -Idaemon -Iproto $(ZMQ_CFLAGS) $(SYSTEMD_CFLAGS) $(CJSON_CFLAGS)
+TLIB_INC   := -Itools/lib -Icore $(CJSON_CFLAGS)
+TOOLS_INC  := -Itools/lib -Irender -Icore $(CJSON_CFLAGS)
+GEN_INC    := -Itools/gen -Itools/lib -Icore $(CJSON_CFLAGS)
+BENCH_INC  := -Iproto -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZMQ_CFLAGS)
+TESTS_INC  := -Itests -Idaemon -Iproto -Irender -Itools/lib -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) \
+              $(ZMQ_CFLAGS)
+FUZZ_INC   := -Ifuzz -Idaemon -Iproto -Icore $(CJSON_CFLAGS)
+
+# The longer stem (tools/gen/, tests/reliability/) wins over the shorter (tools/, tests/).
+$(BUILD)/core/%.o:      LAYER_INC = $(CORE_INC)
+$(BUILD)/proto/%.o:     LAYER_INC = $(PROTO_INC)
+$(BUILD)/render/%.o:    LAYER_INC = $(RENDER_INC)
+$(BUILD)/daemon/%.o:    LAYER_INC = $(DAEMON_INC)
+$(BUILD)/client/%.o:    LAYER_INC = $(CLIENT_INC)
+$(BUILD)/broker/%.o:    LAYER_INC = $(BROKER_INC)
+$(BUILD)/tools/%.o:     LAYER_INC = $(TOOLS_INC)
+$(BUILD)/tools/lib/%.o: LAYER_INC = $(TLIB_INC)
+$(BUILD)/tools/gen/%.o: LAYER_INC = $(GEN_INC)
+$(BUILD)/bench/%.o:     LAYER_INC = $(BENCH_INC)
+$(BUILD)/tests/%.o:     LAYER_INC = $(TESTS_INC)
+$(BUILD)/fuzz/%.o:      LAYER_INC = $(FUZZ_INC)
+
+# Arrows that must not exist (LAYER:header, a header of a layer it may not see) and some
+# that must (so that a probe fails for its include and not for a broken command line).
+LAYER_FORBIDDEN := CORE:proto.h CORE:client.h CORE:server.h CORE:job.h CORE:render.h \
+                   CORE:progress.h CORE:scenecmd.h PROTO:geometry.h PROTO:pipeline.h \
+                   PROTO:server.h PROTO:render.h RENDER:proto.h RENDER:server.h \
+                   DAEMON:render.h DAEMON:scenecmd.h DAEMON:progress.h CLIENT:server.h \
+                   CLIENT:job.h BROKER:pipeline.h TLIB:proto.h TLIB:render.h TOOLS:proto.h \
+                   TOOLS:server.h GEN:proto.h BENCH:server.h
+LAYER_ALLOWED   := CORE:geometry.h CORE:pipeline.h PROTO:proto.h PROTO:client.h RENDER:render.h \
+                   RENDER:mesh.h DAEMON:server.h DAEMON:proto.h DAEMON:pipeline.h \
+                   CLIENT:scenecmd.h CLIENT:client.h CLIENT:render.h CLIENT:pipeline.h \
+                   BROKER:log.h BROKER:proto.h TLIB:progress.h TOOLS:render.h GEN:progress.h \
+                   GEN:mesh.h BENCH:client.h BENCH:pipeline.h
+
+# --- sources and objects ------------------------------------------------------------------
+CORE_SRC   := $(sort $(wildcard core/*.c))
+PROTO_SRC  := $(sort $(wildcard proto/*.c))
+RENDER_SRC := $(sort $(wildcard render/*.c))
 DAEMON_SRC := $(sort $(wildcard daemon/*.c))
 CLIENT_SRC := $(sort $(wildcard client/*.c))
-RENDER_SRC := $(sort $(wildcard render/*.c))
 BROKER_SRC := $(sort $(wildcard broker/*.c))
+TOOL_SRC   := $(sort $(wildcard tools/*.c))
+TLIB_SRC   := $(sort $(wildcard tools/lib/*.c))
+GEN_SRC    := $(sort $(wildcard tools/gen/*.c))
+BENCH_SRC  := $(sort $(wildcard bench/*.c))
+TEST_SRC   := $(sort $(wildcard tests/*.c))
 
-CORE_OBJ  := $(CORE_SRC:%.c=$(BUILD)/%.o)
-TEST_OBJ  := $(TEST_SRC:%.c=$(BUILD)/%.o)
-BENCH_BIN := $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%)
-TOOL_BIN  := $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%)
-GEN_OBJ   := $(GEN_SRC:%.c=$(BUILD)/%.o)
-TLIB_OBJ  := $(TLIB_SRC:%.c=$(BUILD)/%.o)
-TLIB      := $(BUILD)/libsptools.a
-PROTO_OBJ := $(PROTO_SRC:%.c=$(BUILD)/%.o)
+CORE_OBJ   := $(CORE_SRC:%.c=$(BUILD)/%.o)
+PROTO_OBJ  := $(PROTO_SRC:%.c=$(BUILD)/%.o)
+RENDER_OBJ := $(RENDER_SRC:%.c=$(BUILD)/%.o)
 DAEMON_OBJ := $(DAEMON_SRC:%.c=$(BUILD)/%.o)
 CLIENT_OBJ := $(CLIENT_SRC:%.c=$(BUILD)/%.o)
-RENDER_OBJ := $(RENDER_SRC:%.c=$(BUILD)/%.o)
 BROKER_OBJ := $(BROKER_SRC:%.c=$(BUILD)/%.o)
+TLIB_OBJ   := $(TLIB_SRC:%.c=$(BUILD)/%.o)
+GEN_OBJ    := $(GEN_SRC:%.c=$(BUILD)/%.o)
+TEST_OBJ   := $(TEST_SRC:%.c=$(BUILD)/%.o)
+TOOL_BIN   := $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%)
+BENCH_BIN  := $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%)
 
-# Multi-file programs: each folder links into one binary, built only when it has sources.
-GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
+# Libraries and multi-file programs: each folder links into one, built when it has sources.
+LIB        := $(BUILD)/libscanparse.a
 PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
-DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
-CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
 # The rasteriser and PNG files (render/): the client's `render` and the contact sheets.
 RENDER_LIB := $(if $(RENDER_SRC),$(BUILD)/libscanrender.a)
+TLIB       := $(BUILD)/libsptools.a
+DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
+CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
 BROKER_BIN := $(if $(BROKER_SRC),$(BUILD)/broker/scanparse-broker)
-
-LIB        := $(BUILD)/libscanparse.a
+GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
 TEST_BIN   := $(BUILD)/tests/run_tests
+REL_BIN    := $(BUILD)/tests/reliability/reliability
 
 .SECONDARY:
 
-.PHONY: all test test-asan bench models eval collection install uninstall clean
+.PHONY: all test test-asan test-tsan test-valgrind test-install test-python check-layers \
+        bench models eval collection reliability reliability-asan fuzz fuzz-ci fuzz-build \
+        demo install install-service install-list uninstall uninstall-service gltf-validator \
+        clean
 
-all: $(LIB) $(RENDER_LIB) $(TEST_BIN) $(BENCH_BIN) $(TOOL_BIN) $(GEN_BIN) $(PROTO_LIB) $(DAEMON_BIN) \
-     $(CLIENT_BIN) $(BROKER_BIN)
+all: $(LIB) $(PROTO_LIB) $(RENDER_LIB) $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(TOOL_BIN) \
+     $(GEN_BIN) $(BENCH_BIN) $(TEST_BIN) $(REL_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
-	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
+	$(CC) $(CFLAGS) $(LAYER_INC) -MMD -MP -c $< -o $@
 
 # The energy kernel is the hot loop: -O3 lets gcc vectorise it (-O2's cost model does not).
 $(BUILD)/core/energy.o: OPT = -O3
 
+# --- libraries: core (libscanparse), proto, render, the tools' shared code -----------------
 $(LIB): $(CORE_OBJ)
-	@mkdir -p $(dir $@)
-	rm -f $@
-	ar rcs $@ $^
-
-$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB)
-	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
-
-$(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
-	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
-
-# The load generator talks to a real daemon through the client library.
-$(BUILD)/bench/bench_daemon: $(BUILD)/bench/bench_daemon.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(BROKER_BIN)
-	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
-
+$(BUILD)/libscanproto.a: $(PROTO_OBJ)
+$(BUILD)/libscanrender.a: $(RENDER_OBJ)
 # Code shared by the offline tools (progress lines, ...): printing lives here, not in core/.
 $(TLIB): $(TLIB_OBJ)
+$(LIB) $(BUILD)/libscanproto.a $(BUILD)/libscanrender.a $(TLIB):
 	@mkdir -p $(dir $@)
 	rm -f $@
 	ar rcs $@ $^
+
+# --- programs: daemon, client, broker, offline tools, collection generator -----------------
+$(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(DAEMON_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+
+$(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) \
+	    $(RENDER_LIBS) -o $@
+
+# The broker logs the way the daemon does, with the daemon's log module.
+$(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
+	$(CC) $(LDFLAGS) $^ $(SERVICE_LIBS) -o $@
 
 $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
@@ -101,45 +185,7 @@ $(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB)
 $(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $(GEN_OBJ) $(TLIB) $(LIB) $(LDLIBS) -o $@
 
-$(BUILD)/libscanproto.a: $(PROTO_OBJ)
-	@mkdir -p $(dir $@)
-	rm -f $@
-	ar rcs $@ $^
-
-$(BUILD)/daemon/scanparsed: $(DAEMON_OBJ) $(PROTO_LIB) $(LIB)
-	$(CC) $(LDFLAGS) $(DAEMON_OBJ) $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
-
-# The broker logs the way the daemon does, with the daemon's log module.
-$(BROKER_OBJ): CFLAGS += -Idaemon
-$(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
-	$(CC) $(LDFLAGS) $^ $(SERVICE_LIBS) -o $@
-
-$(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
-	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) \
-	    $(RENDER_LIBS) -o $@
-
-$(BUILD)/libscanrender.a: $(RENDER_OBJ)
-	@mkdir -p $(dir $@)
-	rm -f $@
-	ar rcs $@ $^
-
-# The generator's and the models path's tests run the tools of their own build folder.
-$(TEST_BIN): | $(GEN_BIN) $(TOOL_BIN)
-
-# Tests run from the repository root so that models/ and tests/data/ resolve.
-test: $(TEST_BIN)
-	$(TEST_BIN)
-
-# The same tests under AddressSanitizer and UBSan, in their own build folder. The
-# statistical tests run fewer cases there (SP_TEST_QUICK), with the same assertions.
-test-asan:
-	$(MAKE) BUILD=build/asan OPT=-O1 \
-	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
-	    build/asan/tests/run_tests
-	SP_TEST_QUICK=1 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
-	    build/asan/tests/run_tests
-
-# --- models and evaluation ------------------------------------------------------------
+# --- collection, models and evaluation -----------------------------------------------------
 # The default collection is procedural: regenerated from the seed whenever it is needed
 # (build/collection), never committed. COLLECTION=DIR uses a user's own folder instead
 # (DIR/<family>/<mesh>.{obj,off,ply}, or a collection.json). PER_FAMILY sets its size.
@@ -191,184 +237,27 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	$(BUILD)/tools/evalscenes --models models --collection $(COLLECTION) \
 	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
 
-# Debian's python3 (python3-torch lives there), whatever else comes first on PATH.
-PYTHON ?= $(if $(wildcard /usr/bin/python3),/usr/bin/python3,python3)
-# bench_net leaves its input and our probabilities for torch_compare.py, which checks
-# PyTorch gives the same on the same weights (and says so when python3-torch is missing).
-bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
-	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
-	@echo "# bench/torch_compare.py"; $(PYTHON) bench/torch_compare.py
+# --- tests: the runner, the sanitizer runs, the layer check ---------------------------------
+# The runner links the client library (proto/client.c, libzmq) to talk to the real daemon;
+# its daemon, generator and models-path tests run the programs of its own build folder, so
+# test-asan builds the ASan daemon and client beside the ASan runner.
+$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) | $(GEN_BIN) $(TOOL_BIN) \
+             $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
+	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) \
+	    $(SERVICE_LIBS) $(RENDER_LIBS) -o $@
 
-# The Python client's tests (client/python: Debian's python3-zmq and python3-numpy) against
-# a real daemon of this build; its parse round trip needs the default collection.
-.PHONY: test-python
-test-python: $(DAEMON_BIN) $(CLIENT_BIN) $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
-	cd client/python && SCANPARSE_BUILD=$(abspath $(BUILD)) SCANPARSE_COLLECTION=$(abspath $(COLLECTION)) \
-	    PYTHONDONTWRITEBYTECODE=1 $(PYTHON) -m unittest discover -s tests -v
+# Tests run from the repository root so that models/ and tests/data/ resolve.
+test: $(TEST_BIN) check-layers
+	$(TEST_BIN)
 
-# Khronos' glTF validator (npm), for tests/test_gltf.c: optional, never needed by CI; it
-# goes into build/npm, not into the system.
-.PHONY: gltf-validator
-gltf-validator:
-	@mkdir -p $(BUILD)/npm
-	npm install --no-audit --no-fund --prefix $(BUILD)/npm gltf-validator
-
-# make install PREFIX=/usr DESTDIR=... lays out what a Debian package holds (the lists are
-# in INSTALL_* below and in `make install-list`): programs in bin/ (scanparsed too: users
-# and tests run it as well as systemd), the model builders in lib/scanparse/ (build steps,
-# not everyday commands), the models and the collection under share/scanparse/, manual
-# pages under share/man/, the library and headers, the Python client under
-# lib/python3/dist-packages, the unit under lib/systemd/system and the config under
-# $(SYSCONFDIR)/scanparse (kept by uninstall when it is there: it is the admin's).
-SYSCONFDIR  ?= /etc
-# Where Debian's python3 looks: /usr/lib/python3/dist-packages for PREFIX=/usr, else
-# PREFIX/lib/python3.X/dist-packages (/usr/local/lib/python3.11/dist-packages on Debian 12).
-PYTHON_SITE ?= $(if $(filter /usr,$(PREFIX)),/usr/lib/python3/dist-packages,$(PREFIX)/lib/python$(shell \
-    $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')/dist-packages)
-INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
-INSTALL_LIBEXEC := buildmodels makescans train
-INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
-INSTALL_MAN8 := scanparsed.8 scanparse-broker.8
-
-install: all $(GEN_DIR)/collection.json
-	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \
-	    $(DESTDIR)$(PREFIX)/share/scanparse/models/templates $(DESTDIR)$(PREFIX)/lib/scanparse \
-	    $(DESTDIR)$(PREFIX)/share/man/man1 $(DESTDIR)$(PREFIX)/share/man/man8 \
-	    $(DESTDIR)$(PYTHON_SITE)/scanparse_client
-	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
-	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
-	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
-	install -m 644 models/clusters.db models/net.weights models/README.md \
-	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
-	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
-	    $(DESTDIR)$(PREFIX)/bin/
-	install -m 755 $(addprefix $(BUILD)/tools/,$(INSTALL_LIBEXEC)) $(DESTDIR)$(PREFIX)/lib/scanparse/
-	install -m 644 $(addprefix man/,$(INSTALL_MAN1)) $(DESTDIR)$(PREFIX)/share/man/man1/
-	install -m 644 $(addprefix man/,$(INSTALL_MAN8)) $(DESTDIR)$(PREFIX)/share/man/man8/
-	install -m 644 client/python/scanparse_client/*.py $(DESTDIR)$(PYTHON_SITE)/scanparse_client/
-	rm -rf $(DESTDIR)$(PREFIX)/share/scanparse/collection
-	cp -R $(GEN_DIR) $(DESTDIR)$(PREFIX)/share/scanparse/collection
-	chmod -R u=rwX,go=rX $(DESTDIR)$(PREFIX)/share/scanparse/collection
-
-uninstall:
-	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
-	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen) \
-	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
-	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
-	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse \
-	    $(DESTDIR)$(PREFIX)/lib/scanparse $(DESTDIR)$(PYTHON_SITE)/scanparse_client
-
-# What `make install` puts where (relative to DESTDIR), one path a line: tests/install.sh
-# checks the tree against it.
-.PHONY: install-list test-install
-install-list:
-	@for f in $(INSTALL_BIN); do echo $(PREFIX)/bin/$$f; done
-	@for f in $(INSTALL_LIBEXEC); do echo $(PREFIX)/lib/scanparse/$$f; done
-	@for f in $(INSTALL_MAN1); do echo $(PREFIX)/share/man/man1/$$f; done
-	@for f in $(INSTALL_MAN8); do echo $(PREFIX)/share/man/man8/$$f; done
-	@echo $(PREFIX)/lib/libscanparse.a
-	@echo $(PREFIX)/include/scanparse/pipeline.h
-	@echo $(PREFIX)/share/scanparse/models/clusters.db
-	@echo $(PREFIX)/share/scanparse/models/net.weights
-	@echo $(PREFIX)/share/scanparse/models/templates/families.json
-	@echo $(PREFIX)/share/scanparse/collection/collection.json
-	@echo $(PREFIX)/share/doc/scanparse/PROTOCOL.md
-	@echo $(PYTHON_SITE)/scanparse_client/__init__.py
-	@echo $(PREFIX)/lib/systemd/system/scanparsed.service
-	@echo $(SYSCONFDIR)/scanparse/scanparsed.conf
-
-# Installs into a fresh folder, checks the listed files, runs the installed programs there
-# (scanparsed --check loads the installed models), uninstalls and checks what is left.
-test-install: all $(GEN_DIR)/collection.json
-	tests/install.sh
-
-clean:
-	rm -rf build
-
--include $(CORE_OBJ:.o=.d) $(TEST_OBJ:.o=.d) $(GEN_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) \
-         $(DAEMON_OBJ:.o=.d) $(CLIENT_OBJ:.o=.d) $(RENDER_OBJ:.o=.d) $(BROKER_OBJ:.o=.d) \
-         $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) \
-         $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d)
-
-# --- service: protocol, daemon, client (issue 6) ----------------------------------------
-# The test runner links the client library (proto/client.c, libzmq) to talk to the real
-# daemon; test-asan builds the ASan daemon and client beside the ASan runner, so that the
-# daemon tests run them (a runner finds its binaries in its own build folder).
-$(TEST_BIN): LDLIBS += $(SERVICE_LIBS)
-$(TEST_BIN): | $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
-
-.PHONY: demo install-service uninstall-service
-
-# make demo: the daemon on a loopback port with the shipped models, the shipped chair scan
-# fitted through the client, the result files listed, the daemon stopped.
-DEMO_DIR      ?= $(BUILD)/demo
-DEMO_ENDPOINT ?= tcp://127.0.0.1:5599
-# PCN's chair faces +X and is not in metres: its box (as a detector would give it, turned
-# 90 degrees about +Y) and --unscaled say so.
-DEMO_POSE := --pose-box -0.0003,-0.0022,-0.0002,0.456,0.739,0.478,1.5708 --unscaled
-demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
-	@rm -rf $(DEMO_DIR) && mkdir -p $(DEMO_DIR)
-	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models --collection $(GEN_DIR) \
-	    2>$(DEMO_DIR)/daemon.log & echo $$! > $(DEMO_DIR)/daemon.pid
-	@$(CLIENT_BIN) ping --endpoint $(DEMO_ENDPOINT) --timeout 1 --retries 20
-	@$(CLIENT_BIN) parse tests/data/pcn-partial/chair.pcd --endpoint $(DEMO_ENDPOINT) \
-	    --timeout 30 --out $(DEMO_DIR) $(DEMO_POSE) && \
-	    $(CLIENT_BIN) render $(DEMO_DIR) --out $(DEMO_DIR)/chair.view.png; rc=$$?; \
-	    kill -TERM `cat $(DEMO_DIR)/daemon.pid`; \
-	    while kill -0 `cat $(DEMO_DIR)/daemon.pid` 2>/dev/null; do sleep 0.1; done; \
-	    ls -l $(DEMO_DIR); exit $$rc
-
-# Installed by `make install` too: binaries, the unit and an example config (kept when one
-# is there already). The units and the config get PREFIX and SYSCONFDIR written in.
-install: install-service
-install-service: $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
-	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/lib/systemd/system \
-	    $(DESTDIR)$(SYSCONFDIR)/scanparse $(DESTDIR)$(PREFIX)/share/doc/scanparse
-	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(DESTDIR)$(PREFIX)/bin/
-	for u in scanparsed scanparse-broker; do \
-	    sed -e 's|/usr/local|$(PREFIX)|g' -e 's|/etc/scanparse|$(SYSCONFDIR)/scanparse|g' \
-	        systemd/$$u.service > $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service && \
-	    chmod 644 $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service || exit 1; \
-	done
-	install -m 644 proto/PROTOCOL.md $(DESTDIR)$(PREFIX)/share/doc/scanparse/
-	test -e $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf || { \
-	    sed -e 's|/usr/local|$(PREFIX)|g' systemd/scanparsed.conf \
-	        > $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf && \
-	    chmod 644 $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf; }
-
-uninstall: uninstall-service
-uninstall-service:
-	rm -f $(DESTDIR)$(PREFIX)/bin/scanparsed $(DESTDIR)$(PREFIX)/bin/scanparse \
-	    $(DESTDIR)$(PREFIX)/bin/scanparse-broker \
-	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service \
-	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparse-broker.service
-	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse
-
-# --- reliability (issue 7): campaigns against the real daemon, sanitizer runs ------------
-# make reliability: load, soak and fault campaigns and the bad-input catalogue, against
-# build/daemon/scanparsed on loopback; writes reports/reliability.json and prints the
-# table (tests/reliability/reliability.c says what each campaign does). A few minutes.
-REL_BIN := $(BUILD)/tests/reliability/reliability
-all: $(REL_BIN)
-$(REL_BIN): $(BUILD)/tests/reliability/reliability.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(CLIENT_BIN)
-	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
--include $(BUILD)/tests/reliability/reliability.d
-
-.PHONY: reliability reliability-asan test-tsan test-valgrind
-RELIABILITY_ARGS ?=
-reliability: $(REL_BIN) $(DAEMON_BIN) $(CLIENT_BIN)
-	@mkdir -p reports
-	$(REL_BIN) --build $(BUILD) --out reports/reliability.json $(RELIABILITY_ARGS)
-
-# The same campaigns (fewer jobs) against the ASan+UBSan daemon of build/asan: every daemon
-# must exit 0, so no input, fault or load there made a memory error, UB or a leak. Its
-# report goes to build/asan/reliability.json (RSS is not judged under ASan). ~2 minutes.
-reliability-asan:
+# The same tests under AddressSanitizer and UBSan, in their own build folder. The
+# statistical tests run fewer cases there (SP_TEST_QUICK), with the same assertions.
+test-asan:
 	$(MAKE) BUILD=build/asan OPT=-O1 \
 	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
-	    build/asan/daemon/scanparsed build/asan/client/scanparse build/asan/tests/reliability/reliability
-	ASAN_OPTIONS=detect_leaks=1 build/asan/tests/reliability/reliability --build build/asan \
-	    --sanitizer --quick --soak-jobs 2000 --out build/asan/reliability.json
+	    build/asan/tests/run_tests
+	SP_TEST_QUICK=1 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
+	    build/asan/tests/run_tests
 
 # make test-tsan: the daemon's integration tests (the tests that start the real daemon,
 # the broker and the key files) under ThreadSanitizer, with the TSan daemon, broker and
@@ -399,7 +288,75 @@ VALGRIND_JOBS ?= 300
 test-valgrind: $(DAEMON_BIN) $(CLIENT_BIN)
 	tests/valgrind_daemon.sh $(BUILD) $(VALGRIND_JOBS)
 
-# --- fuzzing (issue 7): libFuzzer harnesses of the parsers that meet outside bytes --------
+# make check-layers: each forbidden arrow of LAYER_FORBIDDEN must fail to compile with its
+# layer's flags (for that include, not another reason), each of LAYER_ALLOWED must compile,
+# and no source reaches past the flags with a "../" include.
+layer_of = $($(word 1,$(subst :, ,$(1)))_INC)
+header_of = $(word 2,$(subst :, ,$(1)))
+check-layers:
+	@$(foreach p,$(LAYER_FORBIDDEN),tests/layer_probe.sh forbidden $(p) $(call header_of,$(p)) \
+	    $(CC) $(CFLAGS) $(call layer_of,$(p)) || exit 1;)
+	@$(foreach p,$(LAYER_ALLOWED),tests/layer_probe.sh allowed $(p) $(call header_of,$(p)) \
+	    $(CC) $(CFLAGS) $(call layer_of,$(p)) || exit 1;)
+	@! grep -rn '#include *"\.\./' core proto render daemon client broker tools bench tests fuzz \
+	    || { echo "check-layers: a \"../\" include reaches past the layer flags"; exit 1; }
+	@echo "check-layers: $(words $(LAYER_FORBIDDEN)) forbidden includes fail," \
+	    "$(words $(LAYER_ALLOWED)) allowed ones compile"
+
+# The Python client's tests (client/python: Debian's python3-zmq and python3-numpy) against
+# a real daemon of this build; its parse round trip needs the default collection.
+test-python: $(DAEMON_BIN) $(CLIENT_BIN) $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
+	cd client/python && SCANPARSE_BUILD=$(abspath $(BUILD)) SCANPARSE_COLLECTION=$(abspath $(COLLECTION)) \
+	    PYTHONDONTWRITEBYTECODE=1 $(PYTHON) -m unittest discover -s tests -v
+
+# Installs into a fresh folder, checks the listed files, runs the installed programs there
+# (scanparsed --check loads the installed models), uninstalls and checks what is left.
+test-install: all $(GEN_DIR)/collection.json
+	tests/install.sh
+
+# Khronos' glTF validator (npm), for tests/test_gltf.c: optional, never needed by CI; it
+# goes into build/npm, not into the system.
+gltf-validator:
+	@mkdir -p $(BUILD)/npm
+	npm install --no-audit --no-fund --prefix $(BUILD)/npm gltf-validator
+
+# --- benchmarks -----------------------------------------------------------------------------
+$(BUILD)/bench/%: $(BUILD)/bench/%.o $(LIB)
+	$(CC) $(LDFLAGS) $< $(LIB) $(LDLIBS) -o $@
+
+# The load generator talks to a real daemon through the client library.
+$(BUILD)/bench/bench_daemon: $(BUILD)/bench/bench_daemon.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(BROKER_BIN)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+
+# bench_net leaves its input and our probabilities for torch_compare.py, which checks
+# PyTorch gives the same on the same weights (and says so when python3-torch is missing).
+bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
+	@for b in $(BENCH_BIN); do echo "# $$b"; $$b || exit 1; done
+	@echo "# bench/torch_compare.py"; $(PYTHON) bench/torch_compare.py
+
+# --- reliability: campaigns against the real daemon, sanitizer runs ------------------------
+# make reliability: load, soak and fault campaigns and the bad-input catalogue, against
+# build/daemon/scanparsed on loopback; writes reports/reliability.json and prints the
+# table (tests/reliability/reliability.c says what each campaign does). A few minutes.
+$(REL_BIN): $(BUILD)/tests/reliability/reliability.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(CLIENT_BIN)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+
+RELIABILITY_ARGS ?=
+reliability: $(REL_BIN) $(DAEMON_BIN) $(CLIENT_BIN)
+	@mkdir -p reports
+	$(REL_BIN) --build $(BUILD) --out reports/reliability.json $(RELIABILITY_ARGS)
+
+# The same campaigns (fewer jobs) against the ASan+UBSan daemon of build/asan: every daemon
+# must exit 0, so no input, fault or load there made a memory error, UB or a leak. Its
+# report goes to build/asan/reliability.json (RSS is not judged under ASan). ~2 minutes.
+reliability-asan:
+	$(MAKE) BUILD=build/asan OPT=-O1 \
+	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
+	    build/asan/daemon/scanparsed build/asan/client/scanparse build/asan/tests/reliability/reliability
+	ASAN_OPTIONS=detect_leaks=1 build/asan/tests/reliability/reliability --build build/asan \
+	    --sanitizer --quick --soak-jobs 2000 --out build/asan/reliability.json
+
+# --- fuzzing: libFuzzer harnesses of the parsers that meet outside bytes -------------------
 # fuzz/README.md says what each target covers. `make fuzz` builds build/fuzz/fuzz_<target>
 # (clang, ASan+UBSan) and runs each target FUZZ_SECONDS, one after another, at nice 10;
 # `make fuzz-ci` runs each FUZZ_CI_SECONDS. Each run writes build/fuzz/<target>.json (its
@@ -411,8 +368,10 @@ FUZZ_TARGETS    ?= proto pcd ply xyz obj off template clusterdb net config
 FUZZ_SECONDS    ?= 300
 FUZZ_CI_SECONDS ?= 15
 FUZZ_SAN        := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
-FUZZ_CFLAGS     := -std=c11 -O1 -g -Wall -Wextra -Werror -Wno-unknown-pragmas \
-                   -D_POSIX_C_SOURCE=200809L -Icore -Iproto -Idaemon -Ifuzz $(PKG_CFLAGS) \
+# One include set for the parsers of several layers (the layers are enforced by the gcc
+# build; these objects are the same sources).
+FUZZ_CFLAGS     := -std=c11 -O1 -g $(WARN_FLAGS) -Wno-unknown-pragmas \
+                   -D_POSIX_C_SOURCE=200809L $(FUZZ_INC) $(BLAS_CFLAGS) \
                    $(FUZZ_SAN) -fsanitize=fuzzer-no-link
 # The parsers and what they need (no OpenMP: the fitting code is not linked).
 FUZZ_LIB_SRC    := core/error.c core/fileio.c core/token.c core/mesh.c core/meshio.c \
@@ -424,8 +383,6 @@ FUZZ_LIB_OBJ    := $(FUZZ_LIB_SRC:%.c=$(FUZZ_BUILD)/obj/%.o)
 FUZZ_LIB        := $(FUZZ_BUILD)/libparsers.a
 FUZZ_BIN        := $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/fuzz_%)
 
-.PHONY: fuzz fuzz-ci fuzz-build
-
 $(FUZZ_BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -MMD -MP -c $< -o $@
@@ -435,7 +392,7 @@ $(FUZZ_LIB): $(FUZZ_LIB_OBJ)
 	ar rcs $@ $^
 
 $(FUZZ_BUILD)/fuzz_%: $(FUZZ_BUILD)/obj/fuzz/fuzz_%.o $(FUZZ_LIB)
-	$(FUZZ_CC) $(FUZZ_SAN) -fsanitize=fuzzer $^ $(PKG_LIBS) -lm -o $@
+	$(FUZZ_CC) $(FUZZ_SAN) -fsanitize=fuzzer $^ $(CJSON_LIBS) $(BLAS_LIBS) -lm -o $@
 
 fuzz-build: $(FUZZ_BIN)
 
@@ -447,8 +404,123 @@ fuzz-ci: fuzz-build
 	@fail=0; for t in $(FUZZ_TARGETS); do \
 	    fuzz/run.sh $$t $(FUZZ_CI_SECONDS) $(FUZZ_BUILD) || fail=1; done; exit $$fail
 
--include $(FUZZ_LIB_OBJ:.o=.d) $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/obj/fuzz/fuzz_%.d)
-
 # The generator of the binary seed files (run by hand, see fuzz/seeds.c): gcc, no fuzzer.
 $(FUZZ_BUILD)/seeds: $(BUILD)/fuzz/seeds.o $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) -o $@
+
+# --- install and uninstall ------------------------------------------------------------------
+# make install PREFIX=/usr DESTDIR=... lays out what a Debian package holds (the lists are
+# in INSTALL_* below and in `make install-list`): programs in bin/ (scanparsed too: users
+# and tests run it as well as systemd), the model builders in lib/scanparse/ (build steps,
+# not everyday commands), the models and the collection under share/scanparse/, manual
+# pages under share/man/, the library and headers, the Python client under
+# lib/python3/dist-packages, the unit under lib/systemd/system and the config under
+# $(SYSCONFDIR)/scanparse (kept by uninstall when it is there: it is the admin's).
+SYSCONFDIR  ?= /etc
+# Where Debian's python3 looks: /usr/lib/python3/dist-packages for PREFIX=/usr, else
+# PREFIX/lib/python3.X/dist-packages (/usr/local/lib/python3.11/dist-packages on Debian 12).
+PYTHON_SITE ?= $(if $(filter /usr,$(PREFIX)),/usr/lib/python3/dist-packages,$(PREFIX)/lib/python$(shell \
+    $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')/dist-packages)
+INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
+INSTALL_LIBEXEC := buildmodels makescans train
+INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
+INSTALL_MAN8 := scanparsed.8 scanparse-broker.8
+
+install: all $(GEN_DIR)/collection.json install-service
+	install -d $(DESTDIR)$(PREFIX)/lib $(DESTDIR)$(PREFIX)/include/scanparse \
+	    $(DESTDIR)$(PREFIX)/share/scanparse/models/templates $(DESTDIR)$(PREFIX)/lib/scanparse \
+	    $(DESTDIR)$(PREFIX)/share/man/man1 $(DESTDIR)$(PREFIX)/share/man/man8 \
+	    $(DESTDIR)$(PYTHON_SITE)/scanparse_client
+	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
+	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
+	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
+	install -m 644 models/clusters.db models/net.weights models/README.md \
+	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
+	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
+	    $(DESTDIR)$(PREFIX)/bin/
+	install -m 755 $(addprefix $(BUILD)/tools/,$(INSTALL_LIBEXEC)) $(DESTDIR)$(PREFIX)/lib/scanparse/
+	install -m 644 $(addprefix man/,$(INSTALL_MAN1)) $(DESTDIR)$(PREFIX)/share/man/man1/
+	install -m 644 $(addprefix man/,$(INSTALL_MAN8)) $(DESTDIR)$(PREFIX)/share/man/man8/
+	install -m 644 client/python/scanparse_client/*.py $(DESTDIR)$(PYTHON_SITE)/scanparse_client/
+	rm -rf $(DESTDIR)$(PREFIX)/share/scanparse/collection
+	cp -R $(GEN_DIR) $(DESTDIR)$(PREFIX)/share/scanparse/collection
+	chmod -R u=rwX,go=rX $(DESTDIR)$(PREFIX)/share/scanparse/collection
+
+# The service part of install (also on its own): binaries, the units and an example config
+# (kept when one is there already). The units and the config get PREFIX and SYSCONFDIR.
+install-service: $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/lib/systemd/system \
+	    $(DESTDIR)$(SYSCONFDIR)/scanparse $(DESTDIR)$(PREFIX)/share/doc/scanparse
+	install -m 755 $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(DESTDIR)$(PREFIX)/bin/
+	for u in scanparsed scanparse-broker; do \
+	    sed -e 's|/usr/local|$(PREFIX)|g' -e 's|/etc/scanparse|$(SYSCONFDIR)/scanparse|g' \
+	        systemd/$$u.service > $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service && \
+	    chmod 644 $(DESTDIR)$(PREFIX)/lib/systemd/system/$$u.service || exit 1; \
+	done
+	install -m 644 proto/PROTOCOL.md $(DESTDIR)$(PREFIX)/share/doc/scanparse/
+	test -e $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf || { \
+	    sed -e 's|/usr/local|$(PREFIX)|g' systemd/scanparsed.conf \
+	        > $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf && \
+	    chmod 644 $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf; }
+
+uninstall: uninstall-service
+	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
+	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
+	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse \
+	    $(DESTDIR)$(PREFIX)/lib/scanparse $(DESTDIR)$(PYTHON_SITE)/scanparse_client
+
+uninstall-service:
+	rm -f $(DESTDIR)$(PREFIX)/bin/scanparsed $(DESTDIR)$(PREFIX)/bin/scanparse \
+	    $(DESTDIR)$(PREFIX)/bin/scanparse-broker \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparsed.service \
+	    $(DESTDIR)$(PREFIX)/lib/systemd/system/scanparse-broker.service
+	rm -rf $(DESTDIR)$(PREFIX)/share/doc/scanparse
+
+# What `make install` puts where (relative to DESTDIR), one path a line: tests/install.sh
+# checks the tree against it.
+install-list:
+	@for f in $(INSTALL_BIN); do echo $(PREFIX)/bin/$$f; done
+	@for f in $(INSTALL_LIBEXEC); do echo $(PREFIX)/lib/scanparse/$$f; done
+	@for f in $(INSTALL_MAN1); do echo $(PREFIX)/share/man/man1/$$f; done
+	@for f in $(INSTALL_MAN8); do echo $(PREFIX)/share/man/man8/$$f; done
+	@echo $(PREFIX)/lib/libscanparse.a
+	@echo $(PREFIX)/include/scanparse/pipeline.h
+	@echo $(PREFIX)/share/scanparse/models/clusters.db
+	@echo $(PREFIX)/share/scanparse/models/net.weights
+	@echo $(PREFIX)/share/scanparse/models/templates/families.json
+	@echo $(PREFIX)/share/scanparse/collection/collection.json
+	@echo $(PREFIX)/share/doc/scanparse/PROTOCOL.md
+	@echo $(PYTHON_SITE)/scanparse_client/__init__.py
+	@echo $(PREFIX)/lib/systemd/system/scanparsed.service
+	@echo $(SYSCONFDIR)/scanparse/scanparsed.conf
+
+# --- demo -----------------------------------------------------------------------------------
+# make demo: the daemon on a loopback port with the shipped models, the shipped chair scan
+# fitted through the client, the result files listed, the daemon stopped.
+DEMO_DIR      ?= $(BUILD)/demo
+DEMO_ENDPOINT ?= tcp://127.0.0.1:5599
+# PCN's chair faces +X and is not in metres: its box (as a detector would give it, turned
+# 90 degrees about +Y) and --unscaled say so.
+DEMO_POSE := --pose-box -0.0003,-0.0022,-0.0002,0.456,0.739,0.478,1.5708 --unscaled
+demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
+	@rm -rf $(DEMO_DIR) && mkdir -p $(DEMO_DIR)
+	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models --collection $(GEN_DIR) \
+	    2>$(DEMO_DIR)/daemon.log & echo $$! > $(DEMO_DIR)/daemon.pid
+	@$(CLIENT_BIN) ping --endpoint $(DEMO_ENDPOINT) --timeout 1 --retries 20
+	@$(CLIENT_BIN) parse tests/data/pcn-partial/chair.pcd --endpoint $(DEMO_ENDPOINT) \
+	    --timeout 30 --out $(DEMO_DIR) $(DEMO_POSE) && \
+	    $(CLIENT_BIN) render $(DEMO_DIR) --out $(DEMO_DIR)/chair.view.png; rc=$$?; \
+	    kill -TERM `cat $(DEMO_DIR)/daemon.pid`; \
+	    while kill -0 `cat $(DEMO_DIR)/daemon.pid` 2>/dev/null; do sleep 0.1; done; \
+	    ls -l $(DEMO_DIR); exit $$rc
+
+clean:
+	rm -rf build
+
+-include $(CORE_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) $(RENDER_OBJ:.o=.d) $(DAEMON_OBJ:.o=.d) \
+         $(CLIENT_OBJ:.o=.d) $(BROKER_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(GEN_OBJ:.o=.d) \
+         $(TEST_OBJ:.o=.d) $(BUILD)/tests/reliability/reliability.d \
+         $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d) \
+         $(FUZZ_LIB_OBJ:.o=.d) $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/obj/fuzz/fuzz_%.d)

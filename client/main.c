@@ -478,11 +478,11 @@ static int cmd_job(args *a)
             rc = err.code ? die(EXIT_OUTPUT, "mesh: %s", err.msg)
                           : write_mesh_pair(a, &m, a->out_dir, stem, "mesh");
             if (!rc && m.n_faces) {
-                float to_caller[16];
+                float to_caller_f[16];
                 for (int k = 0; k < 16; k++)
-                    to_caller[k] = (float)p->to_caller[k];
+                    to_caller_f[k] = (float)p->to_caller[k];
                 snprintf(path, sizeof path, "%s/%s.mesh.glb", a->out_dir, stem);
-                rc = sp_gltf_write(path, &m, to_caller, &err) ? die(EXIT_OUTPUT, "%s", err.msg)
+                rc = sp_gltf_write(path, &m, to_caller_f, &err) ? die(EXIT_OUTPUT, "%s", err.msg)
                                                               : wrote(a, path);
             }
             sp_mesh_clear(&m);
