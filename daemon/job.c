@@ -47,17 +47,51 @@ void sp_job_cancel(sp_job *j)
  * fit holds xyz (12 n), the cloud preparation's index and scratch (12 n), labels, boxes
  * and nearest (12 n), the reply's frames and their encoding (16 n); the kept cloud with
  * its coarse copy (16 m) and up to SP_FIT_MAX_STARTS float scratch rows (256 m). parse
- * holds xyz and the recovery's copy (24 n), the preparation (12 n), labels three times
- * (12 n), the same fitting per candidate, the field and a mesh allowance. */
+ * holds the request's frame while it is decoded, xyz and the recovery's copy (36 n), the
+ * preparation (8 n), labels three times (12 n), the same fitting per candidate, the field
+ * and its workspace, the classifier's allowance and a mesh allowance. */
 #define EST_FIT_PER_POINT 52u
-#define EST_PARSE_PER_POINT 48u
+#define EST_PARSE_PER_POINT 56u
 #define EST_PER_KEPT_POINT (16u + 4u * SP_FIT_MAX_STARTS)
 #define EST_FIXED ((size_t)256 << 10)        /* headers, template, result structs */
 #define EST_PARSE_MESH ((size_t)16 << 20)    /* a deformed collection mesh and its frames */
 
-size_t sp_job_memory_estimate(const sp_proto_request *req)
+/* scene: the frame's own arrays per frame point (see sp_job_memory_estimate): xyz and the
+ * per-box copies with their indices (36 n), point objects, labels and the labelling's
+ * distances (12 n), the reply's two int32 frames and their encoding (16 n); per object
+ * parsed at once (one per OpenMP thread) a parse without its per-point part; per object
+ * kept until the merge its labels and, with the mesh, its deformed mesh and its share of
+ * the merged copy. */
+#define EST_SCENE_PER_POINT 64u
+#define EST_SCENE_MESH ((size_t)4 << 20)     /* an object's mesh and its merged copy */
+/* Measured, not derived (tests/test_daemon_tenancy.c prints both): what one parse holds
+ * besides its points, its kept cloud and its field - the classifier's activations, the
+ * fitter's per-thread scratch and the allocator's rounding of them - about 3 MiB for a
+ * parse and 7 MiB per object of a scene parsed beside others (each OpenMP thread's own
+ * arena). */
+#define EST_PARSE_CLASSIFY ((size_t)4 << 20)
+#define EST_SCENE_OBJECT ((size_t)8 << 20)
+
+size_t sp_job_memory_estimate(const sp_proto_request *req, int threads)
 {
     size_t n = req->n_points;
+    if (req->type == SP_PROTO_T_SCENE) {
+        size_t m = req->scene.max_points ? (size_t)req->scene.max_points : 2000;
+        if (m > n)
+            m = n;
+        size_t boxes = (size_t)req->n_boxes;
+        size_t at_once = threads < 1 ? 1 : (size_t)threads;
+        if (at_once > boxes)
+            at_once = boxes;
+        size_t hyp = req->scene.yaw_unknown ? (size_t)req->scene.yaw_hypotheses : 1;
+        sp_field_options fo;
+        sp_field_options_default(&fo);
+        size_t object = EST_SCENE_OBJECT + EST_PER_KEPT_POINT * m +
+                        sp_field_size(&fo) * sizeof(float) + sp_field_work_size(&fo);
+        int mesh = req->scene.mesh || req->scene.complete;
+        return EST_FIXED + (EST_SCENE_PER_POINT + EST_PARSE_PER_POINT) * n + at_once * object +
+               boxes * hyp * EST_FIXED + (mesh ? boxes * EST_SCENE_MESH : 0);
+    }
     if (req->type == SP_PROTO_T_FIT) {
         size_t m = req->fit.max_points ? (size_t)req->fit.max_points : 2000;
         if (m > n)
@@ -69,8 +103,9 @@ size_t sp_job_memory_estimate(const sp_proto_request *req)
         m = n;
     sp_field_options fo;
     sp_field_options_default(&fo);
-    return EST_FIXED + EST_PARSE_PER_POINT * n + EST_PER_KEPT_POINT * m +
-           sp_field_size(&fo) * sizeof(float) + (req->parse.mesh ? EST_PARSE_MESH : 0);
+    return EST_FIXED + EST_PARSE_CLASSIFY + EST_PARSE_PER_POINT * n + EST_PER_KEPT_POINT * m +
+           sp_field_size(&fo) * sizeof(float) + sp_field_work_size(&fo) +
+           (req->parse.mesh ? EST_PARSE_MESH : 0);
 }
 
 static void fail(sp_job_output *out, int code, const char *msg)

@@ -93,11 +93,13 @@ typedef struct sp_job {
  * deadline and the job's own deadline. */
 void sp_job_cancel(sp_job *j);
 
-/* An upper estimate of the bytes a fit or parse job of this request holds at its peak on
- * a worker, from its point count and options: the decoded points, the fitter's kept
- * cloud and per-start scratch, the labels, the reply and its encoding, and for parse the
- * distance field, the recovery's copies and a mesh allowance. The daemon refuses a job
+/* An upper estimate of the bytes a fit, parse or scene job of this request holds at its
+ * peak on a worker, from its point count and options (threads: the worker's OpenMP
+ * threads, the objects a scene parses at once): the decoded points, the fitter's kept
+ * cloud and per-start scratch, the labels, the reply and its encoding, for parse the
+ * distance field, the recovery's copies and a mesh allowance, and for scene the frame's
+ * arrays, the objects parsed at once and what each keeps until the merge. The daemon refuses a job
  * over max_job_memory (too_much_memory) before it is queued. */
-size_t sp_job_memory_estimate(const sp_proto_request *req);
+size_t sp_job_memory_estimate(const sp_proto_request *req, int threads);
 
 #endif

@@ -13,6 +13,7 @@
 #include <string.h>
 #include <sys/random.h>
 #include <sys/resource.h>
+#include <sys/socket.h>
 #include <systemd/sd-daemon.h>
 #include <time.h>
 #include <unistd.h>
@@ -40,6 +41,7 @@ typedef struct {
     ev_check check;
     ev_idle idle;
     ev_io io;
+    ev_io mon_io;            /* the monitor's ZMQ_FD, the same discipline as io */
     ev_async done_async, reload_async;
     ev_signal sig_hup, sig_term, sig_int;
     ev_timer tick, drain_timer, grace_timer;
@@ -58,6 +60,8 @@ typedef struct {
     uint64_t *conn_sent;     /* owned: reply bytes sent on the fd's connection */
     uint64_t *conn_pend;     /* owned: of those, not yet taken by the reader (last seen) */
     uint64_t pending_total;  /* the sum of conn_pend */
+    char (*conn_key)[41];    /* owned: the CURVE key (Z85) a connection's messages carry */
+    uint64_t revoked;        /* connections cut because their key left the allow-list */
     int conn_cap;
     /* the routing ids this daemon gave its broker connections (ZMQ_CONNECT_ROUTING_ID):
      * random, so that only a configured broker's messages are read as envelopes */
@@ -166,16 +170,20 @@ static void conn_note(server *s, int fd, int up)
         if (sent)
             s->conn_sent = sent;
         uint64_t *pend = sent ? realloc(s->conn_pend, (size_t)cap * sizeof *pend) : NULL;
-        if (!pend) {
+        if (pend)
+            s->conn_pend = pend;
+        char (*key)[41] = pend ? realloc(s->conn_key, (size_t)cap * sizeof *key) : NULL;
+        if (!key) {
             sp_log(SP_LOG_ERROR, NULL, "no memory to track connection %d", fd);
             return;
         }
-        s->conn_pend = pend;
+        s->conn_key = key;
         size_t add = (size_t)(cap - s->conn_cap);
         memset(s->conn_gen + s->conn_cap, 0, add * sizeof *g);
         memset(s->conn_up + s->conn_cap, 0, add);
         memset(s->conn_sent + s->conn_cap, 0, add * sizeof *sent);
         memset(s->conn_pend + s->conn_cap, 0, add * sizeof *pend);
+        memset(s->conn_key + s->conn_cap, 0, add * sizeof *key);
         s->conn_cap = cap;
     }
     s->conn_gen[fd]++;
@@ -183,6 +191,21 @@ static void conn_note(server *s, int fd, int up)
     s->pending_total -= s->conn_pend[fd];
     s->conn_pend[fd] = 0;
     s->conn_sent[fd] = 0;
+    s->conn_key[fd][0] = '\0';
+}
+
+/* Revocation. libzmq asks ZAP only at a connection's handshake, so a key taken off the
+ * allow-list would go on being served on connections it opened before. The daemon knows
+ * each connection's key (the User-Id of its messages) and descriptor (ZMQ_SRCFD): it shuts
+ * the socket down (shutdown, not close: the descriptor stays libzmq's, which then sees the
+ * connection end, closes it and reports DISCONNECTED, so replies of its jobs are not sent
+ * and the descriptor is not reused under libzmq). */
+static void conn_cut(server *s, int fd, const char *why)
+{
+    if (shutdown(fd, SHUT_RDWR) == 0) {
+        s->revoked++;
+        sp_log(SP_LOG_WARN, NULL, "connection on descriptor %d closed: %s", fd, why);
+    }
 }
 
 /* Replies waiting for slow readers. libzmq queues what the reader has not taken (its
@@ -549,7 +572,7 @@ static void on_deadline(struct ev_loop *loop, ev_timer *w, int revents)
  * against max_job_memory. 0 to go on; otherwise the request was refused. */
 static int check_job_memory(server *s, const envelope *env, const sp_proto_request *req)
 {
-    size_t need = sp_job_memory_estimate(req);
+    size_t need = sp_job_memory_estimate(req, s->omp_threads);
     if (need <= s->cfg->max_job_memory)
         return 0;
     refuse(s, env, req->job, req->type, SP_PROTO_TOO_MUCH_MEMORY,
@@ -894,6 +917,8 @@ static int receive(server *s, incoming *in)
             in->fd = zmq_msg_get(m, ZMQ_SRCFD);
             conn_events(s); /* the connect event came before the message */
             in->gen = in->fd >= 0 && in->fd < s->conn_cap ? s->conn_gen[in->fd] : 0;
+            if (in->user[0] && in->fd >= 0 && in->fd < s->conn_cap)
+                snprintf(s->conn_key[in->fd], sizeof s->conn_key[0], "%s", in->user);
         }
         if (in->n > 0)
             in->bytes += zmq_msg_size(m);
@@ -985,6 +1010,11 @@ static void handle_message(server *s, incoming *in)
 {
     double t_received = mono_s();
     s->stats.received++;
+    if (s->zap && in->user[0] && !sp_zap_key_allowed(s->zap, in->user)) {
+        /* a key taken off the allow-list after its connection was let in: not served */
+        conn_cut(s, in->fd, "its CURVE key is no longer on the allow-list");
+        return;
+    }
     envelope env;
     int first = read_envelope(s, in, &env);
     sp_proto_frame frames[MAX_PARTS];
@@ -1042,14 +1072,29 @@ static int zmq_events(server *s)
     return ev;
 }
 
+static int mon_events(server *s)
+{
+    int ev = 0;
+    size_t len = sizeof ev;
+    if (!s->mon || zmq_getsockopt(s->mon, ZMQ_EVENTS, &ev, &len))
+        return 0;
+    return ev;
+}
+
+/* The monitor's events are read every pass as well: libzmq's I/O thread sends them and
+ * would wait if they piled up (the monitor PAIR's queue is unbounded on this side, so it
+ * does not, but a burst of connections is then memory until read). */
 static void on_prepare(struct ev_loop *loop, ev_prepare *w, int revents)
 {
     (void)revents;
     server *s = w->data;
-    if (zmq_events(s) & ZMQ_POLLIN)
+    if ((zmq_events(s) & ZMQ_POLLIN) || (mon_events(s) & ZMQ_POLLIN)) {
         ev_idle_start(loop, &s->idle);
-    else
+    } else {
         ev_io_start(loop, &s->io);
+        if (s->mon)
+            ev_io_start(loop, &s->mon_io);
+    }
 }
 
 static void on_check(struct ev_loop *loop, ev_check *w, int revents)
@@ -1057,7 +1102,9 @@ static void on_check(struct ev_loop *loop, ev_check *w, int revents)
     (void)revents;
     server *s = w->data;
     ev_io_stop(loop, &s->io);
+    ev_io_stop(loop, &s->mon_io);
     ev_idle_stop(loop, &s->idle);
+    conn_events(s);
     for (int budget = SP_SERVER_READ_BUDGET; budget > 0 && (zmq_events(s) & ZMQ_POLLIN); budget--) {
         incoming in;
         if (receive(s, &in))
@@ -1235,6 +1282,18 @@ static void reload_allow_list(server *s)
     sp_zap_counts(s->zap, &n, &a, &d);
     sp_log(SP_LOG_INFO, NULL, "SIGHUP: allow-list %s reloaded: %zu key%s", s->cfg->curve_allow_file,
            n, n == 1 ? "" : "s");
+    /* the connections of keys no longer on it are cut now, not at their next message */
+    conn_events(s);
+    int cut = 0;
+    for (int fd = 0; fd < s->conn_cap; fd++)
+        if (s->conn_up[fd] && s->conn_key[fd][0] && !sp_zap_key_allowed(s->zap, s->conn_key[fd])) {
+            conn_cut(s, fd, "its CURVE key was taken off the allow-list (SIGHUP)");
+            s->conn_key[fd][0] = '\0';
+            cut++;
+        }
+    if (cut)
+        sp_log(SP_LOG_INFO, NULL, "SIGHUP: %d connection%s of revoked keys closed", cut,
+               cut == 1 ? "" : "s");
 }
 
 static void on_sighup(struct ev_loop *loop, ev_signal *w, int revents)
@@ -1401,6 +1460,7 @@ static int open_socket(server *s)
         return -1;
     }
     int one = 1, linger = c->linger_ms, hwm = c->hwm, handshake = c->handshake_ms;
+    int unbounded = 0; /* the monitor's queue: libzmq's I/O thread must never wait on it */
     /* A frame over the whole message's limit and a little more (the smaller of the limit
      * and 1 MiB, so that a frame just over it is still answered too_large) drops the
      * connection: libzmq's guard, checked before the frame is allocated. Frames under it
@@ -1449,6 +1509,7 @@ static int open_socket(server *s)
     if (zmq_socket_monitor(s->sock, "inproc://scanparsed-monitor",
                            ZMQ_EVENT_ACCEPTED | ZMQ_EVENT_CONNECTED | ZMQ_EVENT_DISCONNECTED) ||
         !(s->mon = zmq_socket(s->zctx, ZMQ_PAIR)) ||
+        zmq_setsockopt(s->mon, ZMQ_RCVHWM, &unbounded, sizeof unbounded) ||
         zmq_connect(s->mon, "inproc://scanparsed-monitor")) {
         sp_log(SP_LOG_ERROR, NULL, "zmq socket monitor: %s", zmq_strerror(zmq_errno()));
         return -1;
@@ -1555,6 +1616,13 @@ int sp_server_run(const sp_config *cfg)
     ev_check_init(&s->check, on_check);
     ev_idle_init(&s->idle, on_idle);
     ev_io_init(&s->io, on_io, fd, EV_READ);
+    int mon_fd = -1;
+    size_t mon_fdlen = sizeof mon_fd;
+    if (zmq_getsockopt(s->mon, ZMQ_FD, &mon_fd, &mon_fdlen)) {
+        sp_log(SP_LOG_ERROR, NULL, "zmq monitor ZMQ_FD: %s", zmq_strerror(zmq_errno()));
+        goto out;
+    }
+    ev_io_init(&s->mon_io, on_io, mon_fd, EV_READ);
     ev_async_init(&s->done_async, on_done);
     ev_async_init(&s->reload_async, on_reload_done);
     ev_signal_init(&s->sig_hup, on_sighup, SIGHUP);
@@ -1645,6 +1713,7 @@ out:
     free(s->conn_up);
     free(s->conn_sent);
     free(s->conn_pend);
+    free(s->conn_key);
     if (rc == 0)
         sp_log(SP_LOG_INFO, NULL, "stopped: %llu jobs done, %llu failed, %llu canceled, %llu "
                "refused", (unsigned long long)s->stats.done, (unsigned long long)s->stats.failed,

@@ -213,6 +213,19 @@ fail:
     return NULL;
 }
 
+int sp_zap_key_allowed(sp_zap *z, const char *z85)
+{
+    unsigned char key[32];
+    if (strlen(z85) != 40 || !zmq_z85_decode(key, z85))
+        return 0;
+    int found = 0;
+    pthread_mutex_lock(&z->lock);
+    for (size_t i = 0; i < z->n_keys && !found; i++)
+        found = memcmp(z->keys[i], key, 32) == 0;
+    pthread_mutex_unlock(&z->lock);
+    return found;
+}
+
 int sp_zap_reload(sp_zap *z, sp_error *err)
 {
     return load_list(z, err);

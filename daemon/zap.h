@@ -28,6 +28,11 @@ sp_zap *sp_zap_start(void *zctx, const char *allow_path, sp_error *err);
 /* Re-reads the allow-list. 0, or the error with the old list still in force. */
 int sp_zap_reload(sp_zap *z, sp_error *err);
 
+/* Whether the public key whose Z85 text is z85 (a connection's User-Id) is on the list
+ * now: the daemon asks for every message, so that a key taken off the list (SIGHUP) stops
+ * being served on the connections it opened before. */
+int sp_zap_key_allowed(sp_zap *z, const char *z85);
+
 /* Keys on the list, handshakes let in and refused since start. */
 void sp_zap_counts(sp_zap *z, size_t *keys, unsigned long *allowed, unsigned long *denied);
 

@@ -67,8 +67,9 @@ static int raw_open_hwm(raw_t *r, const char *endpoint, const char *id,
 {
     r->ctx = zmq_ctx_new();
     r->sock = zmq_socket(r->ctx, ZMQ_DEALER);
-    int linger = 0;
-    if (!r->sock || zmq_setsockopt(r->sock, ZMQ_LINGER, &linger, sizeof linger))
+    int linger = 0, sndtimeo = 2000; /* a refused connection leaves nowhere to send */
+    if (!r->sock || zmq_setsockopt(r->sock, ZMQ_LINGER, &linger, sizeof linger) ||
+        zmq_setsockopt(r->sock, ZMQ_SNDTIMEO, &sndtimeo, sizeof sndtimeo))
         return -1;
     if ((rcvhwm && zmq_setsockopt(r->sock, ZMQ_RCVHWM, &rcvhwm, sizeof rcvhwm)) ||
         (rcvbuf && zmq_setsockopt(r->sock, ZMQ_RCVBUF, &rcvbuf, sizeof rcvbuf)))
@@ -834,5 +835,195 @@ done:
     free(xyz);
     scan_free(&s);
     daemon_cleanup(&d, sp_test_failures() > 0);
+    rm_tree(dir);
+}
+
+/* ------------------------------------------------------------------ one reply, revocation */
+
+TEST(daemon_a_reply_goes_once_to_a_connection_and_again_only_to_a_new_one)
+{
+    daemon_t d;
+    int rc = daemon_start(&d, 0, NULL, NULL);
+    if (rc > 0)
+        return;
+    REQUIRE(rc == 0);
+    scan_t s = {0};
+    raw_t a = {0}, b = {0};
+    sp_proto_request job;
+    sp_proto_reply rep;
+    int of_job = 0;
+    NEED(scan_make(&s, 400) == 0);
+    NEED(raw_open(&a, d.endpoint, "once", NULL) == 0);
+    fit_request(&job, "once-1", &s, 0);
+    NEED(raw_send(&a, &job) == 0);
+    NEED(raw_recv(&a, WAIT_MS, &rep) == 0);
+    CHECK(rep.type == SP_PROTO_T_FIT && !strcmp(rep.job, "once-1"));
+    sp_proto_reply_clear(&rep);
+    /* the same bytes again on the connection the reply went to: no second copy */
+    NEED(raw_send(&a, &job) == 0);
+    CHECK(raw_count(&a, 500, "once-1", &of_job) == 0);
+    CHECK_INT(of_job, 0);
+    CHECK(log_has(&d, "not sent twice"));
+    /* a retry on a new connection (the reply may have been lost with the old) gets it */
+    raw_close(&a);
+    NEED(raw_open(&b, d.endpoint, "once", NULL) == 0);
+    NEED(raw_ask_until(&b, SP_PROTO_T_PING, "once-ping", NULL, WAIT_MS, &rep) == 0);
+    sp_proto_reply_clear(&rep);
+    NEED(raw_send(&b, &job) == 0);
+    raw_count(&b, 800, "once-1", &of_job);
+    CHECK_INT(of_job, 1);
+done:
+    raw_close(&a);
+    raw_close(&b);
+    CHECK_INT(daemon_stop(&d), 0);
+    scan_free(&s);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+}
+
+TEST(daemon_a_key_taken_off_the_allow_list_is_cut_off_at_the_reload)
+{
+    curve_keys k;
+    REQUIRE(curve_keys_make(&k) == 0);
+    char line[128];
+    snprintf(line, sizeof line, "%s robot-b\n", k.b.public_key);
+    REQUIRE(write_text(k.allow, line, "a") == 0);
+    daemon_t d;
+    const char *extra[] = {"--curve-secret-key-file", k.server_key, "--curve-allow-file", k.allow,
+                           NULL};
+    int rc = daemon_start(&d, 0, NULL, extra);
+    if (rc > 0) {
+        rm_tree(k.dir);
+        return;
+    }
+    REQUIRE(rc == 0);
+    raw_t a = {0}, b = {0};
+    sp_proto_reply rep;
+    NEED(raw_open(&a, d.endpoint, "key-a", &k.a) == 0);
+    NEED(raw_open(&b, d.endpoint, "key-b", &k.b) == 0);
+    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-1", NULL, WAIT_MS, &rep) == 0);
+    sp_proto_reply_clear(&rep);
+    NEED(raw_ask_until(&b, SP_PROTO_T_PING, "b-1", NULL, WAIT_MS, &rep) == 0);
+    sp_proto_reply_clear(&rep);
+    /* B's key leaves the list; SIGHUP */
+    snprintf(line, sizeof line, "%s robot-a\n", k.a.public_key);
+    NEED(write_text(k.allow, line, "w") == 0);
+    kill(d.pid, SIGHUP);
+    NEED(wait_notify(&d, "READY=1", WAIT_MS) == 0);
+    /* B's open connection is served no more (nor are its reconnects: ZAP refuses them) */
+    CHECK(raw_ask_until(&b, SP_PROTO_T_PING, "b-2", NULL, 1500, &rep) != 0);
+    CHECK(log_has(&d, "taken off the allow-list"));
+    /* A goes on */
+    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-2", NULL, WAIT_MS, &rep) == 0);
+    sp_proto_reply_clear(&rep);
+done:
+    raw_close(&a);
+    raw_close(&b);
+    CHECK_INT(daemon_stop(&d), 0);
+    daemon_cleanup(&d, sp_test_failures() > 0);
+    rm_tree(k.dir);
+}
+
+/* ------------------------------------------------------------------ memory estimates */
+
+/* The estimate the daemon makes for r: what its too_much_memory refusal says under a
+ * max_job_memory of 64 KiB. 0 when it did not say. */
+static size_t estimate_of(sp_client *c, const sp_proto_request *r)
+{
+    sp_proto_reply *rep = ask(c, r);
+    size_t need = 0;
+    const char *p = rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_TOO_MUCH_MEMORY
+                        ? strstr(rep->message, "need about ")
+                        : NULL;
+    if (p)
+        need = (size_t)strtoull(p + 11, NULL, 10);
+    else
+        printf("    no estimate: %s\n", rep ? rep->message : "no reply");
+    reply_free(rep);
+    return need;
+}
+
+/* The peak resident memory a job adds to a fresh daemon: VmHWM after it less before. */
+static long job_peak_kib(const char *models_arg, sp_proto_request *r)
+{
+    daemon_t d;
+    const char *extra[] = {"--collection", "models/collection", "--workers", "1", NULL};
+    if (daemon_start(&d, 0, models_arg, extra))
+        return -1;
+    sp_client *c = connect_to(&d);
+    long before = -1, after = -1;
+    if (c && ping_ok(c)) {
+        before = proc_kib(d.pid, "VmHWM");
+        sp_proto_reply *rep = ask(c, r);
+        if (rep && rep->type == r->type)
+            after = proc_kib(d.pid, "VmHWM");
+        else
+            printf("    %s: %s\n", r->job, rep ? rep->message : "no reply");
+        reply_free(rep);
+    }
+    sp_client_destroy(&c);
+    daemon_stop(&d);
+    daemon_cleanup(&d, after < 0);
+    return after < 0 ? -1 : after - before;
+}
+
+TEST(daemon_memory_estimates_of_fit_parse_and_scene_bound_their_measured_peaks)
+{
+    char dir[] = "/tmp/sp-memest-XXXXXX", models[PATH_MAX], arg[PATH_MAX + 8];
+    REQUIRE(mkdtemp(dir));
+    int rc = full_models_copy(dir, models, sizeof models);
+    if (rc) {
+        rm_tree(dir);
+        CHECK(rc > 0);
+        return;
+    }
+    snprintf(arg, sizeof arg, "path:%s", models);
+    scan_t s = {0};
+    REQUIRE(scan_make(&s, 4000) == 0);
+    const size_t n = 200000;
+    float *big = malloc(12 * n), *frame = NULL;
+    REQUIRE(big);
+    for (size_t i = 0; i < n; i++)
+        for (int a = 0; a < 3; a++)
+            big[3 * i + a] = s.xyz[3 * (i % s.n) + a] + 1e-4f * (float)((i * 7 + a) % 13);
+    sp_proto_request req[3];
+    fit_request(&req[0], "mem-fit", &s, 0);
+    req[0].xyz = big;
+    req[0].n_points = n;
+    sp_proto_request_init(&req[1], SP_PROTO_T_PARSE, "mem-parse");
+    req[1].xyz = big;
+    req[1].n_points = n;
+    req[1].parse.mesh = 0;
+    scan_t small = {0};
+    REQUIRE(scan_make(&small, 400) == 0);
+    frame = scene_of_64(&small, &req[2], "mem-scene");
+    REQUIRE(frame);
+    req[2].n_boxes = 8; /* the first 8 chairs' boxes; the frame keeps all 64 */
+    /* the estimates, from a daemon that refuses everything over 64 KiB */
+    daemon_t d;
+    const char *extra[] = {"--collection", "models/collection", "--max-job-memory", "64K",
+                           "--workers", "1", NULL};
+    size_t est[3] = {0};
+    if (daemon_start(&d, 0, arg, extra) == 0) {
+        sp_client *c = connect_to(&d);
+        for (int k = 0; c && k < 3; k++)
+            est[k] = estimate_of(c, &req[k]);
+        sp_client_destroy(&c);
+        CHECK_INT(daemon_stop(&d), 0);
+        daemon_cleanup(&d, sp_test_failures() > 0);
+    }
+    for (int k = 0; k < 3; k++) {
+        long peak = job_peak_kib(arg, &req[k]);
+        printf("    %-9s %zu points: estimate %.1f MiB, measured peak %.1f MiB above the idle "
+               "daemon (%.2fx)\n", req[k].job, req[k].n_points, est[k] / 1048576.0,
+               peak / 1024.0, peak > 0 ? est[k] / (1024.0 * (double)peak) : 0.0);
+        CHECK(peak >= 0);
+        CHECK(est[k] > 0);
+        CHECK((double)est[k] >= 1024.0 * (double)peak);        /* an upper bound */
+        CHECK((double)est[k] <= 4.0 * 1024.0 * (double)peak + (16 << 20)); /* and not a guess */
+    }
+    free(big);
+    free(frame);
+    scan_free(&s);
+    scan_free(&small);
     rm_tree(dir);
 }

@@ -48,6 +48,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/types.h>
@@ -153,6 +154,21 @@ static long proc_rss_kb(pid_t pid)
     long kb = -1;
     while (f && fgets(line, sizeof line, f))
         if (strncmp(line, "VmRSS:", 6) == 0)
+            kb = strtol(line + 6, NULL, 10);
+    if (f)
+        fclose(f);
+    return kb;
+}
+
+/* The peak resident memory (VmHWM), KiB. */
+static long proc_hwm_kb(pid_t pid)
+{
+    char path[64], line[256];
+    snprintf(path, sizeof path, "/proc/%d/status", (int)pid);
+    FILE *f = fopen(path, "r");
+    long kb = -1;
+    while (f && fgets(line, sizeof line, f))
+        if (strncmp(line, "VmHWM:", 6) == 0)
             kb = strtol(line + 6, NULL, 10);
     if (f)
         fclose(f);
@@ -575,7 +591,7 @@ typedef struct {
     int ok;
 } campaign;
 
-#define N_CAMPAIGNS 9
+#define N_CAMPAIGNS 12
 static campaign g_c[N_CAMPAIGNS];
 static int g_nc;
 
@@ -972,7 +988,7 @@ typedef struct {
     int ok;
 } bad_input;
 
-#define MAX_BAD 64
+#define MAX_BAD 96
 static bad_input g_bad[MAX_BAD];
 static int g_nbad;
 
@@ -1172,6 +1188,33 @@ static void run_bad_protocol(campaign *c, const daemon_t *d)
         b->ok = strcmp(b->answered, b->expected) == 0;
         sp_client_destroy(&cl);
     }
+    /* issue 18: strings read whole, points float can normalise */
+    probe_header(E, "escaped NUL in the job id", "bad_field",
+                 "{\"v\":1,\"type\":\"ping\",\"job\":\"ab\\u0000cd\"}", NULL, 0, 0);
+    probe_header(E, "escaped NUL in the type", "bad_field",
+                 "{\"v\":1,\"type\":\"ping\\u0000x\",\"job\":\"nt0\"}", NULL, 0, 0);
+    probe_header(E, "escaped NUL in a field name", "bad_field",
+                 FIT("nk0", ",\"options\\u0000typo\":{}"), g_xyz, bytes, 1);
+    probe_header(E, "escaped NUL in the template name", "bad_field",
+                 "{\"v\":1,\"type\":\"fit\",\"job\":\"tn0\",\"template\":\"chair_arms\\u0000x\","
+                 "\"points\":9}", g_xyz, 108, 1);
+    probe_header(E, "escaped NUL in a cancel target", "bad_field",
+                 "{\"v\":1,\"type\":\"cancel\",\"job\":\"ct0\",\"target\":\"robot\\u0000X\"}",
+                 NULL, 0, 0);
+    {
+        float *far = malloc(bytes);
+        memcpy(far, g_xyz, bytes);
+        for (size_t i = n / 2; i < n; i++)
+            far[3 * i] += 1e30f;
+        probe_header(E, "points 1e30 apart", "bad_points", FIT("far30", ""), far, bytes, 1);
+        for (size_t i = 0; i < 3 * n; i++)
+            far[i] = (i % 2 ? -1 : 1) * 3.4e38f;
+        probe_header(E, "points near FLT_MAX", "bad_points", FIT("fltmax", ""), far, bytes, 1);
+        memcpy(far, g_xyz, bytes);
+        far[3 * (n - 1) + 1] = 1e20f;
+        probe_header(E, "one outlier 1e20 away", "bad_points", FIT("out20", ""), far, bytes, 1);
+        free(far);
+    }
     probe_header(E, "cancel of an unknown job", "ok:cancel",
                  "{\"v\":1,\"type\":\"cancel\",\"job\":\"cx\",\"target\":\"nobody\"}", NULL, 0, 0);
     {
@@ -1298,6 +1341,214 @@ static void run_bad_inputs(void)
     measure_after(c, &d);
     c->daemon_exit = daemon_stop(&d);
     finish(c, good == g_nbad && g_nbad >= 30 && c->t.answered == 5);
+}
+
+/* ------------------------------------------------------------------ issue 18 */
+
+/* SIGSTOP for 2 s under load, then SIGCONT: clients time out and retry (Lazy Pirate) while
+ * the daemon is stopped; afterwards every job id must have one final reply, never two. */
+static void run_stop_cont(void)
+{
+    campaign *c = new_campaign("stop_cont", "SIGSTOP 2 s under load, SIGCONT; 6 clients retry "
+                               "every 300 ms: one reply per job id");
+    daemon_t d;
+    const char *extra[] = {"--workers", "2", "--queue-length", "16", "--busy-retry-ms", "10", NULL};
+    if (daemon_new(&d, c->name, extra))
+        return;
+    measure_before(c, &d);
+    crowd cr;
+    crowd_start(&cr, d.endpoint, 6, g_quick ? 30 : 80, "stopcont", 300, 40, 500, 1500);
+    while (atomic_load(&cr.progress) < 40)
+        sleep_ms(5);
+    kill(d.pid, SIGSTOP);
+    sleep_ms(1000);
+    sleep_ms(1000);
+    kill(d.pid, SIGCONT);
+    crowd_join(&cr, &c->t);
+    snprintf(c->note, sizeof c->note, "%ld resends across the stop; answered twice %ld",
+             c->t.resends, c->t.twice);
+    measure_after(c, &d);
+    c->daemon_exit = daemon_stop(&d);
+    finish(c, c->t.answered + tally_refused(&c->t) == c->t.sent);
+}
+
+/* 1,100 connections that never finish a handshake, from a daemon started under a soft
+ * limit of 1,024 descriptors: pings and jobs are still served, fast. */
+static void run_idle_fds(void)
+{
+    campaign *c = new_campaign("idle_fds", "1,100 idle tcp connections under a soft limit of "
+                               "1,024: ping within 100 ms, jobs served, idle ones dropped");
+    struct rlimit mine, low;
+    if (getrlimit(RLIMIT_NOFILE, &mine) || mine.rlim_max < 4096) {
+        snprintf(c->note, sizeof c->note, "not run: the hard limit on open files is too low");
+        return;
+    }
+    low = mine;
+    low.rlim_cur = 1024;
+    setrlimit(RLIMIT_NOFILE, &low);
+    daemon_t d;
+    const char *extra[] = {"--workers", "2", "--handshake-ms", "2000", NULL};
+    int rc = daemon_new(&d, c->name, extra);
+    setrlimit(RLIMIT_NOFILE, &mine);
+    if (rc)
+        return;
+    measure_before(c, &d);
+    enum { IDLE = 1100 };
+    int *fds = malloc(IDLE * sizeof *fds), opened = 0;
+    int port = atoi(strrchr(d.endpoint, ':') + 1);
+    struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                            .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+    while (fds && opened < IDLE) {
+        int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+        if (fd < 0 || connect(fd, (struct sockaddr *)&a, sizeof a)) {
+            if (fd >= 0)
+                close(fd);
+            break;
+        }
+        fds[opened++] = fd;
+    }
+    sleep_ms(300);
+    long long worst = 0;
+    int pings = 0;
+    for (int i = 0; i < 20; i++) {
+        long long t0 = now_ms();
+        pings += ping_once(d.endpoint, 2000);
+        long long dt = now_ms() - t0;
+        worst = dt > worst ? dt : worst;
+    }
+    crowd cr;
+    crowd_start(&cr, d.endpoint, 4, g_quick ? 10 : 25, "idlefds", 20000, 3, 200, 300);
+    crowd_join(&cr, &c->t);
+    for (int i = 0; i < opened; i++)
+        close(fds[i]);
+    free(fds);
+    snprintf(c->note, sizeof c->note, "%d idle connections; %d of 20 pings (each a new client, "
+             "connect included) answered, the slowest in %lld ms", opened, pings, worst);
+    measure_after(c, &d);
+    c->daemon_exit = daemon_stop(&d);
+    finish(c, opened == IDLE && pings == 20 && worst < 100 &&
+                  c->t.answered + tally_refused(&c->t) == c->t.sent);
+}
+
+/* The daemon's status, 0 when it came. */
+static int status_of(sp_client *c, sp_proto_status_reply *out)
+{
+    sp_proto_request r;
+    sp_proto_request_init(&r, SP_PROTO_T_STATUS, "totals-status");
+    sp_proto_msg m = {0}, raw = {0};
+    sp_proto_error e;
+    sp_proto_reply *rep = calloc(1, sizeof *rep);
+    sp_client_options o = {.timeout_ms = 5000, .retries = 2, .busy_retries = 0};
+    int rc = rep && sp_proto_encode_request(&r, &m, &e) == 0 &&
+                     sp_client_call(c, &m, "totals-status", &o, rep, &raw, NULL, &e) == 0 &&
+                     rep->type == SP_PROTO_T_STATUS
+                 ? 0
+                 : -1;
+    if (rc == 0)
+        *out = rep->status;
+    if (rep)
+        sp_proto_reply_clear(rep);
+    free(rep);
+    sp_proto_msg_clear(&m);
+    sp_proto_msg_clear(&raw);
+    return rc;
+}
+
+/* The whole message and the replies waiting: a 40 x 24 MiB message, and 200k-point
+ * replies for a reader that never reads. */
+static void run_totals(void)
+{
+    campaign *c = new_campaign("totals", "a message of 40 frames of 24 MiB; 200k-point replies "
+                               "to a reader that never reads");
+    daemon_t d;
+    const char *extra[] = {"--workers", "2", "--max-pending-reply-bytes", "16M",
+                           "--max-pending-reply-total", "32M", "--max-jobs-per-peer", "300",
+                           "--queue-length", "300", NULL};
+    if (daemon_new(&d, c->name, extra))
+        return;
+    measure_before(c, &d);
+    int good = 0;
+    long hwm0 = proc_hwm_kb(d.pid);
+    void *ctx = zmq_ctx_new(), *s = zmq_socket(ctx, ZMQ_DEALER);
+    int linger = 0, one = 1, small = 64 << 10;
+    zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
+    const size_t frame = (size_t)24 << 20;
+    char *buf = calloc(1, frame);
+    long peak = hwm0;
+    if (buf && zmq_connect(s, d.endpoint) == 0) {
+        zmq_send(s, "", 0, ZMQ_SNDMORE);
+        const char *hdr = "{\"v\":1,\"type\":\"ping\",\"job\":\"huge\"}";
+        zmq_send(s, hdr, strlen(hdr), ZMQ_SNDMORE);
+        for (int i = 0; i < 40; i++)
+            zmq_send_const(s, buf, frame, i + 1 < 40 ? ZMQ_SNDMORE : 0);
+        for (int i = 0; i < 15; i++)
+            sleep_ms(100);
+        peak = proc_hwm_kb(d.pid);
+    }
+    zmq_close(s);
+    /* the reader that never reads: it takes one message, its kernel little more */
+    s = zmq_socket(ctx, ZMQ_DEALER);
+    zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
+    zmq_setsockopt(s, ZMQ_RCVHWM, &one, sizeof one);
+    zmq_setsockopt(s, ZMQ_RCVBUF, &small, sizeof small);
+    const size_t n = 200000;
+    const int jobs = g_quick ? 40 : 240;
+    float *xyz = malloc(12 * n);
+    int sent = 0;
+    if (xyz && zmq_connect(s, d.endpoint) == 0) {
+        for (size_t i = 0; i < n; i++)
+            for (int k = 0; k < 3; k++)
+                xyz[3 * i + k] = g_xyz[3 * (i % g_n) + k] + 1e-4f * (float)((i * 7 + k) % 13);
+        sp_proto_error e;
+        sp_client *st = sp_client_new(d.endpoint, &e);
+        sp_proto_status_reply s0 = {0};
+        if (st && status_of(st, &s0)) /* the warm-up's jobs are in the counters already */
+            sp_client_destroy(&st);
+        long done0 = (long)(s0.done + s0.failed);
+        for (; st && sent < jobs; sent++) {
+            char h[256];
+            snprintf(h, sizeof h, "{\"v\":1,\"type\":\"fit\",\"job\":\"unread-%d\",\"template\":"
+                     "\"chair_four_legs\",\"points\":%zu,\"options\":{\"starts\":1,"
+                     "\"max_evals\":200,\"max_points\":500}}", sent, n);
+            zmq_send(s, "", 0, ZMQ_SNDMORE);
+            zmq_send(s, h, strlen(h), ZMQ_SNDMORE);
+            zmq_send(s, xyz, 12 * n, 0);
+            if (sent % 8 == 7 || sent + 1 == jobs) { /* a few in the queue at a time */
+                long long end = now_ms() + 60000;
+                while (now_ms() < end) {
+                    sp_proto_status_reply sr;
+                    if (status_of(st, &sr) == 0 && (long)(sr.done + sr.failed) - done0 >= sent + 1) {
+                        c->t.sent = sent + 1;
+                        c->t.answered = (long)(sr.done + sr.failed) - done0;
+                        break;
+                    }
+                    sleep_ms(20);
+                }
+            }
+        }
+        sp_proto_status_reply sr = {0};
+        if (st)
+            status_of(st, &sr);
+        long rss = proc_rss_kb(d.pid);
+        snprintf(c->note, sizeof c->note, "40 x 24 MiB message: peak RSS %ld -> %ld KiB; %d "
+                 "unread replies of 200k points: %llu dropped, %.1f MiB pending, RSS %ld KiB",
+                 hwm0, peak, jobs, (unsigned long long)sr.replies_dropped,
+                 (double)sr.pending_reply_bytes / 1048576.0, rss);
+        good = peak - hwm0 < 32 * 1024 && sr.replies_dropped >= (uint64_t)(jobs - 24) &&
+               sr.pending_reply_bytes <= (uint64_t)18 << 20;
+        sp_client_destroy(&st);
+    }
+    zmq_close(s);
+    zmq_ctx_term(ctx);
+    free(buf);
+    free(xyz);
+    c->ping_after = ping_once(d.endpoint, 5000);
+    c->fds_after = proc_fds(d.pid);
+    c->rss_after = proc_rss_kb(d.pid);
+    c->daemon_exit = daemon_stop(&d);
+    /* the replies held until the reader went are not a leak: judged by extra_ok above */
+    c->ok = good && c->ping_after && c->daemon_exit == 0 && c->fds_after <= c->fds_before;
+    printf("  %-12s %s: %s\n", c->name, c->ok ? "ok" : "FAILED", c->note);
 }
 
 /* ------------------------------------------------------------------ the soak */
@@ -1569,6 +1820,9 @@ int main(int argc, char **argv)
     run_kill9();
     run_corrupt();
     run_bad_inputs();
+    run_stop_cont();
+    run_idle_fds();
+    run_totals();
     run_soak(soak_jobs);
     int rc = write_report(out);
     free(g_xyz);
