@@ -128,12 +128,17 @@ PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
 # The rasteriser and PNG files (render/): the client's `render` and the contact sheets.
 RENDER_LIB := $(if $(RENDER_SRC),$(BUILD)/libscanrender.a)
 TLIB       := $(BUILD)/libsptools.a
+# The daemon's modules but its main, for the unit tests of the cache and the pool.
+DAEMON_LIB := $(if $(DAEMON_SRC),$(BUILD)/libscandaemon.a)
 DAEMON_BIN := $(if $(DAEMON_SRC),$(BUILD)/daemon/scanparsed)
 CLIENT_BIN := $(if $(CLIENT_SRC),$(BUILD)/client/scanparse)
 BROKER_BIN := $(if $(BROKER_SRC),$(BUILD)/broker/scanparse-broker)
 GEN_BIN    := $(if $(GEN_SRC),$(BUILD)/tools/scanparse-gen)
 TEST_BIN   := $(BUILD)/tests/run_tests
 REL_BIN    := $(BUILD)/tests/reliability/reliability
+# The runner linked with tests/selftest/ (a passing, a failing, a crashing and a hanging
+# test) instead of the real tests: tests/test_runner.c runs it and reads what it says.
+SELFTEST_BIN := $(BUILD)/tests/selftest/run_selftest
 
 .SECONDARY:
 
@@ -143,7 +148,7 @@ REL_BIN    := $(BUILD)/tests/reliability/reliability
         clean
 
 all: $(LIB) $(PROTO_LIB) $(RENDER_LIB) $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(TOOL_BIN) \
-     $(GEN_BIN) $(BENCH_BIN) $(TEST_BIN) $(REL_BIN)
+     $(GEN_BIN) $(BENCH_BIN) $(TEST_BIN) $(SELFTEST_BIN) $(REL_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -158,7 +163,8 @@ $(BUILD)/libscanproto.a: $(PROTO_OBJ)
 $(BUILD)/libscanrender.a: $(RENDER_OBJ)
 # Code shared by the offline tools (progress lines, ...): printing lives here, not in core/.
 $(TLIB): $(TLIB_OBJ)
-$(LIB) $(BUILD)/libscanproto.a $(BUILD)/libscanrender.a $(TLIB):
+$(BUILD)/libscandaemon.a: $(filter-out $(BUILD)/daemon/main.o,$(DAEMON_OBJ))
+$(LIB) $(BUILD)/libscanproto.a $(BUILD)/libscanrender.a $(TLIB) $(BUILD)/libscandaemon.a:
 	@mkdir -p $(dir $@)
 	rm -f $@
 	ar rcs $@ $^
@@ -241,23 +247,29 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 # The runner links the client library (proto/client.c, libzmq) to talk to the real daemon;
 # its daemon, generator and models-path tests run the programs of its own build folder, so
 # test-asan builds the ASan daemon and client beside the ASan runner.
-$(TEST_BIN): $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) | $(GEN_BIN) $(TOOL_BIN) \
-             $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
-	$(CC) $(LDFLAGS) $(TEST_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) \
+$(TEST_BIN): $(TEST_OBJ) $(DAEMON_LIB) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) | $(GEN_BIN) \
+             $(TOOL_BIN) $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(SELFTEST_BIN)
+	$(CC) $(LDFLAGS) $(TEST_OBJ) $(DAEMON_LIB) $(PROTO_LIB) $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) \
 	    $(SERVICE_LIBS) $(RENDER_LIBS) -o $@
+
+$(SELFTEST_BIN): $(BUILD)/tests/selftest/selftest.o $(BUILD)/tests/main.o
+	$(CC) $(LDFLAGS) $^ -o $@
 
 # Tests run from the repository root so that models/ and tests/data/ resolve.
 test: $(TEST_BIN) check-layers
 	$(TEST_BIN)
 
 # The same tests under AddressSanitizer and UBSan, in their own build folder. The
-# statistical tests run fewer cases there (SP_TEST_QUICK), with the same assertions.
+# statistical tests run fewer cases there (SP_TEST_QUICK), with the same assertions. Each
+# test runs in its own process (tests/main.c), so a leak report names its test; the
+# sanitizer runs give each test SAN_TEST_TIMEOUT seconds instead of the runner's 120.
+SAN_TEST_TIMEOUT ?= 600
 test-asan:
 	$(MAKE) BUILD=build/asan OPT=-O1 \
 	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
 	    build/asan/tests/run_tests
-	SP_TEST_QUICK=1 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
-	    build/asan/tests/run_tests
+	SP_TEST_QUICK=1 SP_TEST_TIMEOUT=$(SAN_TEST_TIMEOUT) ASAN_OPTIONS=detect_leaks=1 \
+	    UBSAN_OPTIONS=print_stacktrace=1 build/asan/tests/run_tests
 
 # make test-tsan: the daemon's integration tests (the tests that start the real daemon,
 # the broker and the key files) under ThreadSanitizer, with the TSan daemon, broker and
@@ -269,7 +281,7 @@ test-asan:
 # scanparse-gen (minutes there); the daemon code it runs is the fit tests' code.
 TSAN_TESTS ?= daemon_tcp daemon_ipc daemon_answers daemon_sighup daemon_sigterm daemon_drain \
               daemon_client daemon_reply daemon_refuses daemon_lazy daemon_deadline \
-              daemon_default daemon_curve broker keys
+              daemon_default daemon_curve broker keys pool_
 # TSan instruments ifunc resolvers too, and the energy kernel's target_clones resolvers run
 # before TSan is up (a crash at load): that one file is built uninstrumented there (pure
 # arithmetic on buffers its caller owns).
@@ -278,7 +290,8 @@ test-tsan:
 	$(MAKE) BUILD=build/tsan OPT=-O1 SAN_FLAGS="-fsanitize=thread -fno-omit-frame-pointer" \
 	    build/tsan/tests/run_tests build/tsan/daemon/scanparsed build/tsan/client/scanparse \
 	    $(if $(BROKER_SRC),build/tsan/broker/scanparse-broker)
-	SP_TEST_QUICK=1 OMP_NUM_THREADS=1 SP_TEST_DAEMON_FLAGS="--omp-threads 1" \
+	SP_TEST_QUICK=1 SP_TEST_TIMEOUT=$(SAN_TEST_TIMEOUT) OMP_NUM_THREADS=1 \
+	    SP_TEST_DAEMON_FLAGS="--omp-threads 1" \
 	    TSAN_OPTIONS="suppressions=$(CURDIR)/tests/tsan.supp exitcode=66 \
 	    halt_on_error=0 second_deadlock_stack=1" build/tsan/tests/run_tests $(TSAN_TESTS)
 
@@ -338,8 +351,10 @@ bench: $(BENCH_BIN) $(GEN_DIR)/collection.json
 # make reliability: load, soak and fault campaigns and the bad-input catalogue, against
 # build/daemon/scanparsed on loopback; writes reports/reliability.json and prints the
 # table (tests/reliability/reliability.c says what each campaign does). A few minutes.
-$(REL_BIN): $(BUILD)/tests/reliability/reliability.o $(PROTO_LIB) $(LIB) | $(DAEMON_BIN) $(CLIENT_BIN)
-	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
+$(REL_BIN): $(BUILD)/tests/reliability/reliability.o $(BUILD)/tests/harness.o $(PROTO_LIB) $(LIB) \
+            | $(DAEMON_BIN) $(CLIENT_BIN)
+	$(CC) $(LDFLAGS) $(BUILD)/tests/reliability/reliability.o $(BUILD)/tests/harness.o $(PROTO_LIB) \
+	    $(LIB) $(LDLIBS) $(SERVICE_LIBS) -o $@
 
 RELIABILITY_ARGS ?=
 reliability: $(REL_BIN) $(DAEMON_BIN) $(CLIENT_BIN)
@@ -521,6 +536,6 @@ clean:
 
 -include $(CORE_OBJ:.o=.d) $(PROTO_OBJ:.o=.d) $(RENDER_OBJ:.o=.d) $(DAEMON_OBJ:.o=.d) \
          $(CLIENT_OBJ:.o=.d) $(BROKER_OBJ:.o=.d) $(TLIB_OBJ:.o=.d) $(GEN_OBJ:.o=.d) \
-         $(TEST_OBJ:.o=.d) $(BUILD)/tests/reliability/reliability.d \
+         $(TEST_OBJ:.o=.d) $(BUILD)/tests/reliability/reliability.d $(BUILD)/tests/selftest/selftest.d \
          $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d) \
          $(FUZZ_LIB_OBJ:.o=.d) $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/obj/fuzz/fuzz_%.d)

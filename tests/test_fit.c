@@ -200,8 +200,10 @@ TEST(fit_stops_when_canceled)
  * template's cases. Cut by a plane (30% removed): IoU >= 0.75 in at least 80% of all cases
  * (the issue asks for the figures and that share; per template the shares are printed,
  * and some templates fall below it, see the issue's closing note). Under SP_TEST_QUICK
- * (the sanitizer run) every template runs 3 cases and all shares are asserted pooled. */
-TEST(catalogue_fits_recover_boxes_and_select_the_generating_template)
+ * (the sanitizer run) every template runs 3 cases and all shares are asserted pooled.
+ * The slowest test of the run (minutes on a busy machine, more under a sanitizer): it
+ * declares half an hour rather than the runner's default limit. */
+TEST_TIMEOUT(catalogue_fits_recover_boxes_and_select_the_generating_template, 1800)
 {
     sp_catalogue c;
     sp_error err = {0};

@@ -11,6 +11,7 @@
 
 #include "clusterdb.h"
 #include "fileio.h"
+#include "harness.h"
 #include "pointio.h"
 #include "template.h"
 #include "test.h"
@@ -84,35 +85,13 @@ TEST(fuzz_template_file_with_a_nul_byte_is_refused)
     CHECK(strstr(e.msg, "template_nul.json: byte 360: NUL byte, not a text file") != NULL);
 }
 
-/* The runner is BUILD/tests/run_tests; the daemon of the same build is BUILD/daemon/. */
-static int daemon_binary(char *out, size_t cap)
-{
-    char exe[PATH_MAX];
-    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
-    if (n <= 0)
-        return -1;
-    exe[n] = '\0';
-    for (int i = 0; i < 2; i++) {
-        char *slash = strrchr(exe, '/');
-        if (!slash)
-            return -1;
-        *slash = '\0';
-    }
-    snprintf(out, cap, "%.3000s/daemon/scanparsed", exe);
-    if (access(out, X_OK)) {
-        printf("    skip: %s is not built\n", out);
-        return -1;
-    }
-    return 0;
-}
-
 /* A config file with a NUL byte: the parser stopped at it and dropped the lines after it
  * (here a bad max_points) unseen. The daemon must refuse the file at start (exit 2) and
  * say where. The config parser lives in the daemon, so the test runs the real one. */
 TEST(fuzz_config_file_with_a_nul_byte_is_refused)
 {
     char exe[PATH_MAX + 32];
-    if (daemon_binary(exe, sizeof exe))
+    if (harness_binary("daemon/scanparsed", exe, sizeof exe))
         return;
     int fd[2];
     REQUIRE(pipe(fd) == 0);

@@ -16,6 +16,7 @@
 #include <unistd.h>
 
 #include "fileio.h"
+#include "harness.h"
 #include "meshio.h"
 #include "template.h"
 #include "test.h"
@@ -44,33 +45,18 @@ static const char *scratch(void)
     return scratch_dir[0] ? scratch_dir : NULL;
 }
 
-/* The generator beside this runner (BUILD/tests/run_tests -> BUILD/tools/scanparse-gen,
- * so the ASan runner uses the ASan generator), or $SP_GEN_BIN. NULL, after a note, when it
- * is not built: the tests are then skipped, as the daemon's are. */
+/* The generator beside this runner (BUILD/tools/scanparse-gen, so the ASan runner uses the
+ * ASan generator), or $SP_GEN_BIN. NULL, after a note, when it is not built: the tests are
+ * then skipped, as the daemon's are. */
 static const char *gen_bin(void)
 {
     static char path[PATH_MAX];
-    static int state; /* 0 not looked, 1 found, -1 missing */
-    if (state == 0) {
-        const char *env = getenv("SP_GEN_BIN");
-        if (env && *env) {
-            snprintf(path, sizeof path, "%s", env);
-        } else {
-            char exe[PATH_MAX];
-            ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
-            exe[n > 0 ? n : 0] = '\0';
-            for (int i = 0; i < 2; i++) {
-                char *slash = strrchr(exe, '/');
-                if (slash)
-                    *slash = '\0';
-            }
-            snprintf(path, sizeof path, "%.3000s/tools/scanparse-gen", exe);
-        }
-        state = access(path, X_OK) == 0 ? 1 : -1;
-        if (state < 0)
-            printf("    skip: %s is not built (make builds it)\n", path);
+    const char *env = getenv("SP_GEN_BIN");
+    if (env && *env) {
+        snprintf(path, sizeof path, "%s", env);
+        return path;
     }
-    return state > 0 ? path : NULL;
+    return harness_binary("tools/scanparse-gen", path, sizeof path) ? NULL : path;
 }
 
 /* Runs the generator with args, output and errors into log; returns its exit status, or
@@ -90,27 +76,25 @@ static char *slurp(const char *path, size_t *n)
 }
 
 /* One collection for the tests that only read: 3 shapes of every family, seed 5, with a
- * contact sheet of 3 columns at 48 pixels. Returns its folder, or NULL. */
+ * contact sheet of 3 columns at 48 pixels, made once per run (a fixture, tests/harness.h).
+ * Returns its folder, or NULL. */
 static const char *collection(void)
 {
     static char dir[128];
-    static int state; /* 0 not run, 1 ready, -1 failed */
-    if (state == 0) {
-        state = -1;
-        const char *s = scratch();
-        if (!s)
-            return NULL;
-        char args[512], log[160];
-        snprintf(dir, sizeof dir, "%s/a", s);
-        snprintf(log, sizeof log, "%s/a.log", s);
-        snprintf(args, sizeof args,
-                 "--out %s --per-family 3 --seed 5 --contact-sheet %s/sheet.png "
-                 "--sheet-columns 3 --sheet-tile 48",
-                 dir, dir);
-        if (run_gen(args, log) == 0)
-            state = 1;
-    }
-    return state == 1 ? dir : NULL;
+    int state = harness_fixture("gen-collection", dir, sizeof dir);
+    if (state != 0)
+        return state > 0 ? dir : NULL;
+    if (!gen_bin())
+        return NULL;
+    char args[512], log[160];
+    snprintf(log, sizeof log, "%s.log", dir);
+    snprintf(args, sizeof args,
+             "--out %s --per-family 3 --seed 5 --contact-sheet %s/sheet.png "
+             "--sheet-columns 3 --sheet-tile 48",
+             dir, dir);
+    if (run_gen(args, log) != 0 || harness_fixture_ready(dir) != 0)
+        return NULL;
+    return dir;
 }
 
 static cJSON *read_json(const char *path)

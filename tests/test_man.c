@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include "fileio.h"
+#include "harness.h"
 
 /* The text of `cmd` (stdout and stderr), owned by the caller, or NULL. */
 static char *run(const char *cmd)
@@ -79,23 +80,10 @@ static int options_missing(const char *a, const char *b, char *missing, size_t c
     return n;
 }
 
-static int build_dir(char *out, size_t cap)
-{
-    char exe[PATH_MAX];
-    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
-    if (n <= 0)
-        return -1;
-    exe[n] = '\0';
-    for (int i = 0; i < 2; i++)
-        *strrchr(exe, '/') = '\0';
-    snprintf(out, cap, "%s", exe);
-    return 0;
-}
-
 static void check_page(const char *page, const char *const *programs)
 {
     char dir[PATH_MAX], cmd[PATH_MAX + 64];
-    REQUIRE(build_dir(dir, sizeof dir) == 0);
+    REQUIRE(harness_build_dir(dir, sizeof dir) == 0);
     sp_error err = {0};
     char *man = sp_read_file(page, 1 << 20, NULL, &err);
     REQUIRE(man);

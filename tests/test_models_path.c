@@ -11,31 +11,15 @@
 
 #include "clusterdb.h"
 #include "fileio.h"
+#include "harness.h"
 #include "template.h"
 #include "test.h"
-
-static void build_dir(char *out, size_t n)
-{
-    char exe[2048];
-    ssize_t len = readlink("/proc/self/exe", exe, sizeof exe - 1);
-    exe[len > 0 ? len : 0] = '\0';
-    for (int i = 0; i < 2; i++) { /* BUILD/tests/run_tests -> BUILD */
-        char *slash = strrchr(exe, '/');
-        if (slash)
-            *slash = '\0';
-    }
-    snprintf(out, n, "%s", exe);
-}
 
 TEST(models_path_on_a_small_collection_gives_a_sane_database)
 {
     char build[2048], cmd[8192], dir[64], db_path[128], again[128];
-    build_dir(build, sizeof build);
-    snprintf(cmd, sizeof cmd, "%s/tools/buildmodels", build);
-    if (access(cmd, X_OK) != 0) {
-        printf("    skip: %s is not built (make builds it)\n", cmd);
+    if (harness_binary("tools/buildmodels", cmd, sizeof cmd) || harness_build_dir(build, sizeof build))
         return;
-    }
     snprintf(dir, sizeof dir, "/tmp/sp_models_path_%d", (int)getpid());
     snprintf(db_path, sizeof db_path, "%s/clusters.db", dir);
     snprintf(again, sizeof again, "%s/again.db", dir);

@@ -1,6 +1,7 @@
 /* The whole recovery call on a small model set made in the test: box meshes of template
  * instances as the collection, fitted and clustered like `make models` does, no classifier
  * (every template of the family is fitted). */
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -9,6 +10,7 @@
 #include <unistd.h>
 
 #include "collection.h"
+#include "harness.h"
 #include "label.h"
 #include "meshio.h"
 #include "pipeline.h"
@@ -60,18 +62,18 @@ static void instance(const sp_template *t, sp_rng *r, sp_box *b)
         }
 }
 
-static char model_dir[128], collection_dir[256];
+static char model_dir[PATH_MAX], collection_dir[PATH_MAX + 16];
 
-/* Builds (once) dir/templates -> models/templates, dir/clusters.db and the meshes. */
+/* Builds dir/templates -> models/templates, dir/clusters.db and the meshes: once per run
+ * (a fixture of the run, tests/harness.h), for every test of this file. */
 static int build_models(void)
 {
-    if (model_dir[0])
-        return 0;
-    sp_error err = {0};
-    snprintf(model_dir, sizeof model_dir, "/tmp/sp_pipeline_%d", (int)getpid());
+    int state = harness_fixture("pipeline-models", model_dir, sizeof model_dir);
     snprintf(collection_dir, sizeof collection_dir, "%s/collection", model_dir);
-    char path[700], cwd[256];
-    mkdir(model_dir, 0755);
+    if (state != 0)
+        return state > 0 ? 0 : -1;
+    sp_error err = {0};
+    char path[PATH_MAX + 700], cwd[256];
     mkdir(collection_dir, 0755);
     if (!getcwd(cwd, sizeof cwd))
         return -1;
@@ -123,7 +125,7 @@ static int build_models(void)
     int rc = sp_collection_cluster(&db, &c, 2, 3, &err) || sp_cdb_write(&db, path, &err);
     sp_cdb_clear(&db);
     sp_catalogue_clear(&c);
-    return rc;
+    return rc ? rc : harness_fixture_ready(model_dir);
 }
 
 /* A scan of a fresh mug-with-handle instance: points on its exposed box faces. */

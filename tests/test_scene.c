@@ -14,6 +14,7 @@
 #include "rng.h"
 #include "scene.h"
 #include "scenefile.h"
+#include "harness.h"
 #include "test.h"
 #include "updir.h"
 
@@ -117,38 +118,13 @@ static sp_scene_box scene_box(const camera *cam, float x, float z, float w, floa
     return b;
 }
 
-static char collection[64]; /* the regenerated collection, removed at exit */
-
-static void remove_collection(void)
-{
-    char cmd[128];
-    if (!collection[0] || strncmp(collection, "/tmp/sp-scene-", 14) != 0)
-        return;
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", collection);
-    if (system(cmd) != 0)
-        fprintf(stderr, "test_scene: could not remove %s\n", collection);
-}
-
+/* The models, with the default collection when asked (generated once per run,
+ * tests/harness.h); NULL after a note when they cannot be had. */
 static sp_models *models(int with_collection)
 {
-    if (with_collection && !collection[0]) {
-        char self[PATH_MAX], cmd[PATH_MAX * 2];
-        ssize_t k = readlink("/proc/self/exe", self, sizeof self - 1);
-        if (k <= 0)
-            return NULL;
-        self[k] = '\0';
-        char *slash = strrchr(self, '/');
-        if (slash)
-            *slash = '\0';
-        snprintf(collection, sizeof collection, "/tmp/sp-scene-XXXXXX");
-        if (!mkdtemp(collection))
-            return NULL;
-        atexit(remove_collection);
-        snprintf(cmd, sizeof cmd, "%.2000s/../tools/scanparse-gen --out %s --per-family 200 "
-                 "--seed 2018 --format ply >/dev/null 2>&1", self, collection);
-        if (system(cmd) != 0)
-            return NULL;
-    }
+    char collection[PATH_MAX];
+    if (with_collection && harness_default_collection(collection, sizeof collection) != 0)
+        return NULL;
     sp_error err = {0};
     sp_models *m = sp_models_load("models", with_collection ? collection : "/nonexistent", &err);
     if (!m)

@@ -57,6 +57,7 @@
 #include <zmq.h>
 
 #include "client.h"
+#include "harness.h"
 #include "proto.h"
 #include "synth.h"
 #include "template.h"
@@ -66,84 +67,6 @@ extern char **environ;
 #define MAX_CLIENTS 32
 
 /* ------------------------------------------------------------------ small things */
-
-static long long now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (long long)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
-}
-
-static void sleep_ms(int ms)
-{
-    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
-    while (nanosleep(&ts, &ts) && errno == EINTR) {
-    }
-}
-
-static int free_port(void)
-{
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    struct sockaddr_in a = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
-    socklen_t len = sizeof a;
-    int port = -1;
-    if (fd >= 0 && bind(fd, (struct sockaddr *)&a, sizeof a) == 0 &&
-        getsockname(fd, (struct sockaddr *)&a, &len) == 0)
-        port = ntohs(a.sin_port);
-    if (fd >= 0)
-        close(fd);
-    return port;
-}
-
-static int copy_file(const char *from, const char *to)
-{
-    FILE *in = fopen(from, "rb"), *out = in ? fopen(to, "wb") : NULL;
-    int rc = in && out ? 0 : -1;
-    char buf[8192];
-    size_t n;
-    while (!rc && (n = fread(buf, 1, sizeof buf, in)) > 0)
-        if (fwrite(buf, 1, n, out) != n)
-            rc = -1;
-    if (in)
-        fclose(in);
-    if (out && fclose(out))
-        rc = -1;
-    return rc;
-}
-
-static int copy_templates(const char *to)
-{
-    mkdir(to, 0700);
-    DIR *d = opendir("models/templates");
-    if (!d)
-        return -1;
-    struct dirent *e;
-    int rc = 0;
-    while (!rc && (e = readdir(d))) {
-        if (e->d_name[0] == '.')
-            continue;
-        char a[PATH_MAX], b[PATH_MAX];
-        snprintf(a, sizeof a, "models/templates/%.1000s", e->d_name);
-        snprintf(b, sizeof b, "%.2000s/%.1000s", to, e->d_name);
-        rc = copy_file(a, b);
-    }
-    closedir(d);
-    return rc;
-}
-
-static int write_bytes(const char *path, const void *data, size_t n)
-{
-    FILE *f = fopen(path, "wb");
-    if (!f)
-        return -1;
-    int rc = fwrite(data, 1, n, f) != n;
-    return fclose(f) || rc ? -1 : 0;
-}
-
-static int write_text(const char *path, const char *text)
-{
-    return write_bytes(path, text, strlen(text));
-}
 
 static long proc_rss_kb(pid_t pid)
 {
@@ -272,23 +195,12 @@ static int daemon_start(daemon_t *d)
     for (int i = 0; i < d->n_extra && a < 46; i++)
         argv[a++] = d->extra[i];
     argv[a] = NULL;
-    int logfd = open(d->log, O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
-    if (logfd < 0)
-        return -1;
-    fflush(stdout);
-    pid_t pid = fork();
-    if (pid == 0) {
-        dup2(logfd, 2);
-        dup2(logfd, 1);
-        execve(exe, (char *const *)argv, environ);
-        _exit(127);
-    }
-    close(logfd);
+    pid_t pid = harness_spawn(d->log, 1, exe, argv, environ);
     if (pid < 0)
         return -1;
     d->pid = pid;
-    long long end = now_ms() + 30000;
-    while (now_ms() < end) {
+    long long end = harness_now_ms() + 30000;
+    while (harness_now_ms() < end) {
         int st;
         if (waitpid(pid, &st, WNOHANG) == pid) {
             d->pid = 0;
@@ -305,11 +217,11 @@ static int daemon_start(daemon_t *d)
 static int daemon_new(daemon_t *d, const char *name, const char *const *extra)
 {
     memset(d, 0, sizeof *d);
-    snprintf(d->endpoint, sizeof d->endpoint, "tcp://127.0.0.1:%d", free_port());
+    snprintf(d->endpoint, sizeof d->endpoint, "tcp://127.0.0.1:%d", harness_free_port());
     snprintf(d->models, sizeof d->models, "%.3000s/%s-models", g_work, name);
     snprintf(d->log, sizeof d->log, "%.3000s/%s.log", g_work, name);
     unlink(d->log);
-    if (copy_templates(d->models))
+    if (harness_copy_templates(d->models))
         return -1;
     for (int i = 0; extra && extra[i] && d->n_extra < 24; i++)
         d->extra[d->n_extra++] = extra[i];
@@ -323,15 +235,15 @@ static int daemon_stop(daemon_t *d)
         return -1;
     kill(d->pid, SIGTERM);
     int st;
-    long long end = now_ms() + 60000;
+    long long end = harness_now_ms() + 60000;
     while (waitpid(d->pid, &st, WNOHANG) != d->pid) {
-        if (now_ms() > end) {
+        if (harness_now_ms() > end) {
             kill(d->pid, SIGKILL);
             waitpid(d->pid, &st, 0);
             d->pid = 0;
             return -1;
         }
-        sleep_ms(10);
+        harness_sleep_ms(10);
     }
     d->pid = 0;
     return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
@@ -450,9 +362,9 @@ static void *worker_main(void *arg)
         w->t.sent++;
         int tries = 1, busy = 0;
         sp_client_send(c, m.f, m.n, 0, &e);
-        long long deadline = now_ms() + w->timeout_ms;
+        long long deadline = harness_now_ms() + w->timeout_ms;
         for (;;) {
-            long long left = deadline - now_ms();
+            long long left = deadline - harness_now_ms();
             if (left <= 0) {
                 if (tries >= w->max_tries) {
                     w->t.lost++;
@@ -462,7 +374,7 @@ static void *worker_main(void *arg)
                 sp_client_send(c, m.f, m.n, 0, &e);
                 tries++;
                 w->t.resends++;
-                deadline = now_ms() + w->timeout_ms;
+                deadline = harness_now_ms() + w->timeout_ms;
                 continue;
             }
             sp_proto_msg in = {0};
@@ -482,15 +394,15 @@ static void *worker_main(void *arg)
             }
             if (r->type == SP_PROTO_T_ERROR && r->code == SP_PROTO_BUSY && busy < w->busy_retries) {
                 busy++;
-                sleep_ms(r->retry_after_ms > 0 && r->retry_after_ms < 50 ? r->retry_after_ms : 20);
+                harness_sleep_ms(r->retry_after_ms > 0 && r->retry_after_ms < 50 ? r->retry_after_ms : 20);
                 sp_client_send(c, m.f, m.n, 0, &e);
                 w->t.resends++;
-                deadline = now_ms() + w->timeout_ms;
+                deadline = harness_now_ms() + w->timeout_ms;
                 sp_proto_reply_clear(r);
                 continue;
             }
             if (r->type == SP_PROTO_T_ERROR && r->code == SP_PROTO_JOB_RUNNING) {
-                deadline = now_ms() + w->timeout_ms;
+                deadline = harness_now_ms() + w->timeout_ms;
                 sp_proto_reply_clear(r);
                 continue;
             }
@@ -583,21 +495,21 @@ static int g_nc;
  * the count to come down to the baseline. */
 static void measure_after(campaign *c, const daemon_t *d)
 {
-    long long end = now_ms() + 5000;
+    long long end = harness_now_ms() + 5000;
     do {
         c->fds_after = proc_fds(d->pid);
         if (c->fds_after <= c->fds_before)
             break;
-        sleep_ms(50);
-    } while (now_ms() < end);
+        harness_sleep_ms(50);
+    } while (harness_now_ms() < end);
     /* the daemon hands freed memory back once a second when idle: up to 3 s for that */
-    end = now_ms() + 3000;
+    end = harness_now_ms() + 3000;
     do {
         c->rss_after = proc_rss_kb(d->pid);
         if (c->rss_after <= c->rss_before + c->rss_before / 10)
             break;
-        sleep_ms(100);
-    } while (now_ms() < end);
+        harness_sleep_ms(100);
+    } while (harness_now_ms() < end);
     c->ping_after = ping_once(d->endpoint, 5000);
 }
 
@@ -619,11 +531,11 @@ static void measure_before(campaign *c, const daemon_t *d)
     tally warm = {0};
     crowd_start(&cr, d->endpoint, 4, 50, "warm", 20000, 3, 500, 300);
     crowd_join(&cr, &warm);
-    long long end = now_ms() + 5000;
+    long long end = harness_now_ms() + 5000;
     long fds = proc_fds(d->pid), base = -1;
-    while (now_ms() < end && fds != base) { /* until the warm-up's connections are gone */
+    while (harness_now_ms() < end && fds != base) { /* until the warm-up's connections are gone */
         base = fds;
-        sleep_ms(100);
+        harness_sleep_ms(100);
         fds = proc_fds(d->pid);
     }
     measure_now(c, d);
@@ -723,14 +635,14 @@ static void run_vanish(void)
         sp_client_destroy(&cl);
     }
     /* The daemon finishes what reached it, then idles: the queue empties. */
-    long long end = now_ms() + 60000;
+    long long end = harness_now_ms() + 60000;
     int idle = 0;
-    while (!idle && now_ms() < end) {
+    while (!idle && harness_now_ms() < end) {
         sp_proto_reply *s = get_status(d.endpoint);
         idle = s && s->status.queued == 0 && s->status.running == 0;
         status_free(s);
         if (!idle)
-            sleep_ms(50);
+            harness_sleep_ms(50);
     }
     sp_proto_reply *s = get_status(d.endpoint);
     unsigned long long ran = s ? s->status.accepted - accepted0 : 0;
@@ -778,14 +690,14 @@ static void run_no_reader(void)
     snprintf(c->note, sizeof c->note, "%ld jobs from the client that never reads (not in the "
              "ledger); ping while it was connected: %s", sent, ping_during ? "yes" : "no");
     /* its jobs still in flight finish before the resources are measured */
-    long long end = now_ms() + 60000;
+    long long end = harness_now_ms() + 60000;
     int idle = 0;
-    while (!idle && now_ms() < end) {
+    while (!idle && harness_now_ms() < end) {
         sp_proto_reply *s = get_status(d.endpoint);
         idle = s && s->status.queued == 0 && s->status.running == 0;
         status_free(s);
         if (!idle)
-            sleep_ms(50);
+            harness_sleep_ms(50);
     }
     measure_after(c, &d);
     c->daemon_exit = daemon_stop(&d);
@@ -814,8 +726,8 @@ static void run_burst(void)
 
 static int wait_generation(const char *endpoint, unsigned long gen, double after_at, int *ok)
 {
-    long long end = now_ms() + 30000;
-    while (now_ms() < end) {
+    long long end = harness_now_ms() + 30000;
+    while (harness_now_ms() < end) {
         sp_proto_reply *s = get_status(endpoint);
         if (s && s->status.has_last_reload && s->status.last_reload.at > after_at) {
             *ok = s->status.last_reload.ok && s->status.models_generation == gen;
@@ -823,7 +735,7 @@ static int wait_generation(const char *endpoint, unsigned long gen, double after
             return 0;
         }
         status_free(s);
-        sleep_ms(20);
+        harness_sleep_ms(20);
     }
     return -1;
 }
@@ -851,7 +763,7 @@ static void run_reloads(void)
         for (int i = 0; i < 10; i++) {
             double at = last_reload_at(d.endpoint);
             while (atomic_load(&cr.progress) < 10L * (i + 1))
-                sleep_ms(5);
+                harness_sleep_ms(5);
             kill(d.pid, SIGHUP);
             int ok = 0;
             if (wait_generation(d.endpoint, (unsigned long)(c->reloads + 2), at, &ok) || !ok)
@@ -886,7 +798,7 @@ static void run_kill9(void)
     /* per-try timeout 1 s, up to 60 tries: a client outlives the restart */
     crowd_start(&cr, d.endpoint, 6, g_quick ? 20 : 50, "kill9", 1000, 60, 500, 1500);
     while (atomic_load(&cr.progress) < 60)
-        sleep_ms(5);
+        harness_sleep_ms(5);
     long done_before = atomic_load(&cr.progress);
     kill(d.pid, SIGKILL);
     int st;
@@ -918,7 +830,7 @@ static void run_corrupt(void)
     char path[PATH_MAX + 32], saved[PATH_MAX + 40];
     snprintf(path, sizeof path, "%s/chair_arms.json", d.models);
     snprintf(saved, sizeof saved, "%s.saved", path);
-    copy_file(path, saved);
+    harness_copy_file(path, saved);
     /* truncated in the middle of an object, as a half-written copy would be */
     FILE *f = fopen(path, "r+");
     if (f) {
@@ -928,7 +840,7 @@ static void run_corrupt(void)
         truncate(path, size / 2);
     }
     while (atomic_load(&cr.progress) < 20)
-        sleep_ms(5);
+        harness_sleep_ms(5);
     double at = last_reload_at(d.endpoint);
     kill(d.pid, SIGHUP);
     int ok = 1;
@@ -1195,7 +1107,7 @@ static void probe_file(const daemon_t *d, const char *kind, const char *name, co
     snprintf(errpath, sizeof errpath, "%s/bad-%s.err", g_work, name);
     snprintf(exe, sizeof exe, "%.4000s/client/scanparse", g_build);
     if (data)
-        write_bytes(path, data, n);
+        harness_write_bytes(path, data, n);
     else
         unlink(path);
     fflush(stdout);
@@ -1321,11 +1233,11 @@ static void run_soak(long jobs)
     crowd_start(&cr, d.endpoint, 4, 250, "warm", 20000, 3, 500, 100);
     crowd_join(&cr, &warm);
     measure_before(c, &d);
-    long long t0 = now_ms();
+    long long t0 = harness_now_ms();
     int clients = 4;
     crowd_start(&cr, d.endpoint, clients, (int)(jobs / clients), "soak", 20000, 3, 1000, 100);
     crowd_join(&cr, &c->t);
-    g_soak.seconds = 1e-3 * (double)(now_ms() - t0);
+    g_soak.seconds = 1e-3 * (double)(harness_now_ms() - t0);
     measure_after(c, &d);
     c->daemon_exit = daemon_stop(&d);
     g_soak.jobs = c->t.sent;
@@ -1492,7 +1404,7 @@ static int write_report(const char *out_path)
     cJSON_AddItemToObject(root, "fuzz", fuzz);
 
     char *text = cJSON_Print(root);
-    int rc = text && write_text(out_path, text) == 0 ? 0 : -1;
+    int rc = text && harness_write_text(out_path, text, "w") == 0 ? 0 : -1;
     free(text);
     FILE *f = fopen(out_path, "a");
     if (f) {
