@@ -32,8 +32,10 @@ TEST(selftest_fails_a_check)
     CHECK(1 + 1 == 3);
 }
 
+/* The default action, not a sanitizer's handler: the process dies of the signal. */
 TEST(selftest_crashes)
 {
+    signal(SIGSEGV, SIG_DFL);
     raise(SIGSEGV);
 }
 
