@@ -6,8 +6,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "protojson.h"
-
 static const char *const code_names[SP_PROTO_N_CODES] = {
     [SP_PROTO_OK] = "ok",
     [SP_PROTO_MALFORMED] = "malformed",
@@ -85,13 +83,19 @@ int sp_proto_fail(sp_proto_error *err, int code, const char *fmt, ...)
     return code;
 }
 
+int sp_proto_job_char(int c)
+{
+    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
+           c == '.' || c == '_' || c == ':' || c == '-';
+}
+
 int sp_proto_job_valid(const char *s)
 {
     size_t n = s ? strlen(s) : 0;
     if (n == 0 || n > SP_PROTO_JOB_MAX)
         return 0;
     for (size_t i = 0; i < n; i++)
-        if (!pj_job_char((unsigned char)s[i]))
+        if (!sp_proto_job_char((unsigned char)s[i]))
             return 0;
     return 1;
 }

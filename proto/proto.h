@@ -104,6 +104,9 @@ int sp_proto_fail(sp_proto_error *err, int code, const char *fmt, ...)
 
 /* Whether s is a valid job id (1..64 characters of A-Za-z0-9._:-). */
 int sp_proto_job_valid(const char *s);
+/* Whether c may stand in a job id: A-Z a-z 0-9 . _ : - (the codec's string readers use it
+ * for the job and target fields). */
+int sp_proto_job_char(int c);
 
 /* --- Frames --------------------------------------------------------------------------- */
 

@@ -349,12 +349,6 @@ int pj_name_char(int c)
     return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_';
 }
 
-int pj_job_char(int c)
-{
-    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
-           c == '.' || c == '_' || c == ':' || c == '-';
-}
-
 /* ------------------------------------------------------------------ writers */
 
 /* cJSON prints doubles with 15 significant digits and calls that a round trip when the
@@ -554,5 +548,76 @@ int pj_check_frame_list(const cJSON *root, const pj_frame_desc *d, int n,
                                  "frame %d (%s): %zu bytes, expected %zu (%zu x 4)", i + 1, name,
                                  frames[i + 1].size, 4 * d[i].count, d[i].count);
     }
+    return 0;
+}
+
+/* ------------------------------------------------------------------ shared by the replies */
+
+int pj_add_le32_frame(sp_proto_msg *out, const void *src, size_t n)
+{
+    void *buf = malloc(4 * n + 1);
+    if (!buf)
+        return -1;
+    pj_le32_write(buf, src, n);
+    return sp_proto_msg_take(out, buf, 4 * n);
+}
+
+cJSON *pj_strings(const char *base, size_t stride, int n)
+{
+    cJSON *a = cJSON_CreateArray();
+    for (int i = 0; a && i < n; i++) {
+        cJSON *s = cJSON_CreateString(base + (size_t)i * stride);
+        if (!s || !cJSON_AddItemToArray(a, s)) {
+            cJSON_Delete(s);
+            cJSON_Delete(a);
+            return NULL;
+        }
+    }
+    return a;
+}
+
+int pj_get_strings(const cJSON *o, const char *where, const char *name, int max, char *base,
+                   size_t stride, int *n, sp_proto_error *err)
+{
+    const cJSON *a;
+    int rc = pj_array(o, where, name, 1, max, &a, n, err);
+    if (rc)
+        return rc;
+    int i = 0;
+    for (const cJSON *c = a->child; c; c = c->next, i++) {
+        char p[96];
+        snprintf(p, sizeof p, "%s%s%s[%d]", where, *where ? "." : "", name, i);
+        if (!cJSON_IsString(c) || !c->valuestring || strlen(c->valuestring) >= stride)
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected a string of under %zu "
+                                 "characters", p, stride);
+        memcpy(base + (size_t)i * stride, c->valuestring, strlen(c->valuestring) + 1);
+    }
+    return 0;
+}
+
+int pj_read_int_frame(const sp_proto_frame *f, size_t n, const char *name, long lo, long hi,
+                      int32_t **out, sp_proto_error *err)
+{
+    *out = malloc(4 * n + 4);
+    if (!*out)
+        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for %s", name);
+    pj_le32_read(*out, f->data, n);
+    for (size_t i = 0; i < n; i++)
+        if ((*out)[i] < lo || (*out)[i] >= hi)
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s[%zu]: %d, expected %ld .. %ld", name,
+                                 i, (int)(*out)[i], lo, hi - 1);
+    return 0;
+}
+
+int pj_read_float_frame(const sp_proto_frame *f, size_t n, const char *name, float **out,
+                        sp_proto_error *err)
+{
+    *out = malloc(4 * n + 4);
+    if (!*out)
+        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for %s", name);
+    pj_le32_read(*out, f->data, n);
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite((*out)[i]))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s[%zu]: not finite", name, i);
     return 0;
 }

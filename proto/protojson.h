@@ -49,7 +49,6 @@ int pj_array(const cJSON *obj, const char *where, const char *name, int required
              const cJSON **out, int *count, sp_proto_error *err);
 
 int pj_name_char(int c);   /* a-z 0-9 _ (template and family names) */
-int pj_job_char(int c);    /* A-Z a-z 0-9 . _ : - */
 
 /* Writers: numbers that read back exactly as their C type (a float as a float: 0.3f prints
  * as 0.3). NULL on ENOMEM, which the caller turns into SP_PROTO_INTERNAL. */
@@ -81,5 +80,21 @@ cJSON *pj_frame_list(const pj_frame_desc *d, int n);
  * (frames[1..n_frames)). */
 int pj_check_frame_list(const cJSON *root, const pj_frame_desc *d, int n,
                         const sp_proto_frame *frames, int n_frames, sp_proto_error *err);
+
+/* What the fit, parse and scene replies share. A frame of n little-endian 32-bit elements
+ * (int32, uint32 or float) appended to out: 0, or -1 without memory. */
+int pj_add_le32_frame(sp_proto_msg *out, const void *src, size_t n);
+/* A JSON array of n strings at base, stride bytes apart; NULL on ENOMEM. */
+cJSON *pj_strings(const char *base, size_t stride, int n);
+/* A required array of at most max strings, each under stride bytes, copied to base
+ * (stride apart); *n gets the count. */
+int pj_get_strings(const cJSON *o, const char *where, const char *name, int max, char *base,
+                   size_t stride, int *n, sp_proto_error *err);
+/* A frame of n int32 copied into *out (malloc'd, the caller's even on failure), each in
+ * [lo, hi); and one of n finite floats. The frame sizes are checked before. */
+int pj_read_int_frame(const sp_proto_frame *f, size_t n, const char *name, long lo, long hi,
+                      int32_t **out, sp_proto_error *err);
+int pj_read_float_frame(const sp_proto_frame *f, size_t n, const char *name, float **out,
+                        sp_proto_error *err);
 
 #endif

@@ -190,20 +190,6 @@ static cJSON *encode_boxes(const sp_proto_box *b, int n)
     return a;
 }
 
-static cJSON *encode_strings(const char *base, size_t stride, int n)
-{
-    cJSON *a = cJSON_CreateArray();
-    for (int i = 0; a && i < n; i++) {
-        cJSON *s = cJSON_CreateString(base + (size_t)i * stride);
-        if (!s || !cJSON_AddItemToArray(a, s)) {
-            cJSON_Delete(s);
-            cJSON_Delete(a);
-            return NULL;
-        }
-    }
-    return a;
-}
-
 static cJSON *encode_energy(const sp_proto_energy *e)
 {
     cJSON *o = cJSON_CreateObject();
@@ -244,16 +230,6 @@ static int check_counts(int n_boxes, int n_params, int n_labels, sp_proto_error 
     return 0;
 }
 
-/* Appends n int32/uint32/float32 elements as one little-endian frame. */
-static int add_le32_frame(sp_proto_msg *out, const void *src, size_t n)
-{
-    void *buf = malloc(4 * n + 1);
-    if (!buf)
-        return -1;
-    pj_le32_write(buf, src, n);
-    return sp_proto_msg_take(out, buf, 4 * n);
-}
-
 int sp_proto_encode_fit_reply(const char *job, const sp_proto_fit_reply *r, sp_proto_msg *out,
                               sp_proto_error *err)
 {
@@ -270,8 +246,8 @@ int sp_proto_encode_fit_reply(const char *job, const sp_proto_fit_reply *r, sp_p
     ADD(root, "points", NUM(r->n_points));
     cJSON *t = cJSON_CreateObject();
     ADD(t, "name", cJSON_CreateString(r->template_name));
-    ADD(t, "families", encode_strings(r->families[0], sizeof r->families[0], r->n_families));
-    ADD(t, "param_names", encode_strings(r->param_names[0], sizeof r->param_names[0], r->n_params));
+    ADD(t, "families", pj_strings(r->families[0], sizeof r->families[0], r->n_families));
+    ADD(t, "param_names", pj_strings(r->param_names[0], sizeof r->param_names[0], r->n_params));
     ADD(t, "params", pj_doubles(r->params, r->n_params));
     ADD(t, "boxes", encode_boxes(r->boxes, r->n_boxes));
     ADD(root, "template", t);
@@ -284,7 +260,7 @@ int sp_proto_encode_fit_reply(const char *job, const sp_proto_fit_reply *r, sp_p
     ADD(f, "centre", pj_floats(r->frame_centre, 3));
     ADD(f, "scale", pj_float(r->frame_scale));
     ADD(root, "frame", f);
-    ADD(root, "labels", encode_strings(r->labels[0], sizeof r->labels[0], r->n_labels));
+    ADD(root, "labels", pj_strings(r->labels[0], sizeof r->labels[0], r->n_labels));
     ADD(root, "models", encode_models(&r->models));
     cJSON *tm = cJSON_CreateObject();
     ADD(tm, "queue", NUM(r->queue_ms));
@@ -301,8 +277,8 @@ int sp_proto_encode_fit_reply(const char *job, const sp_proto_fit_reply *r, sp_p
     }
     if ((rc = pj_finish(root, out, err)))
         return rc;
-    if (add_le32_frame(out, r->point_labels, r->n_points) ||
-        add_le32_frame(out, r->point_boxes, r->n_points)) {
+    if (pj_add_le32_frame(out, r->point_labels, r->n_points) ||
+        pj_add_le32_frame(out, r->point_boxes, r->n_points)) {
         sp_proto_msg_clear(out);
         return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for the label frames");
     }
@@ -328,7 +304,7 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
     cJSON *t = cJSON_CreateObject();
     ADD(t, "name", cJSON_CreateString(r->template_name));
     ADD(t, "family", cJSON_CreateString(r->family));
-    ADD(t, "param_names", encode_strings(r->param_names[0], sizeof r->param_names[0], r->n_params));
+    ADD(t, "param_names", pj_strings(r->param_names[0], sizeof r->param_names[0], r->n_params));
     ADD(t, "params", pj_doubles(r->params, r->n_params));
     ADD(t, "boxes", encode_boxes(r->boxes, r->n_boxes));
     ADD(t, "to_caller", pj_doubles(r->to_caller, 16));
@@ -366,7 +342,7 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
         ADD(m, "faces", NUM(r->n_faces));
         ADD(root, "mesh", m);
     }
-    ADD(root, "labels", encode_strings(r->labels[0], sizeof r->labels[0], r->n_labels));
+    ADD(root, "labels", pj_strings(r->labels[0], sizeof r->labels[0], r->n_labels));
     ADD(root, "models", encode_models(&r->models));
     cJSON *tm = cJSON_CreateObject();
     ADD(tm, "queue", NUM(r->queue_ms));
@@ -395,11 +371,11 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
         return rc;
     int fail = 0;
     if (r->point_labels)
-        fail |= add_le32_frame(out, r->point_labels, r->n_points);
+        fail |= pj_add_le32_frame(out, r->point_labels, r->n_points);
     if (r->has_mesh) {
-        fail |= add_le32_frame(out, r->vertices, 3 * r->n_vertices);
-        fail |= add_le32_frame(out, r->faces, 3 * r->n_faces);
-        fail |= add_le32_frame(out, r->face_labels, r->n_faces);
+        fail |= pj_add_le32_frame(out, r->vertices, 3 * r->n_vertices);
+        fail |= pj_add_le32_frame(out, r->faces, 3 * r->n_faces);
+        fail |= pj_add_le32_frame(out, r->face_labels, r->n_faces);
     }
     if (fail) {
         sp_proto_msg_clear(out);
@@ -446,25 +422,6 @@ static int get_vec3f(const cJSON *o, const char *where, const char *name, float 
     for (int i = 0; !rc && i < 3; i++)
         out[i] = (float)d[i];
     return rc;
-}
-
-static int get_strings(const cJSON *o, const char *where, const char *name, int max, char *base,
-                       size_t stride, int *n, sp_proto_error *err)
-{
-    const cJSON *a;
-    int rc = pj_array(o, where, name, 1, max, &a, n, err);
-    if (rc)
-        return rc;
-    int i = 0;
-    for (const cJSON *c = a->child; c; c = c->next, i++) {
-        char p[96];
-        snprintf(p, sizeof p, "%s%s%s[%d]", where, *where ? "." : "", name, i);
-        if (!cJSON_IsString(c) || !c->valuestring || strlen(c->valuestring) >= stride)
-            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected a string of under %zu "
-                                 "characters", p, stride);
-        memcpy(base + (size_t)i * stride, c->valuestring, strlen(c->valuestring) + 1);
-    }
-    return 0;
 }
 
 static int get_obj(const cJSON *o, const char *where, const char *name, const cJSON **out,
@@ -522,26 +479,11 @@ static int decode_boxes(const cJSON *t, sp_proto_box *boxes, int *n, sp_proto_er
 static int decode_params(const cJSON *t, char names[][SP_PROTO_NAME_MAX + 16], double *params,
                          int *n, sp_proto_error *err)
 {
-    int rc = get_strings(t, "template", "param_names", SP_PROTO_MAX_PARAMS, names[0],
+    int rc = pj_get_strings(t, "template", "param_names", SP_PROTO_MAX_PARAMS, names[0],
                          SP_PROTO_NAME_MAX + 16, n, err);
     if (rc)
         return rc;
     return pj_numbers(t, "template", "params", 1, (size_t)*n, -BIG, BIG, params, NULL, err);
-}
-
-/* Copies a checked int32 frame and checks each value lies in [lo, hi). */
-static int read_int_frame(const sp_proto_frame *f, size_t n, const char *name, long lo, long hi,
-                          int32_t **out, sp_proto_error *err)
-{
-    *out = malloc(4 * n + 4);
-    if (!*out)
-        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for %s", name);
-    pj_le32_read(*out, f->data, n);
-    for (size_t i = 0; i < n; i++)
-        if ((*out)[i] < lo || (*out)[i] >= hi)
-            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s[%zu]: %d, expected %ld .. %ld", name,
-                                 i, (int)(*out)[i], lo, hi - 1);
-    return 0;
 }
 
 static int decode_timing(const cJSON *tm, const char *name, double *out, sp_proto_error *err)
@@ -558,7 +500,7 @@ static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int
     if ((rc = get_obj(root, "", "template", &t, err)) ||
         (rc = pj_string(t, "template", "name", 1, r->template_name, sizeof r->template_name, NULL,
                         NULL, err)) ||
-        (rc = get_strings(t, "template", "families", SP_PROTO_MAX_FAMILIES, r->families[0],
+        (rc = pj_get_strings(t, "template", "families", SP_PROTO_MAX_FAMILIES, r->families[0],
                           sizeof r->families[0], &r->n_families, err)) ||
         (rc = decode_params(t, r->param_names, r->params, &r->n_params, err)) ||
         (rc = decode_boxes(t, r->boxes, &r->n_boxes, err)) ||
@@ -571,7 +513,7 @@ static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int
     if ((rc = get_obj(root, "", "frame", &f, err)) ||
         (rc = get_vec3f(f, "frame", "centre", r->frame_centre, err)) ||
         (rc = pj_get_float(f, "frame", "scale", &r->frame_scale, err)) ||
-        (rc = get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
+        (rc = pj_get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
                           sizeof r->labels[0], &r->n_labels, err)) ||
         (rc = decode_models(root, &r->models, err)) ||
         (rc = get_obj(root, "", "timings_ms", &tm, err)) ||
@@ -583,9 +525,9 @@ static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int
     pj_frame_desc d[2] = {{"point_labels", "int32", r->n_points},
                           {"point_boxes", "int32", r->n_points}};
     if ((rc = pj_check_frame_list(root, d, 2, frames, n, err)) ||
-        (rc = read_int_frame(&frames[1], r->n_points, "point_labels", -1, r->n_labels,
+        (rc = pj_read_int_frame(&frames[1], r->n_points, "point_labels", -1, r->n_labels,
                              &r->point_labels, err)) ||
-        (rc = read_int_frame(&frames[2], r->n_points, "point_boxes", 0, r->n_boxes,
+        (rc = pj_read_int_frame(&frames[2], r->n_points, "point_boxes", 0, r->n_boxes,
                              &r->point_boxes, err)))
         return rc;
     return 0;
@@ -662,7 +604,7 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
         GET_INT(m, "mesh", "vertices", 0, 4e9, r->n_vertices);
         GET_INT(m, "mesh", "faces", 0, 4e9, r->n_faces);
     }
-    if ((rc = get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
+    if ((rc = pj_get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
                           sizeof r->labels[0], &r->n_labels, err)) ||
         (rc = decode_models(root, &r->models, err)) ||
         (rc = get_obj(root, "", "timings_ms", &tm, err)) ||
@@ -693,7 +635,7 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
     if ((rc = pj_check_frame_list(root, d, nd, frames, n, err)))
         return rc;
     int k = 1;
-    if (has_labels && (rc = read_int_frame(&frames[k++], r->n_points, "point_labels", -1,
+    if (has_labels && (rc = pj_read_int_frame(&frames[k++], r->n_points, "point_labels", -1,
                                            r->n_labels, &r->point_labels, err)))
         return rc;
     if (r->has_mesh) {
@@ -711,7 +653,7 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
                 return sp_proto_fail(err, SP_PROTO_BAD_FIELD,
                                      "mesh_faces[%zu]: vertex %u, the mesh has %zu", f,
                                      (unsigned)r->faces[f], r->n_vertices);
-        if ((rc = read_int_frame(&frames[k++], r->n_faces, "mesh_face_labels", -1, r->n_labels,
+        if ((rc = pj_read_int_frame(&frames[k++], r->n_faces, "mesh_face_labels", -1, r->n_labels,
                                  &r->face_labels, err)))
             return rc;
     }
@@ -873,7 +815,7 @@ int sp_proto_decode_reply(const sp_proto_frame *frames, int n, sp_proto_reply *o
         goto done;
     }
     if (!cJSON_IsNull(j) &&
-        (rc = pj_string(root, "", "job", 1, out->job, sizeof out->job, pj_job_char, NULL, err)))
+        (rc = pj_string(root, "", "job", 1, out->job, sizeof out->job, sp_proto_job_char, NULL, err)))
         goto done;
     int expect_frames = out->type == SP_PROTO_T_FIT || out->type == SP_PROTO_T_PARSE ||
                         out->type == SP_PROTO_T_SCENE;

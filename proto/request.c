@@ -385,7 +385,7 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
                            "type \"%.15s\": expected ping, status, cancel, fit, parse or scene", tname);
         goto fail;
     }
-    if ((rc = pj_string(root, "", "job", 1, job, sizeof job, pj_job_char, NULL, err)))
+    if ((rc = pj_string(root, "", "job", 1, job, sizeof job, sp_proto_job_char, NULL, err)))
         goto fail;
     const char *const *allowed = type == SP_PROTO_T_CANCEL ? fields_cancel
                                  : type == SP_PROTO_T_FIT  ? fields_fit
@@ -396,7 +396,7 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
         goto fail;
     switch (type) {
     case SP_PROTO_T_CANCEL:
-        rc = pj_string(root, "", "target", 1, out->target, sizeof out->target, pj_job_char, NULL,
+        rc = pj_string(root, "", "target", 1, out->target, sizeof out->target, sp_proto_job_char, NULL,
                        err);
         break;
     case SP_PROTO_T_FIT:

@@ -13,29 +13,6 @@
 #define ADD(obj, name, item) (bad |= pj_add((obj), (name), (item)))
 #define NUM(x) pj_num((double)(x))
 
-static int add_frame(sp_proto_msg *out, const void *src, size_t n)
-{
-    void *buf = malloc(4 * n + 1);
-    if (!buf)
-        return -1;
-    pj_le32_write(buf, src, n);
-    return sp_proto_msg_take(out, buf, 4 * n);
-}
-
-static cJSON *strings(const char *base, size_t stride, int n)
-{
-    cJSON *a = cJSON_CreateArray();
-    for (int i = 0; a && i < n; i++) {
-        cJSON *s = cJSON_CreateString(base + (size_t)i * stride);
-        if (!s || !cJSON_AddItemToArray(a, s)) {
-            cJSON_Delete(s);
-            cJSON_Delete(a);
-            return NULL;
-        }
-    }
-    return a;
-}
-
 static cJSON *encode_object(const sp_proto_scene_object *o, int index)
 {
     cJSON *j = cJSON_CreateObject();
@@ -55,7 +32,7 @@ static cJSON *encode_object(const sp_proto_scene_object *o, int index)
         ADD(j, "energy", pj_float(o->energy));
         ADD(j, "score", pj_float(o->score));
         ADD(j, "to_scene", pj_doubles(o->to_scene, 16));
-        ADD(j, "labels", strings(o->labels[0], sizeof o->labels[0], o->n_labels));
+        ADD(j, "labels", pj_strings(o->labels[0], sizeof o->labels[0], o->n_labels));
         cJSON *f = cJSON_CreateObject();
         ADD(f, "first", NUM(o->first_face));
         ADD(f, "count", NUM(o->n_faces));
@@ -135,7 +112,7 @@ int sp_proto_encode_scene_reply(const char *job, const sp_proto_scene_reply *r,
         ADD(m, "faces", NUM(r->n_faces));
         ADD(root, "mesh", m);
     }
-    ADD(root, "mesh_labels", strings(r->mesh_labels[0], sizeof r->mesh_labels[0], r->n_mesh_labels));
+    ADD(root, "mesh_labels", pj_strings(r->mesh_labels[0], sizeof r->mesh_labels[0], r->n_mesh_labels));
     ADD(root, "inferred", NUM(r->n_inferred));
     cJSON *models = cJSON_CreateObject();
     ADD(models, "version", cJSON_CreateString(r->models.version));
@@ -155,16 +132,16 @@ int sp_proto_encode_scene_reply(const char *job, const sp_proto_scene_reply *r,
     int rc = pj_finish(root, out, err);
     if (rc)
         return rc;
-    int fail = add_frame(out, r->point_objects, r->n_points) ||
-               add_frame(out, r->point_labels, r->n_points);
+    int fail = pj_add_le32_frame(out, r->point_objects, r->n_points) ||
+               pj_add_le32_frame(out, r->point_labels, r->n_points);
     if (r->has_mesh)
-        fail = fail || add_frame(out, r->vertices, 3 * r->n_vertices) ||
-               add_frame(out, r->faces, 3 * r->n_faces) ||
-               add_frame(out, r->face_objects, r->n_faces) ||
-               add_frame(out, r->face_labels, r->n_faces);
+        fail = fail || pj_add_le32_frame(out, r->vertices, 3 * r->n_vertices) ||
+               pj_add_le32_frame(out, r->faces, 3 * r->n_faces) ||
+               pj_add_le32_frame(out, r->face_objects, r->n_faces) ||
+               pj_add_le32_frame(out, r->face_labels, r->n_faces);
     if (r->n_inferred)
-        fail = fail || add_frame(out, r->inferred, 3 * r->n_inferred) ||
-               add_frame(out, r->inferred_objects, r->n_inferred);
+        fail = fail || pj_add_le32_frame(out, r->inferred, 3 * r->n_inferred) ||
+               pj_add_le32_frame(out, r->inferred_objects, r->n_inferred);
     if (fail) {
         sp_proto_msg_clear(out);
         return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for the reply frames");
@@ -182,23 +159,6 @@ int sp_proto_encode_scene_reply(const char *job, const sp_proto_scene_reply *r,
             return rc_;                                                             \
         (dst) = v_;                                                                 \
     } while (0)
-
-static int get_strings(const cJSON *o, const char *where, const char *name, int max, char *base,
-                       size_t stride, int *n, sp_proto_error *err)
-{
-    const cJSON *a;
-    int rc = pj_array(o, where, name, 1, max, &a, n, err);
-    if (rc)
-        return rc;
-    int i = 0;
-    for (const cJSON *c = a->child; c; c = c->next, i++) {
-        if (!cJSON_IsString(c) || strlen(c->valuestring) >= stride)
-            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s%s%s[%d]: expected a string of under "
-                                 "%zu characters", where, *where ? "." : "", name, i, stride);
-        memcpy(base + (size_t)i * stride, c->valuestring, strlen(c->valuestring) + 1);
-    }
-    return 0;
-}
 
 static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_proto_error *err)
 {
@@ -224,7 +184,7 @@ static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_pro
         (rc = pj_get_float(c, where, "energy", &o->energy, err)) ||
         (rc = pj_get_float(c, where, "score", &o->score, err)) ||
         (rc = pj_numbers(c, where, "to_scene", 1, 16, -BIG, BIG, o->to_scene, NULL, err)) ||
-        (rc = get_strings(c, where, "labels", SP_PROTO_MAX_OBJECT_LABELS, o->labels[0],
+        (rc = pj_get_strings(c, where, "labels", SP_PROTO_MAX_OBJECT_LABELS, o->labels[0],
                           sizeof o->labels[0], &o->n_labels, err)) ||
         (rc = pj_object(c, where, "faces", 1, &f, err)))
         return rc;
@@ -234,33 +194,6 @@ static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_pro
         snprintf(o->retrieved_shape, sizeof o->retrieved_shape, "%s", rt->valuestring);
     GET_INT(f, "faces", "first", 0, 4e9, o->first_face);
     GET_INT(f, "faces", "count", 0, 4e9, o->n_faces);
-    return 0;
-}
-
-static int read_ints(const sp_proto_frame *f, size_t n, const char *name, long lo, long hi,
-                     int32_t **out, sp_proto_error *err)
-{
-    *out = malloc(4 * n + 4);
-    if (!*out)
-        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for %s", name);
-    pj_le32_read(*out, f->data, n);
-    for (size_t i = 0; i < n; i++)
-        if ((*out)[i] < lo || (*out)[i] >= hi)
-            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s[%zu]: %d, expected %ld .. %ld", name,
-                                 i, (int)(*out)[i], lo, hi - 1);
-    return 0;
-}
-
-static int read_floats(const sp_proto_frame *f, size_t n, const char *name, float **out,
-                       sp_proto_error *err)
-{
-    *out = malloc(4 * n + 4);
-    if (!*out)
-        return sp_proto_fail(err, SP_PROTO_INTERNAL, "no memory for %s", name);
-    pj_le32_read(*out, f->data, n);
-    for (size_t i = 0; i < n; i++)
-        if (!isfinite((*out)[i]))
-            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s[%zu]: not finite", name, i);
     return 0;
 }
 
@@ -313,7 +246,7 @@ int sp_proto_scene_decode_reply(const cJSON *root, const sp_proto_frame *frames,
         GET_INT(m, "mesh", "faces", 0, 4e9, r->n_faces);
     }
     GET_INT(root, "", "inferred", 0, 4e9, r->n_inferred);
-    if ((rc = get_strings(root, "", "mesh_labels", SP_PROTO_MAX_LABELS, r->mesh_labels[0],
+    if ((rc = pj_get_strings(root, "", "mesh_labels", SP_PROTO_MAX_LABELS, r->mesh_labels[0],
                           sizeof r->mesh_labels[0], &r->n_mesh_labels, err)) ||
         (rc = pj_object(root, "", "models", 1, &mo, err)) ||
         (rc = pj_string(mo, "models", "version", 1, r->models.version, sizeof r->models.version,
@@ -327,13 +260,13 @@ int sp_proto_scene_decode_reply(const cJSON *root, const sp_proto_frame *frames,
     pj_frame_desc d[8];
     int nd = n_frames_of(r, d), k = 1;
     if ((rc = pj_check_frame_list(root, d, nd, frames, n, err)) ||
-        (rc = read_ints(&frames[k++], r->n_points, "point_objects", -2, r->n_objects,
+        (rc = pj_read_int_frame(&frames[k++], r->n_points, "point_objects", -2, r->n_objects,
                         &r->point_objects, err)) ||
-        (rc = read_ints(&frames[k++], r->n_points, "point_labels", -1, SP_PROTO_MAX_OBJECT_LABELS,
+        (rc = pj_read_int_frame(&frames[k++], r->n_points, "point_labels", -1, SP_PROTO_MAX_OBJECT_LABELS,
                         &r->point_labels, err)))
         return rc;
     if (r->has_mesh) {
-        if ((rc = read_floats(&frames[k++], 3 * r->n_vertices, "mesh_vertices", &r->vertices, err)))
+        if ((rc = pj_read_float_frame(&frames[k++], 3 * r->n_vertices, "mesh_vertices", &r->vertices, err)))
             return rc;
         r->faces = malloc(12 * r->n_faces + 4);
         if (!r->faces)
@@ -343,15 +276,15 @@ int sp_proto_scene_decode_reply(const cJSON *root, const sp_proto_frame *frames,
             if (r->faces[f] >= r->n_vertices)
                 return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "mesh_faces[%zu]: vertex %u, the "
                                      "mesh has %zu", f, (unsigned)r->faces[f], r->n_vertices);
-        if ((rc = read_ints(&frames[k++], r->n_faces, "mesh_face_objects", 0, r->n_objects,
+        if ((rc = pj_read_int_frame(&frames[k++], r->n_faces, "mesh_face_objects", 0, r->n_objects,
                             &r->face_objects, err)) ||
-            (rc = read_ints(&frames[k++], r->n_faces, "mesh_face_labels", -1, r->n_mesh_labels,
+            (rc = pj_read_int_frame(&frames[k++], r->n_faces, "mesh_face_labels", -1, r->n_mesh_labels,
                             &r->face_labels, err)))
             return rc;
     }
     if (r->n_inferred &&
-        ((rc = read_floats(&frames[k++], 3 * r->n_inferred, "inferred_points", &r->inferred, err)) ||
-         (rc = read_ints(&frames[k++], r->n_inferred, "inferred_objects", 0, r->n_objects,
+        ((rc = pj_read_float_frame(&frames[k++], 3 * r->n_inferred, "inferred_points", &r->inferred, err)) ||
+         (rc = pj_read_int_frame(&frames[k++], r->n_inferred, "inferred_objects", 0, r->n_objects,
                          &r->inferred_objects, err))))
         return rc;
     return 0;
