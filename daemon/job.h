@@ -1,13 +1,15 @@
 /* job.h - a job, and the job-function interface the worker pool runs.
  *
- * A job is one admitted fit or parse request. The event loop owns it from admission to
+ * A job is one admitted fit, parse or scene request. The event loop owns it from admission to
  * reply: it decodes the request, resolves what the model set must supply, takes a model
  * reference and hands the job to the pool; a worker calls the job function, which reads
  * only its input and writes only its output (it never sees the socket, the cache or the
  * counters); the loop sends the reply and frees the job.
  *
- * The job function is where each request type's library call goes: `fit` calls sp_fit
- * (core/fit.h), `parse` the recovery call sp_parse (core/pipeline.h). A model set without
+ * The job function is where each request type's library call goes: `fit` prepares the
+ * cloud (sp_cloud_prepare) and fits one template with sp_fit_cloud (core/fit.h), then
+ * labels the points itself; `parse` is the one recovery call sp_parse (core/pipeline.h),
+ * `scene` the one call sp_scene_parse (core/scene.h). A model set without
  * recovery models (a bare template folder) has parse answered `unavailable` at admission. */
 #ifndef SP_DAEMON_JOB_H
 #define SP_DAEMON_JOB_H

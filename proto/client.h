@@ -7,8 +7,9 @@
  * says why not (no reply after all tries, an undecodable reply, a socket failure); replies
  * to earlier tries are dropped; nothing is printed. One sp_client belongs to one thread.
  *
- * This is the one part of proto/ that uses libzmq; the codec (proto.h) needs cJSON only.
- * It lives here so that the command-line client, the tests and later tools share it. */
+ * With keys.c (CURVE key pairs: zmq_curve_keypair, the Z85 codec) this is the part of
+ * proto/ that uses libzmq; the codec (proto.h) needs cJSON only. It lives here so that the
+ * command-line client, the tests and later tools share it. */
 #ifndef SP_CLIENT_H
 #define SP_CLIENT_H
 

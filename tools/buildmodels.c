@@ -17,6 +17,7 @@
 #include <cJSON.h>
 #include <dirent.h>
 #include <errno.h>
+#include <limits.h>
 #include <omp.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -26,6 +27,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "args.h"
 #include "clusterdb.h"
 #include "collection.h"
 #include "fileio.h"
@@ -187,6 +189,7 @@ static int parse_args(int argc, char **argv, options *o)
 {
     *o = (options){.templates = "models/templates", .out = "models/clusters.db", .seed = 2018,
                    .points = 2000, .clusters = SP_COLLECTION_CLUSTERS, .batch = 32};
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -205,17 +208,24 @@ static int parse_args(int argc, char **argv, options *o)
         if (!strcmp(a, "--collection")) o->collection = v;
         else if (!strcmp(a, "--templates")) o->templates = v;
         else if (!strcmp(a, "--out")) o->out = v;
-        else if (!strcmp(a, "--seed")) o->seed = strtoull(v, NULL, 10);
-        else if (!strcmp(a, "--points")) o->points = atoi(v);
-        else if (!strcmp(a, "--clusters")) o->clusters = atoi(v);
-        else if (!strcmp(a, "--batch")) o->batch = atoi(v);
-        else if (!strcmp(a, "--limit")) o->limit = atoi(v);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("buildmodels", a, v, &o->seed);
+        else if (!strcmp(a, "--points"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->points);
+        else if (!strcmp(a, "--clusters"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->clusters);
+        else if (!strcmp(a, "--batch"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->batch);
+        else if (!strcmp(a, "--limit"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->limit);
         else {
             fprintf(stderr, "buildmodels: unknown option %s\n", a);
             usage(stderr);
             return -1;
         }
     }
+    if (bad)
+        return -1;
     if (!o->collection) {
         fprintf(stderr, "buildmodels: --collection DIR is required\n");
         return -1;

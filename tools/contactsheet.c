@@ -12,12 +12,14 @@
 #include <cJSON.h>
 #include <dirent.h>
 #include <errno.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
 
+#include "args.h"
 #include "clusterdb.h"
 #include "fileio.h"
 #include "image.h"
@@ -262,6 +264,7 @@ int main(int argc, char **argv)
     const char *results = NULL, *out = "reports/contact", *collection = "build/collection",
                *db_path = "models/clusters.db";
     int size = 220;
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -280,12 +283,15 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--out")) out = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--db")) db_path = v;
-        else if (!strcmp(a, "--size")) size = atoi(v);
+        else if (!strcmp(a, "--size"))
+            bad |= sp_arg_int("contactsheet", a, v, 0, INT_MAX, &size);
         else {
             fprintf(stderr, "contactsheet: unknown option %s\n", a);
             return 2;
         }
     }
+    if (bad)
+        return 2;
     if (!results) {
         fprintf(stderr, "contactsheet: --results DIR is needed (see --help)\n");
         return 2;

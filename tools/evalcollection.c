@@ -8,10 +8,12 @@
  *                  [--points N] [--seed S] [--verbose]
  * --verbose also prints one line per shape: style, type, best template, IoU. */
 #include <cJSON.h>
+#include <limits.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "args.h"
 #include "clusterdb.h"
 #include "fit.h"
 #include "label.h"
@@ -137,6 +139,7 @@ int main(int argc, char **argv)
                *tdir = "models/templates", *out = "reports/collection.json";
     int points = 2000, verbose = 0;
     uint64_t seed = 7;
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -157,13 +160,17 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--collection")) dir = v;
         else if (!strcmp(a, "--templates")) tdir = v;
         else if (!strcmp(a, "--out")) out = v;
-        else if (!strcmp(a, "--points")) points = atoi(v);
-        else if (!strcmp(a, "--seed")) seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--points"))
+            bad |= sp_arg_int("evalcollection", a, v, 0, INT_MAX, &points);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("evalcollection", a, v, &seed);
         else {
             fprintf(stderr, "evalcollection: unknown option %s\n", a);
             return 2;
         }
     }
+    if (bad)
+        return 2;
     sp_error err = {0};
     sp_catalogue c;
     sp_cdb db;

@@ -16,12 +16,14 @@
  * retrieval leaves the scanned shape itself out. */
 #include <cJSON.h>
 #include <errno.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
 
+#include "args.h"
 #include "bvh.h"
 #include "label.h"
 #include "clusterdb.h"
@@ -290,6 +292,7 @@ int main(int argc, char **argv)
                *out = "reports/recovery.json", *results = NULL;
     int per_family = 20;
     uint64_t seed = 4242;
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -305,14 +308,18 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--out")) out = v;
-        else if (!strcmp(a, "--per-family")) per_family = atoi(v);
-        else if (!strcmp(a, "--seed")) seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--per-family"))
+            bad |= sp_arg_int("evalrecovery", a, v, 0, INT_MAX, &per_family);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("evalrecovery", a, v, &seed);
         else if (!strcmp(a, "--results")) results = v;
         else {
             fprintf(stderr, "evalrecovery: unknown option %s\n", a);
             return 2;
         }
     }
+    if (bad)
+        return 2;
     sp_error err = {0};
     sp_models *m = sp_models_load(models_dir, collection, &err);
     char db_path[1200];

@@ -24,11 +24,13 @@
  * within 20 degrees of the truth, within 20 degrees modulo 180 (a front/back symmetric
  * object: tables, benches) and modulo 90, and the seconds of both calls. */
 #include <cJSON.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "args.h"
 #include "bvh.h"
 #include "clusterdb.h"
 #include "dataset.h"
@@ -446,6 +448,7 @@ int main(int argc, char **argv)
                *out = "reports/scenes.json";
     int per_family = 6, yaw_per_family = 4;
     uint64_t seed = 8080;
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -461,14 +464,19 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--out")) out = v;
-        else if (!strcmp(a, "--per-family")) per_family = atoi(v);
-        else if (!strcmp(a, "--yaw-per-family")) yaw_per_family = atoi(v);
-        else if (!strcmp(a, "--seed")) seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--per-family"))
+            bad |= sp_arg_int("evalscenes", a, v, 0, INT_MAX, &per_family);
+        else if (!strcmp(a, "--yaw-per-family"))
+            bad |= sp_arg_int("evalscenes", a, v, 0, INT_MAX, &yaw_per_family);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("evalscenes", a, v, &seed);
         else {
             fprintf(stderr, "evalscenes: unknown option %s\n", a);
             return 2;
         }
     }
+    if (bad)
+        return 2;
     sp_error err = {0};
     sp_models *m = sp_models_load(models_dir, collection, &err);
     char db_path[1200];

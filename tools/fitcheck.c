@@ -9,10 +9,12 @@
  *                        [--no-partial] [--no-selection] [NAME...]
  * --paper-energy fits with the paper's weights and bounding-box form (an ablation).
  */
+#include <limits.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "args.h"
 #include "fitcheck.h"
 
 typedef struct {
@@ -47,6 +49,7 @@ int main(int argc, char **argv)
     sp_fitcheck_options o;
     sp_fitcheck_options_default(&o);
     int i = 1;
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (; i < argc && strncmp(argv[i], "--", 2) == 0; i++) {
         const char *a = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -62,20 +65,34 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--no-selection")) o.selection = 0;
         else if (!strcmp(a, "--templates")) dir = v;
         else if (!strcmp(a, "--json")) json_path = v;
-        else if (!strcmp(a, "--cases")) o.cases = atoi(v);
-        else if (!strcmp(a, "--seed")) o.seed = strtoull(v, NULL, 10);
-        else if (!strcmp(a, "--w-proj")) o.fit.energy.proj = strtof(v, NULL);
-        else if (!strcmp(a, "--w-bbox")) o.fit.energy.bbox = strtof(v, NULL);
-        else if (!strcmp(a, "--w-min")) o.fit.energy.min = strtof(v, NULL);
-        else if (!strcmp(a, "--w-disent")) o.fit.energy.disent = strtof(v, NULL);
-        else if (!strcmp(a, "--w-mirror")) o.fit.energy.mirror = strtof(v, NULL);
-        else if (!strcmp(a, "--param-cost")) o.fit.param_cost = strtof(v, NULL);
-        else if (!strcmp(a, "--w-support")) o.fit.support_weight = strtof(v, NULL);
-        else if (!strcmp(a, "--starts")) o.fit.starts = atoi(v);
-        else if (!strcmp(a, "--sigma")) o.fit.sigma0 = strtod(v, NULL);
-        else if (!strcmp(a, "--jitter")) o.fit.jitter = strtod(v, NULL);
-        else if (!strcmp(a, "--evals")) o.fit.max_evals = atol(v);
-        else if (!strcmp(a, "--restarts")) o.fit.restarts = atoi(v);
+        else if (!strcmp(a, "--cases"))
+            bad |= sp_arg_int("fitcheck", a, v, 0, INT_MAX, &o.cases);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("fitcheck", a, v, &o.seed);
+        else if (!strcmp(a, "--w-proj"))
+            bad |= sp_arg_float("fitcheck", a, v, -1e30, 1e30, &o.fit.energy.proj);
+        else if (!strcmp(a, "--w-bbox"))
+            bad |= sp_arg_float("fitcheck", a, v, -1e30, 1e30, &o.fit.energy.bbox);
+        else if (!strcmp(a, "--w-min"))
+            bad |= sp_arg_float("fitcheck", a, v, -1e30, 1e30, &o.fit.energy.min);
+        else if (!strcmp(a, "--w-disent"))
+            bad |= sp_arg_float("fitcheck", a, v, -1e30, 1e30, &o.fit.energy.disent);
+        else if (!strcmp(a, "--w-mirror"))
+            bad |= sp_arg_float("fitcheck", a, v, -1e30, 1e30, &o.fit.energy.mirror);
+        else if (!strcmp(a, "--param-cost"))
+            bad |= sp_arg_float("fitcheck", a, v, -1e30, 1e30, &o.fit.param_cost);
+        else if (!strcmp(a, "--w-support"))
+            bad |= sp_arg_float("fitcheck", a, v, -1e30, 1e30, &o.fit.support_weight);
+        else if (!strcmp(a, "--starts"))
+            bad |= sp_arg_int("fitcheck", a, v, 0, INT_MAX, &o.fit.starts);
+        else if (!strcmp(a, "--sigma"))
+            bad |= sp_arg_double("fitcheck", a, v, -1e30, 1e30, &o.fit.sigma0);
+        else if (!strcmp(a, "--jitter"))
+            bad |= sp_arg_double("fitcheck", a, v, -1e30, 1e30, &o.fit.jitter);
+        else if (!strcmp(a, "--evals"))
+            bad |= sp_arg_long("fitcheck", a, v, 0, LONG_MAX, &o.fit.max_evals);
+        else if (!strcmp(a, "--restarts"))
+            bad |= sp_arg_int("fitcheck", a, v, 0, INT_MAX, &o.fit.restarts);
         else if (!strcmp(a, "--bbox-mode")) {
             if (!strcmp(v, "symdiff")) o.fit.energy.bbox_mode = SP_BBOX_SYMDIFF;
             else if (!strcmp(v, "voldiff")) o.fit.energy.bbox_mode = SP_BBOX_VOLDIFF;
@@ -88,6 +105,8 @@ int main(int argc, char **argv)
         if (!flag_only)
             i++;
     }
+    if (bad)
+        return 2;
     if (o.cases < 1) {
         fprintf(stderr, "fitcheck: --cases must be at least 1\n");
         return 2;

@@ -9,11 +9,13 @@
  *
  * Deterministic from the seed: scan j of shape i always comes from the same view and the
  * same artefacts, whatever the thread count. */
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "args.h"
 #include "bvh.h"
 #include "clusterdb.h"
 #include "dataset.h"
@@ -135,6 +137,7 @@ int main(int argc, char **argv)
 {
     options o = {.db = "models/clusters.db", .collection = "build/collection",
                  .out = "build/scans/dataset.bin", .scans = 8, .resolution = 32, .seed = 2018};
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -150,14 +153,19 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--db")) o.db = v;
         else if (!strcmp(a, "--collection")) o.collection = v;
         else if (!strcmp(a, "--out")) o.out = v;
-        else if (!strcmp(a, "--scans")) o.scans = atoi(v);
-        else if (!strcmp(a, "--seed")) o.seed = strtoull(v, NULL, 10);
-        else if (!strcmp(a, "--resolution")) o.resolution = atoi(v);
+        else if (!strcmp(a, "--scans"))
+            bad |= sp_arg_int("makescans", a, v, 0, INT_MAX, &o.scans);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("makescans", a, v, &o.seed);
+        else if (!strcmp(a, "--resolution"))
+            bad |= sp_arg_int("makescans", a, v, 0, INT_MAX, &o.resolution);
         else {
             fprintf(stderr, "makescans: unknown option %s\n", a);
             return 2;
         }
     }
+    if (bad)
+        return 2;
     if (o.scans < 1 || o.resolution < 8) {
         fprintf(stderr, "makescans: --scans >= 1 and --resolution >= 8\n");
         return 2;

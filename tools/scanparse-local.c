@@ -17,6 +17,7 @@
  * A whole sensor frame (core/scene.h) with the boxes of core/scenefile.h: writes
  * DIR/scene.ply and scene.obj (the merged scene), objects.json (per object), frame.ply (the
  * frame's points coloured by object) and, with --complete, completed.ply. */
+#include <limits.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -27,6 +28,7 @@
 
 #include <cJSON.h>
 
+#include "args.h"
 #include "pipeline.h"
 #include "scene.h"
 #include "scenefile.h"
@@ -146,6 +148,7 @@ static int run_scene(int argc, char **argv)
     sp_scene_options_default(&so);
     float up[3];
     int has_up = 0;
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 3; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--yaw-unknown")) {
@@ -165,8 +168,10 @@ static int run_scene(int argc, char **argv)
         else if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--boxes")) boxes_path = v;
-        else if (!strcmp(a, "--seed")) so.parse.seed = strtoull(v, NULL, 10);
-        else if (!strcmp(a, "--threads")) so.threads = atoi(v);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("scanparse-local", a, v, &so.parse.seed);
+        else if (!strcmp(a, "--threads"))
+            bad |= sp_arg_int("scanparse-local", a, v, 0, INT_MAX, &so.threads);
         else if (!strcmp(a, "--up")) {
             if (parse_floats(v, up, 3)) {
                 fprintf(stderr, "scanparse-local: --up wants x,y,z\n");
@@ -179,6 +184,8 @@ static int run_scene(int argc, char **argv)
             return 2;
         }
     }
+    if (bad)
+        return 2;
     if (!boxes_path) {
         fprintf(stderr, "scanparse-local: scene needs --boxes FILE\n");
         return 2;
@@ -296,6 +303,7 @@ int main(int argc, char **argv)
     sp_scan_input scan = {0};
     sp_parse_options po;
     sp_parse_options_default(&po);
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 3; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--no-mesh")) {
@@ -315,8 +323,10 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--family")) family = v;
-        else if (!strcmp(a, "--seed")) po.seed = strtoull(v, NULL, 10);
-        else if (!strcmp(a, "--top-k")) po.top_k = atoi(v);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("scanparse-local", a, v, &po.seed);
+        else if (!strcmp(a, "--top-k"))
+            bad |= sp_arg_int("scanparse-local", a, v, 0, INT_MAX, &po.top_k);
         else if (!strcmp(a, "--box")) {
             float b[7];
             if (parse_floats(v, b, 7)) {
@@ -337,6 +347,8 @@ int main(int argc, char **argv)
             return 2;
         }
     }
+    if (bad)
+        return 2;
     sp_error err = {0};
     sp_cloud_file cf;
     if (sp_points_read(file, NULL, &cf, &err)) {

@@ -8,6 +8,7 @@
  * masks. After every epoch the optimiser state goes to the checkpoint; a run that finds it
  * continues from there, bit for bit. Progress: loss, accuracy and time left per epoch. */
 #include <cJSON.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -15,6 +16,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "args.h"
 #include "clusterdb.h"
 #include "template.h"
 #include "dataset.h"
@@ -42,6 +44,7 @@ static int parse(int argc, char **argv, options *o)
                    .out = "models/net.weights", .checkpoint = "build/scans/train.ckpt",
                    .report = "reports/classifier.json", .epochs = 12, .batch = 32, .lr = 1e-3f,
                    .seed = 2018};
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -64,15 +67,21 @@ static int parse(int argc, char **argv, options *o)
         else if (!strcmp(a, "--out")) o->out = v;
         else if (!strcmp(a, "--checkpoint")) o->checkpoint = v;
         else if (!strcmp(a, "--report")) o->report = v;
-        else if (!strcmp(a, "--epochs")) o->epochs = atoi(v);
-        else if (!strcmp(a, "--batch")) o->batch = atoi(v);
-        else if (!strcmp(a, "--lr")) o->lr = strtof(v, NULL);
-        else if (!strcmp(a, "--seed")) o->seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--epochs"))
+            bad |= sp_arg_int("train", a, v, 0, INT_MAX, &o->epochs);
+        else if (!strcmp(a, "--batch"))
+            bad |= sp_arg_int("train", a, v, 0, INT_MAX, &o->batch);
+        else if (!strcmp(a, "--lr"))
+            bad |= sp_arg_float("train", a, v, -1e30, 1e30, &o->lr);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("train", a, v, &o->seed);
         else {
             fprintf(stderr, "train: unknown option %s\n", a);
             return -1;
         }
     }
+    if (bad)
+        return -1;
     if (o->epochs < 1 || o->batch < 1 || o->batch > 1024 || !(o->lr > 0)) {
         fprintf(stderr, "train: --epochs >= 1, --batch in 1..1024, --lr > 0\n");
         return -1;
