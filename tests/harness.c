@@ -262,20 +262,27 @@ char **harness_child_env(const char *notify_path, char *buf, size_t cap)
     return envp;
 }
 
+/* Forks exe with argv and envp, its stdout and stderr on fd. */
+static pid_t spawn_to(int fd, const char *exe, const char *const *argv, char **envp)
+{
+    fflush(stdout);
+    pid_t pid = fork();
+    if (pid == 0) {
+        dup2(fd, 2);
+        dup2(fd, 1);
+        execve(exe, (char *const *)argv, envp);
+        _exit(127);
+    }
+    return pid;
+}
+
 pid_t harness_spawn(const char *log, int append, const char *exe, const char *const *argv,
                     char **envp)
 {
     int logfd = open(log, O_WRONLY | O_CREAT | (append ? O_APPEND : O_TRUNC) | O_CLOEXEC, 0600);
     if (logfd < 0)
         return -1;
-    fflush(stdout);
-    pid_t pid = fork();
-    if (pid == 0) {
-        dup2(logfd, 2);
-        dup2(logfd, 1);
-        execve(exe, (char *const *)argv, envp);
-        _exit(127);
-    }
+    pid_t pid = spawn_to(logfd, exe, argv, envp);
     close(logfd);
     return pid;
 }
@@ -414,14 +421,7 @@ int harness_run(const char *exe, const char *const *args, char *out, size_t cap)
     for (int i = 0; args && args[i] && a < 63; i++)
         argv[a++] = args[i];
     argv[a] = NULL;
-    fflush(stdout);
-    pid_t pid = fork();
-    if (pid == 0) {
-        dup2(fd, 1);
-        dup2(fd, 2);
-        execve(exe, (char *const *)argv, environ);
-        _exit(127);
-    }
+    pid_t pid = spawn_to(fd, exe, argv, environ);
     int st = -1;
     if (pid > 0 && waitpid(pid, &st, 0) != pid)
         st = -1;

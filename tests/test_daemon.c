@@ -518,35 +518,10 @@ TEST(daemon_refuses_bad_settings_and_a_missing_model_dir_at_start)
         {"--connect", "udp://broker:5558", NULL},
         {"--queue-length", NULL},
     };
-    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
-        pid_t pid = fork();
-        if (pid == 0) {
-            const char *argv[8] = {exe};
-            int a = 1;
-            for (int k = 0; cases[i][k]; k++)
-                argv[a++] = cases[i][k];
-            argv[a] = NULL;
-            int devnull = open("/dev/null", O_WRONLY);
-            dup2(devnull, 2);
-            execve(exe, (char *const *)argv, environ);
-            _exit(127);
-        }
-        int st;
-        waitpid(pid, &st, 0);
-        CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 2);
-    }
-    pid_t pid = fork();
-    if (pid == 0) {
-        const char *argv[] = {exe, "--models", "/nonexistent/models", "--check", NULL};
-        int devnull = open("/dev/null", O_WRONLY);
-        dup2(devnull, 1);
-        dup2(devnull, 2);
-        execve(exe, (char *const *)argv, environ);
-        _exit(127);
-    }
-    int st;
-    waitpid(pid, &st, 0);
-    CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 1);
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++)
+        CHECK_INT(harness_run(exe, cases[i], NULL, 0), 2);
+    const char *missing[] = {"--models", "/nonexistent/models", "--check", NULL};
+    CHECK_INT(harness_run(exe, missing, NULL, 0), 1);
 }
 
 TEST(daemon_lazy_pirate_retries_of_a_long_job_wait_for_it_and_compute_it_once)

@@ -93,30 +93,10 @@ TEST(fuzz_config_file_with_a_nul_byte_is_refused)
     char exe[PATH_MAX + 32];
     if (harness_binary("daemon/scanparsed", exe, sizeof exe))
         return;
-    int fd[2];
-    REQUIRE(pipe(fd) == 0);
-    pid_t pid = fork();
-    REQUIRE(pid >= 0);
-    if (pid == 0) {
-        int devnull = open("/dev/null", O_WRONLY);
-        dup2(devnull, 1);
-        dup2(fd[1], 2);
-        close(fd[0]);
-        execl(exe, exe, "--config", REGRESS "config_nul.conf", "--models", "/nonexistent",
-              "--check", (char *)NULL);
-        _exit(127);
-    }
-    close(fd[1]);
-    char out[1024];
-    size_t got = 0;
-    ssize_t r;
-    while (got < sizeof out - 1 && (r = read(fd[0], out + got, sizeof out - 1 - got)) > 0)
-        got += (size_t)r;
-    out[got] = '\0';
-    close(fd[0]);
-    int st;
-    REQUIRE(waitpid(pid, &st, 0) == pid);
-    CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 2);
+    static char out[16384];
+    const char *args[] = {"--config", REGRESS "config_nul.conf", "--models", "/nonexistent",
+                          "--check", NULL};
+    CHECK_INT(harness_run(exe, args, out, sizeof out), 2);
     CHECK(strstr(out, "config_nul.conf:2: NUL byte at byte 12: not a text file") != NULL);
 }
 
