@@ -262,13 +262,13 @@ test: $(TEST_BIN) check-layers
 # The same tests under AddressSanitizer and UBSan, in their own build folder. The
 # statistical tests run fewer cases there (SP_TEST_QUICK), with the same assertions. Each
 # test runs in its own process (tests/main.c), so a leak report names its test; the
-# sanitizer runs give each test SAN_TEST_TIMEOUT seconds instead of the runner's 120.
-SAN_TEST_TIMEOUT ?= 600
+# sanitizer runs multiply each test's time limit by SAN_TEST_TIMEOUT_SCALE.
+SAN_TEST_TIMEOUT_SCALE ?= 5
 test-asan:
 	$(MAKE) BUILD=build/asan OPT=-O1 \
 	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
 	    build/asan/tests/run_tests
-	SP_TEST_QUICK=1 SP_TEST_TIMEOUT=$(SAN_TEST_TIMEOUT) ASAN_OPTIONS=detect_leaks=1 \
+	SP_TEST_QUICK=1 SP_TEST_TIMEOUT_SCALE=$(SAN_TEST_TIMEOUT_SCALE) ASAN_OPTIONS=detect_leaks=1 \
 	    UBSAN_OPTIONS=print_stacktrace=1 build/asan/tests/run_tests
 
 # make test-tsan: the daemon's integration tests (the tests that start the real daemon,
@@ -290,7 +290,7 @@ test-tsan:
 	$(MAKE) BUILD=build/tsan OPT=-O1 SAN_FLAGS="-fsanitize=thread -fno-omit-frame-pointer" \
 	    build/tsan/tests/run_tests build/tsan/daemon/scanparsed build/tsan/client/scanparse \
 	    $(if $(BROKER_SRC),build/tsan/broker/scanparse-broker)
-	SP_TEST_QUICK=1 SP_TEST_TIMEOUT=$(SAN_TEST_TIMEOUT) OMP_NUM_THREADS=1 \
+	SP_TEST_QUICK=1 SP_TEST_TIMEOUT_SCALE=$(SAN_TEST_TIMEOUT_SCALE) OMP_NUM_THREADS=1 \
 	    SP_TEST_DAEMON_FLAGS="--omp-threads 1" \
 	    TSAN_OPTIONS="suppressions=$(CURDIR)/tests/tsan.supp exitcode=66 \
 	    halt_on_error=0 second_deadlock_stack=1" build/tsan/tests/run_tests $(TSAN_TESTS)

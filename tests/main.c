@@ -5,7 +5,8 @@
  * runner does: a test that crashes or hangs is named and counted failed, and the run goes
  * on; no test sees what an earlier one left in memory. A test has SP_TEST_TIMEOUT seconds
  * (default 120), or the longer time it declares with TEST_TIMEOUT; one that runs past it
- * is killed with everything it started (its process group). --no-fork (or
+ * is killed with everything it started (its process group); SP_TEST_TIMEOUT_SCALE=N
+ * multiplies every limit (the sanitizer runs). --no-fork (or
  * SP_TEST_NOFORK=1) runs the tests in this process instead, one after another, for a
  * debugger: no timeout then, and a crash ends the run. --list prints the names.
  *
@@ -208,17 +209,18 @@ static verdict run_forked(int i, int timeout_s)
     return v;
 }
 
-/* SP_TEST_TIMEOUT, checked: a whole number of seconds from 1 on. */
-static int default_timeout(void)
+/* A whole number from 1 on in the environment variable name, or fallback when it is unset;
+ * anything else ends the run with a message. */
+static int env_count(const char *name, int fallback, const char *what)
 {
-    const char *s = getenv("SP_TEST_TIMEOUT");
+    const char *s = getenv(name);
     if (!s || !*s)
-        return DEFAULT_TIMEOUT_S;
+        return fallback;
     char *end;
     errno = 0;
     long v = strtol(s, &end, 10);
-    if (errno || *end || v < 1 || v > INT_MAX) {
-        fprintf(stderr, "run_tests: SP_TEST_TIMEOUT=%s: expected whole seconds, 1 or more\n", s);
+    if (errno || *end || v < 1 || v > INT_MAX / 1000) {
+        fprintf(stderr, "run_tests: %s=%s: expected %s, 1 or more\n", name, s, what);
         exit(2);
     }
     return (int)v;
@@ -229,7 +231,7 @@ static void usage(FILE *f)
     fprintf(f, "usage: run_tests [--no-fork] [--list] [SUBSTRING...]\n"
                "  runs the tests whose name contains a SUBSTRING (all without one), each in\n"
                "  its own process with SP_TEST_TIMEOUT seconds (default %d) unless the test\n"
-               "  declares more; --no-fork (or SP_TEST_NOFORK=1) runs them in this process\n"
+               "  declares more (times SP_TEST_TIMEOUT_SCALE); --no-fork (or SP_TEST_NOFORK=1) runs them in this process\n"
                "  (for a debugger: no timeout), --list prints the names it would run\n",
             DEFAULT_TIMEOUT_S);
 }
@@ -260,7 +262,9 @@ int main(int argc, char **argv)
             filters[n_filters++] = argv[i];
         }
     }
-    int timeout_s = default_timeout();
+    int timeout_s = env_count("SP_TEST_TIMEOUT", DEFAULT_TIMEOUT_S, "whole seconds");
+    /* The sanitizer runs multiply every limit, a test's own too. */
+    int scale = env_count("SP_TEST_TIMEOUT_SCALE", 1, "a whole factor");
     /* Registration order follows link order; sort so a run reads the same everywhere. */
     qsort(tests, (size_t)n_tests, sizeof tests[0], cmp_names);
     setvbuf(stdout, NULL, _IOLBF, 0);
@@ -289,7 +293,7 @@ int main(int argc, char **argv)
         struct timespec t0;
         clock_gettime(CLOCK_MONOTONIC, &t0);
         printf("... %s\n", tests[i].name);
-        int t = tests[i].timeout_s > timeout_s ? tests[i].timeout_s : timeout_s;
+        int t = scale * (tests[i].timeout_s > timeout_s ? tests[i].timeout_s : timeout_s);
         verdict v = no_fork ? run_in_process(i) : run_forked(i, t);
         double s = seconds_since(&t0);
         if (v.failed) {

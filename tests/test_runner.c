@@ -17,7 +17,10 @@ static int run_selftest(const char *env, const char *args, char *out, size_t cap
     char bin[4096], cmd[8192];
     if (harness_binary("tests/selftest/run_selftest", bin, sizeof bin))
         return -1;
-    snprintf(cmd, sizeof cmd, "%s '%s' %s 2>&1", env, bin, args);
+    /* This run's own limits and mode (a sanitizer run's scale) are not the selftest's. */
+    snprintf(cmd, sizeof cmd,
+             "env -u SP_TEST_TIMEOUT -u SP_TEST_TIMEOUT_SCALE -u SP_TEST_NOFORK %s '%s' %s 2>&1",
+             env, bin, args);
     FILE *p = popen(cmd, "r");
     if (!p)
         return -1;
@@ -58,6 +61,7 @@ TEST(runner_filters_by_substring_and_runs_in_process_on_request)
     CHECK(strstr(out, "1 passed, 1 failed\n"));
     CHECK_INT(run_selftest("SP_TEST_TIMEOUT=soon", "passes", out, sizeof out), 2);
     CHECK(strstr(out, "SP_TEST_TIMEOUT=soon: expected whole seconds"));
+    CHECK_INT(run_selftest("SP_TEST_TIMEOUT_SCALE=0", "passes", out, sizeof out), 2);
     CHECK_INT(run_selftest("", "--list hangs", out, sizeof out), 0);
     CHECK(!strcmp(out, "selftest_hangs\n"));
     if (sp_test_failures())
