@@ -279,6 +279,8 @@ static int call(const args *a, sp_proto_request *req, sp_proto_reply *reply, sp_
 {
     sp_proto_error perr;
     sp_proto_msg msg = {0};
+    /* Every way out leaves *reply safe to clear, a refusal before sending included. */
+    sp_proto_reply_init(reply);
     if (sp_proto_encode_request(req, &msg, &perr))
         return die(EXIT_USAGE, "request not sent: %s: %s", sp_proto_code_name(perr.code),
                    perr.msg);
@@ -418,13 +420,14 @@ static int cmd_job(args *a)
     int rc = read_points(a, &cloud);
     if (rc)
         return rc;
-    sp_proto_reply *r = malloc(sizeof *r);
+    sp_proto_reply *r = malloc(sizeof *r); /* owner: this function */
     sp_proto_msg raw = {0};
     double ms;
     if (!r) {
         sp_cloud_file_clear(&cloud);
         return die(EXIT_NO_REPLY, "no memory");
     }
+    sp_proto_reply_init(r); /* `done` clears it, whatever call() did */
     rc = call(a, &a->req, r, &raw, &ms);
     a->req.xyz = NULL;
     if (rc)
