@@ -94,6 +94,11 @@ $(TLIB): $(TLIB_OBJ)
 $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
 
+# The local tool checks its options with the protocol's decoder (proto/, cJSON only), so
+# it refuses what the daemon refuses.
+$(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(PROTO_LIB) $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(TLIB) $(LIB) $(LDLIBS) -o $@
+
 # The contact sheets of make eval draw results with render/.
 $(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@

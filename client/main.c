@@ -73,9 +73,13 @@ static void usage(FILE *f)
 "fit options:  --seed N --starts N --restarts N --max-evals N --max-points N\n"
 "parse options: --family F --top-k N --seed N --max-points N --no-mesh --no-labels\n"
 "  --unscaled       the scan is not in metres (a normalised data set): size is no evidence\n"
-"  --pose-matrix m00,m01,...,m33   (16 numbers, row-major, object to scan frame)\n"
-"  --pose-box cx,cy,cz,sx,sy,sz,yaw (an oriented box in a +Y-up scan frame)\n"
-"  --sensor-origin x,y,z\n"
+"  --pose-matrix m00,m01,...,m33   (16 numbers, row-major, a rigid object-to-scan\n"
+"                   transform)\n"
+"  --pose-box cx,cy,cz,sx,sy,sz,yaw  the object's box in a +Y-up scan frame: centre and\n"
+"                   size in metres, yaw in RADIANS about +Y (-6.2832 .. 6.2832; 90 degrees\n"
+"                   is 1.5708), as everywhere in scanparse. Also spelt --box.\n"
+"  --sensor-origin x,y,z  the sensor's position (also spelt --sensor)\n"
+"  --family F       a family hint (chair, table, ...; case does not matter)\n"
 "\n"
 "render options (no daemon needed):\n"
 "  --out FILE.png   the picture (default DIR/view.png, or DIR/STEM.view.png)\n"
@@ -729,10 +733,15 @@ int main(int argc, char **argv)
             a.req.fit.max_points = a.req.parse.max_points = (int)n;
         } else if (strcmp(o, "--family") == 0 && type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
-            snprintf(a.req.family, sizeof a.req.family, "%s", v);
+            /* the catalogue's names are lower case: "Chair" is chair */
+            size_t k = 0;
+            for (; v[k] && k + 1 < sizeof a.req.family; k++)
+                a.req.family[k] = (char)(v[k] >= 'A' && v[k] <= 'Z' ? v[k] - 'A' + 'a' : v[k]);
+            a.req.family[k] = '\0';
         } else if (strcmp(o, "--top-k") == 0 && type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
-            if (parse_int_arg(o, v, 1, SP_PROTO_MAX_TOP_K, &n))
+            /* the range is the protocol's to check (the same message as scanparse-local) */
+            if (parse_int_arg(o, v, -1000000, 1000000, &n))
                 return EXIT_USAGE;
             a.req.parse.top_k = (int)n;
         } else if (strcmp(o, "--pose-matrix") == 0 && type == SP_PROTO_T_PARSE) {
@@ -741,20 +750,22 @@ int main(int argc, char **argv)
                 return die(EXIT_USAGE, "--pose-matrix: 16 numbers separated by commas");
             a.req.pose.kind = SP_PROTO_POSE_MATRIX;
             memcpy(a.req.pose.matrix, d, sizeof a.req.pose.matrix);
-        } else if (strcmp(o, "--pose-box") == 0 && type == SP_PROTO_T_PARSE) {
+        } else if ((strcmp(o, "--pose-box") == 0 || strcmp(o, "--box") == 0) &&
+                   type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
             if (parse_numbers(v, d, 7))
-                return die(EXIT_USAGE, "--pose-box: cx,cy,cz,sx,sy,sz,yaw");
+                return die(EXIT_USAGE, "%s: cx,cy,cz,sx,sy,sz,yaw (yaw in radians)", o);
             a.req.pose.kind = SP_PROTO_POSE_BOX;
             for (int k = 0; k < 3; k++) {
                 a.req.pose.centre[k] = (float)d[k];
                 a.req.pose.size[k] = (float)d[3 + k];
             }
             a.req.pose.yaw = (float)d[6];
-        } else if (strcmp(o, "--sensor-origin") == 0 && type == SP_PROTO_T_PARSE) {
+        } else if ((strcmp(o, "--sensor-origin") == 0 || strcmp(o, "--sensor") == 0) &&
+                   type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
             if (parse_numbers(v, d, 3))
-                return die(EXIT_USAGE, "--sensor-origin: x,y,z");
+                return die(EXIT_USAGE, "%s: x,y,z", o);
             a.req.has_sensor_origin = 1;
             for (int k = 0; k < 3; k++)
                 a.req.sensor_origin[k] = (float)d[k];

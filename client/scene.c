@@ -99,9 +99,27 @@ int sp_client_scene_main(int argc, char **argv, const char *endpoint)
         else if (!strcmp(o, "--out")) out = v;
         else if (!strcmp(o, "--endpoint")) endpoint = v;
         else if (!strcmp(o, "--job")) job = v;
-        else if (!strcmp(o, "--timeout")) timeout_s = atof(v);
-        else if (!strcmp(o, "--retries")) retries = atoi(v);
-        else if (!strcmp(o, "--seed")) req->scene.seed = strtoull(v, NULL, 10);
+        else if (!strcmp(o, "--timeout")) {
+            char *end;
+            timeout_s = strtod(v, &end);
+            if (end == v || *end || !(timeout_s > 0 && timeout_s <= 86400)) {
+                fail(USAGE, "--timeout", "seconds, > 0");
+                goto done;
+            }
+        } else if (!strcmp(o, "--retries") || !strcmp(o, "--seed")) {
+            char *end;
+            errno = 0;
+            long long n = strtoll(v, &end, 10);
+            long long hi = !strcmp(o, "--seed") ? 9007199254740991LL : 1000;
+            if (errno || end == v || *end || n < 0 || n > hi) {
+                fprintf(stderr, "scanparse: %s %s: expected an integer 0 .. %lld\n", o, v, hi);
+                goto done;
+            }
+            if (!strcmp(o, "--seed"))
+                req->scene.seed = (uint64_t)n;
+            else
+                retries = (int)n;
+        }
         else if (!strcmp(o, "--up")) {
             if (floats(v, up, 3)) {
                 fail(USAGE, "--up", "wants x,y,z");

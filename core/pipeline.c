@@ -207,6 +207,21 @@ void sp_pose_from_box(const float centre[3], const float size[3], float yaw, flo
     pose[15] = 1;
 }
 
+void sp_pose_from_matrix(const double m[16], float pose[16])
+{
+    /* a rigid inverse: the transposed rotation, and minus it times the translation */
+    memset(pose, 0, 16 * sizeof *pose);
+    for (int r = 0; r < 3; r++) {
+        double t = 0;
+        for (int c = 0; c < 3; c++) {
+            pose[4 * r + c] = (float)m[4 * c + r];
+            t -= m[4 * c + r] * m[4 * c + 3];
+        }
+        pose[4 * r + 3] = (float)t;
+    }
+    pose[15] = 1;
+}
+
 void sp_parse_options_default(sp_parse_options *o)
 {
     memset(o, 0, sizeof *o);

@@ -53,6 +53,10 @@ typedef struct {
  * box's front (+Z) about the caller's +Y. The box's bottom face lands on y = 0. */
 void sp_pose_from_box(const float centre[3], const float size[3], float yaw, float pose[16]);
 
+/* The pose of a rigid transform m (row-major 4x4, object frame -> caller's frame, as the
+ * protocol's pose.matrix; the caller has checked it is rigid): its inverse. */
+void sp_pose_from_matrix(const double m[16], float pose[16]);
+
 typedef struct {
     int top_k;              /* clusters to fit, default 3 */
     int starts;             /* CMA-ES starts per fit, default 4 */

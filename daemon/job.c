@@ -194,22 +194,6 @@ done:
     free(boxes);
 }
 
-/* The protocol's pose maps the object frame to the scan's; the recovery call wants the
- * other way round (scan -> canonical). The codec has checked the matrix is rigid. */
-static void invert_rigid(const double *m, float *inv)
-{
-    memset(inv, 0, 16 * sizeof *inv);
-    for (int r = 0; r < 3; r++) {
-        double t = 0;
-        for (int c = 0; c < 3; c++) {
-            inv[4 * r + c] = (float)m[4 * c + r]; /* the transpose of the rotation */
-            t -= m[4 * c + r] * m[4 * c + 3];
-        }
-        inv[4 * r + 3] = (float)t;
-    }
-    inv[15] = 1;
-}
-
 static void parse_reply_from(const sp_job_input *in, const sp_parse_result *res,
                              const sp_template *t, sp_proto_parse_reply *r)
 {
@@ -267,7 +251,7 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     sp_scan_input scan = {.xyz = req->xyz, .n = req->n_points,
                           .family = req->family[0] ? req->family : NULL};
     if (req->pose.kind == SP_PROTO_POSE_MATRIX) {
-        invert_rigid(req->pose.matrix, scan.pose);
+        sp_pose_from_matrix(req->pose.matrix, scan.pose); /* scan -> canonical */
         scan.has_pose = 1;
     } else if (req->pose.kind == SP_PROTO_POSE_BOX) {
         sp_pose_from_box(req->pose.centre, req->pose.size, req->pose.yaw, scan.pose);

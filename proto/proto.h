@@ -225,6 +225,11 @@ void sp_proto_peek_request(const sp_proto_frame *header, char job[SP_PROTO_JOB_M
  * cleared first and empty on failure. Options equal to the defaults are left out. */
 int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_proto_error *err);
 
+/* Whether the daemon's decoder takes r (the point limit aside, which is the daemon's
+ * setting): r is encoded and decoded, nothing is kept. What a program that runs the method
+ * itself (scanparse-local) checks, so that it refuses exactly what the daemon refuses. */
+int sp_proto_request_check(const sp_proto_request *r, sp_proto_error *err);
+
 /* --- Replies -------------------------------------------------------------------------- */
 
 typedef struct {

@@ -151,6 +151,21 @@ static int check_rigid(const double *m, sp_proto_error *err)
     return 0;
 }
 
+/* A yaw (radians, PROTOCOL.md section 3): read over a wide range, then checked against one
+ * turn either way, so that a value in degrees is refused with the unit and its radians. */
+static int yaw_field(const cJSON *obj, const char *where, int required, double *yaw,
+                     sp_proto_error *err)
+{
+    int rc = pj_number(obj, where, "yaw", required, -1e9, 1e9, yaw, NULL, err);
+    if (rc)
+        return rc;
+    if (*yaw < -TWO_PI || *yaw > TWO_PI)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s.yaw: %g is outside -6.2832 .. 6.2832 "
+                             "(radians; %g degrees would be %.4f)", where, *yaw, *yaw,
+                             *yaw * TWO_PI / 360.0);
+    return 0;
+}
+
 static int decode_pose(const cJSON *root, sp_proto_request *r, sp_proto_error *err)
 {
     const cJSON *p;
@@ -179,7 +194,7 @@ static int decode_pose(const cJSON *root, sp_proto_request *r, sp_proto_error *e
     double c[3], s[3], yaw;
     if ((rc = pj_numbers(b, "pose.box", "centre", 1, 3, -1e9, 1e9, c, NULL, err)) ||
         (rc = pj_numbers(b, "pose.box", "size", 1, 3, 0, 1e9, s, NULL, err)) ||
-        (rc = pj_number(b, "pose.box", "yaw", 1, -TWO_PI, TWO_PI, &yaw, NULL, err)))
+        (rc = yaw_field(b, "pose.box", 1, &yaw, err)))
         return rc;
     for (int i = 0; i < 3; i++) {
         if (!(s[i] > 0))
@@ -271,7 +286,7 @@ static int decode_scene(const cJSON *root, const sp_proto_limits *lim, sp_proto_
         sp_proto_scene_box *x = &r->boxes[i];
         if ((rc = pj_numbers(b, where, "centre", 1, 3, -1e9, 1e9, c, NULL, err)) ||
             (rc = pj_numbers(b, where, "size", 1, 3, 0, 1e9, sz, NULL, err)) ||
-            (rc = pj_number(b, where, "yaw", 0, -TWO_PI, TWO_PI, &yaw, NULL, err)) ||
+            (rc = yaw_field(b, where, 0, &yaw, err)) ||
             (rc = pj_string(b, where, "family", 0, x->family, sizeof x->family, pj_name_char, NULL,
                             err)))
             return rc;
@@ -650,5 +665,13 @@ int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_pro
     sp_proto_request_clear(&check);
     if (rc)
         sp_proto_msg_clear(out);
+    return rc;
+}
+
+int sp_proto_request_check(const sp_proto_request *r, sp_proto_error *err)
+{
+    sp_proto_msg m = {0};
+    int rc = sp_proto_encode_request(r, &m, err); /* decodes what it encoded */
+    sp_proto_msg_clear(&m);
     return rc;
 }

@@ -155,3 +155,88 @@ TEST(entry_client_scene_refuses_a_degrees_yaw_before_sending_without_crashing)
     expect_refused(yaw, "yaw: 90 is outside", __LINE__);
     rm_dir(dir);
 }
+
+/* The text of out from its first "bad_field: " to the end of that line ("" when none). */
+static void refusal_of(const char *out, char *msg, size_t cap)
+{
+    const char *p = strstr(out, "bad_field: ");
+    size_t n = 0;
+    if (p)
+        while (p[n] && p[n] != '\n')
+            n++;
+    snprintf(msg, cap, "%.*s", (int)n, p ? p : "");
+}
+
+TEST(entry_local_tool_refuses_what_the_daemon_refuses_with_the_same_message)
+{
+    char out[8192], cout[8192];
+    /* flag values, each refused by the protocol's decoder, given to both programs */
+    static const char *const flags[][2] = {
+        {"--pose-box", "0,0.4,0,0.5,0.8,0.5,90"},   /* degrees where radians are meant */
+        {"--box", "0,0.4,0,0.5,0.8,0.5,-400"},      /* the older spelling, same unit */
+        {"--pose-box", "0,0.4,0,-0.5,0.8,0.5,0"},   /* negative size */
+        {"--pose-matrix", "-1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1"},
+        {"--pose-matrix", "2,0,0,0,0,2,0,0,0,0,2,0,0,0,0,1"},
+        {"--top-k", "-3"},
+        {"--top-k", "11"},
+    };
+    for (size_t i = 0; i < sizeof flags / sizeof flags[0]; i++) {
+        const char *local[] = {"parse", CHAIR, flags[i][0], flags[i][1], "--out", "/nonexistent",
+                               NULL};
+        int rc = run_prog("tools/scanparse-local", local, out, sizeof out);
+        if (rc == -2)
+            return;
+        const char *client[] = {"parse", CHAIR, flags[i][0], flags[i][1], "--endpoint", NOWHERE,
+                                NULL};
+        int crc = run_prog("client/scanparse", client, cout, sizeof cout);
+        char lm[512], cm[512];
+        refusal_of(out, lm, sizeof lm);
+        refusal_of(cout, cm, sizeof cm);
+        if (rc != 2 || crc != 2 || !lm[0] || strcmp(lm, cm))
+            printf("    %s %s: local exit %d \"%s\", client exit %d \"%s\"\n", flags[i][0],
+                   flags[i][1], rc, lm, crc, cm);
+        CHECK_INT(rc, 2);
+        CHECK_INT(crc, 2);
+        CHECK(lm[0] && strcmp(lm, cm) == 0);
+    }
+    /* the yaw message names the unit and what 90 degrees would be */
+    const char *yaw[] = {"parse", CHAIR, "--pose-box", "0,0.4,0,0.5,0.8,0.5,90", NULL};
+    CHECK_INT(run_prog("tools/scanparse-local", yaw, out, sizeof out), 2);
+    CHECK(strstr(out, "radians; 90 degrees would be 1.5708") != NULL);
+    /* integers the protocol cannot even carry, and the local-only --threads */
+    const char *seed[] = {"parse", CHAIR, "--seed", "-1", NULL};
+    CHECK_INT(run_prog("tools/scanparse-local", seed, out, sizeof out), 2);
+    CHECK(strstr(out, "--seed -1: expected an integer 0 .. 9007199254740991") != NULL);
+    const char *seed_text[] = {"parse", CHAIR, "--seed", "7x", NULL};
+    CHECK_INT(run_prog("tools/scanparse-local", seed_text, out, sizeof out), 2);
+    const char *threads[] = {"scene", CHAIR, "--boxes", "tests/data/scenes/office1.boxes.json",
+                             "--threads", "-2", NULL};
+    CHECK_INT(run_prog("tools/scanparse-local", threads, out, sizeof out), 2);
+    CHECK(strstr(out, "--threads -2") != NULL);
+    /* a boxes file whose yaw is in degrees: refused as the daemon's scene decoder does */
+    char dir[64], boxes[128];
+    REQUIRE(temp_dir(dir, sizeof dir) == 0);
+    snprintf(boxes, sizeof boxes, "%s/boxes.json", dir);
+    REQUIRE(write_text_file(boxes, "{\"boxes\": [{\"centre\": [0, 0.4, 0], \"size\": [0.5, 0.8, "
+                                   "0.5], \"yaw\": 90}]}\n") == 0);
+    const char *scene[] = {"scene", CHAIR, "--boxes", boxes, "--out", dir, NULL};
+    CHECK_INT(run_prog("tools/scanparse-local", scene, out, sizeof out), 2);
+    CHECK(strstr(out, "boxes[0].yaw: 90 is outside") != NULL);
+    rm_dir(dir);
+}
+
+TEST(entry_help_of_every_tool_says_angles_are_radians_and_knows_both_spellings)
+{
+    char out[16384];
+    const char *help[] = {"--help", NULL};
+    static const char *const progs[] = {"client/scanparse", "tools/scanparse-local"};
+    for (int i = 0; i < 2; i++) {
+        int rc = run_prog(progs[i], help, out, sizeof out);
+        if (rc == -2)
+            continue;
+        CHECK_INT(rc, 0);
+        CHECK(strstr(out, "RADIANS") != NULL);
+        CHECK(strstr(out, "--pose-box") && strstr(out, "--box"));
+        CHECK(strstr(out, "--sensor-origin") && strstr(out, "--sensor"));
+    }
+}
