@@ -172,7 +172,7 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 	rm -f $(BUILD)/scans/train.ckpt
 	$(BUILD)/tools/train --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
 	    --out models/net.weights --checkpoint $(BUILD)/scans/train.ckpt --epochs $(EPOCHS) \
-	    --seed $(SEED) --report reports/classifier.json
+	    --seed $(SEED) --report reports/classifier.json --collection $(COLLECTION)
 
 # From the committed models, never rebuilding them (the held-out scans are regenerated
 # from the seed): about 10 minutes on 2 cores.
@@ -230,7 +230,7 @@ SYSCONFDIR  ?= /etc
 # PREFIX/lib/python3.X/dist-packages (/usr/local/lib/python3.11/dist-packages on Debian 12).
 PYTHON_SITE ?= $(if $(filter /usr,$(PREFIX)),/usr/lib/python3/dist-packages,$(PREFIX)/lib/python$(shell \
     $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')/dist-packages)
-INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
+INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen scanparse-models
 INSTALL_LIBEXEC := buildmodels makescans train
 INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
 INSTALL_MAN8 := scanparsed.8 scanparse-broker.8
@@ -246,7 +246,7 @@ install: all $(GEN_DIR)/collection.json
 	install -m 644 models/clusters.db models/net.weights models/README.md \
 	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
 	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
-	    $(DESTDIR)$(PREFIX)/bin/
+	    $(BUILD)/tools/scanparse-models $(DESTDIR)$(PREFIX)/bin/
 	install -m 755 $(addprefix $(BUILD)/tools/,$(INSTALL_LIBEXEC)) $(DESTDIR)$(PREFIX)/lib/scanparse/
 	install -m 644 $(addprefix man/,$(INSTALL_MAN1)) $(DESTDIR)$(PREFIX)/share/man/man1/
 	install -m 644 $(addprefix man/,$(INSTALL_MAN8)) $(DESTDIR)$(PREFIX)/share/man/man8/
@@ -257,7 +257,7 @@ install: all $(GEN_DIR)/collection.json
 
 uninstall:
 	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
-	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen scanparse-models) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
 	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse \

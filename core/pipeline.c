@@ -1,4 +1,5 @@
 #include "pipeline.h"
+#include "modelhash.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -40,29 +41,6 @@ static double now(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
-static uint32_t file_crc(const char *path)
-{
-    size_t n = 0;
-    char *data = sp_read_file(path, (size_t)1 << 31, &n, NULL);
-    uint32_t c = data ? sp_crc32(0, data, n) : 0;
-    free(data);
-    return c;
-}
-
-/* The templates' version: a CRC over families.json and every template file. */
-static uint32_t templates_crc(const char *dir, const sp_catalogue *c)
-{
-    char path[1200];
-    snprintf(path, sizeof path, "%.1000s/families.json", dir);
-    uint32_t crc = file_crc(path);
-    for (int i = 0; i < c->n_templates; i++) {
-        snprintf(path, sizeof path, "%.1000s/%.60s.json", dir, c->templates[i].name);
-        uint32_t t = file_crc(path);
-        crc = sp_crc32(crc, &t, sizeof t);
-    }
-    return crc;
 }
 
 static int family_index(const sp_catalogue *c, const char *name)
@@ -128,13 +106,10 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
     snprintf(path, sizeof path, "%.1000s/templates", dir);
     if (sp_catalogue_load(path, &m->catalogue, err))
         goto fail;
-    uint32_t tcrc = templates_crc(path, &m->catalogue);
     snprintf(path, sizeof path, "%.1000s/clusters.db", dir);
     if (sp_cdb_read(path, &m->db, err) || check_db_against_catalogue(m, path, err))
         goto fail;
-    uint32_t dcrc = file_crc(path);
     snprintf(path, sizeof path, "%.1000s/net.weights", dir);
-    uint32_t ncrc = 0;
     FILE *probe = fopen(path, "rb");
     if (probe) {
         fclose(probe);
@@ -145,16 +120,13 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
                     path, sp_net_n_outputs(m->net), m->db.n_clusters);
             goto fail;
         }
-        ncrc = file_crc(path);
     }
     if (majority_families(m, err))
         goto fail;
-    if (m->net)
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net %08x", tcrc,
-                 dcrc, ncrc);
-    else
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net none", tcrc,
-                 dcrc);
+    /* over the bytes as stored (modelhash.h): what status, replies and scanparse-models
+     * info report */
+    if (sp_model_files_version(dir, m->version, NULL, err))
+        goto fail;
     return m;
 fail:
     sp_models_destroy(&m);

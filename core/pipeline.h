@@ -31,7 +31,8 @@ typedef struct sp_models sp_models;
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
 void sp_models_destroy(sp_models **m);
 
-/* "templates <crc> clusters <crc> net <crc|none>": what a daemon reports as its version. */
+/* The folder's content hash, "fnv1a64:" and 16 hex digits (core/modelhash.h): what a
+ * daemon reports as its models' version. */
 const char *sp_models_version(const sp_models *m);
 const sp_catalogue *sp_models_catalogue(const sp_models *m);
 int sp_models_has_classifier(const sp_models *m);

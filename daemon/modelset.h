@@ -19,17 +19,19 @@ typedef struct {
     int refs;
     unsigned long generation;  /* 1 for the set loaded at start, +1 per successful reload */
     char dir[1024];
-    char version[40];          /* "fnv1a64:" and 16 hex digits over every model file */
+    char version[40];          /* "fnv1a64:" and 16 hex digits over every model file's
+                                  content (core/modelhash.h) */
     int n_files;
     double loaded_at;          /* Unix time */
     sp_catalogue catalogue;
     sp_models *recovery;       /* NULL for a bare template folder */
 } sp_modelset;
 
-/* Loads dir as generation `generation`. The checksum is taken over the name and bytes of
- * every *.json file in dir (sorted by name) before and after loading; when they differ
- * (files changed during the load) the load fails, so a version always names what was
- * loaded. On success *out holds one reference. */
+/* Loads dir as generation `generation`. The version (sp_model_files_version: templates,
+ * clusters.db and net.weights of a model folder, or the *.json of a bare template folder)
+ * is taken before and after loading; when they differ (files changed during the load) the
+ * load fails, so a version always names what was loaded. On success *out holds one
+ * reference. */
 int sp_modelset_load(const char *dir, const char *collection, unsigned long generation,
                      sp_modelset **out, sp_error *err);
 

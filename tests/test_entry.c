@@ -4,14 +4,22 @@
  * start the real one on a free loopback port. */
 #include <errno.h>
 #include <limits.h>
+#include <netinet/in.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/types.h>
 #include <sys/wait.h>
+#include <time.h>
 #include <unistd.h>
 
+#include "clusterdb.h"
+#include "fileio.h"
+#include "net.h"
+#include "pipeline.h"
 #include "test.h"
 
 extern char **environ;
@@ -239,4 +247,244 @@ TEST(entry_help_of_every_tool_says_angles_are_radians_and_knows_both_spellings)
         CHECK(strstr(out, "--pose-box") && strstr(out, "--box"));
         CHECK(strstr(out, "--sensor-origin") && strstr(out, "--sensor"));
     }
+}
+
+/* ------------------------------------------------------------------ model versions */
+
+/* A copy of models/ (templates, clusters.db, net.weights) in dir. */
+static int copy_models(const char *dir)
+{
+    char cmd[PATH_MAX * 2];
+    snprintf(cmd, sizeof cmd, "mkdir -p '%s' && cp -R models/templates '%s/' && "
+             "cp models/clusters.db models/net.weights '%s/'", dir, dir, dir);
+    return system(cmd) == 0 ? 0 : -1;
+}
+
+/* sp_models_version of the folder, into out ("" when it does not load). */
+static void version_of(const char *dir, char *out, size_t cap)
+{
+    sp_error err = {0};
+    sp_models *m = sp_models_load(dir, ".", &err);
+    snprintf(out, cap, "%s", m ? sp_models_version(m) : "");
+    if (!m)
+        printf("    %s: %s\n", dir, err.msg);
+    sp_models_destroy(&m);
+}
+
+/* The "version: V" line of scanparse-models info DIR, into out ("" when none). */
+static void info_version(const char *dir, char *out, size_t cap)
+{
+    char text[16384];
+    const char *args[] = {"info", dir, NULL};
+    out[0] = '\0';
+    if (run_prog("tools/scanparse-models", args, text, sizeof text) != 0)
+        return;
+    const char *v = strstr(text, "version: ");
+    char word[64];
+    if (v && sscanf(v + 9, "%63s", word) == 1)
+        snprintf(out, cap, "%s", word);
+}
+
+/* Re-saves dir/net.weights with other metadata: the same network, other bytes (and a
+ * valid CRC of its own). */
+static int resave_net(const char *dir, const char *note)
+{
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%s/net.weights", dir);
+    sp_error err = {0};
+    sp_net *net = sp_net_load(path, &err);
+    if (!net)
+        return -1;
+    int rc = sp_net_set_meta(net, note, &err) || sp_net_save(net, path, &err) ? -1 : 0;
+    sp_net_destroy(&net);
+    return rc;
+}
+
+TEST(entry_model_version_changes_with_any_model_file_and_info_says_the_same)
+{
+    char root[64], a[128], b[128], c[128], va[64], vb[64], vc[64], ia[64], ib[64], ic[64];
+    REQUIRE(temp_dir(root, sizeof root) == 0);
+    snprintf(a, sizeof a, "%s/a", root);
+    snprintf(b, sizeof b, "%s/b", root);
+    snprintf(c, sizeof c, "%s/c", root);
+    REQUIRE(copy_models(a) == 0 && copy_models(b) == 0 && copy_models(c) == 0);
+    /* b: the same network saved with other metadata; c: the cluster database with another
+     * seed; both files valid (their own CRC trailer right), so both load */
+    REQUIRE(resave_net(b, "note: another training run") == 0);
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%s/clusters.db", c);
+    sp_cdb db;
+    sp_error err = {0};
+    REQUIRE(sp_cdb_read(path, &db, &err) == 0);
+    db.seed += 1;
+    CHECK(sp_cdb_write(&db, path, &err) == 0);
+    sp_cdb_clear(&db);
+    version_of(a, va, sizeof va);
+    version_of(b, vb, sizeof vb);
+    version_of(c, vc, sizeof vc);
+    printf("    versions: %s | %s | %s\n", va, vb, vc);
+    CHECK(va[0] && vb[0] && vc[0]);
+    CHECK(strcmp(va, vb) != 0); /* the weights changed */
+    CHECK(strcmp(va, vc) != 0); /* the cluster database changed */
+    CHECK(strcmp(vb, vc) != 0);
+    /* a template file changed by one byte (a space) */
+    char tpl[PATH_MAX], ta[64];
+    snprintf(tpl, sizeof tpl, "%s/templates/mug_plain.json", a);
+    FILE *f = fopen(tpl, "a");
+    CHECK(f && fputc(' ', f) == ' ');
+    if (f)
+        fclose(f);
+    version_of(a, ta, sizeof ta);
+    CHECK(ta[0] && strcmp(ta, va) != 0);
+    snprintf(va, sizeof va, "%s", ta);
+    /* scanparse-models info prints the very same strings */
+    info_version(a, ia, sizeof ia);
+    info_version(b, ib, sizeof ib);
+    info_version(c, ic, sizeof ic);
+    if (ia[0] || ib[0] || ic[0]) {
+        CHECK(strcmp(ia, va) == 0);
+        CHECK(strcmp(ib, vb) == 0);
+        CHECK(strcmp(ic, vc) == 0);
+    }
+    rm_dir(root);
+}
+
+/* ------------------------------------------------------------------ a daemon */
+
+typedef struct {
+    pid_t pid;
+    char endpoint[64];
+    char log[PATH_MAX];
+} entry_daemon;
+
+static int entry_free_port(void)
+{
+    int s = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in sa = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+    socklen_t len = sizeof sa;
+    int port = -1;
+    if (s >= 0 && bind(s, (struct sockaddr *)&sa, sizeof sa) == 0 &&
+        getsockname(s, (struct sockaddr *)&sa, &len) == 0)
+        port = ntohs(sa.sin_port);
+    if (s >= 0)
+        close(s);
+    return port;
+}
+
+/* Starts BUILD/daemon/scanparsed on a free loopback port with models and collection and
+ * waits until it answers ping. 0, 1 when it is not built (skip), -1 when it fails. */
+static int entry_daemon_start(entry_daemon *d, const char *models, const char *collection,
+                              const char *logdir)
+{
+    char exe[PATH_MAX], client[PATH_MAX];
+    if (entry_binary("daemon/scanparsed", exe, sizeof exe) ||
+        entry_binary("client/scanparse", client, sizeof client))
+        return 1;
+    int port = entry_free_port();
+    if (port < 0)
+        return -1;
+    snprintf(d->endpoint, sizeof d->endpoint, "tcp://127.0.0.1:%d", port);
+    snprintf(d->log, sizeof d->log, "%s/daemon.log", logdir);
+    fflush(stdout);
+    d->pid = fork();
+    if (d->pid == 0) {
+        FILE *lf = freopen(d->log, "w", stderr);
+        (void)lf;
+        execl(exe, exe, "--endpoint", d->endpoint, "--models", models, "--collection",
+              collection, "--workers", "1", (char *)NULL);
+        _exit(127);
+    }
+    if (d->pid < 0)
+        return -1;
+    char out[4096];
+    const char *ping[] = {"ping", "--endpoint", d->endpoint, "--timeout", "0.5", "--retries", "0",
+                          NULL};
+    for (int i = 0; i < 240; i++) {
+        if (run_prog("client/scanparse", ping, out, sizeof out) == 0)
+            return 0;
+        int st;
+        if (waitpid(d->pid, &st, WNOHANG) == d->pid) {
+            d->pid = -1;
+            return -1;
+        }
+    }
+    return -1;
+}
+
+static int entry_daemon_stop(entry_daemon *d)
+{
+    if (d->pid <= 0)
+        return -1;
+    kill(d->pid, SIGTERM);
+    int st = -1;
+    waitpid(d->pid, &st, 0);
+    d->pid = -1;
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+static void print_file(const char *path)
+{
+    size_t n;
+    char *text = sp_read_file(path, 1 << 20, &n, NULL);
+    if (text)
+        printf("%s\n", text);
+    free(text);
+}
+
+/* The client's status output, into out; 0 when it answered. */
+static int status_text(const entry_daemon *d, char *out, size_t cap)
+{
+    const char *args[] = {"status", "--endpoint", d->endpoint, "--timeout", "5", NULL};
+    return run_prog("client/scanparse", args, out, cap);
+}
+
+TEST(entry_daemon_status_and_replies_report_the_models_content_version)
+{
+    char root[64], dir[128], vi[64], v2[64];
+    REQUIRE(temp_dir(root, sizeof root) == 0);
+    snprintf(dir, sizeof dir, "%s/models", root);
+    REQUIRE(copy_models(dir) == 0);
+    info_version(dir, vi, sizeof vi);
+    entry_daemon d;
+    int rc = entry_daemon_start(&d, dir, root, root);
+    if (rc == 1) {
+        rm_dir(root);
+        return;
+    }
+    if (rc)
+        print_file(d.log);
+    REQUIRE(rc == 0);
+    char out[16384];
+    CHECK_INT(status_text(&d, out, sizeof out), 0);
+    CHECK(vi[0] && strstr(out, vi) != NULL); /* status says what info says */
+    /* a fit reply carries it too */
+    char outdir[160];
+    snprintf(outdir, sizeof outdir, "%s/fit", root);
+    const char *fit[] = {"fit", CHAIR, "--template", "chair_four_legs", "--starts", "1",
+                         "--max-evals", "200", "--endpoint", d.endpoint, "--out", outdir, NULL};
+    CHECK_INT(run_prog("client/scanparse", fit, out, sizeof out), 0);
+    char tj[PATH_MAX];
+    snprintf(tj, sizeof tj, "%s/chair.template.json", outdir);
+    size_t n;
+    char *json = sp_read_file(tj, 1 << 22, &n, NULL);
+    CHECK(json && vi[0] && strstr(json, vi));
+    free(json);
+    /* new weights, a reload: the version moves, status and info agree again */
+    REQUIRE(resave_net(dir, "note: retrained") == 0);
+    info_version(dir, v2, sizeof v2);
+    CHECK(v2[0] && strcmp(v2, vi) != 0);
+    kill(d.pid, SIGHUP);
+    int moved = 0;
+    for (int i = 0; i < 200 && !moved; i++) {
+        if (status_text(&d, out, sizeof out) == 0 && strstr(out, "generation 2"))
+            moved = 1;
+        else
+            nanosleep(&(struct timespec){0, 100000000}, NULL);
+    }
+    CHECK(moved);
+    CHECK(strstr(out, v2) != NULL);
+    CHECK_INT(entry_daemon_stop(&d), 0);
+    if (sp_test_failures())
+        print_file(d.log);
+    rm_dir(root);
 }

@@ -136,8 +136,8 @@ TEST(man_pages_document_exactly_the_options_of_each_programs_help)
     static const char *const client[] = {"client/scanparse", NULL};
     static const char *const local[] = {"tools/scanparse-local", NULL};
     static const char *const gen[] = {"tools/scanparse-gen", NULL};
-    static const char *const models[] = {"tools/buildmodels", "tools/makescans", "tools/train",
-                                         NULL};
+    static const char *const models[] = {"tools/scanparse-models", "tools/buildmodels",
+                                         "tools/makescans", "tools/train", NULL};
     static const char *const broker[] = {"broker/scanparse-broker", NULL};
     check_page("man/scanparsed.8", daemon);
     check_page("man/scanparse-broker.8", broker);

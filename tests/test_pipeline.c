@@ -147,7 +147,7 @@ TEST(parse_recovers_template_labels_and_a_deformed_mesh)
         printf("    %s\n", err.msg);
     REQUIRE(m);
     CHECK(!sp_models_has_classifier(m));
-    CHECK(strstr(sp_models_version(m), "net none") != NULL);
+    CHECK(strncmp(sp_models_version(m), "fnv1a64:", 8) == 0); /* content hash, no net */
     float *xyz = malloc(3 * 3000 * sizeof *xyz);
     REQUIRE(xyz);
     sp_box truth[SP_TEMPLATE_MAX_NODES];

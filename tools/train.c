@@ -24,6 +24,7 @@
 
 typedef struct {
     const char *data, *db, *out, *checkpoint, *report;
+    const char *collection; /* for the record only (the weights' metadata); NULL: unknown */
     int epochs, batch, eval_only;
     float lr;
     uint64_t seed;
@@ -47,7 +48,9 @@ static int parse(int argc, char **argv, options *o)
         if (!strcmp(a, "--help")) {
             printf("usage: train [--data FILE] [--db FILE] [--out FILE] [--epochs E] [--batch B]\n"
                    "             [--lr LR] [--seed S] [--checkpoint FILE] [--report FILE]\n"
-                   "             [--eval-only]\n");
+                   "             [--collection DIR] [--eval-only]\n"
+                   "--collection DIR is recorded in the weights' metadata (scanparse-models info),\n"
+                   "with the split, the seed and the held-out accuracy.\n");
             exit(0);
         }
         if (!strcmp(a, "--eval-only")) {
@@ -64,6 +67,7 @@ static int parse(int argc, char **argv, options *o)
         else if (!strcmp(a, "--out")) o->out = v;
         else if (!strcmp(a, "--checkpoint")) o->checkpoint = v;
         else if (!strcmp(a, "--report")) o->report = v;
+        else if (!strcmp(a, "--collection")) o->collection = v;
         else if (!strcmp(a, "--epochs")) o->epochs = atoi(v);
         else if (!strcmp(a, "--batch")) o->batch = atoi(v);
         else if (!strcmp(a, "--lr")) o->lr = strtof(v, NULL);
@@ -389,12 +393,6 @@ int main(int argc, char **argv)
                 ds.n_classes, ds.n);
         if (train(&o, net, &ds, &seconds, &err))
             goto fail;
-        char meta[512];
-        snprintf(meta, sizeof meta, "classes: the %d clusters of %s, in order\ndata: %s\n"
-                 "epochs: %d\nbatch: %d\nlr: %g\nseed: %llu\n", ds.n_classes, o.db, o.data,
-                 o.epochs, o.batch, o.lr, (unsigned long long)o.seed);
-        if (sp_net_set_meta(net, meta, &err) || sp_net_save(net, o.out, &err))
-            goto fail;
     }
     acc fams[64], all;
     static confusion conf;
@@ -402,6 +400,23 @@ int main(int argc, char **argv)
     memset(fams, 0, sizeof fams);
     if (evaluate(net, &ds, &db, fams, &n_fams, &all, &conf, &err))
         goto fail;
+    if (!o.eval_only) {
+        /* What `scanparse-models info` prints: where the weights came from (data, split,
+         * seed) and how well they did on the held-out scans. */
+        char meta[2048];
+        double n = all.n ? (double)all.n : 1;
+        char coll[600] = "";
+        if (o.collection)
+            snprintf(coll, sizeof coll, "collection: %.500s\n", o.collection);
+        snprintf(meta, sizeof meta, "classes: the %d clusters of %s, in order\n%sdata: %s\n"
+                 "split: by shape (sp_dataset_split_of: about 1 shape in 5 held out)\n"
+                 "epochs: %d\nbatch: %d\nlr: %g\nseed: %llu\n"
+                 "test_scans: %ld\ntest_top1: %.4f\ntest_top3: %.4f\n", ds.n_classes, o.db,
+                 coll, o.data, o.epochs, o.batch, o.lr, (unsigned long long)o.seed, all.n,
+                 (double)all.top[0] / n, (double)all.top[2] / n);
+        if (sp_net_set_meta(net, meta, &err) || sp_net_save(net, o.out, &err))
+            goto fail;
+    }
     rc = write_report(&o, fams, n_fams, &all, &conf, &ds, o.epochs, seconds) ? 1 : 0;
     goto out;
 fail:
