@@ -162,17 +162,31 @@ collection: $(GEN_DIR)/collection.json
 # Fitting and clustering (minutes), then virtual scans and the classifier (about 20-40
 # minutes on 2 cores). Each step shows progress; buildmodels and train resume when
 # interrupted (a partial database, a checkpoint), and all are deterministic from SEED.
+# MODELS=OUT writes the models there (the templates copied in) instead of models/; a
+# collection of one's own (COLLECTION=DIR) must name one, so the shipped models are never
+# overwritten by accident. DIR/labels.json maps the meshes' part names to the families'
+# (core/labelmap.h); buildmodels checks them, and the output folder, before any fitting.
 EPOCHS ?= 10
+MODELS ?= models
+OWN_MODELS := $(filter-out models models/ ./models,$(MODELS))
+SCANS_DIR  := $(BUILD)/scans$(if $(OWN_MODELS),-$(notdir $(abspath $(MODELS))))
+MODELS_REPORT := $(if $(OWN_MODELS),$(MODELS)/classifier.json,reports/classifier.json)
 models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train \
         $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
-	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --out models/clusters.db --seed $(SEED)
-	@mkdir -p $(BUILD)/scans reports
-	$(BUILD)/tools/makescans --db models/clusters.db --collection $(COLLECTION) \
-	    --out $(BUILD)/scans/dataset.bin --seed $(SEED)
-	rm -f $(BUILD)/scans/train.ckpt
-	$(BUILD)/tools/train --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
-	    --out models/net.weights --checkpoint $(BUILD)/scans/train.ckpt --epochs $(EPOCHS) \
-	    --seed $(SEED) --report reports/classifier.json --collection $(COLLECTION)
+	@if [ "$(COLLECTION)" != "$(GEN_DIR)" ] && [ -z "$(OWN_MODELS)" ]; then \
+	    echo "make models COLLECTION=$(COLLECTION) needs MODELS=OUT (a folder for the new" \
+	         "models; models/ holds the shipped ones)" >&2; exit 2; fi
+	@mkdir -p $(MODELS)/templates $(SCANS_DIR) reports
+	$(if $(OWN_MODELS),cp models/templates/*.json $(MODELS)/templates/)
+	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --templates $(MODELS)/templates \
+	    --out $(MODELS)/clusters.db --seed $(SEED)
+	$(BUILD)/tools/makescans --db $(MODELS)/clusters.db --collection $(COLLECTION) \
+	    --out $(SCANS_DIR)/dataset.bin --seed $(SEED)
+	rm -f $(SCANS_DIR)/train.ckpt
+	$(BUILD)/tools/train --data $(SCANS_DIR)/dataset.bin --db $(MODELS)/clusters.db \
+	    --out $(MODELS)/net.weights --checkpoint $(SCANS_DIR)/train.ckpt --epochs $(EPOCHS) \
+	    --seed $(SEED) --report $(MODELS_REPORT) --collection $(COLLECTION)
+	@echo "models: $(MODELS) (scanparsed --models $(MODELS) --collection $(COLLECTION))"
 
 # From the committed models, never rebuilding them (the held-out scans are regenerated
 # from the seed): about 10 minutes on 2 cores.

@@ -12,6 +12,7 @@
 #include "field.h"
 #include "fileio.h"
 #include "label.h"
+#include "labelmap.h"
 #include "meshio.h"
 #include "net.h"
 #include "retrieve.h"
@@ -31,6 +32,7 @@ struct sp_models {
     sp_cdb db;
     sp_net *net;            /* NULL: no classifier */
     char collection[1024];
+    sp_labelmap labelmap;   /* the collection's labels.json (empty without one) */
     char version[160];
     int *cluster_family;    /* per cluster: index of its members' majority family */
     double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
@@ -103,6 +105,8 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
     }
     char path[1200];
     snprintf(m->collection, sizeof m->collection, "%s", collection ? collection : ".");
+    if (collection && sp_labelmap_read(collection, &m->labelmap, err))
+        goto fail;
     snprintf(path, sizeof path, "%.1000s/templates", dir);
     if (sp_catalogue_load(path, &m->catalogue, err))
         goto fail;
@@ -507,8 +511,16 @@ static int deform_mesh(const sp_models *m, const sp_template *t, int shape, int 
     for (int i = 0; i < t->n_nodes; i++)
         sp_frame_box_to_caller(&fr, &nb[i], &sb[i]);
     sp_deform_points(sb, target, t->n_nodes, src.v, src.n_vertices, 1);
-    /* the result's labels are the family's; faces keep their collection labels */
+    /* the result's labels are the family's: the collection's names go through its
+     * labels.json, and a face whose part is not one of the family's has none, so a reply
+     * never carries a label outside the family's range */
     sp_mesh_clear(&out->mesh);
+    const sp_family *fam = sp_catalogue_family(&m->catalogue, out->family);
+    sp_labelmap_apply(&m->labelmap, &src);
+    if (fam && (rc = sp_labelmap_restrict(&src, fam, err))) {
+        sp_mesh_clear(&src);
+        return rc;
+    }
     for (int i = 0; i < out->n_labels; i++)
         if (sp_mesh_label(&out->mesh, out->label_names[i], err) < 0) {
             sp_mesh_clear(&src);

@@ -18,8 +18,12 @@
 
 #include "clusterdb.h"
 #include "fileio.h"
+#include "labelmap.h"
+#include "mesh.h"
+#include "meshio.h"
 #include "net.h"
 #include "pipeline.h"
+#include "sample.h"
 #include "test.h"
 
 extern char **environ;
@@ -487,4 +491,218 @@ TEST(entry_daemon_status_and_replies_report_the_models_content_version)
     if (sp_test_failures())
         print_file(d.log);
     rm_dir(root);
+}
+
+/* ------------------------------------------------------------------ own collections */
+
+/* An axis-aligned box of 12 triangles labelled `label` into m. */
+static int add_box(sp_mesh *m, const char *label, const float lo[3], const float hi[3])
+{
+    static const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
+                                    {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+    sp_error err = {0};
+    int l = sp_mesh_label(m, label, &err);
+    if (l < 0)
+        return -1;
+    uint32_t v0 = (uint32_t)m->n_vertices;
+    for (int k = 0; k < 8; k++)
+        if (sp_mesh_add_vertex(m, (k & 1) ? hi[0] : lo[0], (k & 2) ? hi[1] : lo[1],
+                               (k & 4) ? hi[2] : lo[2], NULL, &err))
+            return -1;
+    for (int q = 0; q < 6; q++) {
+        const int *c = quads[q];
+        if (sp_mesh_add_face(m, v0 + c[0], v0 + c[1], v0 + c[2], l, &err) ||
+            sp_mesh_add_face(m, v0 + c[0], v0 + c[2], v0 + c[3], l, &err))
+            return -1;
+    }
+    return 0;
+}
+
+/* A four-legged chair of boxes whose back is named `back` (an author's own name). */
+static int write_chair(const char *path, const char *back)
+{
+    sp_mesh m;
+    sp_mesh_init(&m);
+    int rc = 0;
+    float seat_lo[3] = {-0.22f, 0.42f, -0.22f}, seat_hi[3] = {0.22f, 0.47f, 0.22f};
+    float back_lo[3] = {-0.22f, 0.47f, -0.22f}, back_hi[3] = {0.22f, 0.9f, -0.18f};
+    rc |= add_box(&m, "seat", seat_lo, seat_hi);
+    rc |= add_box(&m, back, back_lo, back_hi);
+    for (int k = 0; k < 4; k++) {
+        float x = (k & 1) ? 0.18f : -0.22f, z = (k & 2) ? 0.18f : -0.22f;
+        float lo[3] = {x, 0, z}, hi[3] = {x + 0.04f, 0.42f, z + 0.04f};
+        rc |= add_box(&m, "leg", lo, hi);
+    }
+    sp_error err = {0};
+    if (!rc && sp_mesh_write(path, &m, &err))
+        rc = -1;
+    sp_mesh_clear(&m);
+    return rc;
+}
+
+TEST(entry_buildmodels_checks_part_names_and_the_output_folder_before_any_work)
+{
+    char dir[64], coll[128], mesh[192], out[16384];
+    REQUIRE(temp_dir(dir, sizeof dir) == 0);
+    snprintf(coll, sizeof coll, "%s/own", dir);
+    snprintf(mesh, sizeof mesh, "%s/chair", coll);
+    REQUIRE(mkdir(coll, 0755) == 0 && mkdir(mesh, 0755) == 0);
+    snprintf(mesh, sizeof mesh, "%s/chair/c1.obj", coll);
+    REQUIRE(write_chair(mesh, "Back_LP") == 0);
+    char db[160];
+    snprintf(db, sizeof db, "%s/clusters.db", dir);
+    /* a group that is not one of the family's labels: refused at once, file and group named */
+    const char *build[] = {"--collection", coll, "--out", db, "--points", "500", NULL};
+    int rc = run_prog("tools/buildmodels", build, out, sizeof out);
+    if (rc == -2) {
+        rm_dir(dir);
+        return;
+    }
+    CHECK_INT(rc, 1);
+    CHECK(strstr(out, mesh) && strstr(out, "group \"Back_LP\"") &&
+          strstr(out, "is not a part label of chair (back, seat, leg, arm)") &&
+          strstr(out, "labels.json"));
+    CHECK(strstr(out, "[fit]") == NULL && access(db, F_OK) != 0); /* nothing fitted */
+    /* the output folder is checked first of all */
+    char bad_out[192];
+    snprintf(bad_out, sizeof bad_out, "%s/no/such/folder/clusters.db", dir);
+    const char *nowhere[] = {"--collection", coll, "--out", bad_out, NULL};
+    CHECK_INT(run_prog("tools/buildmodels", nowhere, out, sizeof out), 1);
+    CHECK(strstr(out, "does not exist") != NULL);
+    /* a malformed labels.json is named */
+    char map[192];
+    snprintf(map, sizeof map, "%s/labels.json", coll);
+    REQUIRE(write_text_file(map, "{\"Back_LP\": 3}\n") == 0);
+    CHECK_INT(run_prog("tools/buildmodels", build, out, sizeof out), 1);
+    CHECK(strstr(out, "labels.json: entry \"Back_LP\"") != NULL);
+    /* with the map the check passes (the fitting that follows is left out: --limit 0 is
+     * all, so the run is stopped by an unreadable second shape instead) */
+    REQUIRE(write_text_file(map, "{\"Back_LP\": \"back\"}\n") == 0);
+    /* a family the templates do not know */
+    char stool[192];
+    snprintf(stool, sizeof stool, "%s/stool", coll);
+    REQUIRE(mkdir(stool, 0755) == 0);
+    snprintf(stool, sizeof stool, "%s/stool/s1.obj", coll);
+    REQUIRE(write_chair(stool, "back") == 0);
+    CHECK_INT(run_prog("tools/buildmodels", build, out, sizeof out), 1);
+    CHECK(strstr(out, "family \"stool\" is not one of the templates'") != NULL);
+    rm_dir(stool);
+    char broken[192];
+    snprintf(broken, sizeof broken, "%s/chair/zz_broken.obj", coll);
+    REQUIRE(write_text_file(broken, "v 0 0 0\nf 1 2 3\n") == 0);
+    CHECK_INT(run_prog("tools/buildmodels", build, out, sizeof out), 1);
+    CHECK(strstr(out, "1 part names mapped") && !strstr(out, "Back_LP\" (") &&
+          strstr(out, "zz_broken.obj"));
+    rm_dir(dir);
+}
+
+TEST(entry_labelmap_maps_names_and_keeps_a_mesh_to_its_family_labels)
+{
+    char dir[64], path[128];
+    REQUIRE(temp_dir(dir, sizeof dir) == 0);
+    snprintf(path, sizeof path, "%s/labels.json", dir);
+    REQUIRE(write_text_file(path, "{\"Back_LP\": \"back\", \"Screw\": null}\n") == 0);
+    sp_labelmap *map = malloc(sizeof *map);
+    REQUIRE(map);
+    sp_error err = {0};
+    REQUIRE(sp_labelmap_read(dir, map, &err) == 0);
+    CHECK_INT(map->n, 2);
+    sp_catalogue cat;
+    REQUIRE(sp_catalogue_load("models/templates", &cat, &err) == 0);
+    const sp_family *chair = sp_catalogue_family(&cat, "chair");
+    REQUIRE(chair);
+    sp_mesh m;
+    sp_mesh_init(&m);
+    float lo[3] = {0, 0, 0}, hi[3] = {1, 1, 1};
+    REQUIRE(add_box(&m, "Back_LP", lo, hi) == 0 && add_box(&m, "Screw", lo, hi) == 0 &&
+            add_box(&m, "Cushion", lo, hi) == 0 && add_box(&m, "seat", lo, hi) == 0);
+    /* Cushion is neither mapped nor the family's: the check names it */
+    CHECK(sp_labelmap_check(map, &m, chair, "x.obj", dir, &err) == SP_EINVAL);
+    CHECK(strstr(err.msg, "group \"Cushion\"") != NULL);
+    /* what the recovery code does with a retrieved mesh: every face label within the
+     * family's range, the mapped ones on their family label */
+    sp_labelmap_apply(map, &m);
+    REQUIRE(sp_labelmap_restrict(&m, chair, &err) == 0);
+    CHECK_INT(m.n_labels, chair->n_labels);
+    for (size_t f = 0; f < m.n_faces; f++)
+        CHECK(m.face_label[f] >= SP_LABEL_NONE && m.face_label[f] < chair->n_labels);
+    CHECK(!strcmp(m.label_names[m.face_label[0]], "back"));   /* Back_LP */
+    CHECK_INT(m.face_label[12], SP_LABEL_NONE);               /* Screw: no part */
+    CHECK_INT(m.face_label[24], SP_LABEL_NONE);               /* Cushion: not chair's */
+    CHECK(!strcmp(m.label_names[m.face_label[36]], "seat"));
+    sp_mesh_clear(&m);
+    sp_catalogue_clear(&cat);
+    free(map);
+    rm_dir(dir);
+}
+
+TEST(entry_parse_never_gives_a_mesh_label_outside_the_family)
+{
+    char dir[64], coll[128], mdir[128], mesh[192], cmd[1024], out[8192];
+    REQUIRE(temp_dir(dir, sizeof dir) == 0);
+    snprintf(coll, sizeof coll, "%s/own", dir);
+    snprintf(mdir, sizeof mdir, "%s/models", dir);
+    snprintf(mesh, sizeof mesh, "%s/chair", coll);
+    REQUIRE(mkdir(coll, 0755) == 0 && mkdir(mesh, 0755) == 0 && mkdir(mdir, 0755) == 0);
+    snprintf(mesh, sizeof mesh, "%s/chair/c1.obj", coll);
+    REQUIRE(write_chair(mesh, "back") == 0);
+    snprintf(cmd, sizeof cmd, "cp -R models/templates '%s/'", mdir);
+    REQUIRE(system(cmd) == 0);
+    char db[192];
+    snprintf(db, sizeof db, "%s/clusters.db", mdir);
+    const char *build[] = {"--collection", coll, "--out", db, "--points", "500", "--clusters",
+                           "1", "--templates", "models/templates", NULL};
+    int rc = run_prog("tools/buildmodels", build, out, sizeof out);
+    if (rc == -2) {
+        rm_dir(dir);
+        return;
+    }
+    if (rc)
+        printf("%s\n", out);
+    REQUIRE(rc == 0);
+    /* The mesh changes after the build (or the models came from an older buildmodels that
+     * did not check): its back is "Back_LP" now, which chair does not have. */
+    REQUIRE(write_chair(mesh, "Back_LP") == 0);
+    sp_mesh m;
+    sp_mesh_init(&m);
+    sp_error err = {0};
+    REQUIRE(sp_mesh_read(mesh, &m, &err) == 0);
+    sp_samples smp;
+    REQUIRE(sp_sample_surface(&m, 1500, 7, &smp, &err) == 0);
+    sp_mesh_clear(&m);
+    for (int pass = 0; pass < 2; pass++) {
+        if (pass == 1) { /* and with the collection's labels.json: the back is back again */
+            char map[192];
+            snprintf(map, sizeof map, "%s/labels.json", coll);
+            REQUIRE(write_text_file(map, "{\"Back_LP\": \"back\"}\n") == 0);
+        }
+        sp_models *models = sp_models_load(mdir, coll, &err);
+        if (!models)
+            printf("    %s\n", err.msg);
+        REQUIRE(models);
+        sp_scan_input scan = {.xyz = smp.xyz, .n = smp.n, .family = "chair"};
+        sp_parse_options po;
+        sp_parse_options_default(&po);
+        po.top_k = 1;
+        po.starts = 1;
+        sp_parse_result r;
+        rc = sp_parse(models, &scan, &po, &r, &err);
+        if (rc)
+            printf("    %s\n", err.msg);
+        CHECK_INT(rc, 0);
+        size_t backs = 0;
+        CHECK(r.mesh.n_faces > 0);
+        CHECK(r.mesh.n_labels <= r.n_labels);
+        for (size_t f = 0; f < r.mesh.n_faces; f++) {
+            int32_t l = r.mesh.face_label[f];
+            CHECK(l >= SP_LABEL_NONE && l < r.n_labels);
+            if (l >= 0 && !strcmp(r.label_names[l], "back"))
+                backs++;
+        }
+        CHECK(pass == 0 ? backs == 0 : backs == 12); /* the back box's 12 triangles */
+        sp_parse_result_clear(&r);
+        sp_models_destroy(&models);
+    }
+    sp_samples_clear(&smp);
+    rm_dir(dir);
 }

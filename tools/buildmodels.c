@@ -29,6 +29,7 @@
 #include "clusterdb.h"
 #include "collection.h"
 #include "fileio.h"
+#include "labelmap.h"
 #include "mesh.h"
 #include "meshio.h"
 #include "progress.h"
@@ -180,7 +181,12 @@ static void usage(FILE *f)
                "  --clusters K  clusters per template (default 10)\n"
                "  --batch N     shapes per checkpoint (default 32)\n"
                "  --limit N     at most N shapes per family (default all)\n"
-               "  --fresh       ignore a partial run and start again\n");
+               "  --fresh       ignore a partial run and start again\n"
+               "Before any fitting it checks that --out's folder is writable, that every\n"
+               "shape's family is one of the templates' and that every part its mesh names\n"
+               "(OBJ group, face label) is one of that family's labels\n"
+               "(models/templates/families.json), after DIR/labels.json when there is one:\n"
+               "{\"Back_LP\": \"back\", \"Cushion\": \"seat\", \"Screw\": null}.\n");
 }
 
 static int parse_args(int argc, char **argv, options *o)
@@ -242,6 +248,73 @@ static void apply_limit(entry_list *l, int limit)
             l->e[kept++] = l->e[i];
     }
     l->n = kept;
+}
+
+/* Before any fitting: the output's folder is there and writable (not found after an hour of
+ * work). */
+static int check_out(const char *out, sp_error *err)
+{
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s", out);
+    char *slash = strrchr(dir, '/');
+    if (!slash)
+        snprintf(dir, sizeof dir, ".");
+    else if (slash == dir)
+        dir[1] = '\0';
+    else
+        *slash = '\0';
+    struct stat st;
+    if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode))
+        return sp_fail(err, SP_EIO, "--out %s: the folder %s does not exist (make models "
+                       "MODELS=DIR creates it)", out, dir);
+    if (access(dir, W_OK) != 0)
+        return sp_fail(err, SP_EIO, "--out %s: the folder %s is not writable", out, dir);
+    return 0;
+}
+
+/* Before any fitting: every shape's family is the catalogue's and every part its meshes
+ * name is one of that family's labels (through the collection's labels.json), so a
+ * collection whose OBJ groups say "Back_LP" is refused at once, naming the file and the
+ * group, rather than served with labels outside the family's. */
+static int check_labels(const options *o, const sp_catalogue *c, const entry_list *l,
+                        sp_error *err)
+{
+    sp_labelmap *map = malloc(sizeof *map); /* owner: this function (28 KB) */
+    if (!map)
+        return sp_fail(err, SP_ENOMEM, "no memory for the label map");
+    int rc = sp_labelmap_read(o->collection, map, err);
+    if (!rc && map->n)
+        fprintf(stderr, "buildmodels: %s/labels.json: %d part names mapped\n", o->collection,
+                map->n);
+    sp_progress pr;
+    sp_progress_start(&pr, "check labels", l->n, 0);
+    for (int i = 0; i < l->n && !rc; i++) {
+        const sp_family *f = sp_catalogue_family(c, l->e[i].family);
+        char path[1024];
+        snprintf(path, sizeof path, "%.700s/%.300s", o->collection, l->e[i].source);
+        if (!f) {
+            char list[512] = "";
+            for (int k = 0; k < c->n_families; k++) {
+                size_t len = strlen(list);
+                snprintf(list + len, sizeof list - len, "%s%s", k ? ", " : "",
+                         c->families[k].name);
+            }
+            rc = sp_fail(err, SP_EINVAL, "%s: family \"%s\" is not one of the templates' "
+                         "(%s)", path, l->e[i].family, list);
+            break;
+        }
+        sp_mesh m;
+        sp_mesh_init(&m);
+        if (!(rc = sp_mesh_read(path, &m, err)))
+            rc = sp_labelmap_check(map, &m, f, path, o->collection, err);
+        sp_mesh_clear(&m);
+        if (i % 64 == 0)
+            sp_progress_update(&pr, i);
+    }
+    if (!rc)
+        sp_progress_finish(&pr);
+    free(map);
+    return rc;
 }
 
 /* One shape: read, sample, fit. The seed is the shape's position, so it is fixed. */
@@ -354,10 +427,12 @@ int main(int argc, char **argv)
         fprintf(stderr, "buildmodels: %s\n", err.msg);
         return 1;
     }
-    if (list_collection(o.collection, &l, &err) ||
+    if (check_out(o.out, &err) || list_collection(o.collection, &l, &err) ||
         sp_collection_init_db(&fresh, &c, o.seed, &err))
         goto fail;
     apply_limit(&l, o.limit);
+    if (check_labels(&o, &c, &l, &err))
+        goto fail;
     int done = o.fresh ? 0 : load_partial(partial, &fresh, &l, &db);
     if (done == 0) {
         sp_cdb_clear(&db);
