@@ -184,6 +184,11 @@ $(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
 $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
 
+# The local tool checks its options with the protocol's decoder (proto/, cJSON only), so
+# it refuses what the daemon refuses.
+$(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(PROTO_LIB) $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(TLIB) $(LIB) $(LDLIBS) -o $@
+
 # The contact sheets of make eval draw results with render/.
 $(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
@@ -209,17 +214,31 @@ collection: $(GEN_DIR)/collection.json
 # Fitting and clustering (minutes), then virtual scans and the classifier (about 20-40
 # minutes on 2 cores). Each step shows progress; buildmodels and train resume when
 # interrupted (a partial database, a checkpoint), and all are deterministic from SEED.
+# MODELS=OUT writes the models there (the templates copied in) instead of models/; a
+# collection of one's own (COLLECTION=DIR) must name one, so the shipped models are never
+# overwritten by accident. DIR/labels.json maps the meshes' part names to the families'
+# (core/labelmap.h); buildmodels checks them, and the output folder, before any fitting.
 EPOCHS ?= 10
+MODELS ?= models
+OWN_MODELS := $(filter-out models models/ ./models,$(MODELS))
+SCANS_DIR  := $(BUILD)/scans$(if $(OWN_MODELS),-$(notdir $(abspath $(MODELS))))
+MODELS_REPORT := $(if $(OWN_MODELS),$(MODELS)/classifier.json,reports/classifier.json)
 models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train \
         $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
-	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --out models/clusters.db --seed $(SEED)
-	@mkdir -p $(BUILD)/scans reports
-	$(BUILD)/tools/makescans --db models/clusters.db --collection $(COLLECTION) \
-	    --out $(BUILD)/scans/dataset.bin --seed $(SEED)
-	rm -f $(BUILD)/scans/train.ckpt
-	$(BUILD)/tools/train --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
-	    --out models/net.weights --checkpoint $(BUILD)/scans/train.ckpt --epochs $(EPOCHS) \
-	    --seed $(SEED) --report reports/classifier.json
+	@if [ "$(COLLECTION)" != "$(GEN_DIR)" ] && [ -z "$(OWN_MODELS)" ]; then \
+	    echo "make models COLLECTION=$(COLLECTION) needs MODELS=OUT (a folder for the new" \
+	         "models; models/ holds the shipped ones)" >&2; exit 2; fi
+	@mkdir -p $(MODELS)/templates $(SCANS_DIR) reports
+	$(if $(OWN_MODELS),cp models/templates/*.json $(MODELS)/templates/)
+	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --templates $(MODELS)/templates \
+	    --out $(MODELS)/clusters.db --seed $(SEED)
+	$(BUILD)/tools/makescans --db $(MODELS)/clusters.db --collection $(COLLECTION) \
+	    --out $(SCANS_DIR)/dataset.bin --seed $(SEED)
+	rm -f $(SCANS_DIR)/train.ckpt
+	$(BUILD)/tools/train --data $(SCANS_DIR)/dataset.bin --db $(MODELS)/clusters.db \
+	    --out $(MODELS)/net.weights --checkpoint $(SCANS_DIR)/train.ckpt --epochs $(EPOCHS) \
+	    --seed $(SEED) --report $(MODELS_REPORT) --collection $(COLLECTION)
+	@echo "models: $(MODELS) (scanparsed --models $(MODELS) --collection $(COLLECTION))"
 
 # From the committed models, never rebuilding them (the held-out scans are regenerated
 # from the seed): about 10 minutes on 2 cores.
@@ -436,7 +455,7 @@ SYSCONFDIR  ?= /etc
 # PREFIX/lib/python3.X/dist-packages (/usr/local/lib/python3.11/dist-packages on Debian 12).
 PYTHON_SITE ?= $(if $(filter /usr,$(PREFIX)),/usr/lib/python3/dist-packages,$(PREFIX)/lib/python$(shell \
     $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')/dist-packages)
-INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
+INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen scanparse-models
 INSTALL_LIBEXEC := buildmodels makescans train
 INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
 INSTALL_MAN8 := scanparsed.8 scanparse-broker.8
@@ -452,7 +471,7 @@ install: all $(GEN_DIR)/collection.json install-service
 	install -m 644 models/clusters.db models/net.weights models/README.md \
 	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
 	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
-	    $(DESTDIR)$(PREFIX)/bin/
+	    $(BUILD)/tools/scanparse-models $(DESTDIR)$(PREFIX)/bin/
 	install -m 755 $(addprefix $(BUILD)/tools/,$(INSTALL_LIBEXEC)) $(DESTDIR)$(PREFIX)/lib/scanparse/
 	install -m 644 $(addprefix man/,$(INSTALL_MAN1)) $(DESTDIR)$(PREFIX)/share/man/man1/
 	install -m 644 $(addprefix man/,$(INSTALL_MAN8)) $(DESTDIR)$(PREFIX)/share/man/man8/
@@ -480,7 +499,7 @@ install-service: $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 
 uninstall: uninstall-service
 	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
-	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen) \
+	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen scanparse-models) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
 	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse \

@@ -1,4 +1,5 @@
 #include "pipeline.h"
+#include "modelhash.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -11,6 +12,7 @@
 #include "field.h"
 #include "fileio.h"
 #include "label.h"
+#include "labelmap.h"
 #include "meshio.h"
 #include "net.h"
 #include "retrieve.h"
@@ -30,6 +32,7 @@ struct sp_models {
     sp_cdb db;
     sp_net *net;            /* NULL: no classifier */
     char collection[1024];
+    sp_labelmap labelmap;   /* the collection's labels.json (empty without one) */
     char version[160];
     int *cluster_family;    /* per cluster: index of its members' majority family */
     double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
@@ -40,29 +43,6 @@ static double now(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
-static uint32_t file_crc(const char *path)
-{
-    size_t n = 0;
-    char *data = sp_read_file(path, (size_t)1 << 31, &n, NULL);
-    uint32_t c = data ? sp_crc32(0, data, n) : 0;
-    free(data);
-    return c;
-}
-
-/* The templates' version: a CRC over families.json and every template file. */
-static uint32_t templates_crc(const char *dir, const sp_catalogue *c)
-{
-    char path[1200];
-    snprintf(path, sizeof path, "%.1000s/families.json", dir);
-    uint32_t crc = file_crc(path);
-    for (int i = 0; i < c->n_templates; i++) {
-        snprintf(path, sizeof path, "%.1000s/%.60s.json", dir, c->templates[i].name);
-        uint32_t t = file_crc(path);
-        crc = sp_crc32(crc, &t, sizeof t);
-    }
-    return crc;
 }
 
 static int family_index(const sp_catalogue *c, const char *name)
@@ -125,16 +105,15 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
     }
     char path[1200];
     snprintf(m->collection, sizeof m->collection, "%s", collection ? collection : ".");
+    if (collection && sp_labelmap_read(collection, &m->labelmap, err))
+        goto fail;
     snprintf(path, sizeof path, "%.1000s/templates", dir);
     if (sp_catalogue_load(path, &m->catalogue, err))
         goto fail;
-    uint32_t tcrc = templates_crc(path, &m->catalogue);
     snprintf(path, sizeof path, "%.1000s/clusters.db", dir);
     if (sp_cdb_read(path, &m->db, err) || check_db_against_catalogue(m, path, err))
         goto fail;
-    uint32_t dcrc = file_crc(path);
     snprintf(path, sizeof path, "%.1000s/net.weights", dir);
-    uint32_t ncrc = 0;
     FILE *probe = fopen(path, "rb");
     if (probe) {
         fclose(probe);
@@ -145,16 +124,13 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
                     path, sp_net_n_outputs(m->net), m->db.n_clusters);
             goto fail;
         }
-        ncrc = file_crc(path);
     }
     if (majority_families(m, err))
         goto fail;
-    if (m->net)
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net %08x", tcrc,
-                 dcrc, ncrc);
-    else
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net none", tcrc,
-                 dcrc);
+    /* over the bytes as stored (modelhash.h): what status, replies and scanparse-models
+     * info report */
+    if (sp_model_files_version(dir, m->version, NULL, err))
+        goto fail;
     return m;
 fail:
     sp_models_destroy(&m);
@@ -203,6 +179,21 @@ void sp_pose_from_box(const float centre[3], const float size[3], float yaw, flo
             t -= rot[3 * i + j] * centre[j];
         }
         pose[4 * i + 3] = t + (i == 1 ? 0.5f * size[1] : 0.0f);
+    }
+    pose[15] = 1;
+}
+
+void sp_pose_from_matrix(const double m[16], float pose[16])
+{
+    /* a rigid inverse: the transposed rotation, and minus it times the translation */
+    memset(pose, 0, 16 * sizeof *pose);
+    for (int r = 0; r < 3; r++) {
+        double t = 0;
+        for (int c = 0; c < 3; c++) {
+            pose[4 * r + c] = (float)m[4 * c + r];
+            t -= m[4 * c + r] * m[4 * c + 3];
+        }
+        pose[4 * r + 3] = (float)t;
     }
     pose[15] = 1;
 }
@@ -520,8 +511,16 @@ static int deform_mesh(const sp_models *m, const sp_template *t, int shape, int 
     for (int i = 0; i < t->n_nodes; i++)
         sp_frame_box_to_caller(&fr, &nb[i], &sb[i]);
     sp_deform_points(sb, target, t->n_nodes, src.v, src.n_vertices, 1);
-    /* the result's labels are the family's; faces keep their collection labels */
+    /* the result's labels are the family's: the collection's names go through its
+     * labels.json, and a face whose part is not one of the family's has none, so a reply
+     * never carries a label outside the family's range */
     sp_mesh_clear(&out->mesh);
+    const sp_family *fam = sp_catalogue_family(&m->catalogue, out->family);
+    sp_labelmap_apply(&m->labelmap, &src);
+    if (fam && (rc = sp_labelmap_restrict(&src, fam, err))) {
+        sp_mesh_clear(&src);
+        return rc;
+    }
     for (int i = 0; i < out->n_labels; i++)
         if (sp_mesh_label(&out->mesh, out->label_names[i], err) < 0) {
             sp_mesh_clear(&src);
