@@ -31,7 +31,8 @@ typedef struct sp_models sp_models;
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
 void sp_models_destroy(sp_models **m);
 
-/* "templates <crc> clusters <crc> net <crc|none>": what a daemon reports as its version. */
+/* The folder's content hash, "fnv1a64:" and 16 hex digits (core/modelhash.h): what a
+ * daemon reports as its models' version. */
 const char *sp_models_version(const sp_models *m);
 const sp_catalogue *sp_models_catalogue(const sp_models *m);
 int sp_models_has_classifier(const sp_models *m);
@@ -52,6 +53,10 @@ typedef struct {
 /* The pose of an object box: centre and size in the caller's frame, yaw (radians) of the
  * box's front (+Z) about the caller's +Y. The box's bottom face lands on y = 0. */
 void sp_pose_from_box(const float centre[3], const float size[3], float yaw, float pose[16]);
+
+/* The pose of a rigid transform m (row-major 4x4, object frame -> caller's frame, as the
+ * protocol's pose.matrix; the caller has checked it is rigid): its inverse. */
+void sp_pose_from_matrix(const double m[16], float pose[16]);
 
 typedef struct {
     int top_k;              /* clusters to fit, default 3 */
