@@ -53,7 +53,8 @@ RENDER_LIBS  := $(ZLIB_LIBS)
 #   daemon -> proto, core, libev, libzmq, libsystemd
 #   client -> proto, render, core
 #   broker -> the daemon's log module, proto, libzmq, libsystemd
-#   tools  -> tools/lib, render, core; tools/gen -> tools/lib, core
+#   tools  -> tools/lib, render, proto (the codec: scanparse-local checks requests with the
+#             daemon's decoder), core; tools/gen -> tools/lib, core
 #   bench  -> proto, core;  tests -> everything they test
 CORE_INC   := -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS)
 PROTO_INC  := -Iproto $(CJSON_CFLAGS) $(ZMQ_CFLAGS)
@@ -62,7 +63,7 @@ DAEMON_INC := -Idaemon -Iproto -Icore $(CJSON_CFLAGS) $(ZMQ_CFLAGS) $(EV_CFLAGS)
 CLIENT_INC := -Iclient -Iproto -Irender -Icore $(CJSON_CFLAGS)
 BROKER_INC := -Ibroker -Idaemon -Iproto $(ZMQ_CFLAGS) $(SYSTEMD_CFLAGS) $(CJSON_CFLAGS)
 TLIB_INC   := -Itools/lib -Icore $(CJSON_CFLAGS)
-TOOLS_INC  := -Itools/lib -Irender -Icore $(CJSON_CFLAGS)
+TOOLS_INC  := -Itools/lib -Irender -Iproto -Icore $(CJSON_CFLAGS)
 GEN_INC    := -Itools/gen -Itools/lib -Icore $(CJSON_CFLAGS)
 BENCH_INC  := -Iproto -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZMQ_CFLAGS)
 TESTS_INC  := -Itests -Idaemon -Iproto -Irender -Itools/lib -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) \
@@ -89,12 +90,12 @@ LAYER_FORBIDDEN := CORE:proto.h CORE:client.h CORE:server.h CORE:job.h CORE:rend
                    CORE:progress.h CORE:scenecmd.h PROTO:geometry.h PROTO:pipeline.h \
                    PROTO:server.h PROTO:render.h RENDER:proto.h RENDER:server.h \
                    DAEMON:render.h DAEMON:scenecmd.h DAEMON:progress.h CLIENT:server.h \
-                   CLIENT:job.h BROKER:pipeline.h TLIB:proto.h TLIB:render.h TOOLS:proto.h \
+                   CLIENT:job.h BROKER:pipeline.h TLIB:proto.h TLIB:render.h TOOLS:job.h \
                    TOOLS:server.h GEN:proto.h BENCH:server.h
 LAYER_ALLOWED   := CORE:geometry.h CORE:pipeline.h PROTO:proto.h PROTO:client.h RENDER:render.h \
                    RENDER:mesh.h DAEMON:server.h DAEMON:proto.h DAEMON:pipeline.h \
                    CLIENT:scenecmd.h CLIENT:client.h CLIENT:render.h CLIENT:pipeline.h \
-                   BROKER:log.h BROKER:proto.h TLIB:progress.h TOOLS:render.h GEN:progress.h \
+                   BROKER:log.h BROKER:proto.h TLIB:progress.h TOOLS:render.h TOOLS:proto.h GEN:progress.h \
                    GEN:mesh.h BENCH:client.h BENCH:pipeline.h
 
 # --- sources and objects ------------------------------------------------------------------
