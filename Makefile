@@ -95,9 +95,13 @@ $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
 
 # The local tool checks its options with the protocol's decoder (proto/, cJSON only), so
-# it refuses what the daemon refuses.
-$(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(PROTO_LIB) $(TLIB) $(LIB)
-	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(TLIB) $(LIB) $(LDLIBS) -o $@
+# it refuses what the daemon refuses, and writes its results through the daemon's mapping
+# of a result to a reply and the client's result folder writer (one result format).
+LOCAL_SHARED := $(BUILD)/daemon/resultreply.o $(BUILD)/client/resultdir.o
+$(BUILD)/tools/scanparse-local.o: CFLAGS += -Idaemon -Iclient
+$(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(LOCAL_SHARED) $(PROTO_LIB) \
+                                $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(LOCAL_SHARED) $(PROTO_LIB) $(TLIB) $(LIB) $(LDLIBS) -o $@
 
 # The contact sheets of make eval draw results with render/.
 $(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB) $(LIB)
@@ -122,6 +126,30 @@ $(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
 $(BUILD)/client/scanparse: $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $(CLIENT_OBJ) $(PROTO_LIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(SERVICE_LIBS) \
 	    $(RENDER_LIBS) -o $@
+
+# Installed programs find installed models: the install prefix is compiled into
+# core/datadir.c (SCANPARSE_DATADIR overrides it at run time). A stamp named after the
+# prefix (rewritten when PREFIX changes, read when the Makefile is) rebuilds it then; a
+# rule-made stamp would not do, as .SECONDARY lets a missing prerequisite be.
+PREFIX_STAMP := $(BUILD)/.prefix
+$(shell mkdir -p $(BUILD) && [ "`cat $(PREFIX_STAMP) 2>/dev/null`" = "$(abspath $(PREFIX))" ] || \
+    echo "$(abspath $(PREFIX))" > $(PREFIX_STAMP))
+$(BUILD)/core/datadir.o: CFLAGS += -DSP_DATADIR='"$(abspath $(PREFIX))/share/scanparse"'
+$(BUILD)/core/datadir.o: $(PREFIX_STAMP)
+
+# libscanparse-client: the protocol's codec and the ZeroMQ client (proto/) as a shared
+# library, with proto.h, client.h and keys.h and scanparse.pc, for programs of one's own
+# (README, "From C"). Position-independent objects of their own, beside the static ones.
+CLIENT_SO_NAME := libscanparse-client.so.0
+CLIENT_SO      := $(if $(PROTO_SRC),$(BUILD)/$(CLIENT_SO_NAME))
+PIC_OBJ        := $(PROTO_SRC:%.c=$(BUILD)/pic/%.o)
+$(BUILD)/pic/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -fPIC -MMD -MP -c $< -o $@
+$(CLIENT_SO): $(PIC_OBJ)
+	$(CC) -shared -Wl,-soname,$(CLIENT_SO_NAME) $(SAN_FLAGS) $^ -lzmq -lcjson -lm -o $@
+all: $(CLIENT_SO)
+-include $(PIC_OBJ:.o=.d)
 
 $(BUILD)/libscanrender.a: $(RENDER_OBJ)
 	@mkdir -p $(dir $@)
@@ -256,6 +284,13 @@ install: all $(GEN_DIR)/collection.json
 	    $(DESTDIR)$(PYTHON_SITE)/scanparse_client
 	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
 	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
+	install -m 644 proto/proto.h proto/client.h proto/keys.h $(DESTDIR)$(PREFIX)/include/scanparse/
+	install -d $(DESTDIR)$(PREFIX)/lib/pkgconfig
+	install -m 755 $(CLIENT_SO) $(DESTDIR)$(PREFIX)/lib/
+	ln -sf $(CLIENT_SO_NAME) $(DESTDIR)$(PREFIX)/lib/libscanparse-client.so
+	sed -e 's|@PREFIX@|$(PREFIX)|g' -e 's|@VERSION@|0.1.0|g' client/scanparse.pc.in \
+	    > $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
+	chmod 644 $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
 	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
 	install -m 644 models/clusters.db models/net.weights models/README.md \
 	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
@@ -270,7 +305,8 @@ install: all $(GEN_DIR)/collection.json
 	chmod -R u=rwX,go=rX $(DESTDIR)$(PREFIX)/share/scanparse/collection
 
 uninstall:
-	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
+	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a $(DESTDIR)$(PREFIX)/lib/$(CLIENT_SO_NAME) \
+	    $(DESTDIR)$(PREFIX)/lib/libscanparse-client.so $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc \
 	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen scanparse-models) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
@@ -286,6 +322,9 @@ install-list:
 	@for f in $(INSTALL_MAN1); do echo $(PREFIX)/share/man/man1/$$f; done
 	@for f in $(INSTALL_MAN8); do echo $(PREFIX)/share/man/man8/$$f; done
 	@echo $(PREFIX)/lib/libscanparse.a
+	@echo $(PREFIX)/lib/$(CLIENT_SO_NAME)
+	@echo $(PREFIX)/lib/pkgconfig/scanparse.pc
+	@echo $(PREFIX)/include/scanparse/client.h
 	@echo $(PREFIX)/include/scanparse/pipeline.h
 	@echo $(PREFIX)/share/scanparse/models/clusters.db
 	@echo $(PREFIX)/share/scanparse/models/net.weights
@@ -325,7 +364,8 @@ DEMO_ENDPOINT ?= tcp://127.0.0.1:5599
 # PCN's chair faces +X and is not in metres: its box (as a detector would give it, turned
 # 90 degrees about +Y) and --unscaled say so.
 DEMO_POSE := --pose-box -0.0003,-0.0022,-0.0002,0.456,0.739,0.478,1.5708 --unscaled
-demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
+demo: $(DAEMON_BIN) $(CLIENT_BIN) $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-models \
+      $(GEN_DIR)/collection.json
 	@rm -rf $(DEMO_DIR) && mkdir -p $(DEMO_DIR)
 	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models --collection $(GEN_DIR) \
 	    2>$(DEMO_DIR)/daemon.log & echo $$! > $(DEMO_DIR)/daemon.pid
@@ -437,7 +477,7 @@ FUZZ_CFLAGS     := -std=c11 -O1 -g -Wall -Wextra -Werror -Wno-unknown-pragmas \
 FUZZ_LIB_SRC    := core/error.c core/fileio.c core/token.c core/mesh.c core/meshio.c \
                    core/pointio.c core/geometry.c core/rng.c core/template.c core/lebuf.c \
                    core/clusterdb.c core/net.c proto/proto.c proto/protojson.c \
-                   proto/request.c proto/reply.c proto/scenereply.c daemon/config.c \
+                   proto/request.c proto/reply.c proto/scenereply.c daemon/config.c core/datadir.c \
                    daemon/log.c
 FUZZ_LIB_OBJ    := $(FUZZ_LIB_SRC:%.c=$(FUZZ_BUILD)/obj/%.o)
 FUZZ_LIB        := $(FUZZ_BUILD)/libparsers.a

@@ -26,6 +26,7 @@
 #include "proto.h"
 #include "scenecmd.h"
 #include "render.h"
+#include "resultdir.h"
 
 enum {
     EXIT_OK = 0,
@@ -45,8 +46,12 @@ static void usage(FILE *f)
 "\n"
 "  ping                      check that the daemon answers\n"
 "  status [--json]           the daemon's counters, queue, models and latencies\n"
-"  fit FILE --template NAME  fit one named template to the points of FILE\n"
-"  parse FILE                recover template, labels and mesh from a partial scan\n"
+"  fit FILE... --template NAME  fit one named template to the points of FILE (several\n"
+"                            files or a folder as for parse)\n"
+"  parse FILE...             recover template, labels and mesh from a partial scan; with\n"
+"                            several files or a folder (its .ply .pcd .xyz .obj) each goes\n"
+"                            to OUT/<stem>/, then a summary table; exit status non-zero\n"
+"                            when any failed (the first failure's)\n"
 "  scene FILE --boxes B.json a whole sensor frame and its object boxes (core/scenefile.h):\n"
 "                            writes scene.ply, scene.obj, objects.json [, completed.ply]\n"
 "                            options: --up x,y,z --yaw-unknown --complete --seed N --job ID\n"
@@ -89,10 +94,11 @@ static void usage(FILE *f)
 "  --stem S         which result, when DIR holds several\n"
 "  --no-legend      no title and no legend of the part colours\n"
 "\n"
-"Output (fit): STEM.template.json, STEM.labels.ply (points with label and colour),\n"
-"STEM.boxes.obj and STEM.boxes.ply (the fitted boxes, labelled). parse adds STEM.mesh.obj,\n"
-"STEM.mesh.ply and STEM.mesh.glb (the deformed retrieved mesh; the glb in the object's\n"
-"frame: metres, +Y up, one node per part). STEM is FILE's name without extension.\n"
+"Output: the one result folder of every scanparse tool (README, \"Result folders\"):\n"
+"--out DIR gets template.json (the reply header), points.ply (the points with part label\n"
+"and colour), boxes.obj and boxes.ply (the fitted boxes in the scan's frame, labelled);\n"
+"parse adds mesh.obj, mesh.ply and mesh.glb (the deformed retrieved mesh; the glb in the\n"
+"object's frame: metres, +Y up, one node per part).\n"
 "\n"
 "Exit status: 0 done; 1 the daemon answered with an error (its code is printed: busy,\n"
 "unavailable, too_many_points, ...); 2 bad usage; 3 the input file could not be read;\n"
@@ -107,6 +113,9 @@ typedef struct {
     double timeout_s;
     int retries, quiet, json;
     sp_proto_request req;
+    sp_scan_list *files;         /* the point files (a folder stands for its files); main's */
+    char done_template[SP_PROTO_NAME_MAX], done_family[SP_PROTO_NAME_MAX]; /* last job's */
+    double done_ms;
 } args;
 
 static int die(int code, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
@@ -153,130 +162,21 @@ static int parse_int_arg(const char *flag, const char *s, long lo, long hi, long
 
 /* ------------------------------------------------------------------ output files */
 
-static void stem_of(const char *path, char *out, size_t cap)
-{
-    const char *base = strrchr(path, '/');
-    base = base ? base + 1 : path;
-    snprintf(out, cap, "%s", base);
-    char *dot = strrchr(out, '.');
-    if (dot && dot != out)
-        *dot = '\0';
-}
-
-static int wrote(const args *a, const char *path)
-{
-    (void)a;
-    printf("wrote: %s\n", path);
-    return 0;
-}
-
-/* The reply header, minus its frame list, as the result's JSON document. */
-static int write_template_json(const args *a, const sp_proto_frame *header, const char *path)
-{
-    cJSON *root = cJSON_ParseWithLength(header->data, header->size);
-    if (!root)
-        return die(EXIT_OUTPUT, "%s: the reply header does not parse", path);
-    cJSON_DeleteItemFromObjectCaseSensitive(root, "frames");
-    char *text = cJSON_Print(root);
-    cJSON_Delete(root);
-    if (!text)
-        return die(EXIT_OUTPUT, "%s: no memory", path);
-    FILE *f = fopen(path, "w");
-    int bad = !f || fputs(text, f) < 0 || fputc('\n', f) < 0;
-    if (f && fclose(f))
-        bad = 1;
-    cJSON_free(text);
-    if (bad) {
-        remove(path);
-        return die(EXIT_OUTPUT, "%s: %s", path, strerror(errno));
-    }
-    return wrote(a, path);
-}
-
-/* Each box as 12 labelled triangles (outward normals), its corners moved by the row-major
- * 4x4 transform when one is given (parse: canonical frame -> the scan's). */
-static int boxes_mesh(const sp_proto_box *boxes, int n, const double *to_caller, sp_mesh *m,
-                      sp_error *err)
-{
-    static const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
-                                    {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
-    sp_mesh_init(m);
-    for (int b = 0; b < n; b++) {
-        int label = sp_mesh_label(m, boxes[b].label, err);
-        if (label < 0)
-            return err->code;
-        uint32_t v0 = 0;
-        for (int k = 0; k < 8; k++) {
-            float p[3];
-            for (int ax = 0; ax < 3; ax++)
-                p[ax] = boxes[b].centre[ax] + (((k >> ax) & 1) ? 0.5f : -0.5f) * boxes[b].size[ax];
-            if (to_caller) {
-                float q[3];
-                for (int r = 0; r < 3; r++)
-                    q[r] = (float)(to_caller[4 * r] * p[0] + to_caller[4 * r + 1] * p[1] +
-                                   to_caller[4 * r + 2] * p[2] + to_caller[4 * r + 3]);
-                memcpy(p, q, sizeof p);
-            }
-            uint32_t idx;
-            int rc = sp_mesh_add_vertex(m, p[0], p[1], p[2], &idx, err);
-            if (rc)
-                return rc;
-            if (k == 0)
-                v0 = idx;
-        }
-        for (int q = 0; q < 6; q++) {
-            const int *c = quads[q];
-            int rc = sp_mesh_add_face(m, v0 + c[0], v0 + c[1], v0 + c[2], label, err);
-            if (!rc)
-                rc = sp_mesh_add_face(m, v0 + c[0], v0 + c[2], v0 + c[3], label, err);
-            if (rc)
-                return rc;
-        }
-    }
-    return 0;
-}
-
-static int write_mesh_pair(const args *a, const sp_mesh *m, const char *dir, const char *stem,
-                           const char *what)
-{
-    const char *exts[2] = {"obj", "ply"};
-    for (int i = 0; i < 2; i++) {
-        char path[4096];
-        snprintf(path, sizeof path, "%s/%s.%s.%s", dir, stem, what, exts[i]);
-        sp_error err = {0};
-        if (sp_mesh_write(path, m, &err))
-            return die(EXIT_OUTPUT, "%s", err.msg);
-        wrote(a, path);
-    }
-    return 0;
-}
-
-static int write_points(const args *a, const sp_cloud_file *cloud, const int32_t *labels,
-                        const char (*names)[SP_PROTO_NAME_MAX], int n_names, const char *dir,
-                        const char *stem)
-{
-    char path[4096];
-    snprintf(path, sizeof path, "%s/%s.labels.ply", dir, stem);
-    const char *ptrs[SP_PROTO_MAX_LABELS];
-    for (int i = 0; i < n_names; i++)
-        ptrs[i] = names[i];
-    sp_error err = {0};
-    if (sp_points_write_ply(path, cloud->xyz, cloud->n, labels, NULL, ptrs, n_names, &err))
-        return die(EXIT_OUTPUT, "%s", err.msg);
-    return wrote(a, path);
-}
-
-static int ensure_dir(const char *dir)
-{
-    struct stat st;
-    if (stat(dir, &st) == 0)
-        return S_ISDIR(st.st_mode) ? 0 : die(EXIT_OUTPUT, "%s: not a folder", dir);
-    if (mkdir(dir, 0777) && errno != EEXIST)
-        return die(EXIT_OUTPUT, "%s: %s", dir, strerror(errno));
-    return 0;
-}
 
 /* ------------------------------------------------------------------ the calls */
+
+/* What the retries mean, said as they happen (proto/client.h: SP_CLIENT_EV_*). */
+void sp_client_say_progress(void *arg, int event, const char *job, int tries)
+{
+    const char *endpoint = arg;
+    if (event == SP_CLIENT_EV_TIMEOUT)
+        fprintf(stderr, "scanparse: no daemon answering at %s yet; is scanparsed running? "
+                "(no reply to job %s, try %d: trying again with the same job id)\n", endpoint,
+                job, tries);
+    else if (event == SP_CLIENT_EV_RUNNING)
+        fprintf(stderr, "scanparse: job %s is still running in the daemon at %s; waiting for "
+                "its reply\n", job, endpoint);
+}
 
 static int call(const args *a, sp_proto_request *req, sp_proto_reply *reply, sp_proto_msg *raw,
                 double *ms)
@@ -311,6 +211,10 @@ static int call(const args *a, sp_proto_request *req, sp_proto_reply *reply, sp_
     sp_client_options_default(&o);
     o.timeout_ms = (int)(a->timeout_s * 1000);
     o.retries = a->retries;
+    if (!a->quiet) {
+        o.progress = sp_client_say_progress;
+        o.progress_arg = (void *)a->endpoint;
+    }
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
     int tries;
@@ -332,6 +236,17 @@ static int call(const args *a, sp_proto_request *req, sp_proto_reply *reply, sp_
             sp_proto_msg_clear(raw);
         return EXIT_REFUSED;
     }
+    return 0;
+}
+
+/* The top folder of several results (OUT of OUT/<stem>/). */
+static int ensure_out(const char *dir)
+{
+    struct stat st;
+    if (stat(dir, &st) == 0)
+        return S_ISDIR(st.st_mode) ? 0 : die(EXIT_OUTPUT, "%s: not a folder", dir);
+    if (mkdir(dir, 0777) && errno != EEXIST)
+        return die(EXIT_OUTPUT, "%s: %s", dir, strerror(errno));
     return 0;
 }
 
@@ -436,83 +351,76 @@ static int cmd_job(args *a)
     a->req.xyz = NULL;
     if (rc)
         goto done;
-    if ((rc = ensure_dir(a->out_dir)))
-        goto done;
-    char stem[256], path[4096];
-    stem_of(a->file, stem, sizeof stem);
-    snprintf(path, sizeof path, "%s/%s.template.json", a->out_dir, stem);
-    if ((rc = write_template_json(a, &raw.f[0], path)))
-        goto done;
-    const sp_proto_box *boxes;
-    const double *to_caller = NULL;
-    int n_boxes;
-    if (r->type == SP_PROTO_T_FIT) {
+    a->done_ms = ms;
+    snprintf(a->done_template, sizeof a->done_template, "%s",
+             r->type == SP_PROTO_T_FIT ? r->fit.template_name : r->parse.template_name);
+    snprintf(a->done_family, sizeof a->done_family, "%s",
+             r->type == SP_PROTO_T_FIT ? "" : r->parse.family);
+    if (!a->quiet && r->type == SP_PROTO_T_FIT) {
         const sp_proto_fit_reply *f = &r->fit;
-        if (!a->quiet)
-            printf("fit %s: %zu points, energy %.5f (proj %.5f bbox %.5f min %.5f disent "
-                   "%.5f), %ld evaluations, %.1f ms in the daemon, %.1f ms in all\n",
-                   f->template_name, f->n_points, f->energy.total, f->energy.proj,
-                   f->energy.bbox, f->energy.min, f->energy.disent, f->evaluations, f->total_ms,
-                   ms);
-        if ((rc = write_points(a, &cloud, f->point_labels, f->labels, f->n_labels, a->out_dir,
-                               stem)))
-            goto done;
-        boxes = f->boxes;
-        n_boxes = f->n_boxes;
-    } else {
+        printf("fit %s: %zu points, energy %.5f (proj %.5f bbox %.5f min %.5f disent %.5f), "
+               "%ld evaluations, %.1f ms in the daemon, %.1f ms in all\n", f->template_name,
+               f->n_points, f->energy.total, f->energy.proj, f->energy.bbox, f->energy.min,
+               f->energy.disent, f->evaluations, f->total_ms, ms);
+    } else if (!a->quiet) {
         const sp_proto_parse_reply *p = &r->parse;
-        if (!a->quiet)
-            printf("parse: %s (%s), energy %.5f, retrieved %s, %.1f ms in the daemon\n",
-                   p->template_name, p->family, p->energy.total,
-                   p->has_retrieved ? p->retrieved_shape : "nothing", p->total_ms);
-        if (p->point_labels && (rc = write_points(a, &cloud, p->point_labels, p->labels,
-                                                  p->n_labels, a->out_dir, stem)))
-            goto done;
-        if (p->has_mesh) {
-            sp_mesh m;
-            sp_error err = {0};
-            sp_mesh_init(&m);
-            for (int i = 0; i < p->n_labels && !err.code; i++)
-                sp_mesh_label(&m, p->labels[i], &err);
-            for (size_t v = 0; v < p->n_vertices && !err.code; v++) {
-                uint32_t idx;
-                sp_mesh_add_vertex(&m, p->vertices[3 * v], p->vertices[3 * v + 1],
-                                   p->vertices[3 * v + 2], &idx, &err);
-            }
-            for (size_t f = 0; f < p->n_faces && !err.code; f++)
-                sp_mesh_add_face(&m, p->faces[3 * f], p->faces[3 * f + 1], p->faces[3 * f + 2],
-                                 p->face_labels[f], &err);
-            rc = err.code ? die(EXIT_OUTPUT, "mesh: %s", err.msg)
-                          : write_mesh_pair(a, &m, a->out_dir, stem, "mesh");
-            if (!rc && m.n_faces) {
-                float to_caller[16];
-                for (int k = 0; k < 16; k++)
-                    to_caller[k] = (float)p->to_caller[k];
-                snprintf(path, sizeof path, "%s/%s.mesh.glb", a->out_dir, stem);
-                rc = sp_gltf_write(path, &m, to_caller, &err) ? die(EXIT_OUTPUT, "%s", err.msg)
-                                                              : wrote(a, path);
-            }
-            sp_mesh_clear(&m);
-            if (rc)
-                goto done;
-        }
-        boxes = p->boxes;
-        n_boxes = p->n_boxes;
-        to_caller = p->to_caller;
+        printf("parse: %s (%s), energy %.5f, retrieved %s, %.1f ms in the daemon\n",
+               p->template_name, p->family, p->energy.total,
+               p->has_retrieved ? p->retrieved_shape : "nothing", p->total_ms);
     }
-    sp_mesh bm;
-    sp_error err = {0};
-    if (boxes_mesh(boxes, n_boxes, to_caller, &bm, &err))
-        rc = die(EXIT_OUTPUT, "boxes: %s", err.msg);
-    else
-        rc = write_mesh_pair(a, &bm, a->out_dir, stem, "boxes");
-    sp_mesh_clear(&bm);
+    char msg[512];
+    if (sp_resultdir_write(a->out_dir, &raw.f[0], r, cloud.xyz, cloud.n, msg, sizeof msg))
+        rc = die(EXIT_OUTPUT, "%s", msg);
 done:
     sp_proto_msg_clear(&raw);
     sp_proto_reply_clear(r);
     free(r);
     sp_cloud_file_clear(&cloud);
     return rc;
+}
+
+/* Several files (or a folder): each to OUT/<stem>/ with a job id of its own, progress on a
+ * terminal, a summary table; the exit status is the first failure's (0 when none). */
+static int cmd_many(args *a)
+{
+    const char *out = a->out_dir;
+    char job[SP_PROTO_JOB_MAX + 1];
+    snprintf(job, sizeof job, "%s", a->req.job);
+    int n = a->files->n, failed = 0, first_rc = 0;
+    int *codes = calloc((size_t)n + 1, sizeof *codes); /* owner: this function */
+    char (*what)[2 * SP_PROTO_NAME_MAX + 32] = calloc((size_t)n + 1, sizeof *what);
+    if (!codes || !what) {
+        free(codes);
+        free(what);
+        return die(EXIT_NO_REPLY, "no memory");
+    }
+    char dir[4096], stem[256];
+    for (int i = 0; i < n; i++) {
+        a->file = a->files->paths[i];
+        sp_scan_stem(a->file, stem, sizeof stem);
+        snprintf(dir, sizeof dir, "%s/%s", out, stem);
+        a->out_dir = dir;
+        /* one job id per file: the given (or made up) one and the file's number */
+        snprintf(a->req.job, sizeof a->req.job, "%.52s-%d", job, (i + 1) % 1000000);
+        sp_scan_progress(i + 1, n, a->file);
+        a->done_template[0] = a->done_family[0] = '\0';
+        codes[i] = ensure_out(out) ? EXIT_OUTPUT : cmd_job(a);
+        if (codes[i]) {
+            failed++;
+            if (!first_rc)
+                first_rc = codes[i];
+        }
+        snprintf(what[i], sizeof what[i], "%s%s%s%s", a->done_template,
+                 a->done_family[0] ? " (" : "", a->done_family, a->done_family[0] ? ")" : "");
+    }
+    printf("\n%-40s %-6s %s\n", "file", "exit", "result");
+    for (int i = 0; i < n; i++)
+        printf("%-40s %-6d %s\n", a->files->paths[i], codes[i], codes[i] ? "failed" : what[i]);
+    printf("%d of %d done, %d failed; results in %s/<stem>/\n", n - failed, n, failed, out);
+    a->out_dir = out;
+    free(codes);
+    free(what);
+    return first_rc;
 }
 
 /* scanparse render DIR [options]: no daemon, only the files of a result folder. */
@@ -604,7 +512,7 @@ static int cmd_keygen(int argc, char **argv)
 
 /* ------------------------------------------------------------------ arguments */
 
-int main(int argc, char **argv)
+static int run(int argc, char **argv, sp_scan_list *files)
 {
     if (argc < 2) {
         usage(stderr);
@@ -623,7 +531,7 @@ int main(int argc, char **argv)
         return cmd_keygen(argc, argv);
     args a = {.endpoint = getenv("SCANPARSE_ENDPOINT"), .out_dir = ".", .timeout_s = 10,
               .retries = 2, .server_key = getenv("SCANPARSE_SERVER_KEY"),
-              .client_key = getenv("SCANPARSE_CLIENT_KEY")};
+              .client_key = getenv("SCANPARSE_CLIENT_KEY"), .files = files};
     if (a.server_key && !*a.server_key)
         a.server_key = NULL;
     if (a.client_key && !*a.client_key)
@@ -656,9 +564,12 @@ int main(int argc, char **argv)
         i++;                                                               \
     } while (0)
         if (o[0] != '-') {
-            if (!needs_file || a.file)
+            if (!needs_file)
                 return die(EXIT_USAGE, "unexpected argument \"%s\" (see --help)", o);
-            a.file = o;
+            char msg[600];
+            if (sp_scan_list_add(a.files, o, msg, sizeof msg))
+                return die(EXIT_INPUT, "%s", msg);
+            a.file = a.files->paths[0];
         } else if (strcmp(o, "--quiet") == 0) {
             a.quiet = 1;
         } else if (strcmp(o, "--json") == 0 && type == SP_PROTO_T_STATUS) {
@@ -790,6 +701,15 @@ int main(int argc, char **argv)
     switch (type) {
     case SP_PROTO_T_PING: return cmd_ping(&a);
     case SP_PROTO_T_STATUS: return cmd_status(&a);
-    default: return cmd_job(&a);
+    default: break;
     }
+    return a.files->n == 1 && !a.files->from_folder ? cmd_job(&a) : cmd_many(&a);
+}
+
+int main(int argc, char **argv)
+{
+    sp_scan_list files = {0}; /* owner: main (the arguments' point files) */
+    int rc = run(argc, argv, &files);
+    sp_scan_list_clear(&files);
+    return rc;
 }

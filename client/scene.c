@@ -16,6 +16,7 @@
 #include "scene.h"
 #include "scenefile.h"
 #include "scenecmd.h"
+#include "resultdir.h"
 
 enum { OK = 0, REFUSED = 1, USAGE = 2, INPUT = 3, NO_REPLY = 4, OUTPUT = 5 };
 
@@ -35,17 +36,6 @@ static int floats(const char *s, float *out, int n)
         s = end + 1;
     }
     return *end ? -1 : 0;
-}
-
-static int write_file(const char *path, const void *data, size_t n)
-{
-    FILE *f = fopen(path, "wb");
-    int ok = f && fwrite(data, 1, n, f) == n;
-    if (f && fclose(f) != 0)
-        ok = 0;
-    if (!ok)
-        unlink(path);
-    return ok ? 0 : -1;
 }
 
 int sp_client_scene_main(int argc, char **argv, const char *endpoint)
@@ -187,6 +177,10 @@ int sp_client_scene_main(int argc, char **argv, const char *endpoint)
     sp_client_options_default(&co);
     co.timeout_ms = (int)(timeout_s * 1000);
     co.retries = retries;
+    if (!quiet) {
+        co.progress = sp_client_say_progress;
+        co.progress_arg = (void *)endpoint;
+    }
     int tries;
     if (sp_client_call(c, &msg, req->job, &co, r, &raw, &tries, &perr)) {
         free(r);
@@ -201,51 +195,10 @@ int sp_client_scene_main(int argc, char **argv, const char *endpoint)
         goto done;
     }
     const sp_proto_scene_reply *s = &r->scene;
-    struct stat st;
-    if (stat(out, &st) != 0 && mkdir(out, 0777) != 0 && errno != EEXIST) {
-        rc = fail(OUTPUT, out, strerror(errno));
+    char why[512];
+    if (sp_scenedir_write(out, &raw.f[0], s, cf.xyz, cf.rgb, cf.n, why, sizeof why)) {
+        rc = fail(OUTPUT, why, NULL);
         goto done;
-    }
-    char path[4096];
-    rc = OUTPUT;
-    snprintf(path, sizeof path, "%s/objects.json", out);
-    if (write_file(path, raw.f[0].data, raw.f[0].size)) {
-        fail(OUTPUT, path, "cannot write");
-        goto done;
-    }
-    printf("wrote: %s\n", path);
-    sp_mesh mesh;
-    sp_mesh_init(&mesh);
-    int mrc = 0;
-    for (int i = 0; i < s->n_mesh_labels && mrc >= 0; i++)
-        mrc = sp_mesh_label(&mesh, s->mesh_labels[i], &err);
-    for (size_t v = 0; v < s->n_vertices && mrc >= 0; v++)
-        mrc = sp_mesh_add_vertex(&mesh, s->vertices[3 * v], s->vertices[3 * v + 1],
-                                 s->vertices[3 * v + 2], NULL, &err) ? -1 : 0;
-    for (size_t f = 0; f < s->n_faces && mrc >= 0; f++)
-        mrc = sp_mesh_add_face(&mesh, s->faces[3 * f], s->faces[3 * f + 1], s->faces[3 * f + 2],
-                               s->face_labels[f], &err) ? -1 : 0;
-    const char *kinds[2] = {"scene.ply", "scene.obj"};
-    for (int k = 0; k < 2 && mrc >= 0; k++) {
-        snprintf(path, sizeof path, "%s/%s", out, kinds[k]);
-        if (sp_scene_write_merged(path, cf.xyz, cf.rgb, cf.n, s->point_objects, &mesh,
-                                  s->face_objects, &err))
-            mrc = -1;
-        else
-            printf("wrote: %s\n", path);
-    }
-    sp_mesh_clear(&mesh);
-    if (mrc < 0) {
-        fail(OUTPUT, err.msg, NULL);
-        goto done;
-    }
-    if (s->n_inferred) {
-        snprintf(path, sizeof path, "%s/completed.ply", out);
-        if (sp_scene_write_completed(path, cf.xyz, cf.n, s->inferred, s->n_inferred, &err)) {
-            fail(OUTPUT, err.msg, NULL);
-            goto done;
-        }
-        printf("wrote: %s\n", path);
     }
     if (!quiet) {
         printf("scene: %zu points, up (%.3f %.3f %.3f) %s, %.1f ms in the daemon\n", s->n_points,
@@ -262,6 +215,12 @@ int sp_client_scene_main(int argc, char **argv, const char *endpoint)
         }
     }
     rc = OK;
+    for (int k = 0; k < s->n_objects; k++)
+        if (!s->objects[k].ok)
+            rc = REFUSED; /* a box that could not be parsed: the scene is not all done */
+    if (rc && !quiet)
+        fprintf(stderr, "scanparse: scene %s: not every box was parsed (exit %d)\n", req->job,
+                rc);
 done:
     if (r)
         sp_proto_reply_clear(r);

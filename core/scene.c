@@ -799,7 +799,8 @@ int sp_scene_write_merged(const char *path, const float *xyz, const uint8_t *rgb
         rc = sp_fail(err, SP_ENOMEM, "%s: no memory for %zu vertices", path, nv);
         goto done;
     }
-    memcpy(v, mesh->v, 3 * mesh->n_vertices * sizeof *v);
+    if (mesh->n_vertices) /* an empty mesh (no object parsed) has no vertex array */
+        memcpy(v, mesh->v, 3 * mesh->n_vertices * sizeof *v);
     for (size_t i = 0; i < mesh->n_vertices; i++) {
         vlabel[i] = -1;
         memset(col + 3 * i, 200, 3);

@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "datadir.h"
 #include "fileio.h"
 #include "log.h"
 #include "proto.h"
@@ -19,8 +20,9 @@ void sp_config_default(sp_config *c)
     c->n_endpoints = 1;
     snprintf(c->endpoints[0], sizeof c->endpoints[0], "%s", SP_DEFAULT_ENDPOINT);
     c->endpoints_default = 1;
-    snprintf(c->models, sizeof c->models, "models");
-    snprintf(c->collection, sizeof c->collection, "build/collection");
+    /* ./models and ./build/collection in a checkout, the installed ones otherwise */
+    sp_datadir_models(c->models, sizeof c->models);
+    sp_datadir_collection(c->collection, sizeof c->collection);
     c->workers = 0;
     c->omp_threads = 0;
     c->queue_length = 64;

@@ -10,6 +10,7 @@
 #include "fit.h"
 #include "label.h"
 #include "pipeline.h"
+#include "resultreply.h"
 #include "scene.h"
 
 static double now_ms(void)
@@ -194,54 +195,6 @@ done:
     free(boxes);
 }
 
-static void parse_reply_from(const sp_job_input *in, const sp_parse_result *res,
-                             const sp_template *t, sp_proto_parse_reply *r)
-{
-    r->n_points = in->req->n_points;
-    snprintf(r->template_name, sizeof r->template_name, "%s", res->template_name);
-    snprintf(r->family, sizeof r->family, "%s", res->family);
-    r->n_params = res->n_params;
-    for (int i = 0; i < res->n_params && i < SP_PROTO_MAX_PARAMS; i++) {
-        snprintf(r->param_names[i], sizeof r->param_names[i], "%s", t->params[i].name);
-        r->params[i] = res->params[i];
-    }
-    r->n_boxes = res->n_boxes;
-    for (int i = 0; i < res->n_boxes && i < SP_PROTO_MAX_BOXES; i++) {
-        snprintf(r->boxes[i].node, sizeof r->boxes[i].node, "%s", t->nodes[i].name);
-        snprintf(r->boxes[i].label, sizeof r->boxes[i].label, "%s", res->box_labels[i]);
-        memcpy(r->boxes[i].centre, res->boxes[i].c, sizeof r->boxes[i].centre);
-        memcpy(r->boxes[i].size, res->boxes[i].s, sizeof r->boxes[i].size);
-    }
-    r->energy = (sp_proto_energy){res->terms.proj, res->terms.bbox, res->terms.min,
-                                  res->terms.disent, res->terms.total};
-    for (int i = 0; i < res->n_candidates && r->n_clusters < SP_PROTO_MAX_TOP_K; i++) {
-        sp_proto_cluster *c = &r->clusters[r->n_clusters++];
-        c->rank = i + 1;
-        c->id = res->candidates[i].cluster;
-        snprintf(c->template_name, sizeof c->template_name, "%s", res->candidates[i].template_name);
-        c->probability = res->candidates[i].probability;
-        c->has_energy = res->candidates[i].energy != 0;
-        c->energy = (float)res->candidates[i].energy;
-    }
-    for (int k = 0; k < 16; k++)
-        r->to_caller[k] = res->to_caller[k];
-    r->has_retrieved = res->shape >= 0;
-    snprintf(r->retrieved_shape, sizeof r->retrieved_shape, "%s", res->shape_id);
-    snprintf(r->retrieved_family, sizeof r->retrieved_family, "%s", res->shape_family);
-    r->n_labels = res->n_labels;
-    for (int i = 0; i < res->n_labels && i < SP_PROTO_MAX_LABELS; i++)
-        snprintf(r->labels[i], sizeof r->labels[i], "%s", res->label_names[i]);
-    snprintf(r->models.version, sizeof r->models.version, "%s", in->models->version);
-    r->models.generation = in->models->generation;
-    r->queue_ms = in->queue_ms;
-    r->classify_ms = 1e3 * res->seconds.classify;
-    r->fit_ms = 1e3 * res->seconds.fit;
-    r->retrieve_ms = 1e3 * res->seconds.retrieve;
-    r->deform_ms = 1e3 * res->seconds.deform;
-    r->label_ms = 1e3 * res->seconds.label;
-    r->total_ms = in->queue_ms + 1e3 * res->seconds.total;
-}
-
 /* parse: the recovery call (core/pipeline.h) on the worker, its result as the reply. */
 static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
 {
@@ -289,31 +242,11 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
         goto done;
     }
     const sp_template *t = sp_catalogue_template(sp_models_catalogue(models), res->template_name);
-    parse_reply_from(in, res, t, r);
-    if (req->parse.labels) {
-        r->point_labels = malloc(4 * req->n_points + 4);
-        if (!r->point_labels) {
-            fail(out, SP_PROTO_INTERNAL, "no memory for labels");
-            goto done;
-        }
-        for (size_t i = 0; i < req->n_points; i++)
-            r->point_labels[i] = res->point_labels[i];
-    }
-    if (po.want_mesh && res->mesh.n_faces) {
-        /* The reply owns copies: the result's mesh goes with the result. */
-        r->has_mesh = 1;
-        r->n_vertices = res->mesh.n_vertices;
-        r->n_faces = res->mesh.n_faces;
-        r->vertices = malloc(12 * r->n_vertices + 4);
-        r->faces = malloc(12 * r->n_faces + 4);
-        r->face_labels = malloc(4 * r->n_faces + 4);
-        if (!r->vertices || !r->faces || !r->face_labels) {
-            fail(out, SP_PROTO_INTERNAL, "no memory for the mesh");
-            goto done;
-        }
-        memcpy(r->vertices, res->mesh.v, 12 * r->n_vertices);
-        memcpy(r->faces, res->mesh.f, 12 * r->n_faces);
-        memcpy(r->face_labels, res->mesh.face_label, 4 * r->n_faces);
+    sp_reply_origin from = {in->models->version, in->models->generation, in->queue_ms};
+    if (sp_parse_reply_fill(res, t, req->n_points, req->parse.labels, po.want_mesh, &from, r,
+                            &err)) {
+        fail(out, SP_PROTO_INTERNAL, err.msg);
+        goto done;
     }
     sp_proto_error perr;
     if (sp_proto_encode_parse_reply(req->job, r, &out->reply, &perr)) {
@@ -325,12 +258,8 @@ done:
     if (res)
         sp_parse_result_clear(res);
     free(res);
-    if (r) {
-        free(r->point_labels);
-        free(r->vertices);
-        free(r->faces);
-        free(r->face_labels);
-    }
+    if (r)
+        sp_parse_reply_free(r);
     free(r);
 }
 
@@ -379,70 +308,12 @@ static void run_scene(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
         fail(out, code_of(rc, rc == SP_EINVAL), err.msg);
         goto done;
     }
-    r->n_points = req->n_points;
-    memcpy(r->up, res->up, sizeof r->up);
-    r->up_estimated = res->up_estimated;
-    r->has_plane = res->has_plane;
-    memcpy(r->plane_normal, res->plane.normal, sizeof r->plane_normal);
-    r->plane_d = res->plane.d;
-    r->plane_inliers = res->plane.inliers;
-    r->has_disagreement = !isnan(res->up_disagreement_deg);
-    r->up_disagreement_deg = r->has_disagreement ? res->up_disagreement_deg : 0;
-    snprintf(r->warning, sizeof r->warning, "%s", res->warning);
-    r->n_objects = res->n_objects;
-    r->objects = calloc((size_t)res->n_objects + 1, sizeof *r->objects);
-    if (!r->objects) {
-        fail(out, SP_PROTO_INTERNAL, "no memory for the scene reply");
+    sp_reply_origin from = {in->models->version, in->models->generation, in->queue_ms};
+    if (sp_scene_reply_fill(res, req->n_points, req->scene.mesh, &from,
+                            in->queue_ms + (now_ms() - t0), r, &err)) {
+        fail(out, SP_PROTO_INTERNAL, err.msg);
         goto done;
     }
-    size_t face = 0;
-    for (int k = 0; k < res->n_objects; k++) {
-        const sp_scene_object *ob = &res->objects[k];
-        sp_proto_scene_object *o = &r->objects[k];
-        o->ok = ob->code == 0;
-        snprintf(o->error, sizeof o->error, "%s", ob->message);
-        o->n_points = ob->n_points;
-        o->n_support = ob->n_support;
-        o->yaw = ob->yaw;
-        if (!o->ok)
-            continue;
-        snprintf(o->template_name, sizeof o->template_name, "%s", ob->result.template_name);
-        snprintf(o->family, sizeof o->family, "%s", ob->result.family);
-        snprintf(o->retrieved_shape, sizeof o->retrieved_shape, "%s", ob->result.shape_id);
-        o->energy = (float)ob->result.terms.total;
-        o->score = (float)ob->result.score;
-        for (int i = 0; i < 16; i++)
-            o->to_scene[i] = ob->result.to_caller[i];
-        o->n_labels = ob->result.n_labels < SP_PROTO_MAX_OBJECT_LABELS ? ob->result.n_labels
-                                                                       : SP_PROTO_MAX_OBJECT_LABELS;
-        for (int i = 0; i < o->n_labels; i++)
-            snprintf(o->labels[i], sizeof o->labels[i], "%s", ob->result.label_names[i]);
-        o->first_face = face;
-        o->n_faces = ob->result.mesh.n_faces;
-        face += o->n_faces;
-    }
-    r->n_mesh_labels = res->mesh.n_labels < SP_PROTO_MAX_LABELS ? res->mesh.n_labels
-                                                                : SP_PROTO_MAX_LABELS;
-    for (int i = 0; i < r->n_mesh_labels; i++)
-        snprintf(r->mesh_labels[i], sizeof r->mesh_labels[i], "%s", res->mesh.label_names[i]);
-    r->point_objects = res->point_object;
-    r->point_labels = res->point_label;
-    r->has_mesh = req->scene.mesh;
-    if (r->has_mesh) {
-        r->n_vertices = res->mesh.n_vertices;
-        r->n_faces = res->mesh.n_faces;
-        r->vertices = res->mesh.v;
-        r->faces = res->mesh.f;
-        r->face_objects = res->face_object;
-        r->face_labels = res->mesh.face_label;
-    }
-    r->n_inferred = res->n_inferred;
-    r->inferred = res->inferred_xyz;
-    r->inferred_objects = res->inferred_object;
-    snprintf(r->models.version, sizeof r->models.version, "%s", in->models->version);
-    r->models.generation = in->models->generation;
-    r->queue_ms = in->queue_ms;
-    r->total_ms = in->queue_ms + (now_ms() - t0);
     sp_proto_error perr;
     /* the reply borrows the result's arrays: encoded before the result is cleared */
     if (sp_proto_encode_scene_reply(req->job, r, &out->reply, &perr)) {
@@ -452,7 +323,7 @@ static void run_scene(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     out->code = SP_PROTO_OK;
 done:
     if (r)
-        free(r->objects);
+        sp_scene_reply_free(r);
     free(r);
     sp_scene_result_clear(res);
     free(res);

@@ -24,6 +24,8 @@ void sp_client_options_default(sp_client_options *o)
     o->timeout_ms = 10000;
     o->retries = 2;
     o->busy_retries = 5;
+    o->progress = NULL;
+    o->progress_arg = NULL;
 }
 
 static long long now_ms(void)
@@ -250,7 +252,7 @@ int sp_client_call(sp_client *c, const sp_proto_msg *req, const char *job,
     sp_proto_reply_init(reply);
     if (raw)
         sp_proto_msg_clear(raw);
-    int sends = 0, busy_left = opt->busy_retries, waits_left = opt->retries + 1, rc;
+    int sends = 0, busy_left = opt->busy_retries, rc;
     int timeouts = 0;
     sp_proto_msg got = {0};
 resend:
@@ -263,15 +265,17 @@ resend:
         rc = sp_client_recv(c, left > 0 ? (int)left : 0, &got, err);
         if (rc == SP_CLIENT_ENOREPLY) {
             if (timeouts++ < opt->retries) {
+                if (opt->progress)
+                    opt->progress(opt->progress_arg, SP_CLIENT_EV_TIMEOUT, job, sends);
                 /* Lazy Pirate: the old socket may be wedged; a new one with the same routing
                  * id takes over the daemon's side of the connection. */
                 if ((rc = sp_client_reconnect(c, err)))
                     goto out;
                 goto resend;
             }
-            sp_proto_fail(err, SP_PROTO_INTERNAL, "no reply from %s for job %s after %d tr%s "
-                          "of %d ms", c->endpoint, job, sends, sends == 1 ? "y" : "ies",
-                          opt->timeout_ms);
+            sp_proto_fail(err, SP_PROTO_INTERNAL, "no daemon answering at %s; is scanparsed "
+                          "running? (no reply for job %s after %d tr%s of %d ms)", c->endpoint,
+                          job, sends, sends == 1 ? "y" : "ies", opt->timeout_ms);
             goto out;
         }
         if (rc)
@@ -298,10 +302,12 @@ resend:
             sp_proto_msg_clear(&got);
             goto resend;
         }
-        if (reply->type == SP_PROTO_T_ERROR && reply->code == SP_PROTO_JOB_RUNNING &&
-            waits_left > 0) {
-            /* The daemon has the job: its reply will come on this routing id. */
-            waits_left--;
+        if (reply->type == SP_PROTO_T_ERROR && reply->code == SP_PROTO_JOB_RUNNING) {
+            /* The daemon has the job: its reply will come on this routing id. It is alive
+             * and working, so the timeouts start again (its job deadline bounds the wait). */
+            timeouts = 0;
+            if (opt->progress)
+                opt->progress(opt->progress_arg, SP_CLIENT_EV_RUNNING, job, sends);
             sp_proto_reply_clear(reply);
             sp_proto_msg_clear(&got);
             deadline = now_ms() + opt->timeout_ms;

@@ -24,10 +24,20 @@ enum {
 
 typedef struct sp_client sp_client;
 
+/* What sp_client_call tells a caller that wants to say it (the command-line client does;
+ * the library prints nothing): a try timed out and the request is sent again, or the
+ * daemon answered that the job is still running there (and the call waits on). */
+enum { SP_CLIENT_EV_TIMEOUT = 1, SP_CLIENT_EV_RUNNING };
+
 typedef struct {
     int timeout_ms;  /* per try; default 10000 */
-    int retries;     /* tries after the first; default 2 */
+    int retries;     /* tries after the first; default 2. A daemon that answers a retry with
+                        job_running is alive and working: the count starts again, so a job
+                        longer than the timeout is waited for (the daemon's job deadline
+                        bounds it), while a dead daemon still fails after retries + 1 tries */
     int busy_retries;/* extra tries spent on busy replies; default 5 */
+    void (*progress)(void *arg, int event, const char *job, int tries); /* or NULL */
+    void *progress_arg;
 } sp_client_options;
 
 void sp_client_options_default(sp_client_options *o);

@@ -372,6 +372,9 @@ typedef struct {
     int n_labels;
     char labels[SP_PROTO_MAX_OBJECT_LABELS][SP_PROTO_NAME_MAX];
     size_t first_face, n_faces;         /* its faces in the merged mesh */
+    int n_boxes;                        /* the fitted template's boxes (0 from older daemons) */
+    sp_proto_box boxes[SP_PROTO_MAX_BOXES]; /* canonical object frame (to_scene: the frame's);
+                                           node "" */
 } sp_proto_scene_object;
 
 typedef struct {

@@ -56,6 +56,19 @@ static cJSON *encode_object(const sp_proto_scene_object *o, int index)
         ADD(j, "score", pj_float(o->score));
         ADD(j, "to_scene", pj_doubles(o->to_scene, 16));
         ADD(j, "labels", strings(o->labels[0], sizeof o->labels[0], o->n_labels));
+        /* the fitted boxes, canonical object frame, as a parse reply's template.boxes */
+        cJSON *bs = cJSON_CreateArray();
+        for (int i = 0; bs && i < o->n_boxes; i++) {
+            cJSON *b = cJSON_CreateObject();
+            ADD(b, "label", cJSON_CreateString(o->boxes[i].label));
+            ADD(b, "centre", pj_floats(o->boxes[i].centre, 3));
+            ADD(b, "size", pj_floats(o->boxes[i].size, 3));
+            if (!b || !cJSON_AddItemToArray(bs, b)) {
+                cJSON_Delete(b);
+                bad = 1;
+            }
+        }
+        ADD(j, "boxes", bs);
         cJSON *f = cJSON_CreateObject();
         ADD(f, "first", NUM(o->first_face));
         ADD(f, "count", NUM(o->n_faces));
@@ -234,6 +247,27 @@ static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_pro
         snprintf(o->retrieved_shape, sizeof o->retrieved_shape, "%s", rt->valuestring);
     GET_INT(f, "faces", "first", 0, 4e9, o->first_face);
     GET_INT(f, "faces", "count", 0, 4e9, o->n_faces);
+    /* boxes: optional (daemons before issue 16 leave them out) */
+    const cJSON *bs;
+    if ((rc = pj_array(c, where, "boxes", 0, SP_PROTO_MAX_BOXES, &bs, &o->n_boxes, err)))
+        return rc;
+    int k = 0;
+    for (const cJSON *b = bs ? bs->child : NULL; b; b = b->next, k++) {
+        char bw[48];
+        snprintf(bw, sizeof bw, "%s.boxes[%d]", where, k);
+        if (!cJSON_IsObject(b))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected an object", bw);
+        double cc[3], ss[3];
+        if ((rc = pj_string(b, bw, "label", 1, o->boxes[k].label, sizeof o->boxes[k].label,
+                            NULL, NULL, err)) ||
+            (rc = pj_numbers(b, bw, "centre", 1, 3, -BIG, BIG, cc, NULL, err)) ||
+            (rc = pj_numbers(b, bw, "size", 1, 3, 0, BIG, ss, NULL, err)))
+            return rc;
+        for (int a = 0; a < 3; a++) {
+            o->boxes[k].centre[a] = (float)cc[a];
+            o->boxes[k].size[a] = (float)ss[a];
+        }
+    }
     return 0;
 }
 

@@ -289,12 +289,125 @@ void sp_render_panel_rect(const sp_render_options *o, int panel, int rect[4])
     rect[3] = o->panel;
 }
 
+/* A scene folder (objects.json of `scanparse scene` or `scanparse-local scene`): the
+ * frame's points grey (frame.ply), each object's boxes (its fitted template, moved by its
+ * to_scene) and meshes in place (scene.ply: the recovered meshes), all turned so that the
+ * frame's up is the picture's +Y. */
+static int load_scene_folder(const char *dir, sp_render_scene *s, sp_error *err)
+{
+    char path[4400];
+    snprintf(path, sizeof path, "%s/objects.json", dir);
+    size_t n;
+    char *text = sp_read_file(path, (size_t)64 << 20, &n, err); /* owner: this function */
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_ParseWithLength(text, n);
+    free(text);
+    int rc = 0;
+    const cJSON *objs = cJSON_GetObjectItemCaseSensitive(root, "objects");
+    float up[3] = {0, 1, 0};
+    if (!cJSON_IsArray(objs)) {
+        rc = sp_fail(err, SP_EFORMAT, "%s: no objects: not a scene folder", path);
+        goto done;
+    }
+    read_vec(cJSON_GetObjectItemCaseSensitive(root, "up"), "vector", up, 3);
+    /* a rotation taking up to +Y: rows x', y' = up, z' (right-handed) */
+    float len = sqrtf(up[0] * up[0] + up[1] * up[1] + up[2] * up[2]);
+    if (!(len > 0))
+        up[0] = 0, up[1] = 1, up[2] = 0, len = 1;
+    float y[3] = {up[0] / len, up[1] / len, up[2] / len};
+    float a[3] = {fabsf(y[0]) < 0.9f ? 1.0f : 0.0f, fabsf(y[0]) < 0.9f ? 0.0f : 1.0f, 0};
+    float z[3] = {a[1] * y[2] - a[2] * y[1], a[2] * y[0] - a[0] * y[2], a[0] * y[1] - a[1] * y[0]};
+    float zl = sqrtf(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+    for (int k = 0; k < 3; k++)
+        z[k] /= zl;
+    float x[3] = {y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2], y[0] * z[1] - y[1] * z[0]};
+    float to_view[16] = {x[0], x[1], x[2], 0, y[0], y[1], y[2], 0, z[0], z[1], z[2], 0, 0, 0, 0, 1};
+    int k = 0;
+    const cJSON *o;
+    cJSON_ArrayForEach(o, objs) {
+        const cJSON *st = cJSON_GetObjectItemCaseSensitive(o, "status");
+        const cJSON *bs = cJSON_GetObjectItemCaseSensitive(o, "boxes");
+        const cJSON *fam = cJSON_GetObjectItemCaseSensitive(o, "family");
+        float m[16];
+        if (!cJSON_IsString(st) || strcmp(st->valuestring, "ok") || !cJSON_IsArray(bs) ||
+            read_vec(o, "to_scene", m, 16))
+            continue;
+        char name[64];
+        snprintf(name, sizeof name, "%d %.40s", k++,
+                 cJSON_IsString(fam) ? fam->valuestring : "object");
+        int label = label_index(s, name, err);
+        if (label < 0) {
+            rc = err->code;
+            goto done;
+        }
+        const cJSON *b;
+        cJSON_ArrayForEach(b, bs) {
+            float c[3], sz[3];
+            if (s->n_boxes == SP_RENDER_MAX_BOXES || read_vec(b, "centre", c, 3) ||
+                read_vec(b, "size", sz, 3))
+                break;
+            for (int q = 0; q < 8; q++) {
+                float p[3], w[3];
+                for (int ax = 0; ax < 3; ax++)
+                    p[ax] = c[ax] + (((q >> ax) & 1) ? 0.5f : -0.5f) * sz[ax];
+                apply(m, p, w);
+                apply(to_view, w, s->box[s->n_boxes][q]);
+            }
+            s->box_label[s->n_boxes++] = label;
+        }
+    }
+    /* the frame's points with depth (label = object index: not a part, so grey) */
+    snprintf(path, sizeof path, "%s/frame.ply", dir);
+    if (file_exists(path)) {
+        sp_cloud_file cf;
+        if ((rc = sp_points_read_ply(path, NULL, &cf, err)))
+            goto done;
+        s->xyz = malloc(3 * (cf.n ? cf.n : 1) * sizeof *s->xyz);
+        s->point_label = malloc((cf.n ? cf.n : 1) * sizeof *s->point_label);
+        if (!s->xyz || !s->point_label)
+            rc = sp_fail(err, SP_ENOMEM, "%s: no memory for %zu points", path, cf.n);
+        for (size_t i = 0; !rc && i < cf.n; i++) {
+            apply(to_view, cf.xyz + 3 * i, s->xyz + 3 * i);
+            s->point_label[i] = -1;
+        }
+        s->n_points = cf.n;
+        sp_cloud_file_clear(&cf);
+        if (rc)
+            goto done;
+    }
+    snprintf(path, sizeof path, "%s/scene.ply", dir);
+    if (file_exists(path)) {
+        sp_mesh mesh;
+        if ((rc = sp_mesh_read(path, &mesh, err)))
+            goto done;
+        rc = sp_render_scene_set_mesh(s, &mesh, to_view, err);
+        sp_mesh_clear(&mesh);
+        if (rc)
+            goto done;
+    }
+    snprintf(s->title, sizeof s->title, "scene: %d objects", k);
+done:
+    cJSON_Delete(root);
+    return rc;
+}
+
 int sp_render_scene_load(const char *dir, const char *stem, sp_render_scene *s, sp_error *err)
 {
     memset(s, 0, sizeof *s);
     sp_mesh_init(&s->mesh);
     char json[4096], prefix[300], path[4400];
     float to_canonical[16];
+    snprintf(path, sizeof path, "%s/objects.json", dir);
+    if (!stem && file_exists(path)) {
+        snprintf(json, sizeof json, "%s/template.json", dir);
+        if (!file_exists(json)) {
+            int src = load_scene_folder(dir, s, err);
+            if (src)
+                sp_render_scene_clear(s);
+            return src;
+        }
+    }
     int rc = find_result(dir, stem, json, sizeof json, prefix, sizeof prefix, err);
     if (rc || (rc = load_json(json, s, to_canonical, err)))
         goto fail;

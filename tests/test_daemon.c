@@ -1350,8 +1350,7 @@ TEST(daemon_client_binary_reads_scans_writes_results_and_exits_with_its_codes)
     const char *fit[] = {"fit", "tests/data/pcn-partial/chair.pcd", "--template", "chair_four_legs",
                          "--endpoint", d.endpoint, "--out", outdir, "--starts", "2", NULL};
     CHECK_INT(run_client(fit, out, sizeof out), 0);
-    const char *files[] = {"chair.template.json", "chair.labels.ply", "chair.boxes.obj",
-                           "chair.boxes.ply"};
+    const char *files[] = {"template.json", "points.ply", "boxes.obj", "boxes.ply"};
     for (int i = 0; i < 4; i++) {
         char p[PATH_MAX + 64];
         snprintf(p, sizeof p, "%s/%s", outdir, files[i]);

@@ -468,7 +468,7 @@ TEST(entry_daemon_status_and_replies_report_the_models_content_version)
                          "--max-evals", "200", "--endpoint", d.endpoint, "--out", outdir, NULL};
     CHECK_INT(run_prog("client/scanparse", fit, out, sizeof out), 0);
     char tj[PATH_MAX];
-    snprintf(tj, sizeof tj, "%s/chair.template.json", outdir);
+    snprintf(tj, sizeof tj, "%s/template.json", outdir);
     size_t n;
     char *json = sp_read_file(tj, 1 << 22, &n, NULL);
     CHECK(json && vi[0] && strstr(json, vi));
@@ -705,4 +705,253 @@ TEST(entry_parse_never_gives_a_mesh_label_outside_the_family)
     }
     sp_samples_clear(&smp);
     rm_dir(dir);
+}
+
+/* ------------------------------------------------------------------ one result format */
+
+#include <cJSON.h>
+#include <dirent.h>
+
+/* Whether a and b have the same keys at every level (arrays: their first elements), the
+ * keys named in `skip` aside; the first difference is printed. */
+static int same_keys(const cJSON *a, const cJSON *b, const char *where)
+{
+    if (cJSON_IsObject(a) != cJSON_IsObject(b) || cJSON_IsArray(a) != cJSON_IsArray(b)) {
+        printf("    %s: an object or array in one, not in the other\n", where);
+        return 0;
+    }
+    if (cJSON_IsArray(a))
+        return !a->child || !b->child || same_keys(a->child, b->child, where);
+    if (!cJSON_IsObject(a))
+        return 1;
+    for (int pass = 0; pass < 2; pass++) {
+        const cJSON *x = pass ? b : a, *y = pass ? a : b;
+        for (const cJSON *e = x->child; e; e = e->next) {
+            char w[256];
+            snprintf(w, sizeof w, "%.200s.%.40s", where, e->string);
+            const cJSON *o = cJSON_GetObjectItemCaseSensitive(y, e->string);
+            if (!o) {
+                printf("    %s: only in the %s\n", w, pass ? "second" : "first");
+                return 0;
+            }
+            if (!pass && !same_keys(e, o, w))
+                return 0;
+        }
+    }
+    return 1;
+}
+
+static cJSON *read_json(const char *dir, const char *name)
+{
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    size_t n;
+    char *text = sp_read_file(path, 1 << 26, &n, NULL);
+    cJSON *j = text ? cJSON_Parse(text) : NULL;
+    free(text);
+    return j;
+}
+
+/* The file names of dir, sorted, one string ("a b c"). */
+static void file_list(const char *dir, char *out, size_t cap)
+{
+    char names[32][64];
+    int n = 0;
+    DIR *d = opendir(dir);
+    struct dirent *e;
+    while (d && (e = readdir(d)) && n < 32)
+        if (e->d_name[0] != '.')
+            snprintf(names[n++], sizeof names[0], "%.63s", e->d_name);
+    if (d)
+        closedir(d);
+    qsort(names, (size_t)n, sizeof names[0], (int (*)(const void *, const void *))strcmp);
+    out[0] = '\0';
+    for (int i = 0; i < n; i++) {
+        size_t len = strlen(out);
+        snprintf(out + len, cap - len, "%s%s", i ? " " : "", names[i]);
+    }
+}
+
+#define DEMO_BOX "-0.0003,-0.0022,-0.0002,0.456,0.739,0.478,1.5708"
+
+TEST(entry_one_result_format_from_the_client_and_the_local_tool)
+{
+    char root[64], coll[128], cdir[160], ldir[160], out[16384], gen[PATH_MAX];
+    if (entry_binary("tools/scanparse-gen", gen, sizeof gen))
+        return;
+    REQUIRE(temp_dir(root, sizeof root) == 0);
+    snprintf(coll, sizeof coll, "%s/collection", root);
+    char cmd[PATH_MAX * 2];
+    snprintf(cmd, sizeof cmd, "%s --out %s --per-family 200 --seed 2018 --format ply "
+             ">/dev/null 2>&1", gen, coll);
+    REQUIRE(system(cmd) == 0);
+    entry_daemon d;
+    int rc = entry_daemon_start(&d, "models", coll, root);
+    if (rc == 1) {
+        rm_dir(root);
+        return;
+    }
+    REQUIRE(rc == 0);
+    /* parse: the same scan and flags through the daemon and locally */
+    snprintf(cdir, sizeof cdir, "%s/client", root);
+    snprintf(ldir, sizeof ldir, "%s/local", root);
+    const char *client[] = {"parse", CHAIR, "--pose-box", DEMO_BOX, "--unscaled", "--seed", "3",
+                            "--endpoint", d.endpoint, "--timeout", "60", "--out", cdir, NULL};
+    CHECK_INT(run_prog("client/scanparse", client, out, sizeof out), 0);
+    const char *local[] = {"parse", CHAIR, "--pose-box", DEMO_BOX, "--unscaled", "--seed", "3",
+                           "--models", "models", "--collection", coll, "--out", ldir, NULL};
+    CHECK_INT(run_prog("tools/scanparse-local", local, out, sizeof out), 0);
+    char fc[512], fl[512];
+    file_list(cdir, fc, sizeof fc);
+    file_list(ldir, fl, sizeof fl);
+    CHECK(strcmp(fc, "boxes.obj boxes.ply mesh.glb mesh.obj mesh.ply points.pcd points.ply "
+                     "template.json") == 0);
+    if (strcmp(fc, fl))
+        printf("    client: %s\n    local:  %s\n", fc, fl);
+    CHECK(strcmp(fc, fl) == 0);
+    cJSON *a = read_json(cdir, "template.json"), *b = read_json(ldir, "template.json");
+    CHECK(a && b && same_keys(a, b, "template.json"));
+    if (a && b) {
+        const cJSON *ta = cJSON_GetObjectItem(a, "template"), *tb = cJSON_GetObjectItem(b, "template");
+        CHECK(ta && tb && cJSON_GetObjectItem(ta, "to_caller") && cJSON_GetObjectItem(ta, "boxes"));
+        const char *na = cJSON_GetStringValue(cJSON_GetObjectItem(ta, "name"));
+        const char *nb = cJSON_GetStringValue(cJSON_GetObjectItem(tb, "name"));
+        printf("    client %s, local %s\n", na ? na : "?", nb ? nb : "?");
+        CHECK(na && nb && !strcmp(na, nb));
+    }
+    cJSON_Delete(a);
+    cJSON_Delete(b);
+    /* both draw */
+    const char *render_c[] = {"render", cdir, NULL}, *render_l[] = {"render", ldir, NULL};
+    CHECK_INT(run_prog("client/scanparse", render_c, out, sizeof out), 0);
+    CHECK_INT(run_prog("client/scanparse", render_l, out, sizeof out), 0);
+    /* a scene: the same folder from both, each object with its fitted boxes */
+    const char *boxes = "tests/data/scenes/table_scene_mug_stereo_textured.boxes.json";
+    const char *frame = "tests/data/pcl-scans/table_scene_mug_stereo_textured.pcd";
+    snprintf(cdir, sizeof cdir, "%s/scene-client", root);
+    snprintf(ldir, sizeof ldir, "%s/scene-local", root);
+    const char *cs[] = {"scene", frame, "--boxes", boxes, "--endpoint", d.endpoint, "--timeout",
+                        "120", "--out", cdir, NULL};
+    int crc = run_prog("client/scanparse", cs, out, sizeof out);
+    const char *ls[] = {"scene", frame, "--boxes", boxes, "--models", "models", "--collection",
+                        coll, "--out", ldir, NULL};
+    int lrc = run_prog("tools/scanparse-local", ls, out, sizeof out);
+    CHECK_INT(crc, lrc);
+    file_list(cdir, fc, sizeof fc);
+    file_list(ldir, fl, sizeof fl);
+    CHECK(strcmp(fc, "frame.ply objects.json scene.obj scene.ply") == 0);
+    CHECK(strcmp(fc, fl) == 0);
+    a = read_json(cdir, "objects.json");
+    b = read_json(ldir, "objects.json");
+    CHECK(a && b && same_keys(a, b, "objects.json"));
+    int with_boxes = 0;
+    const cJSON *objs = a ? cJSON_GetObjectItem(a, "objects") : NULL, *o;
+    cJSON_ArrayForEach(o, objs)
+        with_boxes += cJSON_GetArraySize(cJSON_GetObjectItem(o, "boxes")) > 0;
+    CHECK(with_boxes > 0);
+    cJSON_Delete(a);
+    cJSON_Delete(b);
+    /* a box where the frame has no points: that object fails, and so does the exit status */
+    char bad_boxes[200];
+    snprintf(bad_boxes, sizeof bad_boxes, "%s/bad.boxes.json", root);
+    REQUIRE(write_text_file(bad_boxes, "{\"boxes\": [{\"centre\": [40, 40, 40], \"size\": "
+                                       "[0.3, 0.3, 0.3], \"name\": \"nothing here\"}]}\n") == 0);
+    char bdir[200];
+    snprintf(bdir, sizeof bdir, "%s/scene-bad", root);
+    const char *cb[] = {"scene", frame, "--boxes", bad_boxes, "--endpoint", d.endpoint,
+                        "--timeout", "120", "--out", bdir, NULL};
+    CHECK_INT(run_prog("client/scanparse", cb, out, sizeof out), 1);
+    CHECK(strstr(out, "not every box was parsed") != NULL);
+    const char *lb[] = {"scene", frame, "--boxes", bad_boxes, "--models", "models",
+                        "--collection", coll, "--out", bdir, NULL};
+    CHECK_INT(run_prog("tools/scanparse-local", lb, out, sizeof out), 1);
+    CHECK(strstr(out, "not every box was parsed") != NULL);
+    /* render draws a scene folder: the frame grey, the objects' meshes and boxes in place */
+    const char *rs[] = {"render", cdir, NULL};
+    CHECK_INT(run_prog("client/scanparse", rs, out, sizeof out), 0);
+    char png[200];
+    snprintf(png, sizeof png, "%s/view.png", cdir);
+    CHECK(access(png, F_OK) == 0);
+    CHECK_INT(entry_daemon_stop(&d), 0);
+    if (sp_test_failures())
+        print_file(d.log);
+    rm_dir(root);
+}
+
+/* ------------------------------------------------------------------ work in bulk */
+
+TEST(entry_bulk_parse_of_a_folder_gives_a_folder_each_a_table_and_the_exit_status)
+{
+    char root[64], scans[128], p[256], out[32768], dst[160];
+    REQUIRE(temp_dir(root, sizeof root) == 0);
+    snprintf(scans, sizeof scans, "%s/scans", root);
+    REQUIRE(mkdir(scans, 0755) == 0);
+    size_t n;
+    char *chair = sp_read_file(CHAIR, 1 << 20, &n, NULL);
+    REQUIRE(chair);
+    static const char *const names[] = {"a.pcd", "b.pcd"};
+    for (int i = 0; i < 2; i++) {
+        snprintf(p, sizeof p, "%s/%s", scans, names[i]);
+        FILE *f = fopen(p, "wb");
+        CHECK(f && fwrite(chair, 1, n, f) == n);
+        if (f)
+            fclose(f);
+    }
+    free(chair);
+    snprintf(p, sizeof p, "%s/c.xyz", scans);
+    REQUIRE(write_text_file(p, "1 2\n") == 0); /* unreadable: the run goes on, exit != 0 */
+    snprintf(dst, sizeof dst, "%s/local", root);
+    const char *local[] = {"parse", scans, "--no-mesh", "--out", dst, NULL};
+    int rc = run_prog("tools/scanparse-local", local, out, sizeof out);
+    if (rc != -2) {
+        CHECK_INT(rc, 1);
+        CHECK(strstr(out, "2 of 3 done, 1 failed") != NULL);
+        for (int i = 0; i < 2; i++) {
+            snprintf(p, sizeof p, "%s/%c/template.json", dst, 'a' + i);
+            CHECK(access(p, F_OK) == 0);
+        }
+    }
+    /* the client: the same over the daemon, fit and parse alike */
+    entry_daemon d;
+    rc = entry_daemon_start(&d, "models", root, root);
+    if (rc == 1) {
+        rm_dir(root);
+        return;
+    }
+    REQUIRE(rc == 0);
+    snprintf(dst, sizeof dst, "%s/client", root);
+    const char *fit[] = {"fit", scans, "--template", "chair_four_legs", "--starts", "1",
+                         "--max-evals", "300", "--endpoint", d.endpoint, "--out", dst, NULL};
+    CHECK_INT(run_prog("client/scanparse", fit, out, sizeof out), 3); /* c.xyz: input */
+    CHECK(strstr(out, "2 of 3 done, 1 failed") != NULL);
+    CHECK(strstr(out, "chair_four_legs") != NULL);
+    for (int i = 0; i < 2; i++) {
+        snprintf(p, sizeof p, "%s/%c/points.pcd", dst, 'a' + i);
+        CHECK(access(p, F_OK) == 0); /* PCD beside PLY */
+    }
+    /* two good files named one by one: exit 0 */
+    char a[256], b[256];
+    snprintf(a, sizeof a, "%s/a.pcd", scans);
+    snprintf(b, sizeof b, "%s/b.pcd", scans);
+    const char *two[] = {"fit", a, b, "--template", "chair_four_legs", "--starts", "1",
+                         "--max-evals", "300", "--endpoint", d.endpoint, "--out", dst, NULL};
+    CHECK_INT(run_prog("client/scanparse", two, out, sizeof out), 0);
+    CHECK(strstr(out, "2 of 2 done, 0 failed") != NULL);
+    /* a job longer than the client's timeout: the retry finds it still running */
+    const char *slow[] = {"fit", CHAIR, "--template", "chair_arms", "--starts", "8",
+                          "--max-evals", "400000", "--endpoint", d.endpoint, "--timeout", "0.3",
+                          "--retries", "1", "--out", dst, NULL};
+    CHECK_INT(run_prog("client/scanparse", slow, out, sizeof out), 0);
+    CHECK(strstr(out, "still running in the daemon") != NULL);
+    CHECK_INT(entry_daemon_stop(&d), 0);
+    /* nobody there: the first message says so */
+    const char *dead[] = {"ping", "--endpoint", d.endpoint, "--timeout", "0.2", "--retries", "1",
+                          NULL};
+    CHECK_INT(run_prog("client/scanparse", dead, out, sizeof out), 4);
+    char want[128];
+    snprintf(want, sizeof want, "no daemon answering at %s", d.endpoint);
+    const char *first = strstr(out, "scanparse: ");
+    CHECK(first && strncmp(first + 11, want, strlen(want)) == 0);
+    CHECK(strstr(out, "is scanparsed running?") != NULL);
+    rm_dir(root);
 }

@@ -25,19 +25,21 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include <errno.h>
 #include <math.h>
-#include <sys/stat.h>
 
-#include <cJSON.h>
 
+
+#include "datadir.h"
 #include "pipeline.h"
 #include "proto.h"
 #include "scene.h"
 #include "scenefile.h"
 #include "pointio.h"
-#include "results.h"
+#include "resultdir.h"
+#include "resultreply.h"
 
 /* n finite numbers separated by commas, nothing else. */
 static int parse_doubles(const char *s, double *out, int n)
@@ -94,7 +96,7 @@ static void family_name(const char *s, char *out, size_t cap)
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: scanparse-local parse FILE [--out DIR] [--models DIR] [--collection DIR]\n"
+    fprintf(f, "usage: scanparse-local parse FILE... [--out DIR] [--models DIR] [--collection DIR]\n"
                "         [--family F] [--pose-box cx,cy,cz,sx,sy,sz,yaw] [--pose-matrix M]\n"
                "         [--sensor-origin x,y,z] [--seed S] [--top-k K] [--max-points N]\n"
                "         [--no-mesh] [--unscaled]\n"
@@ -104,10 +106,15 @@ static void usage(FILE *f)
                "\n"
                "The whole method on one scan file, without a daemon, with the options, units and\n"
                "checks of `scanparse parse` (what the daemon refuses, this refuses).\n"
-               "FILE: .ply, .pcd, .xyz, .obj; points with NaN coordinates are dropped.\n"
+               "FILE: .ply, .pcd, .xyz, .obj; points with NaN coordinates are dropped. Several\n"
+               "files or a folder (its point files): each to DIR/<stem>/, progress on a\n"
+               "terminal, a summary table, exit status 1 when any failed.\n"
                "  --out DIR         result folder (default result)\n"
-               "  --models DIR      templates/, clusters.db, net.weights (default models)\n"
-               "  --collection DIR  the collection's meshes (default build/collection)\n"
+               "  --models DIR      templates/, clusters.db, net.weights (default ./models when\n"
+               "                    there, else DATADIR/models: DATADIR is $SCANPARSE_DATADIR\n"
+               "                    or the install prefix's share/scanparse, compiled in)\n"
+               "  --collection DIR  the collection's meshes (default ./build/collection when\n"
+               "                    there, else DATADIR/collection)\n"
                "  --family F        a family hint (chair, table, ...; case does not matter)\n"
                "  --pose-box B      the object's box in the file's frame, +Y up: centre and size\n"
                "                    in metres, yaw in RADIANS about +Y (-6.2832 .. 6.2832;\n"
@@ -131,68 +138,46 @@ static void usage(FILE *f)
                "default) .. 1024.\n", SP_PROTO_MAX_TOP_K, SP_PROTO_MAX_FIT_POINTS);
 }
 
-static cJSON *vec3(const float *v)
+static const char *models_version(const sp_models *m)
 {
-    double d[3] = {v[0], v[1], v[2]};
-    return cJSON_CreateDoubleArray(d, 3);
+    return sp_models_version(m);
 }
 
-/* The scene's summary and each object's result as one JSON document (caller frees). */
-static char *scene_json(const sp_scene_result *r, const sp_scene_boxes *bx)
+/* The scene as the daemon answers it (daemon/resultreply.h), through the codec, into the
+ * one scene folder (client/resultdir.h). */
+static int write_scene(const char *out, const sp_scene_result *r, const sp_cloud_file *cf,
+                       const char *version, sp_error *err)
 {
-    cJSON *root = cJSON_CreateObject();
-    cJSON *up = cJSON_AddObjectToObject(root, "up");
-    cJSON_AddItemToObject(up, "vector", vec3(r->up));
-    cJSON_AddBoolToObject(up, "estimated", r->up_estimated);
-    if (r->has_plane) {
-        cJSON *pl = cJSON_AddObjectToObject(up, "support_plane");
-        cJSON_AddItemToObject(pl, "normal", vec3(r->plane.normal));
-        cJSON_AddNumberToObject(pl, "d", r->plane.d);
-        cJSON_AddNumberToObject(pl, "inliers", (double)r->plane.inliers);
-        cJSON_AddNumberToObject(pl, "sampled", (double)r->plane.sampled);
+    sp_reply_origin from = {version, 1, 0};
+    sp_proto_scene_reply *sr = malloc(sizeof *sr); /* owner: this function */
+    sp_proto_reply *back = malloc(sizeof *back);   /* owner: this function */
+    sp_proto_msg msg = {0};
+    sp_proto_error perr;
+    int rc = 0;
+    if (!sr || !back) {
+        free(sr);
+        free(back);
+        return sp_fail(err, SP_ENOMEM, "no memory for the scene reply");
     }
-    if (!isnan(r->up_disagreement_deg))
-        cJSON_AddNumberToObject(up, "disagreement_deg", r->up_disagreement_deg);
-    if (r->warning[0])
-        cJSON_AddStringToObject(root, "warning", r->warning);
-    cJSON_AddNumberToObject(root, "seconds", r->seconds);
-    cJSON *objs = cJSON_AddArrayToObject(root, "objects");
-    for (int k = 0; k < r->n_objects; k++) {
-        const sp_scene_object *ob = &r->objects[k];
-        cJSON *o = cJSON_CreateObject();
-        cJSON_AddNumberToObject(o, "index", k);
-        cJSON_AddStringToObject(o, "name", bx->names[k]);
-        cJSON_AddStringToObject(o, "status", ob->code ? "error" : "ok");
-        if (ob->code)
-            cJSON_AddStringToObject(o, "error", ob->message);
-        cJSON_AddNumberToObject(o, "points", (double)ob->n_points);
-        cJSON_AddNumberToObject(o, "support_points", (double)ob->n_support);
-        cJSON_AddNumberToObject(o, "yaw", ob->yaw);
-        cJSON_AddNumberToObject(o, "yaw_deg", ob->yaw * 180 / 3.14159265358979);
-        if (ob->n_hypotheses > 1) {
-            cJSON *h = cJSON_AddArrayToObject(o, "yaw_hypotheses");
-            for (int i = 0; i < ob->n_hypotheses; i++) {
-                cJSON *x = cJSON_CreateObject();
-                cJSON_AddNumberToObject(x, "yaw_deg", ob->hypothesis_yaw[i] * 180 / 3.14159265358979);
-                if (isfinite(ob->hypothesis_score[i]))
-                    cJSON_AddNumberToObject(x, "score", ob->hypothesis_score[i]);
-                else
-                    cJSON_AddNullToObject(x, "score");
-                cJSON_AddItemToArray(h, x);
-            }
-        }
-        if (!ob->code) {
-            char *text = sp_results_json(&ob->result);
-            cJSON *res = text ? cJSON_Parse(text) : NULL;
-            free(text);
-            if (res)
-                cJSON_AddItemToObject(o, "result", res);
-        }
-        cJSON_AddItemToArray(objs, o);
+    sp_proto_reply_init(back);
+    if ((rc = sp_scene_reply_fill(r, cf->n, 1, &from, 1e3 * r->seconds, sr, err)))
+        goto done;
+    if (sp_proto_encode_scene_reply("local", sr, &msg, &perr) ||
+        sp_proto_decode_reply(msg.f, msg.n, back, &perr)) {
+        rc = sp_fail(err, SP_EFORMAT, "the scene reply does not encode: %s", perr.msg);
+        goto done;
     }
-    char *text = cJSON_Print(root);
-    cJSON_Delete(root);
-    return text;
+    char text[512];
+    if (sp_scenedir_write(out, &msg.f[0], &back->scene, cf->xyz, cf->rgb, cf->n, text,
+                          sizeof text))
+        rc = sp_fail(err, SP_EIO, "%s", text);
+done:
+    sp_scene_reply_free(sr);
+    free(sr);
+    sp_proto_reply_clear(back);
+    free(back);
+    sp_proto_msg_clear(&msg);
+    return rc;
 }
 
 /* The scene as the client would send it, checked by the daemon's decoder: the same
@@ -240,8 +225,11 @@ static int check_scene(const char *file, const char *boxes_path, const sp_scene_
 
 static int run_scene(int argc, char **argv)
 {
-    const char *file = argv[2], *out = "scene", *models_dir = "models",
-               *collection = "build/collection", *boxes_path = NULL;
+    char dm[1100], dc[1100];
+    sp_datadir_models(dm, sizeof dm); /* ./models, or the installed ones */
+    sp_datadir_collection(dc, sizeof dc);
+    const char *file = argv[2], *out = "scene", *models_dir = dm, *collection = dc,
+               *boxes_path = NULL;
     sp_scene_options so;
     sp_scene_options_default(&so);
     float up[3];
@@ -326,48 +314,10 @@ static int run_scene(int argc, char **argv)
         fprintf(stderr, "scanparse-local: %s: %s\n", file, err.msg);
         goto done;
     }
-    if (mkdir(out, 0755) != 0 && errno != EEXIST) {
-        fprintf(stderr, "scanparse-local: %s: %s\n", out, strerror(errno));
+    /* as the daemon answers a scene, written as `scanparse scene` writes it */
+    if (write_scene(out, &r, &cf, models_version(m), &err)) {
+        fprintf(stderr, "scanparse-local: %s\n", err.msg);
         goto done;
-    }
-    char path[1200];
-    char *text = scene_json(&r, bx);
-    snprintf(path, sizeof path, "%.1000s/objects.json", out);
-    FILE *f = fopen(path, "w");
-    if (!f || !text || fputs(text, f) < 0 || fclose(f) != 0) {
-        fprintf(stderr, "scanparse-local: cannot write %s\n", path);
-        free(text);
-        goto done;
-    }
-    free(text);
-    snprintf(path, sizeof path, "%.1000s/scene.ply", out);
-    if (sp_scene_write_merged(path, cf.xyz, cf.rgb, cf.n, r.point_object, &r.mesh, r.face_object, &err))
-        goto fail_write;
-    snprintf(path, sizeof path, "%.1000s/scene.obj", out);
-    if (sp_scene_write_merged(path, cf.xyz, cf.rgb, cf.n, r.point_object, &r.mesh, r.face_object, &err))
-        goto fail_write;
-    snprintf(path, sizeof path, "%.1000s/frame.ply", out);
-    {
-        /* the valid frame points, labelled by object (-1 background) */
-        size_t nv = 0;
-        float *v = malloc(3 * cf.n * sizeof *v + 12);
-        int32_t *l = malloc(cf.n * sizeof *l + 4);
-        for (size_t i = 0; v && l && i < cf.n; i++)
-            if (r.point_object[i] != SP_SCENE_NO_DEPTH) {
-                memcpy(v + 3 * nv, cf.xyz + 3 * i, 12);
-                l[nv++] = r.point_object[i];
-            }
-        int wrc = v && l ? sp_points_write_ply(path, v, nv, l, NULL, NULL, 0, &err)
-                         : sp_fail(&err, SP_ENOMEM, "no memory");
-        free(v);
-        free(l);
-        if (wrc)
-            goto fail_write;
-    }
-    if (so.complete) {
-        snprintf(path, sizeof path, "%.1000s/completed.ply", out);
-        if (sp_scene_write_completed(path, cf.xyz, cf.n, r.inferred_xyz, r.n_inferred, &err))
-            goto fail_write;
     }
     printf("%s: %zu points (%zu without depth), up (%.3f %.3f %.3f) %s, %.2f s\n", file, cf.n,
            cf.n_nan, r.up[0], r.up[1], r.up[2], r.up_estimated ? "estimated" : "given", r.seconds);
@@ -384,18 +334,108 @@ static int run_scene(int argc, char **argv)
     }
     if (so.complete)
         printf("completion: %zu inferred points\n", r.n_inferred);
-    printf("wrote %s/objects.json, scene.ply, scene.obj, frame.ply%s\n", out,
-           so.complete ? ", completed.ply" : "");
     rc = 0;
-    goto done;
-fail_write:
-    fprintf(stderr, "scanparse-local: %s\n", err.msg);
+    for (int k = 0; k < r.n_objects; k++)
+        if (r.objects[k].code)
+            rc = 1; /* a box that could not be parsed: the scene is not all done */
+    if (rc)
+        fprintf(stderr, "scanparse-local: %s: not every box was parsed (exit 1)\n", file);
 done:
     sp_scene_result_clear(&r);
     sp_models_destroy(&m);
     sp_cloud_file_clear(&cf);
     free(bx);
     return rc;
+}
+
+/* The result as the daemon would answer it (daemon/resultreply.h: the one mapping), encoded
+ * and decoded by the protocol's codec, written as the one result folder
+ * (client/resultdir.h): the same files, names and keys as `scanparse parse`. */
+static int write_result(const char *out, const sp_parse_result *r, const sp_models *m,
+                        const sp_proto_request *req, const float *xyz, size_t n, sp_error *err)
+{
+    const sp_template *t = sp_catalogue_template(sp_models_catalogue(m), r->template_name);
+    sp_reply_origin from = {sp_models_version(m), 1, 0};
+    sp_proto_parse_reply *pr = malloc(sizeof *pr); /* owner: this function */
+    sp_proto_reply *back = malloc(sizeof *back);   /* owner: this function */
+    sp_proto_msg msg = {0};
+    sp_proto_error perr;
+    int rc = 0;
+    if (!pr || !back) {
+        rc = sp_fail(err, SP_ENOMEM, "no memory for the reply");
+        goto done;
+    }
+    sp_proto_reply_init(back);
+    if ((rc = sp_parse_reply_fill(r, t, n, req->parse.labels, req->parse.mesh, &from, pr, err)))
+        goto done;
+    if (sp_proto_encode_parse_reply(req->job, pr, &msg, &perr) ||
+        sp_proto_decode_reply(msg.f, msg.n, back, &perr)) {
+        rc = sp_fail(err, SP_EFORMAT, "the reply does not encode: %s", perr.msg);
+        goto done;
+    }
+    char text[512];
+    if (sp_resultdir_write(out, &msg.f[0], back, xyz, n, text, sizeof text))
+        rc = sp_fail(err, SP_EIO, "%s", text);
+done:
+    if (pr)
+        sp_parse_reply_free(pr);
+    free(pr);
+    if (back)
+        sp_proto_reply_clear(back);
+    free(back);
+    sp_proto_msg_clear(&msg);
+    return rc;
+}
+
+/* One file: read, check as the daemon checks, parse, write its result folder. what (may
+ * be NULL) gets "template (family)" for a summary. 0, or 1 with the message printed. */
+static int parse_one(const char *file, const char *out, const sp_models *m,
+                     sp_proto_request *req, sp_scan_input *scan, const sp_parse_options *po,
+                     char *what)
+{
+    sp_error err = {0};
+    sp_cloud_file cf;
+    if (sp_points_read(file, NULL, &cf, &err)) {
+        fprintf(stderr, "scanparse-local: %s\n", err.msg);
+        return 1;
+    }
+    sp_proto_error perr;
+    req->xyz = cf.xyz; /* borrowed: the points' own checks (count, finite) */
+    req->n_points = cf.n;
+    int bad = sp_proto_request_check(req, &perr);
+    req->xyz = NULL;
+    if (bad) {
+        fprintf(stderr, "scanparse-local: %s: %s: %s\n", file, sp_proto_code_name(perr.code),
+                perr.msg);
+        sp_cloud_file_clear(&cf);
+        return 1;
+    }
+    scan->xyz = cf.xyz;
+    scan->n = cf.n;
+    sp_parse_result r;
+    int rc = sp_parse(m, scan, po, &r, &err);
+    if (rc == 0)
+        rc = write_result(out, &r, m, req, cf.xyz, cf.n, &err);
+    if (rc)
+        fprintf(stderr, "scanparse-local: %s: %s\n", file, err.msg);
+    else {
+        printf("%s: %zu points (%zu NaN dropped) -> %s (%s), retrieved %s, energy %.5f\n", file,
+               cf.n, cf.n_nan, r.template_name, r.family, r.shape_id[0] ? r.shape_id : "none",
+               r.terms.total);
+        printf("clusters:");
+        for (int i = 0; i < r.n_candidates; i++)
+            printf(" %d (%s, p %.2f)", r.candidates[i].cluster, r.candidates[i].template_name,
+                   r.candidates[i].probability);
+        printf("\nseconds: classify %.3f, fit %.3f, retrieve %.3f, deform %.3f, label %.3f, "
+               "total %.3f\n", r.seconds.classify, r.seconds.fit, r.seconds.retrieve,
+               r.seconds.deform, r.seconds.label, r.seconds.total);
+        if (what)
+            snprintf(what, 128, "%s (%s)", r.template_name, r.family);
+    }
+    scan->xyz = NULL;
+    sp_parse_result_clear(&r);
+    sp_cloud_file_clear(&cf);
+    return rc ? 1 : 0;
 }
 
 int main(int argc, char **argv)
@@ -406,8 +446,11 @@ int main(int argc, char **argv)
         usage(argc > 1 && !strcmp(argv[1], "--help") ? stdout : stderr);
         return argc > 1 && !strcmp(argv[1], "--help") ? 0 : 2;
     }
-    const char *file = argv[2], *out = "result", *models_dir = "models",
-               *collection = "build/collection";
+    char dm[1100], dc[1100];
+    sp_datadir_models(dm, sizeof dm); /* ./models, or the installed ones */
+    sp_datadir_collection(dc, sizeof dc);
+    const char *out = "result", *models_dir = dm, *collection = dc;
+    sp_scan_list files = {0}; /* owner: main (the point files named, folders expanded) */
     /* The request the client would send: the daemon's decoder checks it below. */
     sp_proto_request *req = malloc(sizeof *req); /* owner: main */
     if (!req) {
@@ -415,8 +458,18 @@ int main(int argc, char **argv)
         return 1;
     }
     sp_proto_request_init(req, SP_PROTO_T_PARSE, "local");
-    for (int i = 3; i < argc; i++) {
+    for (int i = 2; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (a[0] != '-') {
+            char msg[600];
+            if (sp_scan_list_add(&files, a, msg, sizeof msg)) {
+                fprintf(stderr, "scanparse-local: %s\n", msg);
+                sp_scan_list_clear(&files);
+                free(req);
+                return 1;
+            }
+            continue;
+        }
         if (!strcmp(a, "--no-mesh")) {
             req->parse.mesh = 0;
             continue;
@@ -480,6 +533,10 @@ int main(int argc, char **argv)
             goto usage_fail;
         }
     }
+    if (!files.n) {
+        fprintf(stderr, "scanparse-local: parse needs a point file or a folder of them\n");
+        goto usage_fail;
+    }
     /* The options first, on an empty scan (the decoder's point checks come with the file) */
     sp_proto_error perr;
     static const float probe[3 * SP_PROTO_MIN_POINTS];
@@ -515,57 +572,51 @@ int main(int argc, char **argv)
     po.want_mesh = req->parse.mesh;
     po.unscaled = req->parse.unscaled;
     sp_error err = {0};
-    sp_cloud_file cf;
-    if (sp_points_read(file, NULL, &cf, &err)) {
-        fprintf(stderr, "scanparse-local: %s\n", err.msg);
-        free(req);
-        return 1;
-    }
-    req->xyz = cf.xyz; /* borrowed: the points' own checks (count, finite) */
-    req->n_points = cf.n;
-    bad = sp_proto_request_check(req, &perr);
-    req->xyz = NULL;
-    if (bad) {
-        fprintf(stderr, "scanparse-local: %s: %s: %s\n", file, sp_proto_code_name(perr.code),
-                perr.msg);
-        sp_cloud_file_clear(&cf);
-        free(req);
-        return 1;
-    }
     sp_models *m = sp_models_load(models_dir, collection, &err);
     if (!m) {
         fprintf(stderr, "scanparse-local: %s\n", err.msg);
-        sp_cloud_file_clear(&cf);
+        sp_scan_list_clear(&files);
         free(req);
         return 1;
     }
-    scan.xyz = cf.xyz;
-    scan.n = cf.n;
-    sp_parse_result r;
-    int rc = sp_parse(m, &scan, &po, &r, &err);
-    if (rc == 0)
-        rc = sp_results_write(out, &r, cf.xyz, cf.n, &err);
-    if (rc)
-        fprintf(stderr, "scanparse-local: %s: %s\n", file, err.msg);
-    else {
-        printf("%s: %zu points (%zu NaN dropped) -> %s (%s), retrieved %s, energy %.5f\n", file,
-               cf.n, cf.n_nan, r.template_name, r.family, r.shape_id[0] ? r.shape_id : "none",
-               r.terms.total);
-        printf("clusters:");
-        for (int i = 0; i < r.n_candidates; i++)
-            printf(" %d (%s, p %.2f)", r.candidates[i].cluster, r.candidates[i].template_name,
-                   r.candidates[i].probability);
-        printf("\nseconds: classify %.3f, fit %.3f, retrieve %.3f, deform %.3f, label %.3f, "
-               "total %.3f\nwrote %s/template.json, points.ply%s\n", r.seconds.classify,
-               r.seconds.fit, r.seconds.retrieve, r.seconds.deform, r.seconds.label,
-               r.seconds.total, out, r.mesh.n_faces ? ", mesh.obj, mesh.ply, mesh.glb" : "");
+    int rc = 0;
+    if (files.n == 1 && !files.from_folder) {
+        rc = parse_one(files.paths[0], out, m, req, &scan, &po, NULL);
+    } else {
+        /* several: each to OUT/<stem>/, progress on a terminal, a summary table */
+        int failed = 0;
+        char (*what)[128] = calloc((size_t)files.n + 1, sizeof *what);
+        if (!what || (mkdir(out, 0777) && errno != EEXIST)) {
+            fprintf(stderr, "scanparse-local: %s: %s\n", out, what ? strerror(errno) : "no memory");
+            rc = 1;
+        }
+        for (int i = 0; !rc && i < files.n; i++) {
+            char dir[4096], stem[256];
+            sp_scan_stem(files.paths[i], stem, sizeof stem);
+            snprintf(dir, sizeof dir, "%s/%s", out, stem);
+            snprintf(req->job, sizeof req->job, "local-%d", i + 1);
+            sp_scan_progress(i + 1, files.n, files.paths[i]);
+            if (parse_one(files.paths[i], dir, m, req, &scan, &po, what[i])) {
+                failed++;
+                snprintf(what[i], sizeof what[i], "failed");
+            }
+        }
+        if (what && !rc) {
+            printf("\n%-40s %s\n", "file", "result");
+            for (int i = 0; i < files.n; i++)
+                printf("%-40s %s\n", files.paths[i], what[i]);
+            printf("%d of %d done, %d failed; results in %s/<stem>/\n", files.n - failed,
+                   files.n, failed, out);
+            rc = failed > 0;
+        }
+        free(what);
     }
-    sp_parse_result_clear(&r);
     sp_models_destroy(&m);
-    sp_cloud_file_clear(&cf);
+    sp_scan_list_clear(&files);
     free(req);
     return rc ? 1 : 0;
 usage_fail:
+    sp_scan_list_clear(&files);
     free(req);
     return 2;
 }

@@ -2,6 +2,11 @@
 """Parse one scan with a running scanparsed and print what came back.
 
     example.py SCAN [--endpoint tcp://127.0.0.1:5557] [--family chair] [--save result.npz]
+               [--out DIR]
+
+SCAN: .ply (ascii or binary), .pcd (ascii, binary, binary_compressed), .xyz, .obj, .npy.
+--out DIR writes the one result folder (template.json, points.ply, boxes, mesh) that
+`scanparse render DIR` draws.
 
 SCAN: an ascii PCD (tests/data/pcn-partial/chair.pcd), an XYZ text file or a .npy array
 of shape (n, 3). Start a daemon first, e.g.
@@ -26,6 +31,7 @@ def main():
     ap.add_argument("--family", default=None)
     ap.add_argument("--timeout", type=float, default=30.0)
     ap.add_argument("--save", default=None, help="write the result arrays to this .npz")
+    ap.add_argument("--out", default=None, help="write the result folder here")
     a = ap.parse_args()
     points = sp.read_points(a.scan)
     try:
@@ -51,6 +57,9 @@ def main():
                  face_labels=r.face_labels if r.face_labels is not None else np.zeros(0),
                  to_caller=r.to_caller, labels=np.array(r.labels))
         print("wrote:", a.save)
+    if a.out:
+        for path in sp.save(r, a.out):
+            print("wrote:", path)
 
 
 if __name__ == "__main__":

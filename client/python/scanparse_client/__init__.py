@@ -10,15 +10,18 @@ Speaks proto/PROTOCOL.md (version 1) over ZeroMQ (python3-zmq), numpy arrays in 
 """
 from .client import DEFAULT_ENDPOINT, Client, NoReply, parse
 from .protocol import ProtocolError, ScanparseError
-from .result import FitResult, ParseResult
+from .points import PointFileError
+from .result import FitResult, ParseResult, SceneResult, save
 
 __all__ = ["Client", "parse", "NoReply", "ProtocolError", "ScanparseError", "FitResult",
-           "ParseResult", "DEFAULT_ENDPOINT", "read_points"]
+           "ParseResult", "SceneResult", "save", "DEFAULT_ENDPOINT", "read_points",
+           "PointFileError"]
 __version__ = "0.1.0"
 
 
-def read_points(path):
-    """Points of an ascii PCD, an XYZ text file or a .npy file as an (n, 3) float array
-    (points with a NaN coordinate dropped). For PLY and binary PCD use the C tools."""
+def read_points(path, keep_nan=False):
+    """Points of a PLY (ascii or binary), PCD (ascii, binary, binary_compressed), XYZ, OBJ
+    or .npy file as an (n, 3) float array, with numpy alone, as the C tools read them:
+    points with a NaN coordinate dropped (keep_nan=True keeps a scene frame's layout)."""
     from .points import read_points as _read
-    return _read(path)
+    return _read(path, keep_nan=keep_nan)

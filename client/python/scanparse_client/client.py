@@ -6,7 +6,8 @@ retries of PROTOCOL.md section 6, exactly as the C client (proto/client.c) does 
 - no reply within `timeout` seconds: close the socket, open a new one with the same
   routing id and send the same bytes (same job id) again, at most `retries` times;
 - `busy`: wait retry_after_ms and send again (at most `busy_retries` times);
-- `job_running`: the daemon has the job, keep waiting without resending;
+- `job_running`: the daemon has the job, keep waiting without resending (the timeouts
+  start again: a job longer than `timeout` is waited for, a dead daemon is not);
 - replies whose job id is not the one awaited answer an earlier try and are dropped.
 
 One Client belongs to one thread.
@@ -20,7 +21,7 @@ import zmq
 
 from . import protocol
 from .protocol import ProtocolError, ScanparseError
-from .result import FitResult, ParseResult
+from .result import FitResult, ParseResult, SceneResult
 
 DEFAULT_ENDPOINT = "tcp://127.0.0.1:5557"
 
@@ -87,7 +88,8 @@ class Client:
         (error replies included: header['type'] == 'error'); raises NoReply or
         ProtocolError."""
         sends, timeouts = 0, 0
-        busy_left, waits_left = self.busy_retries, self.retries + 1
+        busy_left = self.busy_retries
+        self.still_running = False
         poller = None
         while True:  # one turn per send
             self._socket.send_multipart([b""] + frames, copy=False)
@@ -107,9 +109,10 @@ class Client:
                         self.reconnect()
                         resend = True
                         break
-                    raise NoReply(f"no reply from {self.endpoint} for job {job} after "
-                                  f"{sends} tr{'y' if sends == 1 else 'ies'} of "
-                                  f"{self.timeout:g} s", sends)
+                    raise NoReply(f"no daemon answering at {self.endpoint}; is scanparsed "
+                                  f"running? (no reply for job {job} after {sends} "
+                                  f"tr{'y' if sends == 1 else 'ies'} of {self.timeout:g} s)",
+                                  sends)
                 got = self._socket.recv_multipart()
                 if got and len(got[0]) == 0:
                     got = got[1:]  # the empty delimiter of the envelope
@@ -121,9 +124,11 @@ class Client:
                     time.sleep((header.get("retry_after_ms") or 100) / 1000.0)
                     resend = True
                     break
-                if header["type"] == "error" and header.get("code") == "job_running" \
-                        and waits_left > 0:
-                    waits_left -= 1
+                if header["type"] == "error" and header.get("code") == "job_running":
+                    # the daemon has the job and is alive: wait on, the timeouts start again
+                    # (its job deadline bounds the wait), as the C client does
+                    timeouts = 0
+                    self.still_running = True
                     deadline = time.monotonic() + self.timeout
                     continue
                 return header, arrays
@@ -163,7 +168,9 @@ class Client:
                                       restarts=restarts, max_evals=max_evals,
                                       max_points=max_points)
         header, arrays = self._checked(frames, job, "fit")
-        return FitResult(header, arrays)
+        r = FitResult(header, arrays)
+        r.points = protocol.kept_points(points)
+        return r
 
     def parse(self, points, family=None, pose_matrix=None, pose_box=None, sensor_origin=None,
               top_k=None, seed=None, max_points=None, mesh=None, labels=None, unscaled=None,
@@ -180,7 +187,29 @@ class Client:
                                         top_k=top_k, seed=seed, max_points=max_points,
                                         mesh=mesh, labels=labels, unscaled=unscaled)
         header, arrays = self._checked(frames, job, "parse")
-        return ParseResult(header, arrays)
+        r = ParseResult(header, arrays)
+        r.points = protocol.kept_points(points)  # what was sent: NaN rows dropped
+        return r
+
+    def scene(self, points, boxes, up=None, width=None, height=None, yaw_unknown=None,
+              yaw_hypotheses=None, complete=None, seed=None, top_k=None, max_points=None,
+              mesh=None, job=None):
+        """A whole sensor frame and its object boxes -> SceneResult.
+
+        points: (n, 3) in the sensor's frame, NaN rows kept (no depth; width x height = n
+        for an organised frame); boxes: dicts {centre, size, yaw (radians) or yaw_deg,
+        family} as in a boxes.json (or the whole document, its "up" taken), or rows of 7
+        numbers cx,cy,cz,sx,sy,sz,yaw. The reply's objects say per box whether it was
+        parsed (result.failed() lists those that were not)."""
+        job = job or self.job_id("scene")
+        frames = protocol.scene_request(job, points, boxes, up=up, width=width, height=height,
+                                        yaw_unknown=yaw_unknown, yaw_hypotheses=yaw_hypotheses,
+                                        complete=complete, seed=seed, top_k=top_k,
+                                        max_points=max_points, mesh=mesh)
+        header, arrays = self._checked(frames, job, "scene")
+        r = SceneResult(header, arrays)
+        r.points = protocol.kept_points(points, keep_nan=True)
+        return r
 
 
 def parse(points, endpoint=None, timeout=10.0, retries=2, **kwargs):

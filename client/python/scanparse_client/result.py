@@ -60,3 +60,120 @@ class ParseResult(_Result):
             h = np.c_[corners, np.ones(8)] @ self.to_caller.T
             out.append(h[:, :3])
         return np.asarray(out)
+
+
+class SceneResult:
+    """A scene reply (PROTOCOL.md section 4, scene): objects (one dict per box: status,
+    template, family, yaw radians, to_scene 4x4, labels, faces), up, point_objects (int32
+    (n,): object index, -1 background, -2 no depth), point_labels (index into that
+    object's labels, -1), the merged mesh in the frame's coordinates (vertices, faces,
+    face_objects, face_labels into mesh_labels) and inferred points (complete=True)."""
+
+    def __init__(self, header, arrays):
+        self.header = header
+        self.objects = [dict(o) for o in header.get("objects", [])]
+        for o in self.objects:
+            if o.get("to_scene"):
+                o["to_scene"] = np.asarray(o["to_scene"], dtype=np.float64).reshape(4, 4)
+        self.up = dict(header.get("up") or {})
+        self.warning = header.get("warning")
+        self.mesh_labels = list(header.get("mesh_labels", []))
+        self.point_objects = arrays.get("point_objects")
+        self.point_labels = arrays.get("point_labels")
+        v, f = arrays.get("mesh_vertices"), arrays.get("mesh_faces")
+        self.vertices = v.reshape(-1, 3) if v is not None else None
+        self.faces = f.reshape(-1, 3) if f is not None else None
+        self.face_objects = arrays.get("mesh_face_objects")
+        self.face_labels = arrays.get("mesh_face_labels")
+        i = arrays.get("inferred_points")
+        self.inferred = i.reshape(-1, 3) if i is not None else None
+        self.points = None  # the frame's points as sent (Client.scene fills it in)
+
+    def failed(self):
+        """The objects whose status is not ok."""
+        return [o for o in self.objects if o.get("status") != "ok"]
+
+
+def _box_mesh(boxes, to_caller):
+    """Each box as 12 labelled triangles, corners moved by to_caller (what the C client
+    writes as boxes.obj / boxes.ply)."""
+    quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    names, verts, faces, labels = [], [], [], []
+    for b in boxes:
+        name = b.get("label") or ""
+        if name not in names:
+            names.append(name)
+        c, s = np.asarray(b["centre"], dtype=np.float64), np.asarray(b["size"], dtype=np.float64)
+        v0 = len(verts)
+        for k in range(8):
+            p = np.array([c[a] + (0.5 if (k >> a) & 1 else -0.5) * s[a] for a in range(3)])
+            q = to_caller @ np.r_[p, 1.0]
+            verts.append(q[:3])
+        for q in quads:
+            faces += [(v0 + q[0], v0 + q[1], v0 + q[2]), (v0 + q[0], v0 + q[2], v0 + q[3])]
+            labels += [names.index(name)] * 2
+    return (np.asarray(verts, dtype=np.float32).reshape(-1, 3),
+            np.asarray(faces, dtype=np.int64).reshape(-1, 3), np.asarray(labels), names)
+
+
+def save(result, folder, points=None):
+    """Writes a result in the one result format of scanparse (README, "Result folders"):
+    template.json (the reply header as the daemon sent it, frames list left out),
+    points.ply (the points sent, with part label and colour), boxes.obj and boxes.ply (the
+    fitted boxes in the scan's frame, labelled), mesh.obj and mesh.ply (the deformed mesh,
+    scan frame, parts as groups / face labels). `scanparse render FOLDER` draws it. A scene
+    writes objects.json (its header) and frame.ply (the frame's points, label = object).
+    points defaults to the points the request carried. Returns the paths written."""
+    import json
+    import os
+
+    from .points import write_obj, write_pcd, write_ply
+
+    os.makedirs(folder, exist_ok=True)
+    header = {k: v for k, v in result.header.items() if k != "frames"}
+    wrote = []
+    pts = points if points is not None else getattr(result, "points", None)
+    if isinstance(result, SceneResult):
+        path = os.path.join(folder, "objects.json")
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump(header, f, indent=2)
+            f.write("\n")
+        wrote.append(path)
+        if pts is not None and result.point_objects is not None:
+            a = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+            keep = result.point_objects != -2
+            path = os.path.join(folder, "frame.ply")
+            write_ply(path, a[keep], result.point_objects[keep])
+            wrote.append(path)
+        return wrote
+    path = os.path.join(folder, "template.json")
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(header, f, indent=2)
+        f.write("\n")
+    wrote.append(path)
+    if pts is not None:
+        path = os.path.join(folder, "points.ply")
+        write_ply(path, pts, result.point_labels, result.labels)
+        wrote.append(path)
+        path = os.path.join(folder, "points.pcd")
+        write_pcd(path, pts, result.point_labels)
+        wrote.append(path)
+    to_caller = getattr(result, "to_caller", np.eye(4))
+    v, f, fl, names = _box_mesh(result.boxes, to_caller)
+    for ext in ("obj", "ply"):
+        path = os.path.join(folder, "boxes." + ext)
+        if ext == "obj":
+            write_obj(path, v, f, fl, names)
+        else:
+            write_ply(path, v, np.full(len(v), -1), (), faces=f, face_labels=fl)
+        wrote.append(path)
+    if getattr(result, "vertices", None) is not None and result.faces is not None:
+        for ext in ("obj", "ply"):
+            path = os.path.join(folder, "mesh." + ext)
+            if ext == "obj":
+                write_obj(path, result.vertices, result.faces, result.face_labels, result.labels)
+            else:
+                write_ply(path, result.vertices, np.full(len(result.vertices), -1), (),
+                          faces=result.faces, face_labels=result.face_labels)
+            wrote.append(path)
+    return wrote
