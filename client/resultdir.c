@@ -200,11 +200,11 @@ int sp_resultdir_write(const char *dir, const sp_proto_frame *header, const sp_p
             rc = err.code ? fail(a, "mesh: %s", err.msg)
                           : write_mesh_pair(a, &m, dir, "mesh");
             if (!rc && m.n_faces) {
-                float to_caller[16];
+                float to_caller_f[16];
                 for (int k = 0; k < 16; k++)
-                    to_caller[k] = (float)p->to_caller[k];
+                    to_caller_f[k] = (float)p->to_caller[k];
                 snprintf(path, sizeof path, "%s/mesh.glb", dir);
-                rc = sp_gltf_write(path, &m, to_caller, &err) ? fail(a, "%s", err.msg)
+                rc = sp_gltf_write(path, &m, to_caller_f, &err) ? fail(a, "%s", err.msg)
                                                               : wrote(path);
             }
             sp_mesh_clear(&m);
