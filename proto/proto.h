@@ -110,6 +110,9 @@ int sp_proto_fail(sp_proto_error *err, int code, const char *fmt, ...)
 
 /* Whether s is a valid job id (1..64 characters of A-Za-z0-9._:-). */
 int sp_proto_job_valid(const char *s);
+/* Whether c may stand in a job id: A-Z a-z 0-9 . _ : - (the codec's string readers use it
+ * for the job and target fields). */
+int sp_proto_job_char(int c);
 
 /* --- Frames --------------------------------------------------------------------------- */
 
@@ -230,6 +233,11 @@ void sp_proto_peek_request(const sp_proto_frame *header, char job[SP_PROTO_JOB_M
  * (job id, names, counts, option ranges), so a valid request always comes out; out is
  * cleared first and empty on failure. Options equal to the defaults are left out. */
 int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_proto_error *err);
+
+/* Whether the daemon's decoder takes r (the point limit aside, which is the daemon's
+ * setting): r is encoded and decoded, nothing is kept. What a program that runs the method
+ * itself (scanparse-local) checks, so that it refuses exactly what the daemon refuses. */
+int sp_proto_request_check(const sp_proto_request *r, sp_proto_error *err);
 
 /* --- Replies -------------------------------------------------------------------------- */
 
@@ -376,6 +384,9 @@ typedef struct {
     int n_labels;
     char labels[SP_PROTO_MAX_OBJECT_LABELS][SP_PROTO_NAME_MAX];
     size_t first_face, n_faces;         /* its faces in the merged mesh */
+    int n_boxes;                        /* the fitted template's boxes (0 from older daemons) */
+    sp_proto_box boxes[SP_PROTO_MAX_BOXES]; /* canonical object frame (to_scene: the frame's);
+                                           node "" */
 } sp_proto_scene_object;
 
 typedef struct {

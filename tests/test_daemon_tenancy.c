@@ -2,8 +2,8 @@
  * authenticated sender (a CURVE key), never to a routing id a client chooses; a request
  * under an id in flight with another digest is refused; and the limits on whole messages,
  * pending replies, descriptors, reloads and deadlines. Raw ZeroMQ sockets stand in for
- * clients where a test must choose routing ids or leave replies unread; the daemon
- * helpers are tests/test_daemon.c's (test_daemon.h). */
+ * clients where a test must choose routing ids or leave replies unread; the daemon and
+ * request helpers are tests/harness.h and tests/wire.h. */
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
@@ -25,7 +25,8 @@
 #include "keys.h"
 #include "proto.h"
 #include "test.h"
-#include "test_daemon.h"
+#include "harness.h"
+#include "wire.h"
 
 static long long ms_now(void)
 {
@@ -96,7 +97,7 @@ static void raw_close(raw_t *r)
 static int raw_send(raw_t *r, const sp_proto_request *req)
 {
     sp_proto_msg m = {0};
-    if (encode(req, &m))
+    if (wire_encode(req, &m))
         return -1;
     int rc = zmq_send(r->sock, "", 0, ZMQ_SNDMORE) < 0;
     for (int i = 0; !rc && i < m.n; i++)
@@ -177,6 +178,45 @@ static int raw_ask_until(raw_t *r, int type, const char *job, const char *target
     return -1;
 }
 
+/* Key files for a CURVE test: a server pair and two client pairs, A on the allow-list
+ * (the same as tests/test_daemon_security.c's, where it is static). */
+typedef struct {
+    char dir[64];
+    char server_key[PATH_MAX], allow[PATH_MAX];
+    sp_client_curve a, b;
+    sp_key_z85 server_secret;
+} curve_keys;
+
+static int curve_keys_make(curve_keys *k)
+{
+    memset(k, 0, sizeof *k);
+    snprintf(k->dir, sizeof k->dir, "/tmp/sp-keys-XXXXXX");
+    if (!mkdtemp(k->dir))
+        return -1;
+    sp_key_z85 spub;
+    sp_proto_error e;
+    char base[PATH_MAX];
+    snprintf(base, sizeof base, "%s/server", k->dir);
+    if (sp_keys_generate(spub, k->server_secret, &e) ||
+        sp_keys_write_pair(base, spub, k->server_secret, &e) ||
+        sp_keys_generate(k->a.public_key, k->a.secret_key, &e) ||
+        sp_keys_generate(k->b.public_key, k->b.secret_key, &e)) {
+        printf("    keys: %s\n", e.msg);
+        return -1;
+    }
+    snprintf(k->server_key, sizeof k->server_key, "%s/server.key", k->dir);
+    snprintf(k->allow, sizeof k->allow, "%s/allowed", k->dir);
+    snprintf(base, sizeof base, "%s/server.pub", k->dir);
+    if (sp_keys_read_public(base, k->a.server_public, &e)) {
+        printf("    keys: %s\n", e.msg);
+        return -1;
+    }
+    memcpy(k->b.server_public, k->a.server_public, sizeof k->b.server_public);
+    char line[128];
+    snprintf(line, sizeof line, "# the clients let in\n%s robot-a\n", k->a.public_key);
+    return harness_write_text(k->allow, line, "w");
+}
+
 /* ------------------------------------------------------------------ owners */
 
 TEST(daemon_curve_tenant_taking_another_routing_id_gets_none_of_its_replies_or_jobs)
@@ -185,27 +225,27 @@ TEST(daemon_curve_tenant_taking_another_routing_id_gets_none_of_its_replies_or_j
     REQUIRE(curve_keys_make(&k) == 0);
     char line[128];
     snprintf(line, sizeof line, "%s robot-b\n", k.b.public_key);
-    REQUIRE(write_text(k.allow, line, "a") == 0); /* both tenants are allowed */
-    daemon_t d;
+    REQUIRE(harness_write_text(k.allow, line, "a") == 0); /* both tenants are allowed */
+    harness_daemon d;
     const char *extra[] = {"--curve-secret-key-file", k.server_key, "--curve-allow-file", k.allow,
                            "--workers", "1", NULL};
-    int rc = daemon_start(&d, 0, NULL, extra);
+    int rc = harness_daemon_start(&d, 0, NULL, extra);
     if (rc > 0) {
-        rm_tree(k.dir);
+        harness_rm_tree(k.dir);
         return;
     }
     REQUIRE(rc == 0);
-    scan_t s = {0};
+    wire_scan s = {0};
     raw_t a1 = {0}, b1 = {0}, b2 = {0}, a2 = {0};
     sp_proto_reply rep;
     sp_proto_request job, c;
     int got_cancel = 0, got_job = 0, of_a = 0;
-    NEED(scan_make(&s, 400) == 0);
+    NEED(wire_scan_make(&s, 400) == 0);
     NEED(raw_open(&a1, d.endpoint, "tenant-x", &k.a) == 0);
-    NEED(raw_ask_until(&a1, SP_PROTO_T_PING, "a-ping", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&a1, SP_PROTO_T_PING, "a-ping", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
     /* A's job: long enough to be in flight while B acts (canceled at the end) */
-    fit_request(&job, "a-job", &s, 1);
+    wire_fit_request(&job, "a-job", &s, 1);
     NEED(raw_send(&a1, &job) == 0);
 
     /* B, another allowed key, presents A's routing id while A is connected: refused at
@@ -218,23 +258,23 @@ TEST(daemon_curve_tenant_taking_another_routing_id_gets_none_of_its_replies_or_j
      * jobs: the cancel does not find it */
     raw_close(&a1);
     NEED(raw_open(&b2, d.endpoint, "tenant-x", &k.b) == 0);
-    NEED(raw_ask_until(&b2, SP_PROTO_T_CANCEL, "b-cancel-2", "a-job", WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&b2, SP_PROTO_T_CANCEL, "b-cancel-2", "a-job", HARNESS_WAIT_MS, &rep) == 0);
     CHECK_INT(rep.cancel.state, SP_PROTO_CANCEL_NOT_FOUND);
     sp_proto_reply_clear(&rep);
 
     /* A comes back under another routing id: its key finds its job (the retry is told it
      * runs, and then A cancels it and hears of it) */
     NEED(raw_open(&a2, d.endpoint, "tenant-y", &k.a) == 0);
-    NEED(raw_ask_until(&a2, SP_PROTO_T_PING, "a-ping-2", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&a2, SP_PROTO_T_PING, "a-ping-2", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
     NEED(raw_send(&a2, &job) == 0);
-    NEED(raw_recv(&a2, WAIT_MS, &rep) == 0);
+    NEED(raw_recv(&a2, HARNESS_WAIT_MS, &rep) == 0);
     CHECK(rep.type == SP_PROTO_T_ERROR && rep.code == SP_PROTO_JOB_RUNNING);
     sp_proto_reply_clear(&rep);
     sp_proto_request_init(&c, SP_PROTO_T_CANCEL, "a-cancel");
     snprintf(c.target, sizeof c.target, "a-job");
     NEED(raw_send(&a2, &c) == 0);
-    for (int i = 0; i < 2 && raw_recv(&a2, WAIT_MS, &rep) == 0; i++) {
+    for (int i = 0; i < 2 && raw_recv(&a2, HARNESS_WAIT_MS, &rep) == 0; i++) {
         if (!strcmp(rep.job, "a-cancel"))
             got_cancel = rep.type == SP_PROTO_T_CANCEL && rep.cancel.state == SP_PROTO_CANCEL_RUNNING;
         if (!strcmp(rep.job, "a-job"))
@@ -251,30 +291,30 @@ done:
     raw_close(&b1);
     raw_close(&b2);
     raw_close(&a2);
-    CHECK_INT(daemon_stop(&d), 0);
-    scan_free(&s);
-    daemon_cleanup(&d, sp_test_failures() > 0);
-    rm_tree(k.dir);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    wire_scan_free(&s);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
+    harness_rm_tree(k.dir);
 }
 
 TEST(daemon_without_curve_a_socket_taking_a_routing_id_gets_none_of_the_others_replies)
 {
-    daemon_t d;
+    harness_daemon d;
     const char *extra[] = {"--workers", "1", NULL};
-    int rc = daemon_start(&d, 0, NULL, extra);
+    int rc = harness_daemon_start(&d, 0, NULL, extra);
     if (rc > 0)
         return;
     REQUIRE(rc == 0);
-    scan_t s = {0};
+    wire_scan s = {0};
     raw_t a = {0}, b1 = {0}, b2 = {0};
     sp_proto_reply rep;
     sp_proto_request job;
     int of_job = 0;
-    NEED(scan_make(&s, 400) == 0);
+    NEED(wire_scan_make(&s, 400) == 0);
     NEED(raw_open(&a, d.endpoint, "victim", NULL) == 0);
-    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-ping", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-ping", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
-    fit_request(&job, "short-job", &s, 1); /* runs until canceled */
+    wire_fit_request(&job, "short-job", &s, 1); /* runs until canceled */
     NEED(raw_send(&a, &job) == 0);
     /* while the victim is connected, its routing id is not handed over */
     NEED(raw_open(&b1, d.endpoint, "victim", NULL) == 0);
@@ -283,66 +323,66 @@ TEST(daemon_without_curve_a_socket_taking_a_routing_id_gets_none_of_the_others_r
     /* the victim goes and a taker holds its routing id: the job's reply is not sent to it */
     raw_close(&a);
     NEED(raw_open(&b2, d.endpoint, "victim", NULL) == 0);
-    NEED(raw_ask_until(&b2, SP_PROTO_T_PING, "b-ping-2", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&b2, SP_PROTO_T_PING, "b-ping-2", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
     /* without CURVE the routing id is the owner (PROTOCOL.md section 1): the taker may
      * cancel the job, but its answer (canceled) still goes to no one but the victim's
      * closed connection */
-    NEED(raw_ask_until(&b2, SP_PROTO_T_CANCEL, "b-cancel", "short-job", WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&b2, SP_PROTO_T_CANCEL, "b-cancel", "short-job", HARNESS_WAIT_MS, &rep) == 0);
     CHECK_INT(rep.cancel.state, SP_PROTO_CANCEL_RUNNING);
     sp_proto_reply_clear(&rep);
-    long long end = ms_now() + WAIT_MS;
-    while (!log_has(&d, "short-job fit canceled after") && ms_now() < end)
-        sleep_ms(20);
+    long long end = ms_now() + HARNESS_WAIT_MS;
+    while (!harness_log_has(&d, "short-job fit canceled after") && ms_now() < end)
+        harness_sleep_ms(20);
     raw_count(&b2, 300, "short-job", &of_job);
     CHECK_INT(of_job, 0);
-    CHECK(log_has(&d, "reply not sent: the connection the job came on has closed"));
+    CHECK(harness_log_has(&d, "reply not sent: the connection the job came on has closed"));
 done:
     raw_close(&a);
     raw_close(&b1);
     raw_close(&b2);
-    CHECK_INT(daemon_stop(&d), 0);
-    scan_free(&s);
-    daemon_cleanup(&d, sp_test_failures() > 0);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    wire_scan_free(&s);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
 }
 
 /* ------------------------------------------------------------------ one request, one reply */
 
 TEST(daemon_a_different_request_under_a_job_id_in_flight_is_job_id_reused)
 {
-    daemon_t d;
+    harness_daemon d;
     const char *extra[] = {"--workers", "1", NULL};
-    int rc = daemon_start(&d, 0, NULL, extra);
+    int rc = harness_daemon_start(&d, 0, NULL, extra);
     if (rc > 0)
         return;
     REQUIRE(rc == 0);
-    scan_t s = {0};
-    REQUIRE(scan_make(&s, 1000) == 0);
-    sp_client *c = connect_to(&d);
+    wire_scan s = {0};
+    REQUIRE(wire_scan_make(&s, 1000) == 0);
+    sp_client *c = wire_connect(&d);
     REQUIRE(c);
     sp_proto_request big;
-    fit_request(&big, "robot-1", &s, 1);
-    REQUIRE(send_req(c, &big) == 0);
-    REQUIRE(wait_queue(c, 0, 1) == 0);
+    wire_fit_request(&big, "robot-1", &s, 1);
+    REQUIRE(wire_send(c, &big) == 0);
+    REQUIRE(wire_wait_queue(c, 0, 1) == 0);
     /* the same id, another request (fewer points): refused, never given the other's reply */
     sp_proto_request other;
-    fit_request(&other, "robot-1", &s, 1);
+    wire_fit_request(&other, "robot-1", &s, 1);
     other.n_points = 800;
-    EXPECT_ERROR(ask(c, &other), SP_PROTO_JOB_ID_REUSED, "robot-1");
+    EXPECT_ERROR(wire_ask(c, &other), SP_PROTO_JOB_ID_REUSED, "robot-1");
     /* the same request again is a retry: told it runs */
-    EXPECT_ERROR(ask(c, &big), SP_PROTO_JOB_RUNNING, "robot-1");
-    stash_t st = {0};
-    sp_proto_reply *cr = cancel_job(c, &st, "cancel-1", "robot-1");
+    EXPECT_ERROR(wire_ask(c, &big), SP_PROTO_JOB_RUNNING, "robot-1");
+    wire_stash st = {0};
+    sp_proto_reply *cr = wire_cancel(c, &st, "cancel-1", "robot-1");
     CHECK(cr && cr->type == SP_PROTO_T_CANCEL);
-    reply_free(cr);
-    sp_proto_reply *r = await(c, &st, "robot-1");
+    wire_reply_free(cr);
+    sp_proto_reply *r = wire_await(c, &st, "robot-1");
     CHECK(r && r->type == SP_PROTO_T_ERROR && r->code == SP_PROTO_CANCELED);
-    reply_free(r);
-    stash_free(&st);
+    wire_reply_free(r);
+    wire_stash_free(&st);
     sp_client_destroy(&c);
-    CHECK_INT(daemon_stop(&d), 0);
-    scan_free(&s);
-    daemon_cleanup(&d, sp_test_failures() > 0);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    wire_scan_free(&s);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
 }
 
 /* ------------------------------------------------------------------ totals */
@@ -365,17 +405,17 @@ static long proc_kib(pid_t pid, const char *field)
 
 TEST(daemon_a_message_of_40_frames_of_24_mib_is_refused_without_holding_it)
 {
-    daemon_t d;
+    harness_daemon d;
     const char *extra[] = {"--max-message-bytes", "16M", NULL};
-    int rc = daemon_start(&d, 0, NULL, extra);
+    int rc = harness_daemon_start(&d, 0, NULL, extra);
     if (rc > 0)
         return;
     REQUIRE(rc == 0);
-    sp_client *c = connect_to(&d);
+    sp_client *c = wire_connect(&d);
     raw_t big = {0};
     const size_t frame = (size_t)24 << 20, limit = (size_t)16 << 20;
     char *buf = calloc(1, frame); /* shared by every frame: zmq_send_const copies nothing */
-    NEED(c && buf && ping_ok(c));
+    NEED(c && buf && wire_ping_ok(c));
     long base = proc_kib(d.pid, "VmHWM");
     NEED(base > 0);
     NEED(raw_open(&big, d.endpoint, NULL, NULL) == 0);
@@ -386,9 +426,9 @@ TEST(daemon_a_message_of_40_frames_of_24_mib_is_refused_without_holding_it)
     for (int i = 0; i < 40; i++)
         NEED(zmq_send_const(big.sock, buf, frame, i + 1 < 40 ? ZMQ_SNDMORE : 0) >= 0);
     for (int i = 0; i < 15; i++)
-        sleep_ms(100); /* the sender's I/O thread pushes what the daemon lets it */
+        harness_sleep_ms(100); /* the sender's I/O thread pushes what the daemon lets it */
     raw_close(&big);
-    CHECK(ping_ok(c)); /* the daemon lives and serves */
+    CHECK(wire_ping_ok(c)); /* the daemon lives and serves */
     long peak = proc_kib(d.pid, "VmHWM");
     printf("    daemon peak RSS: %ld KiB before, %ld KiB after the 960 MiB message (limit %zu "
            "MiB: bound %zu MiB above)\n", base, peak, limit >> 20, 2 * (limit >> 20));
@@ -400,7 +440,7 @@ TEST(daemon_a_message_of_40_frames_of_24_mib_is_refused_without_holding_it)
         sp_proto_error e;
         NEED(sp_client_send(c, f, 4, 0, &e) == 0);
         sp_proto_reply r;
-        NEED(recv_reply(c, &r, NULL) == 0);
+        NEED(wire_recv(c, &r, NULL) == 0);
         CHECK(r.type == SP_PROTO_T_ERROR && r.code == SP_PROTO_TOO_LARGE && !strcmp(r.job, "huge"));
         sp_proto_reply_clear(&r);
     }
@@ -408,33 +448,33 @@ done:
     raw_close(&big);
     free(buf);
     sp_client_destroy(&c);
-    CHECK_INT(daemon_stop(&d), 0);
-    daemon_cleanup(&d, sp_test_failures() > 0);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
 }
 
 TEST(daemon_replies_for_a_reader_that_never_reads_are_capped_and_counted)
 {
-    daemon_t d;
+    harness_daemon d;
     const char *extra[] = {"--max-pending-reply-bytes", "16M", "--max-pending-reply-total", "32M",
                            "--max-jobs-per-peer", "300", "--queue-length", "300", "--workers",
                            "2", "--omp-threads", "1", NULL};
-    int rc = daemon_start(&d, 0, NULL, extra);
+    int rc = harness_daemon_start(&d, 0, NULL, extra);
     if (rc > 0)
         return;
     REQUIRE(rc == 0);
     const size_t n = 200000;
     const int jobs = sp_test_quick() ? 60 : 240, wave = 8;
     float *xyz = malloc(12 * n);
-    sp_client *c = connect_to(&d);
+    sp_client *c = wire_connect(&d);
     raw_t slow = {0};
-    scan_t s = {0};
-    NEED(xyz && c && scan_make(&s, 4000) == 0);
+    wire_scan s = {0};
+    NEED(xyz && c && wire_scan_make(&s, 4000) == 0);
     for (size_t i = 0; i < n; i++) /* the chair scan, repeated with a little jitter */
         for (int a = 0; a < 3; a++)
             xyz[3 * i + a] = s.xyz[3 * (i % s.n) + a] + 1e-4f * (float)((i * 7 + a) % 13);
-    sp_proto_reply *st = status(c);
+    sp_proto_reply *st = wire_status(c);
     NEED(st && st->type == SP_PROTO_T_STATUS);
-    reply_free(st);
+    wire_reply_free(st);
     long base = proc_kib(d.pid, "VmRSS");
     /* libzmq would read every reply into the client's own queue: it takes one, and its
      * kernel little more, so the replies wait on the daemon's side */
@@ -454,18 +494,18 @@ TEST(daemon_replies_for_a_reader_that_never_reads_are_capped_and_counted)
             r.fit.max_points = 500;
             NEED(raw_send(&slow, &r) == 0);
         }
-        long long end = ms_now() + WAIT_MS;
+        long long end = ms_now() + HARNESS_WAIT_MS;
         while (done < sent && ms_now() < end) {
-            st = status(c);
+            st = wire_status(c);
             NEED(st && st->type == SP_PROTO_T_STATUS);
             done = (int)(st->status.done + st->status.failed);
-            reply_free(st);
+            wire_reply_free(st);
             if (done < sent)
-                sleep_ms(20);
+                harness_sleep_ms(20);
         }
         NEED(done == sent);
     }
-    st = status(c);
+    st = wire_status(c);
     NEED(st && st->type == SP_PROTO_T_STATUS);
     long rss = proc_kib(d.pid, "VmRSS");
     printf("    %d replies of %zu points (%.1f MiB each) to a reader that never reads: %llu "
@@ -475,15 +515,15 @@ TEST(daemon_replies_for_a_reader_that_never_reads_are_capped_and_counted)
     CHECK(st->status.replies_dropped >= (uint64_t)(jobs - 24));
     CHECK(st->status.pending_reply_bytes <= (uint64_t)(18 << 20));
     CHECK(rss - base < 160 * 1024); /* 32 MiB of replies at most, the rest allocator slack */
-    reply_free(st);
-    CHECK(log_has(&d, "max_pending_reply_bytes"));
+    wire_reply_free(st);
+    CHECK(harness_log_has(&d, "max_pending_reply_bytes"));
 done:
     raw_close(&slow);
     sp_client_destroy(&c);
-    CHECK_INT(daemon_stop(&d), 0);
-    scan_free(&s);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    wire_scan_free(&s);
     free(xyz);
-    daemon_cleanup(&d, sp_test_failures() > 0);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
 }
 
 /* ------------------------------------------------------------------ descriptors */
@@ -502,9 +542,9 @@ TEST(daemon_ping_is_answered_within_100_ms_under_1100_idle_connections)
     low = mine;
     low.rlim_cur = 1024;
     REQUIRE(setrlimit(RLIMIT_NOFILE, &low) == 0);
-    daemon_t d;
+    harness_daemon d;
     const char *extra[] = {"--handshake-ms", "3000", NULL};
-    int rc = daemon_start(&d, 0, NULL, extra);
+    int rc = harness_daemon_start(&d, 0, NULL, extra);
     setrlimit(RLIMIT_NOFILE, &mine);
     if (rc > 0)
         return;
@@ -521,14 +561,14 @@ TEST(daemon_ping_is_answered_within_100_ms_under_1100_idle_connections)
         NEED(fds[opened] >= 0);
         NEED(connect(fds[opened], (struct sockaddr *)&a, sizeof a) == 0);
     }
-    sleep_ms(300); /* the daemon accepts what it can */
-    c = connect_to(&d);
+    harness_sleep_ms(300); /* the daemon accepts what it can */
+    c = wire_connect(&d);
     NEED(c);
     sp_proto_request q;
     sp_proto_request_init(&q, SP_PROTO_T_PING, "first-ping");
     sp_proto_msg m = {0}, raw = {0};
     sp_proto_error e;
-    NEED(encode(&q, &m) == 0);
+    NEED(wire_encode(&q, &m) == 0);
     sp_client_options o = {.timeout_ms = 2000, .retries = 0, .busy_retries = 0};
     sp_proto_reply rep;
     sp_proto_reply_init(&rep);
@@ -542,7 +582,7 @@ TEST(daemon_ping_is_answered_within_100_ms_under_1100_idle_connections)
     long long worst = 0;
     for (int i = 0; i < 20 && rc == 0; i++) {
         t0 = ms_now();
-        CHECK(ping_ok(c));
+        CHECK(wire_ping_ok(c));
         long long dt = ms_now() - t0;
         worst = dt > worst ? dt : worst;
     }
@@ -564,18 +604,18 @@ TEST(daemon_ping_is_answered_within_100_ms_under_1100_idle_connections)
             closed += r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK);
         }
         if (closed < IDLE)
-            sleep_ms(200);
+            harness_sleep_ms(200);
     }
     printf("    after the handshake interval: %d of %d idle connections dropped\n", closed, IDLE);
     CHECK_INT(closed, IDLE);
-    CHECK(log_has(&d, "open files: the soft limit raised from 1024"));
+    CHECK(harness_log_has(&d, "open files: the soft limit raised from 1024"));
 done:
     for (int i = 0; i < opened; i++)
         close(fds[i]);
     free(fds);
     sp_client_destroy(&c);
-    CHECK_INT(daemon_stop(&d), 0);
-    daemon_cleanup(&d, sp_test_failures() > 0);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
 }
 
 /* ------------------------------------------------------------------ reloads */
@@ -591,22 +631,22 @@ static int full_models_copy(const char *dir, char *out, size_t cap)
     char path[PATH_MAX];
     snprintf(out, cap, "%s/models", dir);
     snprintf(path, sizeof path, "%.3000s/templates", out);
-    if (mkdir(out, 0700) || copy_models(path))
+    if (mkdir(out, 0700) || harness_copy_templates(path))
         return -1;
     snprintf(path, sizeof path, "%.3000s/clusters.db", out);
-    if (copy_file("models/clusters.db", path))
+    if (harness_copy_file("models/clusters.db", path))
         return -1;
     snprintf(path, sizeof path, "%.3000s/net.weights", out);
-    return copy_file("models/net.weights", path);
+    return harness_copy_file("models/net.weights", path);
 }
 
 /* SIGHUP and the reload's end (READY=1 follows RELOADING=1 either way): its status. */
-static sp_proto_reply *reload_and_status(daemon_t *d, sp_client *c)
+static sp_proto_reply *reload_and_status(harness_daemon *d, sp_client *c)
 {
     kill(d->pid, SIGHUP);
-    if (wait_notify(d, "RELOADING=1", WAIT_MS) || wait_notify(d, "READY=1", WAIT_MS))
+    if (harness_wait_notify(d, "RELOADING=1", HARNESS_WAIT_MS) || harness_wait_notify(d, "READY=1", HARNESS_WAIT_MS))
         return NULL;
-    return status(c);
+    return wire_status(c);
 }
 
 TEST(daemon_reloads_that_would_degrade_or_hang_fail_and_sigterm_still_exits)
@@ -615,22 +655,22 @@ TEST(daemon_reloads_that_would_degrade_or_hang_fail_and_sigterm_still_exits)
     REQUIRE(mkdtemp(dir));
     int rc = full_models_copy(dir, models, sizeof models);
     if (rc) {
-        rm_tree(dir);
+        harness_rm_tree(dir);
         CHECK(rc > 0);
         return;
     }
-    daemon_t d;
+    harness_daemon d;
     snprintf(arg, sizeof arg, "path:%s", models);
     const char *extra[] = {"--collection", "models/collection", "--reload-timeout-s", "20", NULL};
-    rc = daemon_start(&d, 0, arg, extra);
+    rc = harness_daemon_start(&d, 0, arg, extra);
     if (rc) {
-        rm_tree(dir);
+        harness_rm_tree(dir);
         CHECK(rc > 0);
         return;
     }
-    sp_client *c = connect_to(&d);
+    sp_client *c = wire_connect(&d);
     sp_proto_reply *st = NULL;
-    NEED(c && ping_ok(c));
+    NEED(c && wire_ping_ok(c));
     /* 1. net.weights gone: the reload would serve parse without the classifier */
     snprintf(path, sizeof path, "%.3000s/net.weights", models);
     char saved[PATH_MAX];
@@ -641,7 +681,7 @@ TEST(daemon_reloads_that_would_degrade_or_hang_fail_and_sigterm_still_exits)
     CHECK(!st->status.last_reload.ok);
     CHECK(strstr(st->status.last_reload.error, "classifier") != NULL);
     CHECK_INT(st->status.models_generation, 1);
-    reply_free(st);
+    wire_reply_free(st);
     /* 2. net.weights unreadable: a directory in its place (the tests run as root, which
      * mode 000 does not stop, so the read is made to fail this way) */
     NEED(mkdir(path, 0700) == 0);
@@ -650,7 +690,7 @@ TEST(daemon_reloads_that_would_degrade_or_hang_fail_and_sigterm_still_exits)
     CHECK(!st->status.last_reload.ok);
     CHECK(strstr(st->status.last_reload.error, "net.weights") != NULL);
     CHECK_INT(st->status.models_generation, 1);
-    reply_free(st);
+    wire_reply_free(st);
     NEED(rmdir(path) == 0 && rename(saved, path) == 0);
     /* 3. a FIFO among the templates: refused at once, never read (nobody writes to it) */
     char fifo[PATH_MAX];
@@ -664,23 +704,23 @@ TEST(daemon_reloads_that_would_degrade_or_hang_fail_and_sigterm_still_exits)
     CHECK(strstr(st->status.last_reload.error, "FIFO") != NULL);
     printf("    a reload with a FIFO in templates/ failed in %lld ms: %s\n", fifo_ms,
            st->status.last_reload.error);
-    reply_free(st);
+    wire_reply_free(st);
     st = NULL;
-    CHECK(ping_ok(c));
+    CHECK(wire_ping_ok(c));
     /* 4. SIGTERM right after another SIGHUP with the FIFO still there: exits 0, in time */
     kill(d.pid, SIGHUP);
     t0 = ms_now();
-    CHECK_INT(daemon_stop(&d), 0);
+    CHECK_INT(harness_daemon_stop(&d), 0);
     long long stop_ms = ms_now() - t0;
     printf("    SIGTERM after that reload: exited in %lld ms\n", stop_ms);
     CHECK(stop_ms < 10000);
 done:
-    reply_free(st);
+    wire_reply_free(st);
     sp_client_destroy(&c);
     if (!d.exited)
-        CHECK_INT(daemon_stop(&d), 0);
-    daemon_cleanup(&d, sp_test_failures() > 0);
-    rm_tree(dir);
+        CHECK_INT(harness_daemon_stop(&d), 0);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
+    harness_rm_tree(dir);
 }
 
 TEST(daemon_a_reload_that_loses_the_classifier_is_taken_when_asked_for)
@@ -689,21 +729,21 @@ TEST(daemon_a_reload_that_loses_the_classifier_is_taken_when_asked_for)
     REQUIRE(mkdtemp(dir));
     int rc = full_models_copy(dir, models, sizeof models);
     if (rc) {
-        rm_tree(dir);
+        harness_rm_tree(dir);
         CHECK(rc > 0);
         return;
     }
-    daemon_t d;
+    harness_daemon d;
     snprintf(arg, sizeof arg, "path:%s", models);
     const char *extra[] = {"--collection", "models/collection", "--allow-degraded-reload",
                            "true", NULL};
-    rc = daemon_start(&d, 0, arg, extra);
+    rc = harness_daemon_start(&d, 0, arg, extra);
     if (rc) {
-        rm_tree(dir);
+        harness_rm_tree(dir);
         CHECK(rc > 0);
         return;
     }
-    sp_client *c = connect_to(&d);
+    sp_client *c = wire_connect(&d);
     sp_proto_reply *st = NULL;
     NEED(c);
     snprintf(path, sizeof path, "%.3000s/net.weights", models);
@@ -712,20 +752,20 @@ TEST(daemon_a_reload_that_loses_the_classifier_is_taken_when_asked_for)
     NEED(st && st->type == SP_PROTO_T_STATUS);
     CHECK(st->status.last_reload.ok);
     CHECK_INT(st->status.models_generation, 2);
-    CHECK(log_has(&d, "lacks the classifier"));
+    CHECK(harness_log_has(&d, "lacks the classifier"));
 done:
-    reply_free(st);
+    wire_reply_free(st);
     sp_client_destroy(&c);
-    CHECK_INT(daemon_stop(&d), 0);
-    daemon_cleanup(&d, sp_test_failures() > 0);
-    rm_tree(dir);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
+    harness_rm_tree(dir);
 }
 
 /* ------------------------------------------------------------------ deadlines */
 
 /* 64 chairs side by side in one frame (+Y up), a box around each: far more work than a
  * second (each object is a whole parse). xyz is the caller's. */
-static float *scene_of_64(const scan_t *s, sp_proto_request *r, const char *job)
+static float *scene_of_64(const wire_scan *s, sp_proto_request *r, const char *job)
 {
     float lo[3] = {1e9f, 1e9f, 1e9f}, hi[3] = {-1e9f, -1e9f, -1e9f};
     for (size_t i = 0; i < s->n; i++)
@@ -762,63 +802,63 @@ TEST(daemon_a_scene_of_64_boxes_stops_at_its_deadline_at_cancel_and_at_sigterm)
     REQUIRE(mkdtemp(dir));
     int rc = full_models_copy(dir, models, sizeof models);
     if (rc) {
-        rm_tree(dir);
+        harness_rm_tree(dir);
         CHECK(rc > 0);
         return;
     }
-    daemon_t d;
+    harness_daemon d;
     snprintf(arg, sizeof arg, "path:%s", models);
     const char *extra[] = {"--collection", "models/collection", "--workers", "1",
                            "--drain-timeout-s", "0.3", NULL};
-    rc = daemon_start(&d, 0, arg, extra);
+    rc = harness_daemon_start(&d, 0, arg, extra);
     if (rc) {
-        rm_tree(dir);
+        harness_rm_tree(dir);
         CHECK(rc > 0);
         return;
     }
-    scan_t s = {0};
-    sp_client *c = connect_to(&d);
+    wire_scan s = {0};
+    sp_client *c = wire_connect(&d);
     sp_proto_request r;
     float *xyz = NULL;
     sp_proto_reply *rep = NULL;
-    stash_t st = {0};
-    NEED(c && scan_make(&s, 400) == 0);
+    wire_stash st = {0};
+    NEED(c && wire_scan_make(&s, 400) == 0);
     /* 1. a deadline of 1 s: answered timeout within 1.2 s of sending */
     NEED((xyz = scene_of_64(&s, &r, "scene-deadline")) != NULL);
     r.deadline_ms = 1000;
     long long t0 = ms_now();
-    NEED(send_req(c, &r) == 0);
-    rep = await(c, NULL, "scene-deadline");
+    NEED(wire_send(c, &r) == 0);
+    rep = wire_await(c, NULL, "scene-deadline");
     long long deadline_ms = ms_now() - t0;
     CHECK(rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_TIMEOUT);
-    reply_free(rep);
+    wire_reply_free(rep);
     rep = NULL;
     /* 2. canceled while running: its reply within 1.2 s of the cancel */
     memcpy(r.job, "scene-cancel", sizeof "scene-cancel");
     r.deadline_ms = 0;
-    NEED(send_req(c, &r) == 0);
-    NEED(wait_queue(c, 0, 1) == 0);
-    sleep_ms(300);
+    NEED(wire_send(c, &r) == 0);
+    NEED(wire_wait_queue(c, 0, 1) == 0);
+    harness_sleep_ms(300);
     t0 = ms_now();
-    sp_proto_reply *cr = cancel_job(c, &st, "cancel-scene", "scene-cancel");
+    sp_proto_reply *cr = wire_cancel(c, &st, "cancel-scene", "scene-cancel");
     CHECK(cr && cr->type == SP_PROTO_T_CANCEL && cr->cancel.state == SP_PROTO_CANCEL_RUNNING);
-    reply_free(cr);
-    rep = await(c, &st, "scene-cancel");
+    wire_reply_free(cr);
+    rep = wire_await(c, &st, "scene-cancel");
     long long cancel_ms = ms_now() - t0;
     CHECK(rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_CANCELED);
-    reply_free(rep);
+    wire_reply_free(rep);
     rep = NULL;
     /* 3. SIGTERM while one runs: the drain deadline (0.3 s) cancels it, it is answered
      * canceled, and the daemon exits 0 */
     memcpy(r.job, "scene-term", sizeof "scene-term");
-    NEED(send_req(c, &r) == 0);
-    NEED(wait_queue(c, 0, 1) == 0);
+    NEED(wire_send(c, &r) == 0);
+    NEED(wire_wait_queue(c, 0, 1) == 0);
     t0 = ms_now();
     kill(d.pid, SIGTERM);
-    rep = await(c, &st, "scene-term");
+    rep = wire_await(c, &st, "scene-term");
     long long term_ms = ms_now() - t0;
     CHECK(rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_CANCELED);
-    CHECK(daemon_wait_exit(&d, WAIT_MS) == 0);
+    CHECK(harness_daemon_wait_exit(&d, HARNESS_WAIT_MS) == 0);
     CHECK(WIFEXITED(d.status) && WEXITSTATUS(d.status) == 0);
     printf("    a scene of 64 boxes (%zu points): timeout answered %lld ms after sending with "
            "deadline_ms 1000; canceled answered %lld ms after the cancel; on SIGTERM (drain "
@@ -827,47 +867,47 @@ TEST(daemon_a_scene_of_64_boxes_stops_at_its_deadline_at_cancel_and_at_sigterm)
     CHECK(cancel_ms <= 1200);
     CHECK(term_ms <= 1500);
 done:
-    reply_free(rep);
-    stash_free(&st);
+    wire_reply_free(rep);
+    wire_stash_free(&st);
     sp_client_destroy(&c);
     if (!d.exited)
-        CHECK_INT(daemon_stop(&d), 0);
+        CHECK_INT(harness_daemon_stop(&d), 0);
     free(xyz);
-    scan_free(&s);
-    daemon_cleanup(&d, sp_test_failures() > 0);
-    rm_tree(dir);
+    wire_scan_free(&s);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
+    harness_rm_tree(dir);
 }
 
 /* ------------------------------------------------------------------ one reply, revocation */
 
 TEST(daemon_a_reply_goes_once_to_a_connection_and_again_only_to_a_new_one)
 {
-    daemon_t d;
-    int rc = daemon_start(&d, 0, NULL, NULL);
+    harness_daemon d;
+    int rc = harness_daemon_start(&d, 0, NULL, NULL);
     if (rc > 0)
         return;
     REQUIRE(rc == 0);
-    scan_t s = {0};
+    wire_scan s = {0};
     raw_t a = {0}, b = {0};
     sp_proto_request job;
     sp_proto_reply rep;
     int of_job = 0;
-    NEED(scan_make(&s, 400) == 0);
+    NEED(wire_scan_make(&s, 400) == 0);
     NEED(raw_open(&a, d.endpoint, "once", NULL) == 0);
-    fit_request(&job, "once-1", &s, 0);
+    wire_fit_request(&job, "once-1", &s, 0);
     NEED(raw_send(&a, &job) == 0);
-    NEED(raw_recv(&a, WAIT_MS, &rep) == 0);
+    NEED(raw_recv(&a, HARNESS_WAIT_MS, &rep) == 0);
     CHECK(rep.type == SP_PROTO_T_FIT && !strcmp(rep.job, "once-1"));
     sp_proto_reply_clear(&rep);
     /* the same bytes again on the connection the reply went to: no second copy */
     NEED(raw_send(&a, &job) == 0);
     CHECK(raw_count(&a, 500, "once-1", &of_job) == 0);
     CHECK_INT(of_job, 0);
-    CHECK(log_has(&d, "not sent twice"));
+    CHECK(harness_log_has(&d, "not sent twice"));
     /* a retry on a new connection (the reply may have been lost with the old) gets it */
     raw_close(&a);
     NEED(raw_open(&b, d.endpoint, "once", NULL) == 0);
-    NEED(raw_ask_until(&b, SP_PROTO_T_PING, "once-ping", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&b, SP_PROTO_T_PING, "once-ping", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
     NEED(raw_send(&b, &job) == 0);
     raw_count(&b, 800, "once-1", &of_job);
@@ -875,9 +915,9 @@ TEST(daemon_a_reply_goes_once_to_a_connection_and_again_only_to_a_new_one)
 done:
     raw_close(&a);
     raw_close(&b);
-    CHECK_INT(daemon_stop(&d), 0);
-    scan_free(&s);
-    daemon_cleanup(&d, sp_test_failures() > 0);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    wire_scan_free(&s);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
 }
 
 TEST(daemon_a_key_taken_off_the_allow_list_is_cut_off_at_the_reload)
@@ -886,13 +926,13 @@ TEST(daemon_a_key_taken_off_the_allow_list_is_cut_off_at_the_reload)
     REQUIRE(curve_keys_make(&k) == 0);
     char line[128];
     snprintf(line, sizeof line, "%s robot-b\n", k.b.public_key);
-    REQUIRE(write_text(k.allow, line, "a") == 0);
-    daemon_t d;
+    REQUIRE(harness_write_text(k.allow, line, "a") == 0);
+    harness_daemon d;
     const char *extra[] = {"--curve-secret-key-file", k.server_key, "--curve-allow-file", k.allow,
                            NULL};
-    int rc = daemon_start(&d, 0, NULL, extra);
+    int rc = harness_daemon_start(&d, 0, NULL, extra);
     if (rc > 0) {
-        rm_tree(k.dir);
+        harness_rm_tree(k.dir);
         return;
     }
     REQUIRE(rc == 0);
@@ -900,27 +940,27 @@ TEST(daemon_a_key_taken_off_the_allow_list_is_cut_off_at_the_reload)
     sp_proto_reply rep;
     NEED(raw_open(&a, d.endpoint, "key-a", &k.a) == 0);
     NEED(raw_open(&b, d.endpoint, "key-b", &k.b) == 0);
-    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-1", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-1", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
-    NEED(raw_ask_until(&b, SP_PROTO_T_PING, "b-1", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&b, SP_PROTO_T_PING, "b-1", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
     /* B's key leaves the list; SIGHUP */
     snprintf(line, sizeof line, "%s robot-a\n", k.a.public_key);
-    NEED(write_text(k.allow, line, "w") == 0);
+    NEED(harness_write_text(k.allow, line, "w") == 0);
     kill(d.pid, SIGHUP);
-    NEED(wait_notify(&d, "READY=1", WAIT_MS) == 0);
+    NEED(harness_wait_notify(&d, "READY=1", HARNESS_WAIT_MS) == 0);
     /* B's open connection is served no more (nor are its reconnects: ZAP refuses them) */
     CHECK(raw_ask_until(&b, SP_PROTO_T_PING, "b-2", NULL, 1500, &rep) != 0);
-    CHECK(log_has(&d, "taken off the allow-list"));
+    CHECK(harness_log_has(&d, "taken off the allow-list"));
     /* A goes on */
-    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-2", NULL, WAIT_MS, &rep) == 0);
+    NEED(raw_ask_until(&a, SP_PROTO_T_PING, "a-2", NULL, HARNESS_WAIT_MS, &rep) == 0);
     sp_proto_reply_clear(&rep);
 done:
     raw_close(&a);
     raw_close(&b);
-    CHECK_INT(daemon_stop(&d), 0);
-    daemon_cleanup(&d, sp_test_failures() > 0);
-    rm_tree(k.dir);
+    CHECK_INT(harness_daemon_stop(&d), 0);
+    harness_daemon_cleanup(&d, sp_test_failures() > 0);
+    harness_rm_tree(k.dir);
 }
 
 /* ------------------------------------------------------------------ memory estimates */
@@ -929,7 +969,7 @@ done:
  * max_job_memory of 64 KiB. 0 when it did not say. */
 static size_t estimate_of(sp_client *c, const sp_proto_request *r)
 {
-    sp_proto_reply *rep = ask(c, r);
+    sp_proto_reply *rep = wire_ask(c, r);
     size_t need = 0;
     const char *p = rep && rep->type == SP_PROTO_T_ERROR && rep->code == SP_PROTO_TOO_MUCH_MEMORY
                         ? strstr(rep->message, "need about ")
@@ -938,31 +978,31 @@ static size_t estimate_of(sp_client *c, const sp_proto_request *r)
         need = (size_t)strtoull(p + 11, NULL, 10);
     else
         printf("    no estimate: %s\n", rep ? rep->message : "no reply");
-    reply_free(rep);
+    wire_reply_free(rep);
     return need;
 }
 
 /* The peak resident memory a job adds to a fresh daemon: VmHWM after it less before. */
 static long job_peak_kib(const char *models_arg, sp_proto_request *r)
 {
-    daemon_t d;
+    harness_daemon d;
     const char *extra[] = {"--collection", "models/collection", "--workers", "1", NULL};
-    if (daemon_start(&d, 0, models_arg, extra))
+    if (harness_daemon_start(&d, 0, models_arg, extra))
         return -1;
-    sp_client *c = connect_to(&d);
+    sp_client *c = wire_connect(&d);
     long before = -1, after = -1;
-    if (c && ping_ok(c)) {
+    if (c && wire_ping_ok(c)) {
         before = proc_kib(d.pid, "VmHWM");
-        sp_proto_reply *rep = ask(c, r);
+        sp_proto_reply *rep = wire_ask(c, r);
         if (rep && rep->type == r->type)
             after = proc_kib(d.pid, "VmHWM");
         else
             printf("    %s: %s\n", r->job, rep ? rep->message : "no reply");
-        reply_free(rep);
+        wire_reply_free(rep);
     }
     sp_client_destroy(&c);
-    daemon_stop(&d);
-    daemon_cleanup(&d, after < 0);
+    harness_daemon_stop(&d);
+    harness_daemon_cleanup(&d, after < 0);
     return after < 0 ? -1 : after - before;
 }
 
@@ -972,13 +1012,13 @@ TEST(daemon_memory_estimates_of_fit_parse_and_scene_bound_their_measured_peaks)
     REQUIRE(mkdtemp(dir));
     int rc = full_models_copy(dir, models, sizeof models);
     if (rc) {
-        rm_tree(dir);
+        harness_rm_tree(dir);
         CHECK(rc > 0);
         return;
     }
     snprintf(arg, sizeof arg, "path:%s", models);
-    scan_t s = {0};
-    REQUIRE(scan_make(&s, 4000) == 0);
+    wire_scan s = {0};
+    REQUIRE(wire_scan_make(&s, 4000) == 0);
     const size_t n = 200000;
     float *big = malloc(12 * n), *frame = NULL;
     REQUIRE(big);
@@ -986,30 +1026,30 @@ TEST(daemon_memory_estimates_of_fit_parse_and_scene_bound_their_measured_peaks)
         for (int a = 0; a < 3; a++)
             big[3 * i + a] = s.xyz[3 * (i % s.n) + a] + 1e-4f * (float)((i * 7 + a) % 13);
     sp_proto_request req[3];
-    fit_request(&req[0], "mem-fit", &s, 0);
+    wire_fit_request(&req[0], "mem-fit", &s, 0);
     req[0].xyz = big;
     req[0].n_points = n;
     sp_proto_request_init(&req[1], SP_PROTO_T_PARSE, "mem-parse");
     req[1].xyz = big;
     req[1].n_points = n;
     req[1].parse.mesh = 0;
-    scan_t small = {0};
-    REQUIRE(scan_make(&small, 400) == 0);
+    wire_scan small = {0};
+    REQUIRE(wire_scan_make(&small, 400) == 0);
     frame = scene_of_64(&small, &req[2], "mem-scene");
     REQUIRE(frame);
     req[2].n_boxes = 8; /* the first 8 chairs' boxes; the frame keeps all 64 */
     /* the estimates, from a daemon that refuses everything over 64 KiB */
-    daemon_t d;
+    harness_daemon d;
     const char *extra[] = {"--collection", "models/collection", "--max-job-memory", "64K",
                            "--workers", "1", NULL};
     size_t est[3] = {0};
-    if (daemon_start(&d, 0, arg, extra) == 0) {
-        sp_client *c = connect_to(&d);
+    if (harness_daemon_start(&d, 0, arg, extra) == 0) {
+        sp_client *c = wire_connect(&d);
         for (int k = 0; c && k < 3; k++)
             est[k] = estimate_of(c, &req[k]);
         sp_client_destroy(&c);
-        CHECK_INT(daemon_stop(&d), 0);
-        daemon_cleanup(&d, sp_test_failures() > 0);
+        CHECK_INT(harness_daemon_stop(&d), 0);
+        harness_daemon_cleanup(&d, sp_test_failures() > 0);
     }
     for (int k = 0; k < 3; k++) {
         long peak = job_peak_kib(arg, &req[k]);
@@ -1023,7 +1063,7 @@ TEST(daemon_memory_estimates_of_fit_parse_and_scene_bound_their_measured_peaks)
     }
     free(big);
     free(frame);
-    scan_free(&s);
-    scan_free(&small);
-    rm_tree(dir);
+    wire_scan_free(&s);
+    wire_scan_free(&small);
+    harness_rm_tree(dir);
 }
