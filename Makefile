@@ -126,6 +126,9 @@ BENCH_BIN  := $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%)
 # Libraries and multi-file programs: each folder links into one, built when it has sources.
 LIB        := $(BUILD)/libscanparse.a
 PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
+# libscanparse-client: proto/ as a shared library for programs of one's own (see below).
+CLIENT_SO_NAME := libscanparse-client.so.0
+CLIENT_SO  := $(if $(PROTO_SRC),$(BUILD)/$(CLIENT_SO_NAME))
 # The rasteriser and PNG files (render/): the client's `render` and the contact sheets.
 RENDER_LIB := $(if $(RENDER_SRC),$(BUILD)/libscanrender.a)
 TLIB       := $(BUILD)/libsptools.a
@@ -148,8 +151,8 @@ SELFTEST_BIN := $(BUILD)/tests/selftest/run_selftest
         demo install install-service install-list uninstall uninstall-service gltf-validator \
         clean
 
-all: $(LIB) $(PROTO_LIB) $(RENDER_LIB) $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(TOOL_BIN) \
-     $(GEN_BIN) $(BENCH_BIN) $(TEST_BIN) $(SELFTEST_BIN) $(REL_BIN)
+all: $(LIB) $(PROTO_LIB) $(CLIENT_SO) $(RENDER_LIB) $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) \
+     $(TOOL_BIN) $(GEN_BIN) $(BENCH_BIN) $(TEST_BIN) $(SELFTEST_BIN) $(REL_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -207,8 +210,6 @@ $(BUILD)/core/datadir.o: $(PREFIX_STAMP)
 # libscanparse-client: the protocol's codec and the ZeroMQ client (proto/) as a shared
 # library, with proto.h, client.h and keys.h and scanparse.pc, for programs of one's own
 # (README, "From C"). Position-independent objects of their own, beside the static ones.
-CLIENT_SO_NAME := libscanparse-client.so.0
-CLIENT_SO      := $(if $(PROTO_SRC),$(BUILD)/$(CLIENT_SO_NAME))
 PIC_OBJ        := $(PROTO_SRC:%.c=$(BUILD)/pic/%.o)
 $(BUILD)/pic/%.o: LAYER_INC = $(PROTO_INC)
 $(BUILD)/pic/%.o: %.c
@@ -216,7 +217,6 @@ $(BUILD)/pic/%.o: %.c
 	$(CC) $(CFLAGS) $(LAYER_INC) -fPIC -MMD -MP -c $< -o $@
 $(CLIENT_SO): $(PIC_OBJ)
 	$(CC) -shared -Wl,-soname,$(CLIENT_SO_NAME) $(SAN_FLAGS) $^ $(ZMQ_LIBS) $(CJSON_LIBS) -lm -o $@
-all: $(CLIENT_SO)
 -include $(PIC_OBJ:.o=.d)
 
 # The contact sheets of make eval draw results with render/.
