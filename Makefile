@@ -67,9 +67,6 @@ $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
 
-# The energy kernel is the hot loop: -O3 lets gcc vectorise it (-O2's cost model does not).
-$(BUILD)/core/energy.o: OPT = -O3
-
 $(LIB): $(CORE_OBJ)
 	@mkdir -p $(dir $@)
 	rm -f $@
@@ -452,3 +449,60 @@ fuzz-ci: fuzz-build
 # The generator of the binary seed files (run by hand, see fuzz/seeds.c): gcc, no fuzzer.
 $(FUZZ_BUILD)/seeds: $(BUILD)/fuzz/seeds.o $(PROTO_LIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(PROTO_LIB) $(LIB) $(LDLIBS) -o $@
+
+# --- issue 14: the energy kernel's flags, check-vector, the aarch64 cross build ----------
+# The energy kernel is the hot loop: -O3 lets gcc vectorise it (-O2's cost model does
+# not); -fno-trapping-math lets it compute both sides of a select (no value changes, see
+# core/energy.c); -ffp-contract=off keeps every variant rounding as the scalar code does.
+$(BUILD)/core/energy.o: OPT = -O3
+$(BUILD)/core/energy.o: CFLAGS += -fno-trapping-math -ffp-contract=off
+# Core's CRC-32 is zlib's (core/clusterdb.c): everything that links core links zlib.
+PKG_LIBS += -lz
+# bench_core times LAPACK's symmetric eigensolver (LAPACKE, liblapacke-dev) beside CMA-ES's.
+$(BUILD)/bench/bench_core: LDLIBS += -llapacke
+
+# make check-vector: tools/check-vector reads the kernel variants' object code and fails
+# unless each does its loops in packed instructions of its width with no branch on data
+# (a scalar epilogue or a compare and branch per point is what gcc falls back to).
+# OBJDUMP names the disassembler of the build's target (aarch64-linux-gnu-objdump there).
+OBJDUMP ?= objdump
+CHECK_VECTOR_x86_64  := projection_baseline:xmm projection_avx2:ymm projection_avx512:zmm
+CHECK_VECTOR_aarch64 := projection_neon:neon
+CC_ARCH = $(firstword $(subst -, ,$(shell $(CC) -dumpmachine)))
+.PHONY: check-vector
+check-vector: $(BUILD)/core/energy.o
+	tools/check-vector --objdump $(OBJDUMP) $< $(or $(CHECK_VECTOR_$(CC_ARCH)),none:none)
+
+# make test-aarch64: core and its tests cross-compiled for aarch64 with Debian's
+# gcc-aarch64-linux-gnu and the arm64 builds of the libraries (Debian multiarch:
+# tools/debian-deps-arm64 installs them), check-vector on the NEON variant, then the core
+# tests run under qemu-user. The tests are those of the modules the robots' ARM boards
+# run hot (the kernel, the optimiser, the fit and what they stand on), SP_TEST_QUICK
+# because qemu runs them some ten times slower than the host; the daemon's tests are left
+# to the x86 run (they test sockets and threads, not arithmetic). One OpenMP thread there.
+AARCH64_BUILD ?= build/aarch64
+AARCH64_CC    ?= aarch64-linux-gnu-gcc
+AARCH64_FLAGS := BUILD=$(AARCH64_BUILD) CC=$(AARCH64_CC) OBJDUMP=aarch64-linux-gnu-objdump \
+                 PKG_CFLAGS="-I/usr/include/cjson -I/usr/include/aarch64-linux-gnu/openblas-pthread"
+CORE_TEST_SRC := tests/main.c tests/test_energy.c tests/test_cmaes.c tests/test_fit.c \
+                 tests/test_geometry.c tests/test_template.c tests/test_clusterdb.c \
+                 tests/test_field.c tests/test_label.c tests/test_deform.c tests/test_sample.c
+CORE_TEST_BIN := $(BUILD)/tests/run_core_tests
+$(CORE_TEST_BIN): $(CORE_TEST_SRC:%.c=$(BUILD)/%.o) $(LIB)
+	$(CC) $(LDFLAGS) $^ $(LDLIBS) -o $@
+# By name: all of those files' tests but the catalogue-wide fit (minutes natively), the
+# field's timing (qemu's timing means nothing) and the tests that compare 1 and 2 OpenMP
+# threads (threading, not arithmetic: the x86 run has them; under qemu-user every barrier
+# of theirs took about a second).
+AARCH64_TESTS ?= energy cmaes_sphere cmaes_ellipsoid cmaes_rosenbrock cmaes_ipop cmaes_optimum \
+                 cmaes_bad cmaes_ask cmaes_nan cmaes_cancel cmaes_budget cmaes_local cmaes_symeig \
+                 rng_ fit_rejects fit_recovers fit_stops select_rejects box_ bounds_ union_ iou_ \
+                 surface_ template_ instantiate_ mirror_ loader_ catalogue_loads catalogue_errors \
+                 normalised_ cluster_database field_grid field_distance field_values field_carves \
+                 field_one_ray field_with field_refuses points_take part_iou deform_ sample_
+.PHONY: test-aarch64
+test-aarch64:
+	$(MAKE) $(AARCH64_FLAGS) $(AARCH64_BUILD)/tests/run_core_tests
+	$(MAKE) $(AARCH64_FLAGS) check-vector
+	SP_TEST_QUICK=1 OMP_NUM_THREADS=1 QEMU_LD_PREFIX=/usr/aarch64-linux-gnu qemu-aarch64 \
+	    $(AARCH64_BUILD)/tests/run_core_tests $(AARCH64_TESTS)

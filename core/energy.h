@@ -11,8 +11,11 @@
  * Owns: nothing (pure functions). Promises: no allocation, no state; the caller passes
  * the scratch the projection term needs, so any number of threads evaluate side by side.
  * The projection kernel is the hot loop of scanparse: points in structure-of-arrays
- * floats, one pass per box over all points, compiled for the widest vector unit found at
- * run time. */
+ * floats, one pass per box over all points. It is compiled once per instruction set it
+ * ships for (sp_energy_isa) from one source, and the widest one the CPU runs is picked at
+ * each call (or the one the caller names); every variant gives bit-identical results, the
+ * same as the scalar order of operations written in energy.c, so a fit is the same on
+ * every machine. */
 #ifndef SP_ENERGY_H
 #define SP_ENERGY_H
 
@@ -31,11 +34,36 @@ enum {
     SP_BBOX_VOLDIFF = 1  /* |Vol(A) - Vol(B)|, the paper's form */
 };
 
+/* The instruction sets the projection kernel is compiled for. AUTO (0, what a zeroed or
+ * default config holds) is the widest one the running CPU has. */
+typedef enum {
+    SP_ENERGY_ISA_AUTO = 0,
+    SP_ENERGY_ISA_BASELINE, /* x86-64 (SSE2), or plain C on other architectures */
+    SP_ENERGY_ISA_AVX2,     /* x86-64-v3: AVX2, FMA, BMI2 */
+    SP_ENERGY_ISA_AVX512,   /* x86-64-v4: AVX-512 F, BW, CD, DQ, VL */
+    SP_ENERGY_ISA_NEON,     /* aarch64's Advanced SIMD, part of every aarch64 CPU */
+    SP_ENERGY_ISA_COUNT
+} sp_energy_isa;
+
 typedef struct {
     float proj, bbox, min, disent; /* weights */
     int bbox_mode;                 /* SP_BBOX_SYMDIFF or SP_BBOX_VOLDIFF */
     float mirror;                  /* weight of the mirrored projection (see sp_energy_eval) */
+    sp_energy_isa isa;             /* kernel variant; AUTO unless a benchmark forces one */
 } sp_energy_config;
+
+/* 1 when this build has a variant for isa and the running CPU can execute it (AUTO: 1). */
+int sp_energy_isa_supported(sp_energy_isa isa);
+
+/* The variant a call asking for want runs: want itself when supported, otherwise (AUTO, an
+ * ISA the CPU lacks or this build has no variant of) the widest supported one. */
+sp_energy_isa sp_energy_isa_resolve(sp_energy_isa want);
+
+/* "auto", "baseline", "avx2", "avx512", "neon"; "?" for anything else. */
+const char *sp_energy_isa_name(sp_energy_isa isa);
+
+/* The inverse of sp_energy_isa_name: 0 and *out set, or -1 for an unknown name. */
+int sp_energy_isa_parse(const char *name, sp_energy_isa *out);
 
 typedef struct {
     float proj, bbox, min, disent; /* unweighted, normalised term values */
@@ -55,6 +83,16 @@ sp_energy_config sp_energy_paper_config(void);
 float sp_energy_projection(const sp_box *boxes, int n_boxes, const sp_points *pts,
                            float *scratch);
 
+/* The same with the kernel variant named (resolved by sp_energy_isa_resolve). */
+float sp_energy_projection_isa(sp_energy_isa isa, const sp_box *boxes, int n_boxes,
+                               const sp_points *pts, float *scratch);
+
+/* The mean of sqrt(m2[i]) is summed in SP_ENERGY_SUM_LANES interleaved partial sums, lane
+ * k taking i = k, k + LANES, ... in order, then the lanes added pairwise (0+1, 2+3, ...,
+ * then again) and divided by n: the order every variant keeps, so that the sum can be in
+ * vector registers and still be the same everywhere. */
+#define SP_ENERGY_SUM_LANES 16
+
 /* All four terms and the total. scan_bounds and the points describe the scan.
  *
  * Symmetric completion: when mirror_x is finite and cfg->mirror > 0, the scan is taken to
@@ -71,8 +109,11 @@ void sp_energy_eval(const sp_box *boxes, int n_boxes, const sp_points *pts,
                     const sp_bounds *scan_bounds, const sp_energy_config *cfg, float mirror_x,
                     float *scratch, sp_energy_terms *out);
 
-/* Floating-point operations the projection kernel counts per point-box pair (for the
- * benchmark's GFLOP/s). */
-#define SP_ENERGY_FLOPS_PER_PAIR 23
+/* Floating-point operations per point-box pair of the projection kernel, counted as sgemm
+ * and an FMA peak count them: multiplies and adds (subtractions) only, never the absolute
+ * values, maxima, minima or selects. Per pair (box_pass in energy.c): 3 subtractions of the
+ * centre, 3 of the half size, 4 squares and 3 adds of the squared distance: 13. (The once-
+ * per-point square root and sum, and the once-per-box half sizes, are not counted.) */
+#define SP_ENERGY_FLOPS_PER_PAIR 13
 
 #endif

@@ -457,6 +457,7 @@ static int fit_candidates(const sp_models *m, const sp_cloud *cloud, const sp_pa
         fo.starts = o->starts;
         fo.seed = o->seed;
         fo.cancel = o->cancel;
+        fo.energy.isa = o->energy_isa;
         fo.n_inits = cands[k].n_clusters;
         /* the cluster means, packed for the fitter (n_params values each) */
         double flat[SP_PARSE_MAX_TOPK * SP_TEMPLATE_MAX_PARAMS];

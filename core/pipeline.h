@@ -65,6 +65,8 @@ typedef struct {
     int unscaled;           /* the scan is not in metres (a normalised data set): size is
                                no evidence, so it neither gates nor ranks candidates */
     const atomic_int *cancel; /* optional: non-zero stops the fits (SP_ECANCELED) */
+    sp_energy_isa energy_isa; /* the energy kernel's variant; AUTO (default) picks the
+                                 widest the CPU runs, the benchmark forces each in turn */
 } sp_parse_options;
 
 void sp_parse_options_default(sp_parse_options *o);
