@@ -3,7 +3,9 @@
  * jobs of the shipped chair scan with the real client library (Lazy Pirate retries, busy
  * waits); jobs per second, latency median and 99th percentile per level, and the jobs not
  * answered. Prints `name: value` lines. Needs the daemon built, models/ and the collection
- * (make collection). Bounded: a fixed number of jobs per level. */
+ * (make collection). Bounded: a fixed number of jobs per level. Last, 16 clients against
+ * daemons of 1 and of 2 single-threaded workers: how throughput scales with workers. The
+ * daemon runs the energy kernel's widest variant (it takes no SP_ENERGY_ISA). */
 #include <math.h>
 #include <pthread.h>
 #include <signal.h>
@@ -82,9 +84,10 @@ static double pct(double *v, int n, double p)
     return v[i < 0 ? 0 : i];
 }
 
-/* Runs one level; returns the jobs lost. Its lines are named with prefix ("" or "broker_"). */
-static int level(const char *prefix, const char *endpoint, const sp_cloud_file *scan, int clients,
-                 int jobs_each)
+/* Runs one level; returns the jobs lost (and the rate in *rate when not NULL). Its lines
+ * are named with prefix ("", "broker_", "workers1_", ...). */
+static int level_rate(const char *prefix, const char *endpoint, const sp_cloud_file *scan,
+                      int clients, int jobs_each, double *rate)
 {
     worker w[16];
     pthread_t t[16];
@@ -106,12 +109,20 @@ static int level(const char *prefix, const char *endpoint, const sp_cloud_file *
         for (int j = 0; j < w[i].answered; j++)
             all[k++] = w[i].latency_ms[j];
     printf("%sjobs_per_s_c%d: %.2f\n", prefix, clients, answered / secs);
+    if (rate)
+        *rate = answered / secs;
     printf("%sp50_ms_c%d: %.1f\n", prefix, clients, pct(all, answered, 0.5));
     printf("%sp99_ms_c%d: %.1f\n", prefix, clients, pct(all, answered, 0.99));
     fflush(stdout);
     free(all);
     free(lat);
     return clients * jobs_each - answered;
+}
+
+static int level(const char *prefix, const char *endpoint, const sp_cloud_file *scan, int clients,
+                 int jobs_each)
+{
+    return level_rate(prefix, endpoint, scan, clients, jobs_each, NULL);
 }
 
 /* One request of type (ping or status) with a short timeout; 0 when answered in kind. */
@@ -210,6 +221,27 @@ static int broker_level(const char *daemon, const char *broker, const char *coll
     return clean ? lost : -1;
 }
 
+/* Scaling up: one daemon of `workers` workers of one OpenMP thread each, 16 clients.
+ * Returns the jobs lost, -1 if it could not start; the rate goes to *rate. */
+static int workers_level(const char *daemon, const char *collection, const sp_cloud_file *scan,
+                         int workers, int port, double *rate)
+{
+    char endpoint[64], prefix[32], nw[16];
+    snprintf(endpoint, sizeof endpoint, "tcp://127.0.0.1:%d", port);
+    snprintf(prefix, sizeof prefix, "workers%d_", workers);
+    snprintf(nw, sizeof nw, "%d", workers);
+    pid_t pid = start((const char *const[]){daemon, "--endpoint", endpoint, "--workers", nw,
+                                             "--omp-threads", "1", "--models", "models",
+                                             "--collection", collection, "--log-level", "warn",
+                                             NULL});
+    int lost = -1;
+    if (wait_ready(endpoint) == 0)
+        lost = level_rate(prefix, endpoint, scan, 16, 3, rate);
+    else
+        fprintf(stderr, "bench_daemon: the daemon of %d workers did not answer\n", workers);
+    return stop(pid) == 0 ? lost : -1;
+}
+
 int main(int argc, char **argv)
 {
     const char *daemon = argc > 1 ? argv[1] : "build/daemon/scanparsed";
@@ -238,6 +270,12 @@ int main(int argc, char **argv)
         fprintf(stderr, "bench_daemon: the daemon did not answer (models built? make models)\n");
     int clean = stop(pid) == 0;
     int broker_lost = lost == 0 ? broker_level(daemon, broker, collection, &scan, port) : -1;
+    double r1 = 0, r2 = 0;
+    int scale_lost = lost == 0 ? workers_level(daemon, collection, &scan, 1, port + 10, &r1) : -1;
+    if (scale_lost == 0)
+        scale_lost = workers_level(daemon, collection, &scan, 2, port + 11, &r2);
+    if (scale_lost == 0)
+        printf("workers2_vs_workers1_c16: %.2f\n", r1 > 0 ? r2 / r1 : 0);
     sp_cloud_file_clear(&scan);
-    return lost == 0 && broker_lost == 0 && clean ? 0 : 1;
+    return lost == 0 && broker_lost == 0 && scale_lost == 0 && clean ? 0 : 1;
 }

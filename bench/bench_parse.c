@@ -2,13 +2,16 @@
  * of a 20,000-point virtual scan, on one thread, over several held-out shapes: median and
  * 90th percentile, and the median of each stage. Beside it, in the same run, the same
  * scans parsed without the classifier (every template fitted): the speed-up the network
- * buys. Needs the committed models and the collection (make collection).
- * Prints `name: value` lines. */
+ * buys. Also the time to load the models (median of 3 loads: templates, cluster database,
+ * network, collection index, each checked by its CRC). SP_ENERGY_ISA forces the energy
+ * kernel's variant as in bench_core. Needs the committed models and the collection (make
+ * collection). Prints `name: value` lines. */
 #include <math.h>
 #include <omp.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include <cblas.h>
 
@@ -32,6 +35,13 @@ static double pct(double *v, int n, double p)
     qsort(v, (size_t)n, sizeof *v, cmp);
     int i = (int)ceil(p * n) - 1;
     return v[i < 0 ? 0 : i >= n ? n - 1 : i];
+}
+
+static double now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return 1e3 * (double)ts.tv_sec + 1e-6 * (double)ts.tv_nsec;
 }
 
 /* A scan of about POINTS points of shape i: full sensor resolution, thinned evenly. */
@@ -67,8 +77,24 @@ int main(int argc, char **argv)
     const char *collection = argc > 2 ? argv[2] : "build/collection";
     omp_set_num_threads(1);
     openblas_set_num_threads(1);
+    sp_energy_isa isa = SP_ENERGY_ISA_AUTO;
+    const char *forced = getenv("SP_ENERGY_ISA");
+    if (forced && *forced && (sp_energy_isa_parse(forced, &isa) || !sp_energy_isa_supported(isa))) {
+        fprintf(stderr, "bench_parse: SP_ENERGY_ISA=%s: no such variant on this build or CPU\n",
+                forced);
+        return 2;
+    }
     sp_error err = {0};
-    sp_models *m = sp_models_load(models, collection, &err);
+    double load_ms[3];
+    sp_models *m = NULL;
+    for (int k = 0; k < 3; k++) {
+        sp_models_destroy(&m);
+        double t0 = now_ms();
+        m = sp_models_load(models, collection, &err);
+        load_ms[k] = now_ms() - t0;
+        if (!m)
+            break;
+    }
     char dbp[1200];
     snprintf(dbp, sizeof dbp, "%.1000s/clusters.db", models);
     sp_cdb db;
@@ -94,6 +120,7 @@ int main(int argc, char **argv)
             sp_parse_options_default(&po);
             po.exclude_shape = shape;
             po.no_classifier = k;
+            po.energy_isa = isa;
             sp_parse_result res;
             if (sp_parse(m, &in, &po, &res, &err)) {
                 fprintf(stderr, "bench_parse: %s\n", err.msg);
@@ -112,6 +139,8 @@ int main(int argc, char **argv)
         }
         sp_scan_clear(&sc);
     }
+    printf("energy_isa: %s\n", sp_energy_isa_name(sp_energy_isa_resolve(isa)));
+    printf("models_load_ms: %.1f\n", pct(load_ms, 3, 0.5));
     printf("parse_scans: %d\n", RUNS);
     printf("parse_mean_points: %zu\n", points / RUNS);
     printf("parse_classifier: %s\n", sp_models_has_classifier(m) ? "yes" : "no");
