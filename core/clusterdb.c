@@ -1,10 +1,13 @@
 #include "clusterdb.h"
 
 #include <errno.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include <zlib.h>
 
 #include "fileio.h"
 #include "lebuf.h"
@@ -36,16 +39,18 @@ void sp_cdb_clear(sp_cdb *db)
 
 uint32_t sp_crc32(uint32_t crc, const void *data, size_t n)
 {
-    /* Bitwise rather than table-driven: no table to build or keep, and a database is
-     * checked once per load. */
+    /* zlib's, which is table-driven and folds several bytes a step: model files are
+     * checked on every load, and a bitwise loop over 5 MB was 7% of a one-scan run.
+     * zlib takes the length as uInt, so a buffer past 4 GiB goes in pieces. */
     const unsigned char *p = data;
-    crc = ~crc;
-    for (size_t i = 0; i < n; i++) {
-        crc ^= p[i];
-        for (int k = 0; k < 8; k++)
-            crc = (crc >> 1) ^ (0xedb88320u & (0u - (crc & 1u)));
+    uLong c = crc;
+    while (n > 0) {
+        uInt k = n > (size_t)UINT_MAX ? UINT_MAX : (uInt)n;
+        c = crc32(c, p, k);
+        p += k;
+        n -= k;
     }
-    return ~crc;
+    return (uint32_t)c;
 }
 
 /* --- writing ---------------------------------------------------------------------- */

@@ -76,7 +76,8 @@ int sp_cdb_read(const char *path, sp_cdb *db, sp_error *err);
 /* The same over len bytes at data (not kept); name stands for the path in messages. */
 int sp_cdb_read_mem(const char *name, const void *data, size_t len, sp_cdb *db, sp_error *err);
 
-/* CRC-32 (IEEE 802.3, as zlib computes it) of a buffer, continuing from crc (0 to start). */
+/* CRC-32 (IEEE 802.3) of a buffer, continuing from crc (0 to start): zlib's crc32, so core
+ * links -lz. */
 uint32_t sp_crc32(uint32_t crc, const void *data, size_t n);
 
 #endif

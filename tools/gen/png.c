@@ -5,16 +5,12 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "clusterdb.h" /* sp_crc32 */
+
 uint32_t sp_png_crc32(const uint8_t *p, size_t n, uint32_t crc)
 {
-    /* Bit by bit, without a table: a sheet is a few megabytes, written once. */
-    crc = ~crc;
-    for (size_t i = 0; i < n; i++) {
-        crc ^= p[i];
-        for (int k = 0; k < 8; k++)
-            crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
-    }
-    return ~crc;
+    /* zlib's CRC (the one PNG specifies); the library links zlib for its own CRCs anyway. */
+    return sp_crc32(crc, p, n);
 }
 
 uint32_t sp_png_adler32(const uint8_t *p, size_t n)
