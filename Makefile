@@ -456,6 +456,9 @@ $(FUZZ_BUILD)/seeds: $(BUILD)/fuzz/seeds.o $(PROTO_LIB) $(LIB)
 # core/energy.c); -ffp-contract=off keeps every variant rounding as the scalar code does.
 $(BUILD)/core/energy.o: OPT = -O3
 $(BUILD)/core/energy.o: CFLAGS += -fno-trapping-math -ffp-contract=off
+# CMA-ES's eigensolver rotates contiguous rows: -O3 makes them vector code (no value
+# changes: no reassociation, and -std=c11 contracts no multiply-adds).
+$(BUILD)/core/cmaes.o: OPT = -O3
 # Core's CRC-32 is zlib's (core/clusterdb.c): everything that links core links zlib.
 PKG_LIBS += -lz
 # bench_core times LAPACK's symmetric eigensolver (LAPACKE, liblapacke-dev) beside CMA-ES's.

@@ -6,8 +6,9 @@
  *   independent FMA chains (all on one thread), and their ratios;
  *   the median time of one four-start fit of a chair template on 2,000 points (one core);
  *   CMA-ES's own eigensolver (sp_cmaes_symeig) against LAPACK's dsyevd (OpenBLAS, through
- *   LAPACKE) on covariance-like matrices of N = 10, 20, 40, the question of issue 14: the
- *   templates have 6 to 23 parameters, where ours is as fast or faster, so ours stays.
+ *   LAPACKE) on covariance-like matrices of N = 10, 20, 40, the question of issue 14. Ours
+ *   (rotating contiguous rows, no libm hypot) was faster at all three, so ours stays and
+ *   LAPACK is linked by this benchmark only, to keep the question answered.
  * SP_ENERGY_ISA=baseline|avx2|avx512|neon forces the kernel's variant (default: the widest
  * the CPU runs); energy_isa says which ran. Prints one `name: value` line per figure. */
 #include <cblas.h>
@@ -318,6 +319,21 @@ int main(int argc, char **argv)
     printf("energy_gflops: %.2f\n", gflops);
     printf("energy_vs_sgemm: %.3f\n", sgemm > 0 ? gflops / sgemm : 0);
     printf("energy_vs_peak: %.3f\n", peak > 0 ? gflops / peak : 0);
+    /* Every variant the CPU runs, measured in turn three times over in this run (a shared
+     * machine's load moves between runs): each one's speed over the baseline's. */
+    double best[SP_ENERGY_ISA_COUNT] = {0};
+    for (int round = 0; round < 3; round++)
+        for (int k = SP_ENERGY_ISA_BASELINE; k < SP_ENERGY_ISA_COUNT; k++)
+            if (sp_energy_isa_supported((sp_energy_isa)k)) {
+                double r = energy_pairs_per_s((sp_energy_isa)k, 2000, 10);
+                best[k] = r > best[k] ? r : best[k];
+            }
+    sp_energy_isa base = sp_energy_isa_supported(SP_ENERGY_ISA_BASELINE) ? SP_ENERGY_ISA_BASELINE
+                                                                         : SP_ENERGY_ISA_NEON;
+    for (int k = SP_ENERGY_ISA_BASELINE; k < SP_ENERGY_ISA_COUNT; k++)
+        if (best[k] > 0 && k != (int)base)
+            printf("energy_%s_vs_%s: %.2f\n", sp_energy_isa_name((sp_energy_isa)k),
+                   sp_energy_isa_name(base), best[k] / best[base]);
     double ms;
     long evals = 0;
     if (fit_chair_ms(dir, isa, &ms, &evals))

@@ -148,22 +148,32 @@ static void tridiagonalise(int n, double *a, double *d, double *e, double *q, do
         e[n - 2] = a[(size_t)(n - 1) * n + (n - 2)];
 }
 
-/* Applies the plane rotation [c s; -s c] to columns k and k+1 of the n*n matrix z. */
-static void rotate_columns(int n, double *z, int k, double c, double s)
+/* Applies the plane rotation [c s; -s c] to columns k and k+1 of Z, kept transposed (zt =
+ * Z^T, so the two columns are two contiguous rows: unit stride, and vector code at -O3). */
+static void rotate_rows(int n, double *restrict z0, double *restrict z1, double c, double s)
 {
     for (int r = 0; r < n; r++) {
-        double *zr = z + (size_t)r * n + k;
-        double a = zr[0], b = zr[1];
-        zr[0] = c * a - s * b;
-        zr[1] = s * a + c * b;
+        double a = z0[r], b = z1[r];
+        z0[r] = c * a - s * b;
+        z1[r] = s * a + c * b;
     }
+}
+
+static void transpose(int n, double *m)
+{
+    for (int i = 0; i < n; i++)
+        for (int j = i + 1; j < n; j++) {
+            double t = m[(size_t)i * n + j];
+            m[(size_t)i * n + j] = m[(size_t)j * n + i];
+            m[(size_t)j * n + i] = t;
+        }
 }
 
 /* One implicit QR step on the unreduced block l..m of (d, e), shifted by the eigenvalue
  * of the trailing 2x2 block nearer to d[m] (Wilkinson's shift, which converges cubically
  * in practice). The first rotation is fixed by the shifted first column; each later one
  * removes the bulge the previous one left below the band. */
-static void qr_step(int n, double *d, double *e, double *z, int l, int m)
+static void qr_step(int n, double *d, double *e, double *zt, int l, int m)
 {
     double delta = 0.5 * (d[m - 1] - d[m]);
     double b = e[m - 1];
@@ -183,7 +193,7 @@ static void qr_step(int n, double *d, double *e, double *z, int l, int m)
             y = -s * e[k + 1];              /* the bulge at (k, k+2) */
             e[k + 1] *= c;
         }
-        rotate_columns(n, z, k, c, s);
+        rotate_rows(n, zt + (size_t)k * n, zt + (size_t)(k + 1) * n, c, s);
     }
 }
 
@@ -215,6 +225,7 @@ int sp_cmaes_symeig(int n, const double *a, double *w, double *v, double *work)
     memcpy(A, a, (size_t)n * n * sizeof *A);
     tridiagonalise(n, A, w, e, v, u, p);
     e[n - 1] = 0.0;                         /* sentinel: the matrix ends there */
+    transpose(n, v);                        /* the QR steps rotate rows of V^T */
 
     /* Deflate where an off-diagonal element is below the rounding error of its two
      * neighbours; work on the unreduced block that starts at l until it has shrunk to
@@ -234,6 +245,7 @@ int sp_cmaes_symeig(int n, const double *a, double *w, double *v, double *work)
             qr_step(n, w, e, v, l, m);
         }
     }
+    transpose(n, v);
     sort_eigenpairs(n, w, v);
     return rc;
 }
