@@ -47,7 +47,7 @@ RENDER_LIBS  := $(ZLIB_LIBS)
 # folders of its own layer and of the layers it may depend on, and no others, so an
 # include across a forbidden arrow fails to compile (check-layers proves it). Headers of
 # a layer are reached only through these flags (no "../" includes; check-layers greps).
-#   core   -> libc, libm, OpenMP, cJSON (its data files), BLAS (the network)
+#   core   -> libc, libm, OpenMP, cJSON (its data files), BLAS (the network), zlib (CRC-32)
 #   proto  -> cJSON, libzmq (the client library)
 #   render -> core, zlib
 #   daemon -> proto, core, libev, libzmq, libsystemd
@@ -56,7 +56,7 @@ RENDER_LIBS  := $(ZLIB_LIBS)
 #   tools  -> tools/lib, render, proto (the codec: scanparse-local checks requests with the
 #             daemon's decoder), core; tools/gen -> tools/lib, core
 #   bench  -> proto, core;  tests -> everything they test
-CORE_INC   := -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS)
+CORE_INC   := -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZLIB_CFLAGS)
 PROTO_INC  := -Iproto $(CJSON_CFLAGS) $(ZMQ_CFLAGS)
 RENDER_INC := -Irender -Icore $(CJSON_CFLAGS) $(ZLIB_CFLAGS)
 DAEMON_INC := -Idaemon -Iproto -Icore $(CJSON_CFLAGS) $(ZMQ_CFLAGS) $(EV_CFLAGS) $(SYSTEMD_CFLAGS)
@@ -157,9 +157,6 @@ all: $(LIB) $(PROTO_LIB) $(CLIENT_SO) $(RENDER_LIB) $(DAEMON_BIN) $(CLIENT_BIN) 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) $(LAYER_INC) -MMD -MP -c $< -o $@
-
-# The energy kernel is the hot loop: -O3 lets gcc vectorise it (-O2's cost model does not).
-$(BUILD)/core/energy.o: OPT = -O3
 
 # --- libraries: core (libscanparse), proto, render, the tools' shared code -----------------
 $(LIB): $(CORE_OBJ)
@@ -600,3 +597,68 @@ clean:
          $(TEST_OBJ:.o=.d) $(BUILD)/tests/reliability/reliability.d $(BUILD)/tests/selftest/selftest.d \
          $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%.d) $(TOOL_SRC:tools/%.c=$(BUILD)/tools/%.d) \
          $(FUZZ_LIB_OBJ:.o=.d) $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/obj/fuzz/fuzz_%.d)
+
+# --- the energy kernel's flags, check-vector, the aarch64 cross build --------------------
+# The energy kernel is the hot loop: -O3 lets gcc vectorise it (-O2's cost model does
+# not); -fno-trapping-math lets it compute both sides of a select (no value changes, see
+# core/energy.c); -ffp-contract=off keeps every variant rounding as the scalar code does.
+$(BUILD)/core/energy.o: OPT = -O3
+$(BUILD)/core/energy.o: CFLAGS += -fno-trapping-math -ffp-contract=off
+# CMA-ES's eigensolver rotates contiguous rows: -O3 makes them vector code (no value
+# changes: no reassociation, and -std=c11 contracts no multiply-adds).
+$(BUILD)/core/cmaes.o: OPT = -O3
+# Core's CRC-32 is zlib's (core/clusterdb.c): everything that links core links zlib.
+LDLIBS += $(ZLIB_LIBS)
+# bench_core times LAPACK's symmetric eigensolver (LAPACKE, liblapacke-dev) beside CMA-ES's.
+$(BUILD)/bench/bench_core: LDLIBS += -llapacke
+
+# make check-vector: tools/check-vector reads the kernel variants' object code and fails
+# unless each does its loops in packed instructions of its width with no branch on data
+# (a scalar epilogue or a compare and branch per point is what gcc falls back to).
+# OBJDUMP names the disassembler of the build's target (aarch64-linux-gnu-objdump there).
+OBJDUMP ?= objdump
+CHECK_VECTOR_x86_64  := projection_baseline:xmm projection_avx2:ymm projection_avx512:zmm
+CHECK_VECTOR_aarch64 := projection_neon:neon
+CC_ARCH = $(firstword $(subst -, ,$(shell $(CC) -dumpmachine)))
+.PHONY: check-vector
+check-vector: $(BUILD)/core/energy.o
+	tools/check-vector --objdump $(OBJDUMP) $< $(or $(CHECK_VECTOR_$(CC_ARCH)),none:none)
+
+# make test-aarch64: core and its tests cross-compiled for aarch64 with Debian's
+# gcc-aarch64-linux-gnu and the arm64 builds of the libraries (Debian multiarch:
+# tools/debian-deps-arm64 installs them), check-vector on the NEON variant, then the core
+# tests run under qemu-user. The tests are those of the modules the robots' ARM boards
+# run hot (the kernel, the optimiser, the fit and what they stand on), SP_TEST_QUICK
+# because qemu runs them some ten times slower than the host; the daemon's tests are left
+# to the x86 run (they test sockets and threads, not arithmetic). One OpenMP thread there.
+AARCH64_BUILD ?= build/aarch64
+AARCH64_CC    ?= aarch64-linux-gnu-gcc
+# pkg-config reads the arm64 .pc files; only core's packages are asked for (the cross build
+# makes core and its tests, not the daemon).
+AARCH64_FLAGS := BUILD=$(AARCH64_BUILD) CC=$(AARCH64_CC) OBJDUMP=aarch64-linux-gnu-objdump \
+                 PKGS="libcjson openblas zlib"
+AARCH64_PKG   := PKG_CONFIG_LIBDIR=/usr/lib/aarch64-linux-gnu/pkgconfig:/usr/share/pkgconfig
+CORE_TEST_SRC := tests/main.c tests/test_energy.c tests/test_cmaes.c tests/test_fit.c \
+                 tests/test_geometry.c tests/test_template.c tests/test_clusterdb.c \
+                 tests/test_field.c tests/test_label.c tests/test_deform.c tests/test_sample.c
+CORE_TEST_BIN := $(BUILD)/tests/run_core_tests
+$(CORE_TEST_BIN): $(CORE_TEST_SRC:%.c=$(BUILD)/%.o) $(LIB)
+	$(CC) $(LDFLAGS) $^ $(LDLIBS) -o $@
+# By name: all of those files' tests but the catalogue-wide fit (minutes natively), the
+# field's timing (qemu's timing means nothing) and the tests that compare 1 and 2 OpenMP
+# threads (threading, not arithmetic: the x86 run has them; under qemu-user every barrier
+# of theirs took about a second). In one process (SP_TEST_NOFORK): qemu-user does not
+# deliver the SIGCHLD the forking runner waits for with sigtimedwait, so every test would
+# run into its time limit.
+AARCH64_TESTS ?= energy cmaes_sphere cmaes_ellipsoid cmaes_rosenbrock cmaes_ipop cmaes_optimum \
+                 cmaes_bad cmaes_ask cmaes_nan cmaes_cancel cmaes_budget cmaes_local cmaes_symeig \
+                 rng_ fit_rejects fit_recovers fit_stops select_rejects box_ bounds_ union_ iou_ \
+                 surface_ template_ instantiate_ mirror_ loader_ catalogue_loads catalogue_errors \
+                 normalised_ cluster_database field_grid field_distance field_values field_carves \
+                 field_one_ray field_with field_refuses points_take part_iou deform_ sample_
+.PHONY: test-aarch64
+test-aarch64:
+	$(AARCH64_PKG) $(MAKE) $(AARCH64_FLAGS) $(AARCH64_BUILD)/tests/run_core_tests
+	$(AARCH64_PKG) $(MAKE) $(AARCH64_FLAGS) check-vector
+	SP_TEST_QUICK=1 SP_TEST_NOFORK=1 OMP_NUM_THREADS=1 QEMU_LD_PREFIX=/usr/aarch64-linux-gnu qemu-aarch64 \
+	    $(AARCH64_BUILD)/tests/run_core_tests $(AARCH64_TESTS)
