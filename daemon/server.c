@@ -918,7 +918,7 @@ static int receive(server *s, incoming *in)
             conn_events(s); /* the connect event came before the message */
             in->gen = in->fd >= 0 && in->fd < s->conn_cap ? s->conn_gen[in->fd] : 0;
             if (in->user[0] && in->fd >= 0 && in->fd < s->conn_cap)
-                snprintf(s->conn_key[in->fd], sizeof s->conn_key[0], "%s", in->user);
+                snprintf(s->conn_key[in->fd], sizeof s->conn_key[0], "%.40s", in->user);
         }
         if (in->n > 0)
             in->bytes += zmq_msg_size(m);

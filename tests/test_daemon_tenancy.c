@@ -45,6 +45,14 @@ static long long ms_now(void)
         }                                                                 \
     } while (0)
 
+/* Resident memory means little under ASan (its quarantine keeps freed blocks, its shadow
+ * grows with use): the sanitizer runs print those figures and do not judge them. */
+#ifdef __SANITIZE_ADDRESS__
+#define RSS_JUDGED 0
+#else
+#define RSS_JUDGED 1
+#endif
+
 /* ------------------------------------------------------------------ raw clients */
 
 typedef struct {
@@ -432,7 +440,7 @@ TEST(daemon_a_message_of_40_frames_of_24_mib_is_refused_without_holding_it)
     long peak = proc_kib(d.pid, "VmHWM");
     printf("    daemon peak RSS: %ld KiB before, %ld KiB after the 960 MiB message (limit %zu "
            "MiB: bound %zu MiB above)\n", base, peak, limit >> 20, 2 * (limit >> 20));
-    CHECK(peak - base < (long)(2 * limit / 1024));
+    CHECK(!RSS_JUDGED || peak - base < (long)(2 * limit / 1024));
     /* a message of frames each under the limit but over it in all is answered too_large */
     {
         sp_proto_frame f[4] = {{(void *)hdr, strlen(hdr)}, {buf, 6 << 20}, {buf, 6 << 20},
@@ -514,7 +522,7 @@ TEST(daemon_replies_for_a_reader_that_never_reads_are_capped_and_counted)
            st->status.pending_reply_bytes / 1048576.0, base, rss);
     CHECK(st->status.replies_dropped >= (uint64_t)(jobs - 24));
     CHECK(st->status.pending_reply_bytes <= (uint64_t)(18 << 20));
-    CHECK(rss - base < 160 * 1024); /* 32 MiB of replies at most, the rest allocator slack */
+    CHECK(!RSS_JUDGED || rss - base < 160 * 1024); /* 32 MiB of replies, the rest allocator slack */
     wire_reply_free(st);
     CHECK(harness_log_has(&d, "max_pending_reply_bytes"));
 done:
@@ -1058,6 +1066,8 @@ TEST(daemon_memory_estimates_of_fit_parse_and_scene_bound_their_measured_peaks)
                peak / 1024.0, peak > 0 ? est[k] / (1024.0 * (double)peak) : 0.0);
         CHECK(peak >= 0);
         CHECK(est[k] > 0);
+        if (!RSS_JUDGED)
+            continue;
         CHECK((double)est[k] >= 1024.0 * (double)peak);        /* an upper bound */
         CHECK((double)est[k] <= 4.0 * 1024.0 * (double)peak + (16 << 20)); /* and not a guess */
     }
