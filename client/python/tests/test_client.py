@@ -188,9 +188,6 @@ class FitDaemonTest(unittest.TestCase):
         c = self.client()
         before = c.status()["jobs"]["cached"]
         a = c.fit(self.points, "table_four_legs", seed=3, starts=1, job="py-cache-1")
-        # a retry comes on a new connection (what the Lazy Pirate retry does): on the one
-        # its reply went out on, the daemon sends no second copy (issue 18)
-        c.reconnect()
         b = c.fit(self.points, "table_four_legs", seed=3, starts=1, job="py-cache-1")
         self.assertEqual(a.header, b.header)
         np.testing.assert_array_equal(a.point_labels, b.point_labels)
