@@ -769,14 +769,12 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
             refuse(s, env, job, req->type, SP_PROTO_JOB_ID_REUSED,
                    "job id %s was used by this peer for a different request within the last "
                    "%g s; use a new id", job, s->cfg->reply_cache_s);
-        } else if (!env->hop_len && hit->sent_fd == env->conn_fd &&
-                   conn_open(s, hit->sent_fd, hit->sent_gen) && hit->sent_gen == env->conn_gen) {
-            /* The reply went out on this very connection, which is still open: it is on
-             * its way (a retry sent too early), and a second copy would be a duplicate. */
-            s->stats.cached++;
-            sp_log(SP_LOG_INFO, job, "a retry on the connection its reply was sent on: not "
-                   "sent twice");
         } else if (send_msg(s, env, &hit->reply, job) == 0) {
+            /* Asked again by its owner: answered again, also on the connection the first
+             * copy went to (the client asks because it does not have it; our clients drop
+             * a copy of a job they no longer wait for). A retry that comes while the job
+             * is still running is bound to it instead (below), so a stalled daemon does
+             * not answer twice. */
             hit->sent_fd = env->conn_fd;
             hit->sent_gen = env->conn_gen;
             s->stats.cached++;

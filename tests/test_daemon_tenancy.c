@@ -888,7 +888,7 @@ done:
 
 /* ------------------------------------------------------------------ one reply, revocation */
 
-TEST(daemon_a_reply_goes_once_to_a_connection_and_again_only_to_a_new_one)
+TEST(daemon_a_cached_reply_is_answered_again_to_its_owner_on_either_connection)
 {
     harness_daemon d;
     int rc = harness_daemon_start(&d, 0, NULL, NULL);
@@ -907,11 +907,13 @@ TEST(daemon_a_reply_goes_once_to_a_connection_and_again_only_to_a_new_one)
     NEED(raw_recv(&a, HARNESS_WAIT_MS, &rep) == 0);
     CHECK(rep.type == SP_PROTO_T_FIT && !strcmp(rep.job, "once-1"));
     sp_proto_reply_clear(&rep);
-    /* the same bytes again on the connection the reply went to: no second copy */
+    /* asked again on the connection the reply went to: answered again from the cache,
+     * once (the owner asked; a reply cache that kept quiet would leave it waiting) */
     NEED(raw_send(&a, &job) == 0);
-    CHECK(raw_count(&a, 500, "once-1", &of_job) == 0);
-    CHECK_INT(of_job, 0);
-    CHECK(harness_log_has(&d, "not sent twice"));
+    raw_count(&a, 800, "once-1", &of_job);
+    CHECK_INT(of_job, 1);
+    CHECK(harness_log_has(&d, "answered from the reply cache"));
+    of_job = 0;
     /* a retry on a new connection (the reply may have been lost with the old) gets it */
     raw_close(&a);
     NEED(raw_open(&b, d.endpoint, "once", NULL) == 0);
