@@ -85,7 +85,8 @@ static void usage(FILE *f)
 "  --stem S         which result, when DIR holds several\n"
 "  --no-legend      no title and no legend of the part colours\n"
 "\n"
-"Output (fit): STEM.template.json, STEM.labels.ply (points with label and colour),\n"
+"Output (fit): STEM.template.json, STEM.labels.ply (points with label, part instance\n"
+"(`part`: an index into the template's boxes, named in `comment part` lines) and colour),\n"
 "STEM.boxes.obj and STEM.boxes.ply (the fitted boxes, labelled). parse adds STEM.mesh.obj,\n"
 "STEM.mesh.ply and STEM.mesh.glb (the deformed retrieved mesh; the glb in the object's\n"
 "frame: metres, +Y up, one node per part). STEM is FILE's name without extension.\n"
@@ -247,17 +248,23 @@ static int write_mesh_pair(const args *a, const sp_mesh *m, const char *dir, con
     return 0;
 }
 
+/* The points with their labels and, when the reply has them, their part instances (the
+ * boxes' template nodes). */
 static int write_points(const args *a, const sp_cloud_file *cloud, const int32_t *labels,
-                        const char (*names)[SP_PROTO_NAME_MAX], int n_names, const char *dir,
-                        const char *stem)
+                        const char (*names)[SP_PROTO_NAME_MAX], int n_names,
+                        const int32_t *parts, const sp_proto_box *boxes, int n_boxes,
+                        const char *dir, const char *stem)
 {
     char path[4096];
     snprintf(path, sizeof path, "%s/%s.labels.ply", dir, stem);
-    const char *ptrs[SP_PROTO_MAX_LABELS];
+    const char *ptrs[SP_PROTO_MAX_LABELS], *nodes[SP_PROTO_MAX_BOXES];
     for (int i = 0; i < n_names; i++)
         ptrs[i] = names[i];
+    for (int i = 0; i < n_boxes && i < SP_PROTO_MAX_BOXES; i++)
+        nodes[i] = boxes[i].node;
     sp_error err = {0};
-    if (sp_points_write_ply(path, cloud->xyz, cloud->n, labels, NULL, ptrs, n_names, &err))
+    if (sp_points_write_ply_parts(path, cloud->xyz, cloud->n, labels, parts, ptrs, n_names,
+                                  nodes, n_boxes, &err))
         return die(EXIT_OUTPUT, "%s", err.msg);
     return wrote(a, path);
 }
@@ -447,8 +454,8 @@ static int cmd_job(args *a)
                    f->template_name, f->n_points, f->energy.total, f->energy.proj,
                    f->energy.bbox, f->energy.min, f->energy.disent, f->evaluations, f->total_ms,
                    ms);
-        if ((rc = write_points(a, &cloud, f->point_labels, f->labels, f->n_labels, a->out_dir,
-                               stem)))
+        if ((rc = write_points(a, &cloud, f->point_labels, f->labels, f->n_labels,
+                               f->point_boxes, f->boxes, f->n_boxes, a->out_dir, stem)))
             goto done;
         boxes = f->boxes;
         n_boxes = f->n_boxes;
@@ -458,8 +465,9 @@ static int cmd_job(args *a)
             printf("parse: %s (%s), energy %.5f, retrieved %s, %.1f ms in the daemon\n",
                    p->template_name, p->family, p->energy.total,
                    p->has_retrieved ? p->retrieved_shape : "nothing", p->total_ms);
-        if (p->point_labels && (rc = write_points(a, &cloud, p->point_labels, p->labels,
-                                                  p->n_labels, a->out_dir, stem)))
+        if (p->point_labels &&
+            (rc = write_points(a, &cloud, p->point_labels, p->labels, p->n_labels,
+                               p->point_parts, p->boxes, p->n_boxes, a->out_dir, stem)))
             goto done;
         if (p->has_mesh) {
             sp_mesh m;
@@ -636,6 +644,7 @@ int main(int argc, char **argv)
     if (type == SP_PROTO_T_NONE)
         return die(EXIT_USAGE, "unknown command \"%s\" (see --help)", cmd);
     sp_proto_request_init(&a.req, type, NULL);
+    a.req.parse.parts = 1; /* the labels file carries each point's part instance */
     int needs_file = type == SP_PROTO_T_FIT || type == SP_PROTO_T_PARSE;
     for (int i = 2; i < argc; i++) {
         const char *o = argv[i];
@@ -660,6 +669,7 @@ int main(int argc, char **argv)
             a.req.parse.mesh = 0;
         } else if (strcmp(o, "--no-labels") == 0 && type == SP_PROTO_T_PARSE) {
             a.req.parse.labels = 0;
+            a.req.parse.parts = 0;
         } else if (strcmp(o, "--unscaled") == 0 && type == SP_PROTO_T_PARSE) {
             a.req.parse.unscaled = 1;
         } else if (strcmp(o, "--endpoint") == 0) {

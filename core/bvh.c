@@ -484,3 +484,116 @@ sp_bounds sp_bvh_bounds(const sp_bvh *b)
     memcpy(r.hi, b->nodes[0].hi, sizeof r.hi);
     return r;
 }
+
+/* Squared distance from p to a node's box (0 inside). */
+static inline float box_dist2(const node *nd, const float p[3])
+{
+    float d2 = 0;
+    for (int k = 0; k < 3; k++) {
+        float lo = nd->lo[k] - p[k], hi = p[k] - nd->hi[k];
+        float d = lo > hi ? lo : hi;
+        d = d > 0 ? d : 0;
+        d2 += d * d;
+    }
+    return d2;
+}
+
+/* Squared distance from p to a triangle given as v0 and edges e1, e2: the closest point by
+ * the triangle's Voronoi regions (vertex, edge or face), after Ericson, Real-Time Collision
+ * Detection 5.1.5, written here for the edge form. */
+static float tri_dist2(const tri *t, const float p[3])
+{
+    const float *a = t->v0, *ab = t->e1, *ac = t->e2;
+    float ap[3] = {p[0] - a[0], p[1] - a[1], p[2] - a[2]};
+    float d1 = dot3(ab, ap), d2 = dot3(ac, ap);
+    float s = 0, u = 0; /* closest point a + s ab + u ac */
+    if (d1 <= 0 && d2 <= 0)
+        goto found;                                   /* vertex a */
+    float bp[3] = {ap[0] - ab[0], ap[1] - ab[1], ap[2] - ab[2]};
+    float d3 = dot3(ab, bp), d4 = dot3(ac, bp);
+    if (d3 >= 0 && d4 <= d3) {
+        s = 1;                                        /* vertex b */
+        goto found;
+    }
+    float vc = d1 * d4 - d3 * d2;
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+        s = d1 - d3 != 0 ? d1 / (d1 - d3) : 0;        /* edge ab */
+        goto found;
+    }
+    float cp[3] = {ap[0] - ac[0], ap[1] - ac[1], ap[2] - ac[2]};
+    float d5 = dot3(ab, cp), d6 = dot3(ac, cp);
+    if (d6 >= 0 && d5 <= d6) {
+        u = 1;                                        /* vertex c */
+        goto found;
+    }
+    float vb = d5 * d2 - d1 * d6;
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+        u = d2 - d6 != 0 ? d2 / (d2 - d6) : 0;        /* edge ac */
+        goto found;
+    }
+    float va = d3 * d6 - d5 * d4;
+    if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) {
+        float w = (d4 - d3) + (d5 - d6);
+        w = w != 0 ? (d4 - d3) / w : 0;               /* edge bc */
+        s = 1 - w;
+        u = w;
+        goto found;
+    }
+    float den = va + vb + vc;
+    if (den != 0) {                                   /* inside the face */
+        s = vb / den;
+        u = vc / den;
+    }
+found:;
+    float d[3];
+    for (int k = 0; k < 3; k++)
+        d[k] = ap[k] - s * ab[k] - u * ac[k];
+    return dot3(d, d);
+}
+
+int sp_bvh_nearest(const sp_bvh *b, const float p[3], float max_dist, uint32_t *face,
+                   float *dist)
+{
+    if (b->n_tris == 0 || !(max_dist >= 0))
+        return 0;
+    float best = max_dist == INFINITY ? INFINITY : max_dist * max_dist;
+    int found = 0;
+    uint32_t bface = 0, stack[STACK_MAX];
+    int top = 0;
+    stack[top++] = 0;
+    while (top) {
+        const node *nd = &b->nodes[stack[--top]];
+        if (box_dist2(nd, p) > best)
+            continue;
+        if (nd->count) {
+            for (uint32_t i = nd->index; i < nd->index + nd->count; i++) {
+                float d2 = tri_dist2(&b->tris[i], p);
+                if (d2 <= best) {
+                    best = d2;
+                    bface = b->face[i];
+                    found = 1;
+                }
+            }
+            continue;
+        }
+        uint32_t l = nd->index, r = l + 1;
+        float dl = box_dist2(&b->nodes[l], p), dr = box_dist2(&b->nodes[r], p);
+        if (dl > dr) { /* the nearer child is visited first */
+            uint32_t y = l;
+            l = r;
+            r = y;
+            float x = dl;
+            dl = dr;
+            dr = x;
+        }
+        if (dr <= best)
+            stack[top++] = r;
+        if (dl <= best)
+            stack[top++] = l;
+    }
+    if (found) {
+        *face = bface;
+        *dist = sqrtf(best);
+    }
+    return found;
+}

@@ -55,6 +55,12 @@ int sp_ray_triangle(const float origin[3], const float dir[3], const float a[3],
                     const float b[3], const float c[3], float t_min, float t_max, float *t,
                     float *u, float *v);
 
+/* The face nearest to p within max_dist (a distance in mesh units; INFINITY for no limit):
+ * returns 1 and sets *face (the mesh's face index) and *dist (the Euclidean distance from p
+ * to the face), 0 when no face is that close. Degenerate faces count as their points. */
+int sp_bvh_nearest(const sp_bvh *b, const float p[3], float max_dist, uint32_t *face,
+                   float *dist);
+
 size_t sp_bvh_face_count(const sp_bvh *b);
 size_t sp_bvh_node_count(const sp_bvh *b);
 int sp_bvh_depth(const sp_bvh *b);                  /* levels below the root, 0 for a leaf */

@@ -1430,6 +1430,12 @@ int sp_ply_write(const char *path, const sp_ply_out *p, sp_error *err)
             return sp_fail(err, SP_EINVAL, "%s: label %d cannot be named '%s' in PLY", path,
                            i, nm);
     }
+    for (int i = 0; i < p->n_part_names; i++) {
+        const char *nm = p->part_names[i];
+        if (nm && (strpbrk(nm, "\n\r") || strlen(nm) >= SP_LABEL_NAME_MAX))
+            return sp_fail(err, SP_EINVAL, "%s: part %d cannot be named '%s' in PLY", path, i,
+                           nm);
+    }
     if (p->n_vertices > SP_MESHIO_MAX_VERTICES || p->n_triangles > SP_MESHIO_MAX_TRIANGLES)
         return sp_fail(err, SP_ELIMIT, "%s: %zu vertices and %zu triangles, limits %zu and %zu",
                        path, p->n_vertices, p->n_triangles, SP_MESHIO_MAX_VERTICES,
@@ -1442,12 +1448,17 @@ int sp_ply_write(const char *path, const sp_ply_out *p, sp_error *err)
     for (int i = 0; i < p->n_names; i++)
         if (p->names[i] && *p->names[i])
             fprintf(f, "comment label %d %s\n", i, p->names[i]);
+    for (int i = 0; i < p->n_part_names; i++)
+        if (p->part_names[i] && *p->part_names[i])
+            fprintf(f, "comment part %d %s\n", i, p->part_names[i]);
     fprintf(f, "element vertex %zu\nproperty float x\nproperty float y\nproperty float z\n",
             p->n_vertices);
     if (p->rgb)
         fprintf(f, "property uchar red\nproperty uchar green\nproperty uchar blue\n");
     if (p->vertex_label)
         fprintf(f, "property int label\n");
+    if (p->vertex_part)
+        fprintf(f, "property int part\n");
     if (p->tri) {
         fprintf(f, "element face %zu\nproperty list uchar int vertex_indices\n",
                 p->n_triangles);
@@ -1469,6 +1480,10 @@ int sp_ply_write(const char *path, const sp_ply_out *p, sp_error *err)
                 put32(rec + n, (uint32_t)p->vertex_label[i]);
                 n += 4;
             }
+            if (p->vertex_part) {
+                put32(rec + n, (uint32_t)p->vertex_part[i]);
+                n += 4;
+            }
             fwrite(rec, 1, n, f);
         } else {
             fprintf(f, "%.9g %.9g %.9g", x[0], x[1], x[2]);
@@ -1476,6 +1491,8 @@ int sp_ply_write(const char *path, const sp_ply_out *p, sp_error *err)
                 fprintf(f, " %u %u %u", p->rgb[3 * i], p->rgb[3 * i + 1], p->rgb[3 * i + 2]);
             if (p->vertex_label)
                 fprintf(f, " %d", (int)p->vertex_label[i]);
+            if (p->vertex_part)
+                fprintf(f, " %d", (int)p->vertex_part[i]);
             fputc('\n', f);
         }
     }

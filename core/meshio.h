@@ -122,6 +122,11 @@ typedef struct {
     const char *const *names;
     int n_names;
     int binary;               /* 1: binary_little_endian, 0: ascii */
+    /* optional: a part instance per vertex (`property int part`, after label), and the
+     * name of each part value (`comment part <i> <name>` lines) */
+    const int32_t *vertex_part;
+    const char *const *part_names;
+    int n_part_names;
 } sp_ply_out;
 
 int sp_ply_write(const char *path, const sp_ply_out *p, sp_error *err);

@@ -1,5 +1,6 @@
 #include "pipeline.h"
 
+#include <cJSON.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -25,6 +26,12 @@
 #define SIZE_GATE 3.0
 #define SIZE_WEIGHT 0.004
 
+/* Labels from the retrieved mesh (fractions of the scan's bounding-box diagonal): a point
+ * takes the label of the deformed mesh's nearest face within MESH_LABEL_LIMIT, and fusion
+ * lets that label win where a fitted box of it lies within FUSE_NEAR (label.h). */
+#define MESH_LABEL_LIMIT 0.05f
+#define FUSE_NEAR 0.02f
+
 struct sp_models {
     sp_catalogue catalogue;
     sp_cdb db;
@@ -32,6 +39,7 @@ struct sp_models {
     char collection[1024];
     char version[160];
     int *cluster_family;    /* per cluster: index of its members' majority family */
+    int label_source[SP_CATALOGUE_MAX_FAMILIES]; /* per catalogue family (labels.json) */
     double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
 };
 
@@ -113,6 +121,52 @@ static int majority_families(sp_models *m, sp_error *err)
     return 0;
 }
 
+/* dir/labels.json: {"families": {"<family>": "boxes" | "mesh" | "fused", ...}, and
+ * optionally "chosen_on" (text) and "validation" (the figures the choice was made on, any
+ * JSON)}. Absent: every family takes the boxes' labels. */
+static int load_label_sources(sp_models *m, const char *dir, sp_error *err)
+{
+    for (int f = 0; f < SP_CATALOGUE_MAX_FAMILIES; f++)
+        m->label_source[f] = SP_LABELS_BOXES;
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/labels.json", dir);
+    FILE *probe = fopen(path, "rb");
+    if (!probe)
+        return 0;
+    fclose(probe);
+    char *text = sp_read_file(path, (size_t)1 << 20, NULL, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_Parse(text);
+    free(text);
+    int rc = 0;
+    const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
+    if (!cJSON_IsObject(root) || !cJSON_IsObject(fams)) {
+        rc = sp_fail(err, SP_EFORMAT, "%s: expected {\"families\": {family: source}}", path);
+        goto done;
+    }
+    for (const cJSON *it = root->child; it; it = it->next)
+        if (strcmp(it->string, "families") && strcmp(it->string, "chosen_on") &&
+            strcmp(it->string, "validation")) {
+            rc = sp_fail(err, SP_EFORMAT, "%s: unknown field '%s'", path, it->string);
+            goto done;
+        }
+    for (const cJSON *it = fams->child; it; it = it->next) {
+        int f = family_index(&m->catalogue, it->string);
+        int s = cJSON_IsString(it) ? sp_label_source_parse(it->valuestring) : -1;
+        if (f < 0 || s < 0) {
+            rc = sp_fail(err, SP_EFORMAT, "%s: families.%s: %s", path, it->string,
+                         f < 0 ? "not a family of the templates"
+                               : "expected \"boxes\", \"mesh\" or \"fused\"");
+            goto done;
+        }
+        m->label_source[f] = s;
+    }
+done:
+    cJSON_Delete(root);
+    return rc;
+}
+
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err)
 {
     sp_error local;
@@ -147,7 +201,7 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
         }
         ncrc = file_crc(path);
     }
-    if (majority_families(m, err))
+    if (majority_families(m, err) || load_label_sources(m, dir, err))
         goto fail;
     if (m->net)
         snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net %08x", tcrc,
@@ -190,6 +244,12 @@ int sp_models_has_classifier(const sp_models *m)
     return m->net != NULL;
 }
 
+int sp_models_label_source(const sp_models *m, const char *family)
+{
+    int f = family_index(&m->catalogue, family);
+    return f >= 0 ? m->label_source[f] : SP_LABELS_BOXES;
+}
+
 void sp_pose_from_box(const float centre[3], const float size[3], float yaw, float pose[16])
 {
     /* canonical = R(-yaw) (p - centre) + (0, size_y / 2, 0) */
@@ -228,6 +288,9 @@ void sp_parse_result_init(sp_parse_result *r)
 void sp_parse_result_clear(sp_parse_result *r)
 {
     free(r->point_labels);
+    free(r->point_parts);
+    for (int k = 0; k < SP_LABEL_SOURCES; k++)
+        free(r->point_labels_by[k]);
     sp_mesh_clear(&r->mesh);
     sp_parse_result_init(r);
 }
@@ -532,6 +595,61 @@ static int deform_mesh(const sp_models *m, const sp_template *t, int shape, int 
     return rc;
 }
 
+/* The points' labels from each source, the chosen ones, and each point's part: the nearest
+ * box of its label (the nearest box of all when no box has it). xyz canonical, the mesh
+ * still in the canonical frame. */
+static int label_points(sp_parse_result *out, const int *box_labels, const float *xyz,
+                        size_t n, float diag, sp_error *err)
+{
+    out->point_labels = malloc(n * sizeof *out->point_labels);
+    out->point_parts = malloc(n * sizeof *out->point_parts);
+    for (int k = 0; k < SP_LABEL_SOURCES; k++)
+        out->point_labels_by[k] = malloc(n * sizeof *out->point_labels_by[k]);
+    int *lb = out->point_labels_by[SP_LABELS_BOXES], *lm = out->point_labels_by[SP_LABELS_MESH],
+        *lf = out->point_labels_by[SP_LABELS_FUSED];
+    if (!out->point_labels || !out->point_parts || !lb || !lm || !lf)
+        return sp_fail(err, SP_ENOMEM, "no memory for %zu labels", n);
+    out->n_points = n;
+    int nb = out->n_boxes;
+    sp_label_nearest_box(out->boxes, nb, xyz, n, out->point_parts);
+    for (size_t i = 0; i < n; i++)
+        lb[i] = out->point_parts[i] >= 0 ? box_labels[out->point_parts[i]] : -1;
+    if (out->mesh.n_faces) {
+        int rc = sp_label_by_mesh(&out->mesh, xyz, n, MESH_LABEL_LIMIT * diag, lm, err);
+        if (rc)
+            return rc;
+        for (size_t i = 0; i < n; i++)
+            if (lm[i] >= out->n_labels)
+                lm[i] = -1; /* a label of another family's mesh: no evidence here */
+        sp_label_fuse(lb, lm, out->boxes, box_labels, nb, xyz, n, FUSE_NEAR * diag, lf);
+        for (size_t i = 0; i < n; i++)
+            if (lm[i] < 0)
+                lm[i] = lb[i]; /* no face near enough: the box's */
+    } else {
+        memcpy(lm, lb, n * sizeof *lm);
+        memcpy(lf, lb, n * sizeof *lf);
+    }
+    memcpy(out->point_labels, out->point_labels_by[out->label_source], n * sizeof *lb);
+    if (out->label_source == SP_LABELS_BOXES)
+        return 0;
+    for (size_t i = 0; i < n; i++) {
+        const float *p = xyz + 3 * i;
+        int best = -1;
+        float bd = INFINITY;
+        for (int j = 0; j < nb; j++) {
+            float d = box_labels[j] == out->point_labels[i] ? sp_box_solid_distance(&out->boxes[j], p)
+                                                             : INFINITY;
+            if (d < bd) {
+                bd = d;
+                best = j;
+            }
+        }
+        if (best >= 0)
+            out->point_parts[i] = best;
+    }
+    return 0;
+}
+
 static void to_caller(sp_parse_result *out)
 {
     for (size_t i = 0; i < out->mesh.n_vertices; i++) {
@@ -604,8 +722,10 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     snprintf(out->template_name, sizeof out->template_name, "%s", tp->name);
     out->n_boxes = tp->n_nodes;
     memcpy(out->boxes, best.boxes, sizeof out->boxes);
-    for (int i = 0; i < tp->n_nodes; i++)
+    for (int i = 0; i < tp->n_nodes; i++) {
         snprintf(out->box_labels[i], SP_NAME_MAX, "%s", tp->nodes[i].label);
+        snprintf(out->box_names[i], SP_NAME_MAX, "%s", tp->nodes[i].name);
+    }
     out->n_params = tp->n_params;
     memcpy(out->params, best.params, sizeof out->params);
     out->terms = best.terms;
@@ -628,9 +748,11 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         snprintf(out->shape_id, sizeof out->shape_id, "%s", m->db.shapes[rv.shape].id);
         snprintf(out->shape_family, sizeof out->shape_family, "%s", m->db.shapes[rv.shape].family);
     }
-    /* deformation */
+    /* deformation: also when the mesh is not wanted but the family's labels come from it */
+    int fam = family_index(&m->catalogue, family);
+    out->label_source = fam >= 0 ? m->label_source[fam] : SP_LABELS_BOXES;
     t = now();
-    if (opt->want_mesh && rv.shape >= 0 &&
+    if ((opt->want_mesh || out->label_source != SP_LABELS_BOXES) && rv.shape >= 0 &&
         (rc = deform_mesh(m, tp, rv.shape, rv.fit, out->boxes, out, err)))
         goto done;
     out->seconds.deform = now() - t;
@@ -639,13 +761,10 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     int box_labels[SP_TEMPLATE_MAX_NODES];
     for (int i = 0; i < tp->n_nodes; i++)
         box_labels[i] = label_index(out, tp->nodes[i].label);
-    out->point_labels = malloc(scan->n * sizeof *out->point_labels);
-    if (!out->point_labels) {
-        rc = sp_fail(err, SP_ENOMEM, "no memory for %zu labels", scan->n);
+    if ((rc = label_points(out, box_labels, xyz, scan->n, sp_bounds_diagonal(&sb), err)))
         goto done;
-    }
-    out->n_points = scan->n;
-    sp_label_by_boxes(out->boxes, box_labels, tp->n_nodes, xyz, scan->n, out->point_labels);
+    if (!opt->want_mesh)
+        sp_mesh_clear(&out->mesh);
     out->seconds.label = now() - t;
     to_caller(out);
     out->seconds.total = now() - t_start;

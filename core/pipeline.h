@@ -25,7 +25,9 @@
 typedef struct sp_models sp_models;
 
 /* Loads models from dir: dir/templates, dir/clusters.db and, when present, dir/net.weights
- * (without it identification fits every template of the family hint, or of every family).
+ * (without it identification fits every template of the family hint, or of every family)
+ * and dir/labels.json (where each family's point labels come from, sp_label_source: see
+ * models/README.md; without it every family takes the boxes' labels).
  * collection is the folder of the collection's meshes (the shapes' sources). The caller
  * owns the result (sp_models_destroy). */
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
@@ -35,6 +37,8 @@ void sp_models_destroy(sp_models **m);
 const char *sp_models_version(const sp_models *m);
 const sp_catalogue *sp_models_catalogue(const sp_models *m);
 int sp_models_has_classifier(const sp_models *m);
+/* The sp_label_source a family's point labels come from (labels.json; boxes by default). */
+int sp_models_label_source(const sp_models *m, const char *family);
 
 /* A scan. pose (when has_pose) maps the caller's frame into the canonical object frame
  * (+Y up, front +Z, resting on y = 0): p_canonical = pose * p (4x4, row-major, affine).
@@ -88,6 +92,8 @@ typedef struct {
     int n_boxes;
     sp_box boxes[SP_TEMPLATE_MAX_NODES];      /* canonical frame */
     char box_labels[SP_TEMPLATE_MAX_NODES][SP_NAME_MAX];
+    char box_names[SP_TEMPLATE_MAX_NODES][SP_NAME_MAX]; /* the template's node names: the
+                                                           part instances */
     float box_centre_caller[SP_TEMPLATE_MAX_NODES][3];
     float to_caller[16];                      /* canonical -> caller frame */
     int n_params;
@@ -104,6 +110,13 @@ typedef struct {
     int n_labels;
     char label_names[16][SP_NAME_MAX];
     int *point_labels;                        /* n input points, owned */
+    int *point_parts;                         /* n input points: the part instance, an
+                                                 index into boxes (-1 for none): the
+                                                 nearest box of the point's label, owned */
+    int label_source;                         /* sp_label_source point_labels came from */
+    int *point_labels_by[3];                  /* n input points each, owned: the labels from
+                                                 the boxes, the mesh and fused (label.h);
+                                                 without a mesh all three are the boxes' */
     size_t n_points;
     /* the deformed mesh, caller's frame; face labels index label_names */
     sp_mesh mesh;

@@ -892,9 +892,10 @@ void sp_points_label_colour(int32_t label, uint8_t rgb[3])
     memcpy(rgb, palette[label % 16], 3);
 }
 
-int sp_points_write_ply(const char *path, const float *xyz, size_t n, const int32_t *label,
-                        const uint8_t *rgb, const char *const *names, int n_names,
-                        sp_error *err)
+static int write_points_ply(const char *path, const float *xyz, size_t n,
+                            const int32_t *label, const int32_t *part, const uint8_t *rgb,
+                            const char *const *names, int n_names,
+                            const char *const *part_names, int n_parts, sp_error *err)
 {
     uint8_t *colours = NULL;
     int32_t *labels = NULL;
@@ -917,11 +918,28 @@ int sp_points_write_ply(const char *path, const float *xyz, size_t n, const int3
         label = labels;
     }
     sp_ply_out o = {.xyz = xyz, .n_vertices = n, .rgb = rgb, .vertex_label = label,
-                    .names = names, .n_names = n_names, .binary = 1};
+                    .names = names, .n_names = n_names, .binary = 1, .vertex_part = part,
+                    .part_names = part ? part_names : NULL, .n_part_names = part ? n_parts : 0};
     int rc = sp_ply_write(path, &o, err);
     free(colours);
     free(labels);
     return rc;
+}
+
+int sp_points_write_ply(const char *path, const float *xyz, size_t n, const int32_t *label,
+                        const uint8_t *rgb, const char *const *names, int n_names,
+                        sp_error *err)
+{
+    return write_points_ply(path, xyz, n, label, NULL, rgb, names, n_names, NULL, 0, err);
+}
+
+int sp_points_write_ply_parts(const char *path, const float *xyz, size_t n,
+                              const int32_t *label, const int32_t *part,
+                              const char *const *names, int n_names,
+                              const char *const *part_names, int n_parts, sp_error *err)
+{
+    return write_points_ply(path, xyz, n, label, part, NULL, names, n_names, part_names,
+                            n_parts, err);
 }
 
 static void put32(uint8_t *p, uint32_t v)

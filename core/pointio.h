@@ -85,6 +85,14 @@ int sp_points_write_ply(const char *path, const float *xyz, size_t n, const int3
                         const uint8_t *rgb, const char *const *names, int n_names,
                         sp_error *err);
 
+/* The same with each point's part instance: `property int part` after label (part may be
+ * NULL: then it is the plain file above) and a `comment part <i> <name>` line per non-empty
+ * part_names[i] (the template's node names, which part values index). */
+int sp_points_write_ply_parts(const char *path, const float *xyz, size_t n,
+                              const int32_t *label, const int32_t *part,
+                              const char *const *names, int n_names,
+                              const char *const *part_names, int n_parts, sp_error *err);
+
 /* A distinct, readable colour for each small label value (repeating after 16); grey for
  * SP_LABEL_NONE. */
 void sp_points_label_colour(int32_t label, uint8_t rgb[3]);

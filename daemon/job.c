@@ -315,6 +315,15 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
         for (size_t i = 0; i < req->n_points; i++)
             r->point_labels[i] = res->point_labels[i];
     }
+    if (req->parse.parts) {
+        r->point_parts = malloc(4 * req->n_points + 4);
+        if (!r->point_parts) {
+            fail(out, SP_PROTO_INTERNAL, "no memory for parts");
+            goto done;
+        }
+        for (size_t i = 0; i < req->n_points; i++)
+            r->point_parts[i] = res->point_parts[i];
+    }
     if (po.want_mesh && res->mesh.n_faces) {
         /* The reply owns copies: the result's mesh goes with the result. */
         r->has_mesh = 1;
@@ -343,6 +352,7 @@ done:
     free(res);
     if (r) {
         free(r->point_labels);
+        free(r->point_parts);
         free(r->vertices);
         free(r->faces);
         free(r->face_labels);

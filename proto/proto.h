@@ -141,6 +141,7 @@ typedef struct {
     int max_points;
     int mesh, labels;
     int unscaled;      /* the points are not in metres: size neither gates nor ranks */
+    int parts;         /* send each point's part instance (point_parts), default 0 */
 } sp_proto_parse_options;
 
 enum { SP_PROTO_POSE_NONE = 0, SP_PROTO_POSE_MATRIX, SP_PROTO_POSE_BOX };
@@ -346,6 +347,8 @@ typedef struct {
     sp_proto_models_ref models;
     double queue_ms, classify_ms, fit_ms, retrieve_ms, deform_ms, label_ms, total_ms;
     int32_t *point_labels;   /* n_points or NULL (not asked for), owned */
+    int32_t *point_parts;    /* n_points or NULL (not asked for): index into boxes (the
+                                part instance), -1 for none; owned */
     int has_mesh;
     size_t n_vertices, n_faces;
     float *vertices;         /* 3 n_vertices, owned */

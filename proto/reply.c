@@ -22,6 +22,7 @@ void sp_proto_reply_clear(sp_proto_reply *r)
     free(r->fit.point_labels);
     free(r->fit.point_boxes);
     free(r->parse.point_labels);
+    free(r->parse.point_parts);
     free(r->parse.vertices);
     free(r->parse.faces);
     free(r->parse.face_labels);
@@ -377,10 +378,12 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
     ADD(tm, "label", NUM(r->label_ms));
     ADD(tm, "total", NUM(r->total_ms));
     ADD(root, "timings_ms", tm);
-    pj_frame_desc d[4];
+    pj_frame_desc d[5];
     int nd = 0;
     if (r->point_labels)
         d[nd++] = (pj_frame_desc){"point_labels", "int32", r->n_points};
+    if (r->point_parts)
+        d[nd++] = (pj_frame_desc){"point_parts", "int32", r->n_points};
     if (r->has_mesh) {
         d[nd++] = (pj_frame_desc){"mesh_vertices", "float32", 3 * r->n_vertices};
         d[nd++] = (pj_frame_desc){"mesh_faces", "uint32", 3 * r->n_faces};
@@ -396,6 +399,8 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
     int fail = 0;
     if (r->point_labels)
         fail |= add_le32_frame(out, r->point_labels, r->n_points);
+    if (r->point_parts)
+        fail |= add_le32_frame(out, r->point_parts, r->n_points);
     if (r->has_mesh) {
         fail |= add_le32_frame(out, r->vertices, 3 * r->n_vertices);
         fail |= add_le32_frame(out, r->faces, 3 * r->n_faces);
@@ -591,6 +596,13 @@ static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int
     return 0;
 }
 
+/* Whether a frame-list entry is named `name` (NULL: no entry). */
+static int listed_as(const cJSON *entry, const char *name)
+{
+    const cJSON *nm = entry ? cJSON_GetObjectItemCaseSensitive(entry, "name") : NULL;
+    return cJSON_IsString(nm) && strcmp(nm->valuestring, name) == 0;
+}
+
 static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, int n,
                               sp_proto_parse_reply *r, sp_proto_error *err)
 {
@@ -674,17 +686,18 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
         (rc = decode_timing(tm, "label", &r->label_ms, err)) ||
         (rc = decode_timing(tm, "total", &r->total_ms, err)))
         return rc;
-    /* Which frames come depends on what was asked: the list says, the mesh object and the
-     * presence of point_labels must agree with it. */
+    /* Which frames come depends on what was asked: the list says (point_labels, then
+     * point_parts, each when asked for), and the mesh object must agree with it. */
     const cJSON *list = cJSON_GetObjectItemCaseSensitive(root, "frames");
-    int has_labels = cJSON_IsArray(list) && list->child &&
-                     cJSON_IsString(cJSON_GetObjectItemCaseSensitive(list->child, "name")) &&
-                     strcmp(cJSON_GetObjectItemCaseSensitive(list->child, "name")->valuestring,
-                            "point_labels") == 0;
-    pj_frame_desc d[4];
+    const cJSON *first = cJSON_IsArray(list) ? list->child : NULL;
+    int has_labels = listed_as(first, "point_labels");
+    int has_parts = listed_as(has_labels ? first->next : first, "point_parts");
+    pj_frame_desc d[5];
     int nd = 0;
     if (has_labels)
         d[nd++] = (pj_frame_desc){"point_labels", "int32", r->n_points};
+    if (has_parts)
+        d[nd++] = (pj_frame_desc){"point_parts", "int32", r->n_points};
     if (r->has_mesh) {
         d[nd++] = (pj_frame_desc){"mesh_vertices", "float32", 3 * r->n_vertices};
         d[nd++] = (pj_frame_desc){"mesh_faces", "uint32", 3 * r->n_faces};
@@ -695,6 +708,9 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
     int k = 1;
     if (has_labels && (rc = read_int_frame(&frames[k++], r->n_points, "point_labels", -1,
                                            r->n_labels, &r->point_labels, err)))
+        return rc;
+    if (has_parts && (rc = read_int_frame(&frames[k++], r->n_points, "point_parts", -1,
+                                          r->n_boxes, &r->point_parts, err)))
         return rc;
     if (r->has_mesh) {
         r->vertices = malloc(12 * r->n_vertices + 4);

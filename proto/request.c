@@ -46,7 +46,7 @@ static const char *const fields_parse[] = {"v",    "type",          "job",     "
 static const char *const fields_fit_options[] = {"seed", "starts", "restarts", "max_evals",
                                                  "max_points", NULL};
 static const char *const fields_parse_options[] = {"top_k", "seed",   "max_points", "mesh",
-                                                   "labels", "unscaled", NULL};
+                                                   "labels", "unscaled", "parts", NULL};
 static const char *const fields_pose[] = {"matrix", "box", NULL};
 static const char *const fields_scene[] = {"v", "type", "job", "points", "width", "height",
                                            "boxes", "up", "options", "deadline_ms", NULL};
@@ -225,7 +225,8 @@ static int decode_parse(const cJSON *root, const sp_proto_limits *lim, sp_proto_
                          err)) ||
         (rc = pj_bool(o, "options", "mesh", 0, &r->parse.mesh, NULL, err)) ||
         (rc = pj_bool(o, "options", "labels", 0, &r->parse.labels, NULL, err)) ||
-        (rc = pj_bool(o, "options", "unscaled", 0, &r->parse.unscaled, NULL, err)))
+        (rc = pj_bool(o, "options", "unscaled", 0, &r->parse.unscaled, NULL, err)) ||
+        (rc = pj_bool(o, "options", "parts", 0, &r->parse.parts, NULL, err)))
         return rc;
     r->parse.top_k = (int)top_k;
     r->parse.seed = (uint64_t)seed;
@@ -484,6 +485,8 @@ static cJSON *encode_parse_options(const sp_proto_parse_options *o)
         bad |= pj_add(obj, "labels", cJSON_CreateFalse());
     if (o->unscaled)
         bad |= pj_add(obj, "unscaled", cJSON_CreateTrue());
+    if (o->parts)
+        bad |= pj_add(obj, "parts", cJSON_CreateTrue());
     if (bad) {
         cJSON_Delete(obj);
         return NULL;

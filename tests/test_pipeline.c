@@ -179,6 +179,18 @@ TEST(parse_recovers_template_labels_and_a_deformed_mesh)
     printf("    %d of %zu points labelled right\n", right, n);
     free(truth_labels);
     CHECK(right > (int)(0.9 * n));
+    /* part instances: every point's box is a node of the template, its label the point's */
+    int consistent = 0;
+    for (size_t i = 0; i < n; i++) {
+        int b = r.point_parts[i];
+        consistent += b >= 0 && b < r.n_boxes && r.point_labels[i] >= 0 &&
+                      !strcmp(r.box_labels[b], r.label_names[r.point_labels[i]]);
+    }
+    CHECK_INT(consistent, (int)n);
+    const sp_template *won = sp_catalogue_template(sp_models_catalogue(m), r.template_name);
+    REQUIRE(won);
+    for (int b = 0; b < r.n_boxes; b++)
+        CHECK(strcmp(r.box_names[b], won->nodes[b].name) == 0);
     sp_parse_result_clear(&r);
     sp_models_destroy(&m);
     free(xyz);
@@ -297,4 +309,82 @@ TEST(models_load_refuses_a_missing_or_damaged_set)
     sp_error err = {0};
     CHECK(sp_models_load("/nonexistent", ".", &err) == NULL);
     CHECK(strstr(err.msg, "/nonexistent") != NULL);
+}
+
+static int put_text(const char *path, const char *text)
+{
+    FILE *f = fopen(path, "w");
+    if (!f)
+        return -1;
+    int ok = fputs(text, f) >= 0;
+    return fclose(f) == 0 && ok ? 0 : -1;
+}
+
+TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
+{
+    REQUIRE(build_models() == 0);
+    char path[300];
+    snprintf(path, sizeof path, "%s/labels.json", model_dir);
+    sp_error err = {0};
+    float *xyz = malloc(3 * 3000 * sizeof *xyz);
+    REQUIRE(xyz);
+    sp_box truth[SP_TEMPLATE_MAX_NODES];
+    const sp_template *t;
+    sp_models *m = sp_models_load(model_dir, collection_dir, &err);
+    REQUIRE(m);
+    CHECK_INT(sp_models_label_source(m, "mug"), SP_LABELS_BOXES); /* no labels.json */
+    size_t n = mug_scan(xyz, 3000, truth, &t, sp_models_catalogue(m));
+    sp_models_destroy(&m);
+    static const char *const names[SP_LABEL_SOURCES] = {"boxes", "mesh", "fused"};
+    for (int s = 0; s < SP_LABEL_SOURCES; s++) {
+        char text[200];
+        snprintf(text, sizeof text, "{\"chosen_on\": \"a test\", \"families\": {\"mug\": \"%s\"}}",
+                 names[s]);
+        REQUIRE(put_text(path, text) == 0);
+        m = sp_models_load(model_dir, collection_dir, &err);
+        REQUIRE(m);
+        CHECK_INT(sp_models_label_source(m, "mug"), s);
+        CHECK_INT(sp_models_label_source(m, "table"), SP_LABELS_BOXES);
+        sp_scan_input scan = {.xyz = xyz, .n = n};
+        sp_parse_options o;
+        sp_parse_options_default(&o);
+        o.want_mesh = 0; /* the mesh labels need the mesh all the same */
+        sp_parse_result r;
+        REQUIRE(sp_parse(m, &scan, &o, &r, &err) == 0);
+        CHECK_INT(r.label_source, s);
+        CHECK_INT(r.mesh.n_faces, 0);
+        REQUIRE(r.point_labels_by[0] && r.point_labels_by[1] && r.point_labels_by[2]);
+        int same = 0, mesh_agrees = 0, consistent = 0;
+        for (size_t i = 0; i < n; i++) {
+            same += r.point_labels[i] == r.point_labels_by[s][i];
+            mesh_agrees += r.point_labels_by[1][i] == r.point_labels_by[0][i];
+            int b = r.point_parts[i];
+            consistent += b >= 0 && r.point_labels[i] >= 0 &&
+                          !strcmp(r.box_labels[b], r.label_names[r.point_labels[i]]);
+        }
+        CHECK_INT(same, (int)n);
+        CHECK_INT(consistent, (int)n); /* a point's part carries the point's label */
+        /* the retrieved mug is made of boxes like the scan: the sources mostly agree */
+        printf("    %s: the mesh agrees with the boxes on %d of %zu points\n", names[s],
+               mesh_agrees, n);
+        CHECK(mesh_agrees > (int)(0.8 * n));
+        sp_parse_result_clear(&r);
+        sp_models_destroy(&m);
+    }
+    /* what labels.json may not say */
+    static const char *const bad[][2] = {
+        {"{\"families\": {\"mug\": \"nearest\"}}", "expected \"boxes\""},
+        {"{\"families\": {\"spaceship\": \"mesh\"}}", "not a family"},
+        {"{\"families\": {}, \"colour\": 1}", "unknown field 'colour'"},
+        {"[1, 2]", "expected {\"families\""}};
+    for (size_t k = 0; k < sizeof bad / sizeof bad[0]; k++) {
+        REQUIRE(put_text(path, bad[k][0]) == 0);
+        m = sp_models_load(model_dir, collection_dir, &err);
+        CHECK(m == NULL);
+        if (!strstr(err.msg, bad[k][1]) || !strstr(err.msg, "labels.json"))
+            sp_test_failf(__FILE__, __LINE__, "case %zu: '%s'", k, err.msg);
+        sp_models_destroy(&m);
+    }
+    remove(path);
+    free(xyz);
 }

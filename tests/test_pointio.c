@@ -509,6 +509,60 @@ TEST(pointio_labelled_points_ply_writer_round_trips_and_colours_by_label)
     remove(path);
 }
 
+TEST(pointio_points_ply_with_parts_names_them_and_still_reads_as_labelled_points)
+{
+    enum { N = 12 };
+    float xyz[3 * N];
+    uint8_t rgb[3 * N];
+    int32_t label[N], part[N];
+    spiral(xyz, rgb, N);
+    for (int i = 0; i < N; i++) {
+        label[i] = i % 2;
+        part[i] = i % 3 == 2 ? -1 : i % 3;
+    }
+    const char *names[2] = {"seat", "leg"}, *parts[2] = {"seat", "leg_lb"};
+    char path[256];
+    sp_error err = {0};
+    scratch(path, sizeof path, "parts.ply");
+    REQUIRE(sp_points_write_ply_parts(path, xyz, N, label, part, names, 2, parts, 2, &err) == 0);
+    /* readers that know only labels read it as before */
+    sp_points_options keep = {.keep_nan = 1};
+    sp_cloud_file c;
+    REQUIRE(read_ok(path, &keep, &c));
+    CHECK_INT(c.n, N);
+    REQUIRE(c.label);
+    CHECK(memcmp(c.label, label, sizeof label) == 0);
+    sp_cloud_file_clear(&c);
+    /* the header names the parts; each record ends with label then part */
+    FILE *f = fopen(path, "rb");
+    REQUIRE(f);
+    static char data[4096];
+    size_t got = fread(data, 1, sizeof data - 1, f);
+    fclose(f);
+    data[got] = '\0';
+    char *end = strstr(data, "end_header\n");
+    REQUIRE(end);
+    CHECK(strstr(data, "comment part 0 seat\ncomment part 1 leg_lb\n") != NULL);
+    CHECK(strstr(data, "property int label\nproperty int part\n") != NULL);
+    const unsigned char *rec = (const unsigned char *)end + strlen("end_header\n");
+    size_t size = 12 + 3 + 4 + 4;
+    REQUIRE((size_t)(rec - (const unsigned char *)data) + N * size <= got);
+    for (int i = 0; i < N; i++) {
+        int32_t v;
+        memcpy(&v, rec + i * size + 19, 4);
+        CHECK_INT(v, part[i]);
+    }
+    /* without parts it is the plain labelled file */
+    REQUIRE(sp_points_write_ply_parts(path, xyz, N, label, NULL, names, 2, parts, 2, &err) == 0);
+    f = fopen(path, "rb");
+    REQUIRE(f);
+    got = fread(data, 1, sizeof data - 1, f);
+    fclose(f);
+    data[got] = '\0';
+    CHECK(strstr(data, "part") == NULL);
+    remove(path);
+}
+
 /* ---- Broken files ------------------------------------------------------------------- */
 
 static void check_broken(const char *file, const void *data, size_t n, const char *what,

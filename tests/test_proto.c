@@ -896,6 +896,10 @@ static void fill_parse_reply(sp_proto_parse_reply *p, size_t n, int mesh, int la
         p->point_labels = malloc(4 * n + 4);
         for (size_t i = 0; i < n; i++)
             p->point_labels[i] = (int32_t)(i % 2);
+        /* part instances ride with the labels here (the daemon sends them when asked) */
+        p->point_parts = malloc(4 * n + 4);
+        for (size_t i = 0; i < n; i++)
+            p->point_parts[i] = i % 3 == 2 ? -1 : 0;
     }
     if (mesh) {
         p->has_mesh = 1;
@@ -916,6 +920,7 @@ static void fill_parse_reply(sp_proto_parse_reply *p, size_t n, int mesh, int la
 static void free_parse_arrays(sp_proto_parse_reply *p)
 {
     free(p->point_labels);
+    free(p->point_parts);
     free(p->vertices);
     free(p->faces);
     free(p->face_labels);
@@ -930,7 +935,7 @@ TEST(proto_parse_reply_round_trips_with_and_without_mesh_and_labels)
         sp_proto_msg m = {0};
         sp_proto_error e = {0};
         REQUIRE(sp_proto_encode_parse_reply("parse-r", p, &m, &e) == 0);
-        CHECK_INT(m.n, 1 + labels + 3 * mesh);
+        CHECK_INT(m.n, 1 + 2 * labels + 3 * mesh);
         sp_proto_reply *r = decode_reply_msg(&m, 0, __LINE__);
         REQUIRE(r->type == SP_PROTO_T_PARSE);
         const sp_proto_parse_reply *q = &r->parse;
@@ -952,6 +957,9 @@ TEST(proto_parse_reply_round_trips_with_and_without_mesh_and_labels)
         CHECK_INT(q->point_labels != NULL, labels);
         if (labels && q->point_labels)
             CHECK(memcmp(q->point_labels, p->point_labels, 4 * 20) == 0);
+        CHECK_INT(q->point_parts != NULL, labels);
+        if (labels && q->point_parts)
+            CHECK(memcmp(q->point_parts, p->point_parts, 4 * 20) == 0);
         CHECK_INT(q->has_mesh, mesh);
         if (mesh && q->has_mesh) {
             CHECK_INT(q->n_vertices, 4);
@@ -961,6 +969,21 @@ TEST(proto_parse_reply_round_trips_with_and_without_mesh_and_labels)
             CHECK(memcmp(q->face_labels, p->face_labels, 8) == 0);
         }
         free_reply(r);
+        if (labels) {
+            /* a part naming a box the reply lacks is refused */
+            p->point_parts[3] = 1;
+            REQUIRE(sp_proto_encode_parse_reply("parse-r", p, &m, &e) == 0);
+            free_reply(decode_reply_msg(&m, SP_PROTO_BAD_FIELD, __LINE__));
+            p->point_parts[3] = 0;
+            /* parts alone, without labels, come through too */
+            int32_t *keep = p->point_labels;
+            p->point_labels = NULL;
+            REQUIRE(sp_proto_encode_parse_reply("parse-r", p, &m, &e) == 0);
+            r = decode_reply_msg(&m, 0, __LINE__);
+            CHECK(r->parse.point_labels == NULL && r->parse.point_parts != NULL);
+            free_reply(r);
+            p->point_labels = keep;
+        }
         if (mesh) {
             /* a face naming a vertex the mesh lacks is refused */
             p->faces[4] = 4;

@@ -226,6 +226,71 @@ TEST(bvh_hits_agree_with_brute_force_on_random_rays)
     sp_mesh_clear(&m);
 }
 
+/* Distance from p to triangle abc by a dense barycentric grid (a reference that shares no
+ * code with the Voronoi-region search): never below the true distance, within the grid's
+ * spacing of it. */
+static double ref_tri_dist(const float *p, const float *a, const float *b, const float *c)
+{
+    double best = INFINITY;
+    enum { G = 60 };
+    for (int i = 0; i <= G; i++)
+        for (int j = 0; i + j <= G; j++) {
+            double u = (double)i / G, v = (double)j / G, d2 = 0;
+            for (int k = 0; k < 3; k++) {
+                double q = a[k] + u * (b[k] - a[k]) + v * (c[k] - a[k]) - p[k];
+                d2 += q * q;
+            }
+            best = fmin(best, d2);
+        }
+    return sqrt(best);
+}
+
+TEST(bvh_nearest_face_agrees_with_brute_force_and_keeps_to_its_limit)
+{
+    sp_mesh m;
+    sp_mesh_init(&m);
+    REQUIRE(make_soup(&m, 300, 11) == 0);
+    sp_error err = {0};
+    sp_bvh *b = sp_bvh_new(&m, &err);
+    REQUIRE(b);
+    sp_rng r;
+    sp_rng_seed(&r, 5);
+    int worse = 0;
+    for (int q = 0; q < 200; q++) {
+        float p[3];
+        for (int k = 0; k < 3; k++)
+            p[k] = (float)(1.6 * sp_rng_uniform(&r) - 0.3);
+        double ref = INFINITY;
+        for (size_t f = 0; f < m.n_faces; f++) {
+            const uint32_t *t = m.f + 3 * f;
+            ref = fmin(ref, ref_tri_dist(p, m.v + 3 * t[0], m.v + 3 * t[1], m.v + 3 * t[2]));
+        }
+        uint32_t face = 0;
+        float d = -1;
+        REQUIRE(sp_bvh_nearest(b, p, INFINITY, &face, &d) == 1);
+        const uint32_t *t = m.f + 3 * face;
+        double own = ref_tri_dist(p, m.v + 3 * t[0], m.v + 3 * t[1], m.v + 3 * t[2]);
+        /* the answer is the nearest face, and its distance is that face's */
+        worse += d > ref + 1e-4 || fabs(own - d) > 0.01 || d > own + 1e-4;
+        /* a limit just below the distance finds nothing; just above finds the same */
+        uint32_t f2;
+        float d2;
+        CHECK_INT(sp_bvh_nearest(b, p, d * 0.999f - 1e-6f, &f2, &d2), 0);
+        CHECK_INT(sp_bvh_nearest(b, p, d * 1.001f + 1e-6f, &f2, &d2), 1);
+    }
+    CHECK_INT(worse, 0);
+    sp_bvh_destroy(&b);
+    /* an empty mesh has no nearest face */
+    sp_mesh_clear(&m);
+    b = sp_bvh_new(&m, &err);
+    REQUIRE(b);
+    uint32_t face;
+    float d;
+    float o[3] = {0, 0, 0};
+    CHECK_INT(sp_bvh_nearest(b, o, INFINITY, &face, &d), 0);
+    sp_bvh_destroy(&b);
+}
+
 TEST(bvh_rays_through_a_shared_edge_hit_one_of_its_faces)
 {
     sp_mesh m;

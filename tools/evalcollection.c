@@ -1,8 +1,11 @@
 /* evalcollection - how well the cluster database organises its collection (issue 3's
  * figures): per family and overall, template selection accuracy against the generator's
  * structural type, ShapeNet-part IoU of each shape's surface samples labelled by the
- * nearest box of its best fit against the mesh's face labels, the shape count and the
- * fitting time per shape. Prints a table beside the paper's figures and writes JSON.
+ * nearest box of its best fit against the mesh's face labels, part-instance IoU of the same
+ * samples (each sample's nearest box against the mesh's part instances, sp_mesh_part_instances
+ * with a gap of INSTANCE_GAP of the shape's diagonal; matched as sp_part_instance_iou says),
+ * the shape count and the fitting time per shape. Prints a table beside the paper's figures
+ * and writes JSON.
  *
  *   evalcollection [--db FILE] [--collection DIR] [--templates DIR] [--out FILE]
  *                  [--points N] [--seed S] [--verbose]
@@ -20,10 +23,14 @@
 #include "sample.h"
 #include "template.h"
 
+/* Pieces of one label closer than this (a fraction of the shape's diagonal) are one true
+ * part instance: a leg and its foot glide are one leg, two legs a chair-width apart two. */
+#define INSTANCE_GAP 0.01f
+
 typedef struct {
     char name[SP_NAME_MAX];
     int shapes, typed, right;
-    double iou_sum, seconds;
+    double iou_sum, inst_sum, seconds;
     int iou_count;
 } family_stats;
 
@@ -46,9 +53,10 @@ static int label_index(const sp_family *f, const char *name)
     return -1;
 }
 
-/* IoU of one shape, or -1 when it cannot be measured (no labelled faces). */
+/* IoU of one shape, or -1 when it cannot be measured (no labelled faces); its part-instance
+ * IoU through *inst. */
 static double shape_iou(const sp_catalogue *c, const sp_cdb *db, const sp_cdb_shape *s,
-                        const char *dir, int points, uint64_t seed, sp_error *err)
+                        const char *dir, int points, uint64_t seed, double *inst, sp_error *err)
 {
     const sp_family *fam = sp_catalogue_family(c, s->family);
     const sp_cdb_fit *fit = &s->fits[s->best_fit];
@@ -70,8 +78,9 @@ static double shape_iou(const sp_catalogue *c, const sp_cdb *db, const sp_cdb_sh
         return -2;
     }
     int *truth = malloc(smp.n * sizeof *truth), *pred = malloc(smp.n * sizeof *pred);
+    int32_t *face_inst = malloc((m.n_faces + 1) * sizeof *face_inst);
     double iou = -1;
-    if (!truth || !pred) {
+    if (!truth || !pred || !face_inst) {
         sp_fail(err, SP_ENOMEM, "no memory");
         iou = -2;
         goto done;
@@ -94,9 +103,23 @@ static double shape_iou(const sp_catalogue *c, const sp_cdb *db, const sp_cdb_sh
     }
     sp_label_by_boxes(boxes, box_labels, t->n_nodes, smp.xyz, smp.n, pred);
     iou = sp_part_iou(pred, truth, smp.n, fam->n_labels);
+    /* instances: the samples' true pieces against their nearest boxes */
+    sp_bounds mb = sp_mesh_bounds(&m);
+    int n_inst;
+    if (sp_mesh_part_instances(&m, INSTANCE_GAP * sp_bounds_diagonal(&mb), face_inst, &n_inst,
+                               err)) {
+        iou = -2;
+        goto done;
+    }
+    for (size_t i = 0; i < smp.n; i++)
+        truth[i] = truth[i] >= 0 ? face_inst[smp.face[i]] : -1;
+    sp_label_nearest_box(boxes, t->n_nodes, smp.xyz, smp.n, pred);
+    if (sp_part_instance_iou(pred, truth, smp.n, inst, err))
+        iou = -2;
 done:
     free(truth);
     free(pred);
+    free(face_inst);
     sp_samples_clear(&smp);
     sp_mesh_clear(&m);
     return iou;
@@ -110,24 +133,29 @@ static void add_figures(cJSON *obj, const family_stats *f)
         cJSON_AddNumberToObject(obj, "selection_accuracy", (double)f->right / f->typed);
     else
         cJSON_AddNullToObject(obj, "selection_accuracy");
-    if (f->iou_count)
+    if (f->iou_count) {
         cJSON_AddNumberToObject(obj, "part_iou", 100.0 * f->iou_sum / f->iou_count);
-    else
+        cJSON_AddNumberToObject(obj, "part_instance_iou", 100.0 * f->inst_sum / f->iou_count);
+    } else {
         cJSON_AddNullToObject(obj, "part_iou");
+        cJSON_AddNullToObject(obj, "part_instance_iou");
+    }
     cJSON_AddNumberToObject(obj, "seconds_per_shape", f->shapes ? f->seconds / f->shapes : 0);
 }
 
 static void print_row(const family_stats *f)
 {
     double p = paper_iou(f->name);
-    char paper[16] = "-", sel[16] = "-", iou[16] = "-";
+    char paper[16] = "-", sel[16] = "-", iou[16] = "-", inst[16] = "-";
     if (p > 0)
         snprintf(paper, sizeof paper, "%.2f", p);
     if (f->typed)
         snprintf(sel, sizeof sel, "%.3f", (double)f->right / f->typed);
-    if (f->iou_count)
+    if (f->iou_count) {
         snprintf(iou, sizeof iou, "%.2f", 100.0 * f->iou_sum / f->iou_count);
-    printf("%-10s %7d %10s %9s %11s %9.3f\n", f->name, f->shapes, sel, iou, paper,
+        snprintf(inst, sizeof inst, "%.2f", 100.0 * f->inst_sum / f->iou_count);
+    }
+    printf("%-10s %7d %10s %9s %9s %11s %9.3f\n", f->name, f->shapes, sel, iou, inst, paper,
            f->shapes ? f->seconds / f->shapes : 0);
 }
 
@@ -182,14 +210,16 @@ int main(int argc, char **argv)
     family_stats *all = &fams[SP_CATALOGUE_MAX_FAMILIES];
     snprintf(all->name, sizeof all->name, "overall");
     double *ious = malloc(((size_t)db.n_shapes + 1) * sizeof *ious);
-    if (!ious) {
+    double *insts = calloc((size_t)db.n_shapes + 1, sizeof *insts);
+    if (!ious || !insts) {
         fprintf(stderr, "evalcollection: no memory\n");
         return 1;
     }
 #pragma omp parallel for schedule(dynamic, 4)
     for (int i = 0; i < db.n_shapes; i++) {
         sp_error e = {0};
-        ious[i] = shape_iou(&c, &db, &db.shapes[i], dir, points, seed + (uint64_t)i, &e);
+        ious[i] = shape_iou(&c, &db, &db.shapes[i], dir, points, seed + (uint64_t)i, &insts[i],
+                            &e);
         if (ious[i] < -1.5) {
 #pragma omp critical
             {
@@ -224,13 +254,14 @@ int main(int argc, char **argv)
             }
             if (ious[i] >= 0) {
                 both[k]->iou_sum += ious[i];
+                both[k]->inst_sum += insts[i];
                 both[k]->iou_count++;
             }
         }
     }
     if (rc == 0) {
-        printf("%-10s %7s %10s %9s %11s %9s\n", "family", "shapes", "selection", "part_iou",
-               "paper_iou", "s/shape");
+        printf("%-10s %7s %10s %9s %9s %11s %9s\n", "family", "shapes", "selection", "part_iou",
+               "inst_iou", "paper_iou", "s/shape");
         cJSON *root = cJSON_CreateObject(), *jf = cJSON_AddObjectToObject(root, "families");
         for (int k = 0; k < n_fams; k++) {
             print_row(&fams[k]);
@@ -256,6 +287,7 @@ int main(int argc, char **argv)
         cJSON_Delete(root);
     }
     free(ious);
+    free(insts);
     sp_cdb_clear(&db);
     sp_catalogue_clear(&c);
     return rc;

@@ -80,12 +80,22 @@ void sp_dataset_get_input(const sp_dataset *d, int i, float *input)
     sp_dataset_expand(d->field + (size_t)i * cells(d->resolution), d->resolution, input);
 }
 
-int sp_dataset_split_of(const char *shape_id)
+static uint64_t id_hash(const char *shape_id)
 {
     uint64_t h = 1469598103934665603ull; /* FNV-1a */
     for (const unsigned char *p = (const unsigned char *)shape_id; *p; p++)
         h = (h ^ *p) * 1099511628211ull;
-    return (h >> 33) % 5 == 0;
+    return h;
+}
+
+int sp_dataset_split_of(const char *shape_id)
+{
+    return (id_hash(shape_id) >> 33) % 5 == 0;
+}
+
+int sp_dataset_eval_half(const char *shape_id)
+{
+    return (int)((id_hash(shape_id) >> 13) & 1);
 }
 
 static void le32(unsigned char *b, uint32_t v)

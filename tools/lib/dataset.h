@@ -59,4 +59,9 @@ void sp_dataset_scan_options(const sp_bounds *object, sp_scan_options *so);
  * id, so the split never depends on the order or the number of shapes. */
 int sp_dataset_split_of(const char *shape_id);
 
+/* The half of the held-out shapes a shape falls in for choices made on held-out data
+ * (models/labels.json): 0 validation (choose there), 1 test (report there); by another bit
+ * of the same hash, so about half of each. */
+int sp_dataset_eval_half(const char *shape_id);
+
 #endif

@@ -8,6 +8,7 @@
 #include <sys/stat.h>
 
 #include "gltf.h"
+#include "label.h"
 #include "meshio.h"
 #include "pointio.h"
 
@@ -25,6 +26,7 @@ char *sp_results_json(const sp_parse_result *r)
     cJSON *boxes = cJSON_AddArrayToObject(root, "boxes");
     for (int i = 0; i < r->n_boxes; i++) {
         cJSON *b = cJSON_CreateObject();
+        cJSON_AddStringToObject(b, "node", r->box_names[i]);
         cJSON_AddStringToObject(b, "label", r->box_labels[i]);
         cJSON_AddItemToObject(b, "centre", vec3(r->box_centre_caller[i]));
         cJSON_AddItemToObject(b, "size", vec3(r->boxes[i].s));
@@ -55,6 +57,7 @@ char *sp_results_json(const sp_parse_result *r)
     cJSON *shape = cJSON_AddObjectToObject(root, "retrieved");
     cJSON_AddStringToObject(shape, "id", r->shape_id);
     cJSON_AddStringToObject(shape, "family", r->shape_family);
+    cJSON_AddStringToObject(root, "label_source", sp_label_source_name(r->label_source));
     cJSON *labels = cJSON_AddArrayToObject(root, "labels");
     for (int i = 0; i < r->n_labels; i++)
         cJSON_AddItemToArray(labels, cJSON_CreateString(r->label_names[i]));
@@ -85,11 +88,14 @@ int sp_results_write(const char *dir, const sp_parse_result *r, const float *xyz
     free(text);
     if (!ok)
         return sp_fail(err, SP_EIO, "%s: cannot write", path);
-    const char *names[16];
+    const char *names[16], *parts[SP_TEMPLATE_MAX_NODES];
     for (int i = 0; i < r->n_labels; i++)
         names[i] = r->label_names[i];
+    for (int i = 0; i < r->n_boxes; i++)
+        parts[i] = r->box_names[i];
     snprintf(path, sizeof path, "%.1000s/points.ply", dir);
-    int rc = sp_points_write_ply(path, xyz, n, r->point_labels, NULL, names, r->n_labels, err);
+    int rc = sp_points_write_ply_parts(path, xyz, n, r->point_labels, r->point_parts, names,
+                                       r->n_labels, parts, r->n_boxes, err);
     if (rc || r->mesh.n_faces == 0)
         return rc;
     snprintf(path, sizeof path, "%.1000s/mesh.obj", dir);

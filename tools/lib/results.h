@@ -1,6 +1,7 @@
 /* results.h - a parse written as files people can open: template.json (the fitted template,
- * candidates, retrieved shape, timings), points.ply (the scan with a part label and colour
- * per point), mesh.obj and mesh.ply (the deformed retrieved mesh, parts as groups / face
+ * candidates, retrieved shape, timings), points.ply (the scan with a part label, a part
+ * instance (`part`: the template node, named in `comment part` lines) and a colour per
+ * point), mesh.obj and mesh.ply (the deformed retrieved mesh, parts as groups / face
  * labels) and mesh.glb (the same as glTF binary in the object's frame, core/gltf.h).
  * Written by scanparse-local and the evaluators; `scanparse render DIR` draws them.
  *

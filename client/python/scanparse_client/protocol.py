@@ -81,7 +81,7 @@ MAX_SEED = 2**53 - 1
 FIT_OPTIONS = {"seed": (0, MAX_SEED), "starts": (1, 64), "restarts": (0, 8),
                "max_evals": (0, 100_000_000), "max_points": (0, 100_000)}
 PARSE_OPTIONS = {"top_k": (1, 10), "seed": (0, MAX_SEED), "max_points": (0, 100_000),
-                 "mesh": bool, "labels": bool, "unscaled": bool}
+                 "mesh": bool, "labels": bool, "unscaled": bool, "parts": bool}
 
 
 def encode(header, payload=None):

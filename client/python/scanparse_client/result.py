@@ -33,7 +33,9 @@ class FitResult(_Result):
 
 class ParseResult(_Result):
     """template, family, params, boxes (canonical frame) and to_caller (4x4, canonical ->
-    scan frame), energy, clusters, retrieved, labels, point_labels, and the deformed mesh
+    scan frame), energy, clusters, retrieved, labels, point_labels, point_parts (int32
+    (n,): index into boxes, the part instance, -1 for none; None unless parts=True was
+    asked for), and the deformed mesh
     in the scan's frame: vertices float32 (V, 3), faces uint32 (F, 3), face_labels int32
     (F,) (None when the mesh was not asked for)."""
 
@@ -49,6 +51,14 @@ class ParseResult(_Result):
         self.vertices = v.reshape(-1, 3) if v is not None else None
         self.faces = f.reshape(-1, 3) if f is not None else None
         self.face_labels = arrays.get("mesh_face_labels")
+        self.point_parts = arrays.get("point_parts")
+
+    def point_part_names(self):
+        """The template node (part instance) of every point, such as "leg_lf" (None for
+        points without one); None when parts were not asked for."""
+        if self.point_parts is None:
+            return None
+        return [self.boxes[i]["node"] if i >= 0 else None for i in self.point_parts]
 
     def boxes_in_scan_frame(self):
         """The boxes' 8 corners each, (B, 8, 3), moved to the scan's frame by to_caller."""

@@ -245,9 +245,17 @@ class ParseDaemonTest(unittest.TestCase):
         assert rc == 0, f"the daemon exited {rc}"
 
     def test_parse_round_trip_matches_the_c_client(self):
-        r = sp.parse(self.points, endpoint=self.daemon.endpoint, timeout=WAIT_S, seed=7)
+        r = sp.parse(self.points, endpoint=self.daemon.endpoint, timeout=WAIT_S, seed=7,
+                     parts=True)
         n = len(self.points)
         self.assertEqual(r.point_labels.shape, (n,))
+        # part instances: a box per point, whose label is the point's label
+        self.assertEqual(r.point_parts.shape, (n,))
+        self.assertEqual(r.point_parts.dtype, np.int32)
+        self.assertTrue(((r.point_parts >= 0) & (r.point_parts < len(r.boxes))).all())
+        for i in range(0, n, 97):
+            self.assertEqual(r.boxes[r.point_parts[i]]["label"], r.labels[r.point_labels[i]])
+        self.assertEqual(r.point_part_names()[0], r.boxes[r.point_parts[0]]["node"])
         self.assertEqual(r.vertices.dtype, np.float32)
         self.assertEqual(r.faces.shape[1], 3)
         self.assertEqual(r.face_labels.shape, (len(r.faces),))
@@ -274,6 +282,7 @@ class ParseDaemonTest(unittest.TestCase):
         ply, names = read_ply(os.path.join(out, "chair.labels.ply"))
         self.assertEqual([names[i] for i in sorted(names)], r.labels)
         np.testing.assert_array_equal(ply["label"], r.point_labels)
+        np.testing.assert_array_equal(ply["part"], r.point_parts)
         # the mesh the C client wrote: same vertices, in the same frame
         mesh, _ = read_ply(os.path.join(out, "chair.mesh.ply"))
         np.testing.assert_allclose(np.c_[mesh["x"], mesh["y"], mesh["z"]], r.vertices,
@@ -291,6 +300,8 @@ class ParseDaemonTest(unittest.TestCase):
             self.assertEqual(r.family, "chair")
             self.assertIsNone(r.vertices)
             self.assertIsNotNone(r.point_labels)
+            self.assertIsNone(r.point_parts)  # not asked for
+            self.assertIsNone(r.point_part_names())
             with self.assertRaises(sp.ScanparseError) as e:
                 c.parse(self.points, family="spaceship")
             self.assertEqual(e.exception.code, "unknown_family")
