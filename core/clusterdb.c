@@ -31,6 +31,7 @@ void sp_cdb_clear(sp_cdb *db)
     free(db->shapes);
     free(db->template_names);
     free(db->template_params);
+    free(db->metadata);
     sp_cdb_init(db);
 }
 
@@ -65,6 +66,9 @@ static void encode(const sp_cdb *db, sp_lebuf *b)
     sp_lebuf_u32(b, (uint32_t)db->n_templates);
     sp_lebuf_u32(b, (uint32_t)db->n_shapes);
     sp_lebuf_u32(b, (uint32_t)db->n_clusters);
+    size_t meta_len = db->metadata ? strlen(db->metadata) : 0;
+    sp_lebuf_u32(b, (uint32_t)meta_len);
+    sp_lebuf_put(b, db->metadata ? db->metadata : "", meta_len);
     for (int t = 0; t < db->n_templates; t++) {
         put_str(b, db->template_names[t], SP_NAME_MAX);
         sp_lebuf_u32(b, (uint32_t)db->template_params[t]);
@@ -295,8 +299,8 @@ static void decode(rbuf *r, sp_cdb *db)
         return;
     }
     uint32_t version = get_u32(r, "version");
-    if (!r->failed && version != SP_CDB_VERSION) {
-        bad(r, "%s: byte %zu: %s %ld is not supported (this build reads version 1)",
+    if (!r->failed && version != 1 && version != SP_CDB_VERSION) {
+        bad(r, "%s: byte %zu: %s %ld is not supported (this build reads versions 1 and 2)",
             "version", (long)version);
         return;
     }
@@ -306,6 +310,34 @@ static void decode(rbuf *r, sp_cdb *db)
     db->n_clusters = get_index(r, SP_CDB_MAX_CLUSTERS + 1, "cluster count");
     if (r->failed)
         return;
+    /* nothing is sized by the counts yet: clear must not walk them if the metadata fails */
+    int counts[3] = {db->n_templates, db->n_shapes, db->n_clusters};
+    db->n_templates = db->n_shapes = db->n_clusters = 0;
+    if (version >= 2) {
+        int m = get_index(r, (long)SP_CDB_METADATA_MAX + 1, "metadata length");
+        if (r->failed)
+            return;
+        if ((size_t)m > r->n - r->at) {
+            bad(r, "%s: byte %zu: %s %ld runs past the end of the file", "metadata length", m);
+            return;
+        }
+        db->metadata = malloc((size_t)m + 1);
+        if (!db->metadata) {
+            sp_fail(r->err, SP_ENOMEM, "%s: no memory for %d bytes of metadata", r->path, m);
+            r->failed = 1;
+            return;
+        }
+        take(r, db->metadata, (size_t)m, "metadata");
+        db->metadata[m] = '\0';
+        if (!r->failed && memchr(db->metadata, 0, (size_t)m)) {
+            r->at -= (size_t)m;
+            bad(r, "%s: byte %zu: %s holds a NUL byte (%ld bytes long)", "metadata", m);
+            return;
+        }
+    }
+    db->n_templates = counts[0];
+    db->n_shapes = counts[1];
+    db->n_clusters = counts[2];
     /* The counts must fit in the bytes left before anything is sized by them: a damaged
      * header could otherwise ask for gigabytes (a million shapes of 13 kB each) from a
      * file of a few hundred bytes. */

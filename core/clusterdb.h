@@ -7,7 +7,8 @@
  * Owns: sp_cdb and everything it points to. Promises: the file layout of models/README.md
  * (little-endian, versioned header, CRC-32 trailer); a file that loaded passed every check
  * (magic, version, counts, indices in range, finite values, checksum); writing then reading
- * gives the same database bit for bit. */
+ * gives the same database bit for bit. Version 2 adds the metadata text after the header;
+ * version 1 files (no metadata) are still read. */
 #ifndef SP_CLUSTERDB_H
 #define SP_CLUSTERDB_H
 
@@ -18,7 +19,8 @@
 #include "template.h"
 
 #define SP_CDB_MAGIC "SPCDB\r\n\032"   /* 8 bytes: catches text-mode mangling */
-#define SP_CDB_VERSION 1
+#define SP_CDB_VERSION 2               /* written; 1 (no metadata) is still read */
+#define SP_CDB_METADATA_MAX (1u << 20)  /* bytes of metadata text */
 #define SP_CDB_ID_MAX 64
 #define SP_CDB_SOURCE_MAX 256
 #define SP_CDB_MAX_FITS 16             /* templates per family */
@@ -61,6 +63,9 @@ typedef struct {
     sp_cdb_shape *shapes;
     int n_clusters;
     sp_cdb_cluster *clusters;
+    char *metadata;     /* free text (JSON by convention: how the database was built, the
+                           split; tools/buildmodels.c), NUL-terminated, owned; NULL when
+                           none (every version 1 file) */
 } sp_cdb;
 
 void sp_cdb_init(sp_cdb *db);

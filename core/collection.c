@@ -209,3 +209,51 @@ int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, uint64_t see
     db->n_clusters = n_list;
     return 0;
 }
+
+/* The nearest cluster of template fit f's template, or -1 when it has none. */
+static int nearest_of_fit(const sp_cdb *db, const sp_catalogue *c, const sp_cdb_fit *f)
+{
+    if (f->template_index < 0 || f->template_index >= db->n_templates)
+        return -1;
+    const sp_template *t = sp_catalogue_template(c, db->template_names[f->template_index]);
+    if (!t)
+        return -1;
+    int best = -1;
+    double best_d = 0;
+    for (int j = 0; j < db->n_clusters; j++) {
+        const sp_cdb_cluster *cl = &db->clusters[j];
+        if (cl->template_index != f->template_index)
+            continue;
+        double d = 0;
+        for (int p = 0; p < t->n_params; p++) {
+            double w = t->params[p].hi - t->params[p].lo;
+            double x = (f->params[p] - cl->mean[p]) / w;
+            d += x * x;
+        }
+        if (best < 0 || d < best_d) {
+            best = j;
+            best_d = d;
+        }
+    }
+    return best;
+}
+
+int sp_collection_nearest_cluster(const sp_cdb *db, const sp_catalogue *c,
+                                  const sp_cdb_shape *s)
+{
+    if (s->n_fits < 1)
+        return -1;
+    int best = nearest_of_fit(db, c, &s->fits[s->best_fit]);
+    if (best >= 0)
+        return best;
+    /* a structure no training shape has: the best-scoring of its other fits that has one */
+    float best_score = 0;
+    for (int k = 0; k < s->n_fits; k++) {
+        int j = k == s->best_fit ? -1 : nearest_of_fit(db, c, &s->fits[k]);
+        if (j >= 0 && (best < 0 || s->fits[k].score < best_score)) {
+            best = j;
+            best_score = s->fits[k].score;
+        }
+    }
+    return best;
+}

@@ -37,6 +37,15 @@ int sp_collection_family_mean(const sp_cdb *db, const char *family, int template
 int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, uint64_t seed,
                           sp_error *err);
 
+/* The cluster a shape outside the database belongs to: among db's clusters of the
+ * shape's best template, the one whose mean is nearest its best fit's parameters, in the
+ * space k-means used (parameters scaled to [0, 1] by their ranges). When that template has
+ * no cluster (a structure no training shape has), the same for the best-scoring of the
+ * shape's other fits whose template has one; -1 when none has. The truth of a held-out
+ * shape's class. */
+int sp_collection_nearest_cluster(const sp_cdb *db, const sp_catalogue *c,
+                                  const sp_cdb_shape *s);
+
 /* Index of a template name in db's table, or -1. */
 int sp_cdb_template_index(const sp_cdb *db, const char *name);
 

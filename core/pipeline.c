@@ -203,12 +203,16 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
     }
     if (majority_families(m, err) || load_label_sources(m, dir, err))
         goto fail;
+    char net_v[16] = "none", labels_v[16] = "none";
     if (m->net)
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net %08x", tcrc,
-                 dcrc, ncrc);
-    else
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net none", tcrc,
-                 dcrc);
+        snprintf(net_v, sizeof net_v, "%08x", ncrc);
+    snprintf(path, sizeof path, "%.1000s/labels.json", dir);
+    if ((probe = fopen(path, "rb"))) {
+        fclose(probe);
+        snprintf(labels_v, sizeof labels_v, "%08x", file_crc(path));
+    }
+    snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net %s labels %s",
+             tcrc, dcrc, net_v, labels_v);
     return m;
 fail:
     sp_models_destroy(&m);

@@ -33,7 +33,8 @@ typedef struct sp_models sp_models;
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
 void sp_models_destroy(sp_models **m);
 
-/* "templates <crc> clusters <crc> net <crc|none>": what a daemon reports as its version. */
+/* "templates <crc> clusters <crc> net <crc|none> labels <crc|none>": what a daemon reports
+ * as its version (labels: labels.json). */
 const char *sp_models_version(const sp_models *m);
 const sp_catalogue *sp_models_catalogue(const sp_models *m);
 int sp_models_has_classifier(const sp_models *m);

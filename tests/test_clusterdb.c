@@ -119,18 +119,75 @@ TEST(cluster_database_refuses_damage_truncation_and_other_versions)
     CHECK_INT(sp_cdb_read(c, &back, &err), SP_EFORMAT);
     CHECK(back.shapes == NULL);
     /* another version with a valid checksum */
-    bytes[8] = 2;
+    bytes[8] = 3;
     uint32_t crc = sp_crc32(0, bytes, n - 4);
     for (int k = 0; k < 4; k++)
         bytes[n - 4 + k] = (unsigned char)(crc >> (8 * k));
     REQUIRE(write_bytes(c, bytes, n) == 0);
     CHECK_INT(sp_cdb_read(c, &back, &err), SP_EFORMAT);
-    CHECK(strstr(err.msg, "version 2") != NULL || strstr(err.msg, "version") != NULL);
+    CHECK(strstr(err.msg, "version 3") != NULL);
     /* not a database at all */
     REQUIRE(write_bytes(c, "hello, world, this is text", 26) == 0);
     CHECK_INT(sp_cdb_read(c, &back, &err), SP_EFORMAT);
     CHECK_INT(sp_cdb_read("/nonexistent/x.db", &back, &err), SP_EIO);
     CHECK_NEAR(sp_crc32(0, "123456789", 9), 0xcbf43926u, 0); /* the standard check value */
+    free(bytes);
+    remove(a);
+    remove(c);
+    sp_cdb_clear(&db);
+}
+
+TEST(cluster_database_keeps_its_metadata_and_still_reads_version_1)
+{
+    sp_cdb db, back;
+    sp_error err = {0};
+    char a[256], c[256];
+    make_db(&db);
+    db.metadata = strdup("{\"split\": {\"rule\": \"test\"}}");
+    REQUIRE(db.metadata);
+    REQUIRE(sp_cdb_write(&db, tmp_path(a, sizeof a, "meta.db"), &err) == 0);
+    REQUIRE(sp_cdb_read(a, &back, &err) == 0);
+    REQUIRE(back.metadata);
+    CHECK(strcmp(back.metadata, db.metadata) == 0);
+    CHECK_INT(back.n_shapes, 3);
+    sp_cdb_clear(&back);
+    /* the same database as version 1: no metadata length, no metadata */
+    size_t n;
+    unsigned char *bytes = (unsigned char *)sp_read_file(a, 1 << 20, &n, &err);
+    REQUIRE(bytes);
+    size_t at = 8 + 4 + 8 + 12, m = strlen(db.metadata);
+    memmove(bytes + at, bytes + at + 4 + m, n - at - 4 - m);
+    n -= 4 + m;
+    bytes[8] = 1;
+    uint32_t crc = sp_crc32(0, bytes, n - 4);
+    for (int k = 0; k < 4; k++)
+        bytes[n - 4 + k] = (unsigned char)(crc >> (8 * k));
+    REQUIRE(write_bytes(tmp_path(c, sizeof c, "v1.db"), bytes, n) == 0);
+    REQUIRE(sp_cdb_read(c, &back, &err) == 0);
+    CHECK(back.metadata == NULL);
+    CHECK_INT(back.n_shapes, 3);
+    CHECK_INT(back.clusters[0].members[1], 1);
+    sp_cdb_clear(&back);
+    /* metadata with a NUL byte in it, or longer than the file, is refused */
+    free(bytes);
+    bytes = (unsigned char *)sp_read_file(a, 1 << 20, &n, &err);
+    REQUIRE(bytes);
+    bytes[at + 4 + 3] = 0;
+    crc = sp_crc32(0, bytes, n - 4);
+    for (int k = 0; k < 4; k++)
+        bytes[n - 4 + k] = (unsigned char)(crc >> (8 * k));
+    REQUIRE(write_bytes(c, bytes, n) == 0);
+    CHECK_INT(sp_cdb_read(c, &back, &err), SP_EFORMAT);
+    CHECK(strstr(err.msg, "NUL") && strstr(err.msg, "byte 36"));
+    bytes[at] = 0xff;
+    bytes[at + 1] = 0xff;
+    bytes[at + 2] = 0x0f;
+    crc = sp_crc32(0, bytes, n - 4);
+    for (int k = 0; k < 4; k++)
+        bytes[n - 4 + k] = (unsigned char)(crc >> (8 * k));
+    REQUIRE(write_bytes(c, bytes, n) == 0);
+    CHECK_INT(sp_cdb_read(c, &back, &err), SP_EFORMAT);
+    CHECK(strstr(err.msg, "metadata length") != NULL);
     free(bytes);
     remove(a);
     remove(c);

@@ -333,6 +333,7 @@ TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
     sp_models *m = sp_models_load(model_dir, collection_dir, &err);
     REQUIRE(m);
     CHECK_INT(sp_models_label_source(m, "mug"), SP_LABELS_BOXES); /* no labels.json */
+    CHECK(strstr(sp_models_version(m), "labels none") != NULL);
     size_t n = mug_scan(xyz, 3000, truth, &t, sp_models_catalogue(m));
     sp_models_destroy(&m);
     static const char *const names[SP_LABEL_SOURCES] = {"boxes", "mesh", "fused"};
@@ -344,6 +345,8 @@ TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
         m = sp_models_load(model_dir, collection_dir, &err);
         REQUIRE(m);
         CHECK_INT(sp_models_label_source(m, "mug"), s);
+        /* the labels file is part of the models' version */
+        CHECK(strstr(sp_models_version(m), "labels ") && !strstr(sp_models_version(m), "labels none"));
         CHECK_INT(sp_models_label_source(m, "table"), SP_LABELS_BOXES);
         sp_scan_input scan = {.xyz = xyz, .n = n};
         sp_parse_options o;

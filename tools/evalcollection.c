@@ -7,6 +7,10 @@
  * the shape count and the fitting time per shape. Prints a table beside the paper's figures
  * and writes JSON.
  *
+ * With a clean split (tools/lib/split.h) the shapes are the database's and those of the
+ * held-out file beside it (heldout.db, fitted the same way), so every shape of the
+ * collection is measured as before; "split" in the report says which case it was.
+ *
  *   evalcollection [--db FILE] [--collection DIR] [--templates DIR] [--out FILE]
  *                  [--points N] [--seed S] [--verbose]
  * --verbose also prints one line per shape: style, type, best template, IoU. */
@@ -21,6 +25,7 @@
 #include "mesh.h"
 #include "meshio.h"
 #include "sample.h"
+#include "split.h"
 #include "template.h"
 
 /* Pieces of one label closer than this (a fraction of the shape's diagonal) are one true
@@ -204,6 +209,33 @@ int main(int argc, char **argv)
         sp_catalogue_clear(&c);
         return 1;
     }
+    sp_split_status split;
+    sp_split_check(&db, db_path, &split);
+    if (split.state != SP_SPLIT_CLEAN)
+        fprintf(stderr, "evalcollection: note: %s\n", split.message);
+    if (split.state == SP_SPLIT_CLEAN) {
+        /* the held-out shapes join the measured ones (same template table, appended) */
+        char held_path[1200];
+        const char *slash = strrchr(db_path, '/');
+        snprintf(held_path, sizeof held_path, "%.*sheldout.db",
+                 slash ? (int)(slash - db_path) + 1 : 0, db_path);
+        sp_cdb held;
+        if (sp_cdb_read(held_path, &held, &err)) {
+            fprintf(stderr, "evalcollection: %s\n", err.msg);
+            return 1;
+        }
+        sp_cdb_shape *grown = realloc(db.shapes, ((size_t)db.n_shapes + held.n_shapes + 1) *
+                                                     sizeof *grown);
+        if (!grown || held.n_templates != db.n_templates) {
+            fprintf(stderr, "evalcollection: %s: %s\n", held_path,
+                    grown ? "another template table than the database's" : "no memory");
+            return 1;
+        }
+        db.shapes = grown;
+        memcpy(db.shapes + db.n_shapes, held.shapes, (size_t)held.n_shapes * sizeof *grown);
+        db.n_shapes += held.n_shapes;
+        sp_cdb_clear(&held);
+    }
     family_stats fams[SP_CATALOGUE_MAX_FAMILIES + 1];
     memset(fams, 0, sizeof fams);
     int n_fams = 0, rc = 0;
@@ -274,6 +306,7 @@ int main(int argc, char **argv)
             if (paper_iou(fams[k].name) > 0)
                 cJSON_AddNumberToObject(paper, fams[k].name, paper_iou(fams[k].name));
         cJSON_AddStringToObject(root, "database", db_path);
+        cJSON_AddItemToObject(root, "split", sp_split_json(&split));
         cJSON_AddNumberToObject(root, "points_per_shape", points);
         char *text = cJSON_Print(root);
         FILE *f = fopen(out, "w");

@@ -24,6 +24,12 @@
  * true instance of the face it hit (sp_mesh_part_instances with a gap of INSTANCE_GAP of the
  * shape's diagonal), matched one to one as sp_part_instance_iou says.
  *
+ * The split (tools/lib/split.h): models whose database records a clean split are measured
+ * on the shapes of DIR/heldout.db, which the database never saw; models that predate the
+ * split metadata are measured on the shapes of their own database that the rule holds out
+ * (left out of retrieval), and the report says "split": "unknown: contaminated"; models
+ * built with the test shapes (--no-split, or a split that disagrees) are refused.
+ *
  * Held-out shapes are those the classifier did not train on (tools/lib/dataset.h's split);
  * retrieval leaves the scanned shape itself out. */
 #include <cJSON.h>
@@ -45,6 +51,7 @@
 #include "results.h"
 #include "sample.h"
 #include "scan.h"
+#include "split.h"
 
 #define CHAMFER_POINTS 2000
 #define INSTANCE_GAP 0.01f /* as tools/evalcollection.c */
@@ -282,11 +289,13 @@ static int keep_result(const char *dir, const sp_cdb_shape *s, const sp_parse_re
 }
 
 /* One held-out scan through the three methods. */
-static int evaluate_scan(const sp_models *m, const sp_cdb *db, const char *collection, int shape,
-                         uint64_t seed, table *tables, source_table *sources,
-                         const char *results, sp_error *err)
+/* One held-out shape, src->shapes[shape]: src is the models' database itself when the
+ * split is unknown (the shape is then left out of retrieval), else the held-out file. */
+static int evaluate_scan(const sp_models *m, const sp_cdb *db, const sp_cdb *src,
+                         const char *collection, int shape, uint64_t seed, table *tables,
+                         source_table *sources, const char *results, sp_error *err)
 {
-    const sp_cdb_shape *s = &db->shapes[shape];
+    const sp_cdb_shape *s = &src->shapes[shape];
     const sp_family *fam = sp_catalogue_family(sp_models_catalogue(m), s->family);
     char path[1400];
     snprintf(path, sizeof path, "%.1000s/%.300s", collection, s->source);
@@ -331,7 +340,7 @@ static int evaluate_scan(const sp_models *m, const sp_cdb *db, const char *colle
     for (int k = 0; k < 2; k++) {
         sp_parse_options po;
         sp_parse_options_default(&po);
-        po.exclude_shape = shape;
+        po.exclude_shape = src == db ? shape : -1;
         po.no_classifier = k == 1;
         if ((rc = sp_parse(m, &in, &po, &r[k], err)))
             goto done;
@@ -419,19 +428,39 @@ int main(int argc, char **argv)
     if (!sp_models_has_classifier(m))
         fprintf(stderr, "evalrecovery: no net.weights in %s: the main method fits every template "
                 "too\n", models_dir);
+    sp_split_status split;
+    sp_split_check(&db, db_path, &split);
+    if (split.state == SP_SPLIT_BROKEN) {
+        fprintf(stderr, "evalrecovery: refusing to evaluate: %s\n", split.message);
+        return 1;
+    }
+    sp_cdb held;
+    sp_cdb_init(&held);
+    const sp_cdb *src = &db;
+    if (split.state == SP_SPLIT_UNKNOWN) {
+        fprintf(stderr, "evalrecovery: warning: %s\n", split.message);
+    } else {
+        char held_path[1200];
+        snprintf(held_path, sizeof held_path, "%.1000s/heldout.db", models_dir);
+        if (sp_cdb_read(held_path, &held, &err)) {
+            fprintf(stderr, "evalrecovery: %s (the held-out shapes of a clean split)\n", err.msg);
+            return 1;
+        }
+        src = &held;
+    }
     /* the held-out shapes, at most per_family of each family, in database order */
-    int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
+    int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
     table *tables = calloc(N_METHODS, sizeof *tables);
     if (!pick || !tables) {
         fprintf(stderr, "evalrecovery: no memory\n");
         return 1;
     }
-    for (int i = 0; i < db.n_shapes; i++) {
-        if (!sp_dataset_split_of(db.shapes[i].id))
+    for (int i = 0; i < src->n_shapes; i++) {
+        if (!sp_dataset_split_of(src->shapes[i].id))
             continue;
         int same = 0;
         for (int k = 0; k < n_pick; k++)
-            same += !strcmp(db.shapes[pick[k]].family, db.shapes[i].family);
+            same += !strcmp(src->shapes[pick[k]].family, src->shapes[i].family);
         if (same < per_family)
             pick[n_pick++] = i;
     }
@@ -440,8 +469,8 @@ int main(int argc, char **argv)
     sp_progress_start(&pr, "recover", n_pick, 0);
     int rc = 0;
     for (int k = 0; k < n_pick && rc == 0; k++) {
-        rc = evaluate_scan(m, &db, collection, pick[k], seed + (uint64_t)pick[k] * 31u, tables,
-                           &sources, results, &err);
+        rc = evaluate_scan(m, &db, src, collection, pick[k], seed + (uint64_t)pick[k] * 31u,
+                           tables, &sources, results, &err);
         sp_progress_update(&pr, k + 1);
     }
     if (rc) {
@@ -518,6 +547,7 @@ int main(int argc, char **argv)
         if (!rc)
             fprintf(stderr, "evalrecovery: wrote the label sources chosen to %s\n", choose);
     }
+    cJSON_AddItemToObject(root, "split", sp_split_json(&split));
     cJSON_AddNumberToObject(root, "held_out_scans", n_pick);
     cJSON_AddNumberToObject(root, "seed", (double)seed);
     cJSON_AddBoolToObject(root, "classifier", sp_models_has_classifier(m));
@@ -534,6 +564,7 @@ int main(int argc, char **argv)
     free(pick);
     free(tables);
     sp_cdb_clear(&db);
+    sp_cdb_clear(&held);
     sp_models_destroy(&m);
     return rc ? 1 : 0;
 }

@@ -21,6 +21,7 @@
 #include "net.h"
 #include "progress.h"
 #include "rng.h"
+#include "split.h"
 
 typedef struct {
     const char *data, *db, *out, *checkpoint, *report;
@@ -182,7 +183,11 @@ static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, a
             const float *pj = p + (size_t)j * k;
             int label = (int)ds->label[idx[j]];
             int r = rank_of(pj, k, label), tr = template_rank(db, pj, k, label);
-            const char *family = db->shapes[ds->shape[idx[j]]].family;
+            /* held-out shapes (a database with a split) are numbered after the database's
+             * own: their family is their true cluster's */
+            const char *family = ds->shape[idx[j]] < (uint32_t)db->n_shapes
+                                     ? db->shapes[ds->shape[idx[j]]].family
+                                     : cluster_family(db, label);
             acc *f = family_acc(fams, n_fams, family);
             acc *both[2] = {f, all};
             for (int q = 0; q < 2; q++) {
@@ -218,9 +223,11 @@ static void add_acc(cJSON *o, const acc *a)
 }
 
 static int write_report(const options *o, const acc *fams, int n_fams, const acc *all,
-                        const confusion *conf, const sp_dataset *ds, int epochs, double seconds)
+                        const confusion *conf, const sp_dataset *ds, int epochs, double seconds,
+                        const sp_split_status *split)
 {
     cJSON *root = cJSON_CreateObject(), *jf = cJSON_AddObjectToObject(root, "families");
+    cJSON_AddItemToObject(root, "split", sp_split_json(split));
     printf("%-10s %7s %7s %7s %7s %7s %7s   (paper, Table 2: top-1/2/3 73/83/92%%)\n",
            "family", "scans", "top1", "top2", "top3", "t_top1", "t_top3");
     for (int i = 0; i <= n_fams; i++) {
@@ -389,10 +396,22 @@ int main(int argc, char **argv)
                 ds.n_classes, ds.n);
         if (train(&o, net, &ds, &seconds, &err))
             goto fail;
-        char meta[512];
+        /* the split travels with the weights: the database's, as buildmodels wrote it */
+        char meta[4096], split[2048] = "none recorded (the database has no split metadata)";
+        cJSON *dm = db.metadata ? cJSON_Parse(db.metadata) : NULL;
+        cJSON *sp = cJSON_GetObjectItemCaseSensitive(dm, "split");
+        char *st = cJSON_IsObject(sp) ? cJSON_PrintUnformatted(sp) : NULL;
+        if (st)
+            snprintf(split, sizeof split, "%s", st);
+        free(st);
+        cJSON_Delete(dm);
+        int train_n = 0;
+        for (int i = 0; i < ds.n; i++)
+            train_n += ds.split[i] == 0;
         snprintf(meta, sizeof meta, "classes: the %d clusters of %s, in order\ndata: %s\n"
-                 "epochs: %d\nbatch: %d\nlr: %g\nseed: %llu\n", ds.n_classes, o.db, o.data,
-                 o.epochs, o.batch, o.lr, (unsigned long long)o.seed);
+                 "epochs: %d\nbatch: %d\nlr: %g\nseed: %llu\ntrained on: the %d split-0 "
+                 "samples\nsplit: %s\n", ds.n_classes, o.db, o.data, o.epochs, o.batch, o.lr,
+                 (unsigned long long)o.seed, train_n, split);
         if (sp_net_set_meta(net, meta, &err) || sp_net_save(net, o.out, &err))
             goto fail;
     }
@@ -402,7 +421,16 @@ int main(int argc, char **argv)
     memset(fams, 0, sizeof fams);
     if (evaluate(net, &ds, &db, fams, &n_fams, &all, &conf, &err))
         goto fail;
-    rc = write_report(&o, fams, n_fams, &all, &conf, &ds, o.epochs, seconds) ? 1 : 0;
+    sp_split_status split;
+    sp_split_check(&db, o.db, &split);
+    if (split.state == SP_SPLIT_BROKEN && o.eval_only) {
+        fprintf(stderr, "train: refusing to evaluate: %s\n", split.message);
+        rc = 1;
+        goto out;
+    }
+    if (split.state != SP_SPLIT_CLEAN)
+        fprintf(stderr, "train: note: %s\n", split.message);
+    rc = write_report(&o, fams, n_fams, &all, &conf, &ds, o.epochs, seconds, &split) ? 1 : 0;
     goto out;
 fail:
     fprintf(stderr, "train: %s\n", err.msg);

@@ -58,6 +58,8 @@ void sp_dataset_scan_options(const sp_bounds *object, sp_scan_options *so);
 /* The train/test side of a shape: 1 (test) for about a fifth of shapes, by a hash of its
  * id, so the split never depends on the order or the number of shapes. */
 int sp_dataset_split_of(const char *shape_id);
+#define SP_DATASET_SPLIT_RULE "held out when (fnv1a64(id) >> 33) % 5 == 0 " \
+                              "(tools/lib/dataset.c sp_dataset_split_of)"
 
 /* The half of the held-out shapes a shape falls in for choices made on held-out data
  * (models/labels.json): 0 validation (choose there), 1 test (report there); by another bit
