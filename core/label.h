@@ -25,7 +25,7 @@ void sp_label_nearest_box(const sp_box *boxes, int n_boxes, const float *xyz, si
 void sp_label_by_boxes(const sp_box *boxes, const int *box_labels, int n_boxes,
                        const float *xyz, size_t n, int *out);
 
-/* Where a point's label comes from (models/labels.json chooses one per family). */
+/* Where a point's label comes from (models/label_sources.json chooses one per family). */
 typedef enum {
     SP_LABELS_BOXES = 0, /* the nearest fitted box (sp_label_by_boxes) */
     SP_LABELS_MESH,      /* the nearest face of the deformed retrieved mesh (sp_label_by_mesh),

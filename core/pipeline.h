@@ -26,19 +26,19 @@ typedef struct sp_models sp_models;
 
 /* Loads models from dir: dir/templates, dir/clusters.db and, when present, dir/net.weights
  * (without it identification fits every template of the family hint, or of every family)
- * and dir/labels.json (where each family's point labels come from, sp_label_source: see
+ * and dir/label_sources.json (where each family's point labels come from, sp_label_source: see
  * models/README.md; without it every family takes the boxes' labels).
  * collection is the folder of the collection's meshes (the shapes' sources). The caller
  * owns the result (sp_models_destroy). */
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
 void sp_models_destroy(sp_models **m);
 
-/* "templates <crc> clusters <crc> net <crc|none> labels <crc|none>": what a daemon reports
- * as its version (labels: labels.json). */
+/* The folder's content hash, "fnv1a64:" and 16 hex digits (core/modelhash.h): what a
+ * daemon reports as its models' version. */
 const char *sp_models_version(const sp_models *m);
 const sp_catalogue *sp_models_catalogue(const sp_models *m);
 int sp_models_has_classifier(const sp_models *m);
-/* The sp_label_source a family's point labels come from (labels.json; boxes by default). */
+/* The sp_label_source a family's point labels come from (label_sources.json; boxes by default). */
 int sp_models_label_source(const sp_models *m, const char *family);
 
 /* A scan. pose (when has_pose) maps the caller's frame into the canonical object frame
@@ -57,6 +57,10 @@ typedef struct {
 /* The pose of an object box: centre and size in the caller's frame, yaw (radians) of the
  * box's front (+Z) about the caller's +Y. The box's bottom face lands on y = 0. */
 void sp_pose_from_box(const float centre[3], const float size[3], float yaw, float pose[16]);
+
+/* The pose of a rigid transform m (row-major 4x4, object frame -> caller's frame, as the
+ * protocol's pose.matrix; the caller has checked it is rigid): its inverse. */
+void sp_pose_from_matrix(const double m[16], float pose[16]);
 
 typedef struct {
     int top_k;              /* clusters to fit, default 3 */

@@ -151,6 +151,21 @@ static int check_rigid(const double *m, sp_proto_error *err)
     return 0;
 }
 
+/* A yaw (radians, PROTOCOL.md section 3): read over a wide range, then checked against one
+ * turn either way, so that a value in degrees is refused with the unit and its radians. */
+static int yaw_field(const cJSON *obj, const char *where, int required, double *yaw,
+                     sp_proto_error *err)
+{
+    int rc = pj_number(obj, where, "yaw", required, -1e9, 1e9, yaw, NULL, err);
+    if (rc)
+        return rc;
+    if (*yaw < -TWO_PI || *yaw > TWO_PI)
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s.yaw: %g is outside -6.2832 .. 6.2832 "
+                             "(radians; %g degrees would be %.4f)", where, *yaw, *yaw,
+                             *yaw * TWO_PI / 360.0);
+    return 0;
+}
+
 static int decode_pose(const cJSON *root, sp_proto_request *r, sp_proto_error *err)
 {
     const cJSON *p;
@@ -179,7 +194,7 @@ static int decode_pose(const cJSON *root, sp_proto_request *r, sp_proto_error *e
     double c[3], s[3], yaw;
     if ((rc = pj_numbers(b, "pose.box", "centre", 1, 3, -1e9, 1e9, c, NULL, err)) ||
         (rc = pj_numbers(b, "pose.box", "size", 1, 3, 0, 1e9, s, NULL, err)) ||
-        (rc = pj_number(b, "pose.box", "yaw", 1, -TWO_PI, TWO_PI, &yaw, NULL, err)))
+        (rc = yaw_field(b, "pose.box", 1, &yaw, err)))
         return rc;
     for (int i = 0; i < 3; i++) {
         if (!(s[i] > 0))
@@ -272,7 +287,7 @@ static int decode_scene(const cJSON *root, const sp_proto_limits *lim, sp_proto_
         sp_proto_scene_box *x = &r->boxes[i];
         if ((rc = pj_numbers(b, where, "centre", 1, 3, -1e9, 1e9, c, NULL, err)) ||
             (rc = pj_numbers(b, where, "size", 1, 3, 0, 1e9, sz, NULL, err)) ||
-            (rc = pj_number(b, where, "yaw", 0, -TWO_PI, TWO_PI, &yaw, NULL, err)) ||
+            (rc = yaw_field(b, where, 0, &yaw, err)) ||
             (rc = pj_string(b, where, "family", 0, x->family, sizeof x->family, pj_name_char, NULL,
                             err)))
             return rc;
@@ -386,7 +401,7 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
                            "type \"%.15s\": expected ping, status, cancel, fit, parse or scene", tname);
         goto fail;
     }
-    if ((rc = pj_string(root, "", "job", 1, job, sizeof job, pj_job_char, NULL, err)))
+    if ((rc = pj_string(root, "", "job", 1, job, sizeof job, sp_proto_job_char, NULL, err)))
         goto fail;
     const char *const *allowed = type == SP_PROTO_T_CANCEL ? fields_cancel
                                  : type == SP_PROTO_T_FIT  ? fields_fit
@@ -397,7 +412,7 @@ int sp_proto_decode_request(const sp_proto_frame *frames, int n, const sp_proto_
         goto fail;
     switch (type) {
     case SP_PROTO_T_CANCEL:
-        rc = pj_string(root, "", "target", 1, out->target, sizeof out->target, pj_job_char, NULL,
+        rc = pj_string(root, "", "target", 1, out->target, sizeof out->target, sp_proto_job_char, NULL,
                        err);
         break;
     case SP_PROTO_T_FIT:
@@ -653,5 +668,13 @@ int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_pro
     sp_proto_request_clear(&check);
     if (rc)
         sp_proto_msg_clear(out);
+    return rc;
+}
+
+int sp_proto_request_check(const sp_proto_request *r, sp_proto_error *err)
+{
+    sp_proto_msg m = {0};
+    int rc = sp_proto_encode_request(r, &m, err); /* decodes what it encoded */
+    sp_proto_msg_clear(&m);
     return rc;
 }

@@ -11,33 +11,17 @@
 
 #include "clusterdb.h"
 #include "fileio.h"
+#include "harness.h"
 #include "template.h"
 #include "dataset.h"
 #include "split.h"
 #include "test.h"
 
-static void build_dir(char *out, size_t n)
-{
-    char exe[2048];
-    ssize_t len = readlink("/proc/self/exe", exe, sizeof exe - 1);
-    exe[len > 0 ? len : 0] = '\0';
-    for (int i = 0; i < 2; i++) { /* BUILD/tests/run_tests -> BUILD */
-        char *slash = strrchr(exe, '/');
-        if (slash)
-            *slash = '\0';
-    }
-    snprintf(out, n, "%s", exe);
-}
-
 TEST(models_path_on_a_small_collection_gives_a_sane_database)
 {
     char build[2048], cmd[8192], dir[64], db_path[128], again[128];
-    build_dir(build, sizeof build);
-    snprintf(cmd, sizeof cmd, "%s/tools/buildmodels", build);
-    if (access(cmd, X_OK) != 0) {
-        printf("    skip: %s is not built (make builds it)\n", cmd);
+    if (harness_binary("tools/buildmodels", cmd, sizeof cmd) || harness_build_dir(build, sizeof build))
         return;
-    }
     snprintf(dir, sizeof dir, "/tmp/sp_models_path_%d", (int)getpid());
     snprintf(db_path, sizeof db_path, "%s/clusters.db", dir);
     snprintf(again, sizeof again, "%s/again.db", dir);
@@ -118,12 +102,9 @@ static int files_equal(const char *a, const char *b)
 TEST(models_path_shards_merge_into_the_single_runs_files_byte_for_byte)
 {
     char build[2048], cmd[16384], dir[64], path[256];
-    build_dir(build, sizeof build);
-    snprintf(cmd, sizeof cmd, "%s/tools/buildmodels", build);
-    if (access(cmd, X_OK) != 0) {
-        printf("    skip: %s is not built (make builds it)\n", cmd);
+    if (harness_binary("tools/buildmodels", cmd, sizeof cmd) || harness_binary("tools/makescans", cmd, sizeof cmd) ||
+        harness_build_dir(build, sizeof build))
         return;
-    }
     snprintf(dir, sizeof dir, "/tmp/sp_shards_%d", (int)getpid());
     int per_family = sp_test_quick() ? 1 : 2;
     /* one collection; a single run; three shards in another order, merged */
@@ -185,12 +166,9 @@ TEST(models_path_shards_merge_into_the_single_runs_files_byte_for_byte)
 TEST(models_path_evaluation_refuses_a_database_built_with_its_test_shapes)
 {
     char build[2048], cmd[8192], dir[64], path[256];
-    build_dir(build, sizeof build);
-    snprintf(cmd, sizeof cmd, "%s/tools/evalrecovery", build);
-    if (access(cmd, X_OK) != 0) {
-        printf("    skip: %s is not built (make builds it)\n", cmd);
+    if (harness_binary("tools/evalrecovery", cmd, sizeof cmd) ||
+        harness_binary("tools/buildmodels", cmd, sizeof cmd) || harness_build_dir(build, sizeof build))
         return;
-    }
     snprintf(dir, sizeof dir, "/tmp/sp_split_%d", (int)getpid());
     char cwd[1024];
     REQUIRE(getcwd(cwd, sizeof cwd));

@@ -1,6 +1,7 @@
 /* The whole recovery call on a small model set made in the test: box meshes of template
  * instances as the collection, fitted and clustered like `make models` does, no classifier
  * (every template of the family is fitted). */
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -9,6 +10,7 @@
 #include <unistd.h>
 
 #include "collection.h"
+#include "harness.h"
 #include "label.h"
 #include "meshio.h"
 #include "pipeline.h"
@@ -60,18 +62,18 @@ static void instance(const sp_template *t, sp_rng *r, sp_box *b)
         }
 }
 
-static char model_dir[128], collection_dir[256];
+static char model_dir[PATH_MAX], collection_dir[PATH_MAX + 16];
 
-/* Builds (once) dir/templates -> models/templates, dir/clusters.db and the meshes. */
+/* Builds dir/templates -> models/templates, dir/clusters.db and the meshes: once per run
+ * (a fixture of the run, tests/harness.h), for every test of this file. */
 static int build_models(void)
 {
-    if (model_dir[0])
-        return 0;
-    sp_error err = {0};
-    snprintf(model_dir, sizeof model_dir, "/tmp/sp_pipeline_%d", (int)getpid());
+    int state = harness_fixture("pipeline-models", model_dir, sizeof model_dir);
     snprintf(collection_dir, sizeof collection_dir, "%s/collection", model_dir);
-    char path[700], cwd[256];
-    mkdir(model_dir, 0755);
+    if (state != 0)
+        return state > 0 ? 0 : -1;
+    sp_error err = {0};
+    char path[PATH_MAX + 700], cwd[256];
     mkdir(collection_dir, 0755);
     if (!getcwd(cwd, sizeof cwd))
         return -1;
@@ -123,7 +125,7 @@ static int build_models(void)
     int rc = sp_collection_cluster(&db, &c, 2, 3, &err) || sp_cdb_write(&db, path, &err);
     sp_cdb_clear(&db);
     sp_catalogue_clear(&c);
-    return rc;
+    return rc ? rc : harness_fixture_ready(model_dir);
 }
 
 /* A scan of a fresh mug-with-handle instance: points on its exposed box faces. */
@@ -147,7 +149,7 @@ TEST(parse_recovers_template_labels_and_a_deformed_mesh)
         printf("    %s\n", err.msg);
     REQUIRE(m);
     CHECK(!sp_models_has_classifier(m));
-    CHECK(strstr(sp_models_version(m), "net none") != NULL);
+    CHECK(strncmp(sp_models_version(m), "fnv1a64:", 8) == 0); /* content hash, no net */
     float *xyz = malloc(3 * 3000 * sizeof *xyz);
     REQUIRE(xyz);
     sp_box truth[SP_TEMPLATE_MAX_NODES];
@@ -323,8 +325,8 @@ static int put_text(const char *path, const char *text)
 TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
 {
     REQUIRE(build_models() == 0);
-    char path[300];
-    snprintf(path, sizeof path, "%s/labels.json", model_dir);
+    char path[PATH_MAX + 32], last_version[64];
+    snprintf(path, sizeof path, "%s/label_sources.json", model_dir);
     sp_error err = {0};
     float *xyz = malloc(3 * 3000 * sizeof *xyz);
     REQUIRE(xyz);
@@ -332,8 +334,8 @@ TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
     const sp_template *t;
     sp_models *m = sp_models_load(model_dir, collection_dir, &err);
     REQUIRE(m);
-    CHECK_INT(sp_models_label_source(m, "mug"), SP_LABELS_BOXES); /* no labels.json */
-    CHECK(strstr(sp_models_version(m), "labels none") != NULL);
+    CHECK_INT(sp_models_label_source(m, "mug"), SP_LABELS_BOXES); /* no label_sources.json */
+    snprintf(last_version, sizeof last_version, "%s", sp_models_version(m));
     size_t n = mug_scan(xyz, 3000, truth, &t, sp_models_catalogue(m));
     sp_models_destroy(&m);
     static const char *const names[SP_LABEL_SOURCES] = {"boxes", "mesh", "fused"};
@@ -346,7 +348,8 @@ TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
         REQUIRE(m);
         CHECK_INT(sp_models_label_source(m, "mug"), s);
         /* the labels file is part of the models' version */
-        CHECK(strstr(sp_models_version(m), "labels ") && !strstr(sp_models_version(m), "labels none"));
+        CHECK(strcmp(sp_models_version(m), last_version) != 0);
+        snprintf(last_version, sizeof last_version, "%s", sp_models_version(m));
         CHECK_INT(sp_models_label_source(m, "table"), SP_LABELS_BOXES);
         sp_scan_input scan = {.xyz = xyz, .n = n};
         sp_parse_options o;
@@ -374,7 +377,7 @@ TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
         sp_parse_result_clear(&r);
         sp_models_destroy(&m);
     }
-    /* what labels.json may not say */
+    /* what label_sources.json may not say */
     static const char *const bad[][2] = {
         {"{\"families\": {\"mug\": \"nearest\"}}", "expected \"boxes\""},
         {"{\"families\": {\"spaceship\": \"mesh\"}}", "not a family"},
@@ -384,7 +387,7 @@ TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
         REQUIRE(put_text(path, bad[k][0]) == 0);
         m = sp_models_load(model_dir, collection_dir, &err);
         CHECK(m == NULL);
-        if (!strstr(err.msg, bad[k][1]) || !strstr(err.msg, "labels.json"))
+        if (!strstr(err.msg, bad[k][1]) || !strstr(err.msg, "label_sources.json"))
             sp_test_failf(__FILE__, __LINE__, "case %zu: '%s'", k, err.msg);
         sp_models_destroy(&m);
     }

@@ -41,6 +41,7 @@
 #include <cJSON.h>
 #include <dirent.h>
 #include <errno.h>
+#include <limits.h>
 #include <omp.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -50,9 +51,11 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "args.h"
 #include "clusterdb.h"
 #include "collection.h"
 #include "fileio.h"
+#include "labelmap.h"
 #include "mesh.h"
 #include "meshio.h"
 #include "dataset.h"
@@ -217,13 +220,19 @@ static void usage(FILE *f)
                "  --zero-seconds  write 0 for every fit's seconds (byte-comparable builds)\n"
                "  --fresh         ignore a partial run and start again\n"
                "  --shard I/N     fit the I-th of N parts only, into --out (OUT.shard-I-of-N)\n"
-               "  --merge SHARD.. join the N shard files into --out and --held-out\n");
+               "  --merge SHARD.. join the N shard files into --out and --held-out\n"
+               "Before any fitting it checks that --out's folder is writable, that every\n"
+               "shape's family is one of the templates' and that every part its mesh names\n"
+               "(OBJ group, face label) is one of that family's labels\n"
+               "(models/templates/families.json), after DIR/labels.json when there is one:\n"
+               "{\"Back_LP\": \"back\", \"Cushion\": \"seat\", \"Screw\": null}.\n");
 }
 
 static int parse_args(int argc, char **argv, options *o)
 {
     *o = (options){.templates = "models/templates", .out = NULL, .seed = 2018, .points = 2000,
                    .clusters = SP_COLLECTION_CLUSTERS, .batch = 32, .bootstrap = 16, .split = 1};
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -259,12 +268,18 @@ static int parse_args(int argc, char **argv, options *o)
         else if (!strcmp(a, "--templates")) o->templates = v;
         else if (!strcmp(a, "--out")) o->out = v;
         else if (!strcmp(a, "--held-out")) o->held_out = v;
-        else if (!strcmp(a, "--seed")) o->seed = strtoull(v, NULL, 10);
-        else if (!strcmp(a, "--points")) o->points = atoi(v);
-        else if (!strcmp(a, "--clusters")) o->clusters = atoi(v);
-        else if (!strcmp(a, "--batch")) o->batch = atoi(v);
-        else if (!strcmp(a, "--limit")) o->limit = atoi(v);
-        else if (!strcmp(a, "--bootstrap")) o->bootstrap = atoi(v);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("buildmodels", a, v, &o->seed);
+        else if (!strcmp(a, "--points"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->points);
+        else if (!strcmp(a, "--clusters"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->clusters);
+        else if (!strcmp(a, "--batch"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->batch);
+        else if (!strcmp(a, "--limit"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->limit);
+        else if (!strcmp(a, "--bootstrap"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->bootstrap);
         else if (!strcmp(a, "--shard")) {
             char *end;
             o->shard_i = (int)strtol(v, &end, 10);
@@ -279,6 +294,8 @@ static int parse_args(int argc, char **argv, options *o)
             return -1;
         }
     }
+    if (bad)
+        return -1;
     if (!o->collection) {
         fprintf(stderr, "buildmodels: --collection DIR is required\n");
         return -1;
@@ -324,6 +341,73 @@ static void apply_limit(entry_list *l, int limit)
             l->e[kept++] = l->e[i];
     }
     l->n = kept;
+}
+
+/* Before any fitting: the output's folder is there and writable (not found after an hour of
+ * work). */
+static int check_out(const char *out, sp_error *err)
+{
+    char dir[1024];
+    snprintf(dir, sizeof dir, "%s", out);
+    char *slash = strrchr(dir, '/');
+    if (!slash)
+        snprintf(dir, sizeof dir, ".");
+    else if (slash == dir)
+        dir[1] = '\0';
+    else
+        *slash = '\0';
+    struct stat st;
+    if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode))
+        return sp_fail(err, SP_EIO, "--out %s: the folder %s does not exist (make models "
+                       "MODELS=DIR creates it)", out, dir);
+    if (access(dir, W_OK) != 0)
+        return sp_fail(err, SP_EIO, "--out %s: the folder %s is not writable", out, dir);
+    return 0;
+}
+
+/* Before any fitting: every shape's family is the catalogue's and every part its meshes
+ * name is one of that family's labels (through the collection's labels.json), so a
+ * collection whose OBJ groups say "Back_LP" is refused at once, naming the file and the
+ * group, rather than served with labels outside the family's. */
+static int check_labels(const options *o, const sp_catalogue *c, const entry_list *l,
+                        sp_error *err)
+{
+    sp_labelmap *map = malloc(sizeof *map); /* owner: this function (28 KB) */
+    if (!map)
+        return sp_fail(err, SP_ENOMEM, "no memory for the label map");
+    int rc = sp_labelmap_read(o->collection, map, err);
+    if (!rc && map->n)
+        fprintf(stderr, "buildmodels: %s/labels.json: %d part names mapped\n", o->collection,
+                map->n);
+    sp_progress pr;
+    sp_progress_start(&pr, "check labels", l->n, 0);
+    for (int i = 0; i < l->n && !rc; i++) {
+        const sp_family *f = sp_catalogue_family(c, l->e[i].family);
+        char path[1024];
+        snprintf(path, sizeof path, "%.700s/%.300s", o->collection, l->e[i].source);
+        if (!f) {
+            char list[512] = "";
+            for (int k = 0; k < c->n_families; k++) {
+                size_t len = strlen(list);
+                snprintf(list + len, sizeof list - len, "%s%s", k ? ", " : "",
+                         c->families[k].name);
+            }
+            rc = sp_fail(err, SP_EINVAL, "%s: family \"%s\" is not one of the templates' "
+                         "(%s)", path, l->e[i].family, list);
+            break;
+        }
+        sp_mesh m;
+        sp_mesh_init(&m);
+        if (!(rc = sp_mesh_read(path, &m, err)))
+            rc = sp_labelmap_check(map, &m, f, path, o->collection, err);
+        sp_mesh_clear(&m);
+        if (i % 64 == 0)
+            sp_progress_update(&pr, i);
+    }
+    if (!rc)
+        sp_progress_finish(&pr);
+    free(map);
+    return rc;
 }
 
 /* One shape: read, sample, fit. The seeds come from the shape's listing position, so they
@@ -729,10 +813,10 @@ int main(int argc, char **argv)
         fprintf(stderr, "buildmodels: %s\n", err.msg);
         return 1;
     }
-    if (list_collection(o.collection, &l, &err))
+    if (check_out(o.out, &err) || list_collection(o.collection, &l, &err))
         goto fail;
     apply_limit(&l, o.limit);
-    if (make_plan(&o, &l, &p, &err))
+    if (check_labels(&o, &c, &l, &err) || make_plan(&o, &l, &p, &err))
         goto fail;
     if (o.merge) {
         if (merge(&o, &c, &l, &p, &err))

@@ -22,11 +22,13 @@
  * --merge PART... (all N, any order) joins them into --out, byte for byte the file a
  * single run writes. */
 #include <cJSON.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "args.h"
 #include "bvh.h"
 #include "clusterdb.h"
 #include "collection.h"
@@ -303,6 +305,7 @@ int main(int argc, char **argv)
     options o = {.db = "models/clusters.db", .collection = "build/collection",
                  .out = "build/scans/dataset.bin", .scans = 8, .resolution = 32, .seed = 2018,
                  .templates = "models/templates"};
+    int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
@@ -330,9 +333,12 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--templates")) o.templates = v;
         else if (!strcmp(a, "--collection")) o.collection = v;
         else if (!strcmp(a, "--out")) o.out = v;
-        else if (!strcmp(a, "--scans")) o.scans = atoi(v);
-        else if (!strcmp(a, "--seed")) o.seed = strtoull(v, NULL, 10);
-        else if (!strcmp(a, "--resolution")) o.resolution = atoi(v);
+        else if (!strcmp(a, "--scans"))
+            bad |= sp_arg_int("makescans", a, v, 0, INT_MAX, &o.scans);
+        else if (!strcmp(a, "--seed"))
+            bad |= sp_arg_u64("makescans", a, v, &o.seed);
+        else if (!strcmp(a, "--resolution"))
+            bad |= sp_arg_int("makescans", a, v, 0, INT_MAX, &o.resolution);
         else if (!strcmp(a, "--shard")) {
             char *end;
             o.shard_i = (int)strtol(v, &end, 10);
@@ -346,6 +352,8 @@ int main(int argc, char **argv)
             return 2;
         }
     }
+    if (bad)
+        return 2;
     if (o.scans < 1 || o.resolution < 8 || (o.merge && (o.n_merge == 0 || o.shard_n))) {
         fprintf(stderr, "makescans: --scans >= 1, --resolution >= 8, and --merge takes part "
                 "files and no --shard\n");
