@@ -752,8 +752,15 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     out->label_source = fam >= 0 ? m->label_source[fam] : SP_LABELS_BOXES;
     t = now();
     if ((opt->want_mesh || out->label_source != SP_LABELS_BOXES) && rv.shape >= 0 &&
-        (rc = deform_mesh(m, tp, rv.shape, rv.fit, out->boxes, out, err)))
-        goto done;
+        (rc = deform_mesh(m, tp, rv.shape, rv.fit, out->boxes, out, err))) {
+        if (opt->want_mesh)
+            goto done;
+        /* the mesh was wanted for its labels only (its file may be absent where the models
+         * serve without the collection): the boxes' labels then */
+        rc = 0;
+        out->label_source = SP_LABELS_BOXES;
+        sp_mesh_clear(&out->mesh);
+    }
     out->seconds.deform = now() - t;
     /* labels */
     t = now();
