@@ -95,8 +95,9 @@ static void usage(FILE *f)
 "  --no-legend      no title and no legend of the part colours\n"
 "\n"
 "Output: the one result folder of every scanparse tool (README, \"Result folders\"):\n"
-"--out DIR gets template.json (the reply header), points.ply (the points with part label\n"
-"and colour), boxes.obj and boxes.ply (the fitted boxes in the scan's frame, labelled);\n"
+"--out DIR gets template.json (the reply header), points.ply (the points with part label,\n"
+"part instance (`part`: the index of its box, named in `comment part` lines) and colour),\n"
+"boxes.obj and boxes.ply (the fitted boxes in the scan's frame, labelled);\n"
 "parse adds mesh.obj, mesh.ply and mesh.glb (the deformed retrieved mesh; the glb in the\n"
 "object's frame: metres, +Y up, one node per part).\n"
 "\n"
@@ -551,6 +552,7 @@ static int run(int argc, char **argv, sp_scan_list *files)
     if (type == SP_PROTO_T_NONE)
         return die(EXIT_USAGE, "unknown command \"%s\" (see --help)", cmd);
     sp_proto_request_init(&a.req, type, NULL);
+    a.req.parse.parts = 1; /* points.ply carries each point's part instance */
     int needs_file = type == SP_PROTO_T_FIT || type == SP_PROTO_T_PARSE;
     for (int i = 2; i < argc; i++) {
         const char *o = argv[i];
@@ -578,6 +580,7 @@ static int run(int argc, char **argv, sp_scan_list *files)
             a.req.parse.mesh = 0;
         } else if (strcmp(o, "--no-labels") == 0 && type == SP_PROTO_T_PARSE) {
             a.req.parse.labels = 0;
+            a.req.parse.parts = 0;
         } else if (strcmp(o, "--unscaled") == 0 && type == SP_PROTO_T_PARSE) {
             a.req.parse.unscaled = 1;
         } else if (strcmp(o, "--endpoint") == 0) {

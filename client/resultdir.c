@@ -121,16 +121,23 @@ static int write_mesh_pair(sink *a, const sp_mesh *m, const char *dir, const cha
     return 0;
 }
 
+/* The points with their labels and, when the reply has them, their part instances
+ * (`property int part`, the boxes' template nodes named in `comment part` lines). */
 static int write_points(sink *a, const float *xyz, size_t n, const int32_t *labels,
-                        const char (*names)[SP_PROTO_NAME_MAX], int n_names, const char *dir)
+                        const char (*names)[SP_PROTO_NAME_MAX], int n_names,
+                        const int32_t *parts, const sp_proto_box *boxes, int n_boxes,
+                        const char *dir)
 {
     char path[4096];
     snprintf(path, sizeof path, "%s/points.ply", dir);
-    const char *ptrs[SP_PROTO_MAX_LABELS];
+    const char *ptrs[SP_PROTO_MAX_LABELS], *nodes[SP_PROTO_MAX_BOXES];
     for (int i = 0; i < n_names; i++)
         ptrs[i] = names[i];
+    for (int i = 0; i < n_boxes && i < SP_PROTO_MAX_BOXES; i++)
+        nodes[i] = boxes[i].node;
     sp_error err = {0};
-    if (sp_points_write_ply(path, xyz, n, labels, NULL, ptrs, n_names, &err))
+    if (sp_points_write_ply_parts(path, xyz, n, labels, parts, ptrs, n_names, nodes, n_boxes,
+                                  &err))
         return fail(a, "%s", err.msg);
     wrote(path);
     /* the same points as PCD (binary; the part colours as rgb), for PCL and ROS tools */
@@ -174,14 +181,16 @@ int sp_resultdir_write(const char *dir, const sp_proto_frame *header, const sp_p
     int n_boxes;
     if (r->type == SP_PROTO_T_FIT) {
         const sp_proto_fit_reply *f = &r->fit;
-        if ((rc = write_points(a, xyz, n, f->point_labels, f->labels, f->n_labels, dir)))
+        if ((rc = write_points(a, xyz, n, f->point_labels, f->labels, f->n_labels,
+                               f->point_boxes, f->boxes, f->n_boxes, dir)))
             goto done;
         boxes = f->boxes;
         n_boxes = f->n_boxes;
     } else {
         const sp_proto_parse_reply *p = &r->parse;
-        if (p->point_labels && (rc = write_points(a, xyz, n, p->point_labels, p->labels,
-                                                  p->n_labels, dir)))
+        if (p->point_labels &&
+            (rc = write_points(a, xyz, n, p->point_labels, p->labels, p->n_labels,
+                               p->point_parts, p->boxes, p->n_boxes, dir)))
             goto done;
         if (p->has_mesh) {
             sp_mesh m;

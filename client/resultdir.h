@@ -4,7 +4,9 @@
  *   template.json  the reply header as the daemon sends it (PROTOCOL.md section 4: template
  *                  {name, family, params, boxes in the canonical frame, to_caller}, labels,
  *                  clusters, retrieved, models, timings_ms, ...), its frame list left out
- *   points.ply     the points sent, with part label and colour (binary PLY), and
+ *   points.ply     the points sent, with part label, part instance (`part`: an index into
+ *                  the boxes, `comment part <i> <node>` lines; fit, and parse with
+ *                  options.parts) and colour (binary PLY), and
  *   points.pcd     the same as binary PCD (x y z rgb: the part colours) for PCL / ROS
  *   boxes.obj/.ply the fitted boxes in the scan's frame (to_caller applied), labelled
  *   mesh.obj/.ply  the deformed retrieved mesh in the scan's frame (parse), parts as

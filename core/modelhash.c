@@ -89,8 +89,9 @@ int sp_model_files_version(const char *dir, char out[SP_MODEL_VERSION_MAX], int 
     int full = access(path, F_OK) == 0, rc;
     if ((rc = list_json(dir, full ? "templates/" : "", &l, err)))
         goto done;
-    static const char *const binaries[] = {"clusters.db", "net.weights"};
-    for (int i = 0; full && i < 2 && !rc; i++) {
+    /* label_sources.json (where each family's labels come from) changes results like the rest */
+    static const char *const binaries[] = {"clusters.db", "net.weights", "label_sources.json"};
+    for (int i = 0; full && i < 3 && !rc; i++) {
         snprintf(path, sizeof path, "%.1000s/%s", dir, binaries[i]);
         if (access(path, F_OK) == 0)
             rc = names_add(&l, "", binaries[i], err);

@@ -278,8 +278,8 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     }
     const sp_template *t = sp_catalogue_template(sp_models_catalogue(models), res->template_name);
     sp_reply_origin from = {in->models->version, in->models->generation, in->queue_ms};
-    if (sp_parse_reply_fill(res, t, req->n_points, req->parse.labels, po.want_mesh, &from, r,
-                            &err)) {
+    if (sp_parse_reply_fill(res, t, req->n_points, req->parse.labels, req->parse.parts,
+                            po.want_mesh, &from, r, &err)) {
         fail(out, SP_PROTO_INTERNAL, err.msg);
         goto done;
     }

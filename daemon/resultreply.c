@@ -7,7 +7,7 @@
 #include <string.h>
 
 int sp_parse_reply_fill(const sp_parse_result *res, const sp_template *t, size_t n_points,
-                        int labels, int mesh, const sp_reply_origin *from,
+                        int labels, int parts, int mesh, const sp_reply_origin *from,
                         sp_proto_parse_reply *r, sp_error *err)
 {
     memset(r, 0, sizeof *r);
@@ -60,6 +60,12 @@ int sp_parse_reply_fill(const sp_parse_result *res, const sp_template *t, size_t
         for (size_t i = 0; i < n_points; i++)
             r->point_labels[i] = res->point_labels[i];
     }
+    if (parts) {
+        if (!(r->point_parts = malloc(4 * n_points + 4)))
+            goto nomem;
+        for (size_t i = 0; i < n_points; i++)
+            r->point_parts[i] = res->point_parts[i];
+    }
     if (mesh && res->mesh.n_faces) {
         /* the reply owns copies: the result's mesh goes with the result */
         r->has_mesh = 1;
@@ -83,9 +89,11 @@ nomem:
 void sp_parse_reply_free(sp_proto_parse_reply *r)
 {
     free(r->point_labels);
+    free(r->point_parts);
     free(r->vertices);
     free(r->faces);
     free(r->face_labels);
+    r->point_parts = NULL;
     r->point_labels = NULL;
     r->vertices = NULL;
     r->faces = NULL;

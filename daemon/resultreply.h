@@ -21,10 +21,11 @@ typedef struct {
 } sp_reply_origin;
 
 /* Fills *r (zeroed first) from res, a parse of n_points points with template t. With
- * labels the per-point labels, with mesh (and a mesh in res) the mesh are copied into
- * arrays r owns (free them with sp_parse_reply_free). SP_ENOMEM with err filled. */
+ * labels the per-point labels, with parts the per-point part instances (point_parts), with
+ * mesh (and a mesh in res) the mesh are copied into arrays r owns (free them with
+ * sp_parse_reply_free). SP_ENOMEM with err filled. */
 int sp_parse_reply_fill(const sp_parse_result *res, const sp_template *t, size_t n_points,
-                        int labels, int mesh, const sp_reply_origin *from,
+                        int labels, int parts, int mesh, const sp_reply_origin *from,
                         sp_proto_parse_reply *r, sp_error *err);
 void sp_parse_reply_free(sp_proto_parse_reply *r); /* the arrays fill made; r stays */
 

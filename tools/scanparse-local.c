@@ -366,7 +366,9 @@ static int write_result(const char *out, const sp_parse_result *r, const sp_mode
         goto done;
     }
     sp_proto_reply_init(back);
-    if ((rc = sp_parse_reply_fill(r, t, n, req->parse.labels, req->parse.mesh, &from, pr, err)))
+    /* the result folder's points.ply carries each point's part instance */
+    if ((rc = sp_parse_reply_fill(r, t, n, req->parse.labels, req->parse.labels, req->parse.mesh,
+                                  &from, pr, err)))
         goto done;
     if (sp_proto_encode_parse_reply(req->job, pr, &msg, &perr) ||
         sp_proto_decode_reply(msg.f, msg.n, back, &perr)) {

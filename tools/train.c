@@ -23,6 +23,7 @@
 #include "net.h"
 #include "progress.h"
 #include "rng.h"
+#include "split.h"
 
 typedef struct {
     const char *data, *db, *out, *checkpoint, *report;
@@ -195,7 +196,11 @@ static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, a
             const float *pj = p + (size_t)j * k;
             int label = (int)ds->label[idx[j]];
             int r = rank_of(pj, k, label), tr = template_rank(db, pj, k, label);
-            const char *family = db->shapes[ds->shape[idx[j]]].family;
+            /* held-out shapes (a database with a split) are numbered after the database's
+             * own: their family is their true cluster's */
+            const char *family = ds->shape[idx[j]] < (uint32_t)db->n_shapes
+                                     ? db->shapes[ds->shape[idx[j]]].family
+                                     : cluster_family(db, label);
             acc *f = family_acc(fams, n_fams, family);
             acc *both[2] = {f, all};
             for (int q = 0; q < 2; q++) {
@@ -231,9 +236,11 @@ static void add_acc(cJSON *o, const acc *a)
 }
 
 static int write_report(const options *o, const acc *fams, int n_fams, const acc *all,
-                        const confusion *conf, const sp_dataset *ds, int epochs, double seconds)
+                        const confusion *conf, const sp_dataset *ds, int epochs, double seconds,
+                        const sp_split_status *split)
 {
     cJSON *root = cJSON_CreateObject(), *jf = cJSON_AddObjectToObject(root, "families");
+    cJSON_AddItemToObject(root, "split", sp_split_json(split));
     printf("%-10s %7s %7s %7s %7s %7s %7s   (paper, Table 2: top-1/2/3 73/83/92%%)\n",
            "family", "scans", "top1", "top2", "top3", "t_top1", "t_top3");
     for (int i = 0; i <= n_fams; i++) {
@@ -409,24 +416,42 @@ int main(int argc, char **argv)
     memset(fams, 0, sizeof fams);
     if (evaluate(net, &ds, &db, fams, &n_fams, &all, &conf, &err))
         goto fail;
+    sp_split_status split;
+    sp_split_check(&db, o.db, &split);
+    if (split.state == SP_SPLIT_BROKEN && o.eval_only) {
+        fprintf(stderr, "train: refusing to evaluate: %s\n", split.message);
+        rc = 1;
+        goto out;
+    }
+    if (split.state != SP_SPLIT_CLEAN)
+        fprintf(stderr, "train: note: %s\n", split.message);
     if (!o.eval_only) {
         /* What `scanparse-models info` prints: where the weights came from (data, split,
-         * seed) and how well they did on the held-out scans. */
-        char meta[2048];
+         * seed) and how well they did on the held-out scans. The split is the database's,
+         * as buildmodels wrote it. */
+        char meta[4096], split_text[2048] = "by shape (sp_dataset_split_of: about 1 shape in "
+                                            "5 held out); the database records none";
+        cJSON *dm = db.metadata ? cJSON_Parse(db.metadata) : NULL;
+        cJSON *sp = cJSON_GetObjectItemCaseSensitive(dm, "split");
+        char *st = cJSON_IsObject(sp) ? cJSON_PrintUnformatted(sp) : NULL;
+        if (st)
+            snprintf(split_text, sizeof split_text, "%s", st);
+        free(st);
+        cJSON_Delete(dm);
         double n = all.n ? (double)all.n : 1;
         char coll[600] = "";
         if (o.collection)
             snprintf(coll, sizeof coll, "collection: %.500s\n", o.collection);
         snprintf(meta, sizeof meta, "classes: the %d clusters of %s, in order\n%sdata: %s\n"
-                 "split: by shape (sp_dataset_split_of: about 1 shape in 5 held out)\n"
+                 "split: %s\n"
                  "epochs: %d\nbatch: %d\nlr: %g\nseed: %llu\n"
                  "test_scans: %ld\ntest_top1: %.4f\ntest_top3: %.4f\n", ds.n_classes, o.db,
-                 coll, o.data, o.epochs, o.batch, o.lr, (unsigned long long)o.seed, all.n,
-                 (double)all.top[0] / n, (double)all.top[2] / n);
+                 coll, o.data, split_text, o.epochs, o.batch, o.lr, (unsigned long long)o.seed,
+                 all.n, (double)all.top[0] / n, (double)all.top[2] / n);
         if (sp_net_set_meta(net, meta, &err) || sp_net_save(net, o.out, &err))
             goto fail;
     }
-    rc = write_report(&o, fams, n_fams, &all, &conf, &ds, o.epochs, seconds) ? 1 : 0;
+    rc = write_report(&o, fams, n_fams, &all, &conf, &ds, o.epochs, seconds, &split) ? 1 : 0;
     goto out;
 fail:
     fprintf(stderr, "train: %s\n", err.msg);

@@ -319,10 +319,13 @@ def _read_pcd(path, data):
 
 # ---------------------------------------------------------------------------- writing
 
-def write_ply(path, xyz, labels=None, names=(), rgb=None, faces=None, face_labels=None):
+def write_ply(path, xyz, labels=None, names=(), rgb=None, faces=None, face_labels=None,
+              parts=None, part_names=()):
     """Binary little-endian PLY as core/meshio.c writes it: x y z float, red green blue
-    uchar and label int per vertex (a `comment label I NAME` line per name), and faces
-    (vertex_indices, label) when given. Colours come from the labels when rgb is None."""
+    uchar and label int per vertex (a `comment label I NAME` line per name), then, when
+    parts are given, a part int per vertex (a `comment part I NODE` line per part name: the
+    part instance, an index into the template's boxes), and faces (vertex_indices, label)
+    when given. Colours come from the labels when rgb is None."""
     xyz = np.asarray(xyz, dtype="<f4").reshape(-1, 3)
     n = xyz.shape[0]
     lab = np.full(n, -1, dtype="<i4") if labels is None else np.asarray(labels, dtype="<i4")
@@ -330,15 +333,22 @@ def write_ply(path, xyz, labels=None, names=(), rgb=None, faces=None, face_label
         rgb = label_colours(lab)
     head = ["ply", "format binary_little_endian 1.0", "comment written by scanparse"]
     head += [f"comment label {i} {nm}" for i, nm in enumerate(names) if nm]
+    if parts is not None:
+        head += [f"comment part {i} {nm}" for i, nm in enumerate(part_names) if nm]
     head += [f"element vertex {n}", "property float x", "property float y", "property float z",
              "property uchar red", "property uchar green", "property uchar blue",
              "property int label"]
-    vdt = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"),
-                    ("b", "u1"), ("l", "<i4")])
-    v = np.zeros(n, dtype=vdt)
+    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"),
+              ("b", "u1"), ("l", "<i4")]
+    if parts is not None:
+        head.append("property int part")
+        fields.append(("p", "<i4"))
+    v = np.zeros(n, dtype=np.dtype(fields))
     v["x"], v["y"], v["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     v["r"], v["g"], v["b"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
     v["l"] = lab
+    if parts is not None:
+        v["p"] = np.asarray(parts, dtype="<i4")
     body = [v.tobytes()]
     if faces is not None:
         faces = np.asarray(faces, dtype="<i4").reshape(-1, 3)

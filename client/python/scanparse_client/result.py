@@ -33,7 +33,9 @@ class FitResult(_Result):
 
 class ParseResult(_Result):
     """template, family, params, boxes (canonical frame) and to_caller (4x4, canonical ->
-    scan frame), energy, clusters, retrieved, labels, point_labels, and the deformed mesh
+    scan frame), energy, clusters, retrieved, labels, point_labels, point_parts (int32
+    (n,): index into boxes, the part instance, -1 for none; None unless parts=True was
+    asked for), and the deformed mesh
     in the scan's frame: vertices float32 (V, 3), faces uint32 (F, 3), face_labels int32
     (F,) (None when the mesh was not asked for)."""
 
@@ -49,6 +51,14 @@ class ParseResult(_Result):
         self.vertices = v.reshape(-1, 3) if v is not None else None
         self.faces = f.reshape(-1, 3) if f is not None else None
         self.face_labels = arrays.get("mesh_face_labels")
+        self.point_parts = arrays.get("point_parts")
+
+    def point_part_names(self):
+        """The template node (part instance) of every point, such as "leg_lf" (None for
+        points without one); None when parts were not asked for."""
+        if self.point_parts is None:
+            return None
+        return [self.boxes[i]["node"] if i >= 0 else None for i in self.point_parts]
 
     def boxes_in_scan_frame(self):
         """The boxes' 8 corners each, (B, 8, 3), moved to the scan's frame by to_caller."""
@@ -119,8 +129,8 @@ def _box_mesh(boxes, to_caller):
 def save(result, folder, points=None):
     """Writes a result in the one result format of scanparse (README, "Result folders"):
     template.json (the reply header as the daemon sent it, frames list left out),
-    points.ply (the points sent, with part label and colour), boxes.obj and boxes.ply (the
-    fitted boxes in the scan's frame, labelled), mesh.obj and mesh.ply (the deformed mesh,
+    points.ply (the points sent, with part label, part instance and colour), boxes.obj and
+    boxes.ply (the fitted boxes in the scan's frame, labelled), mesh.obj and mesh.ply (the deformed mesh,
     scan frame, parts as groups / face labels). `scanparse render FOLDER` draws it. A scene
     writes objects.json (its header) and frame.ply (the frame's points, label = object).
     points defaults to the points the request carried. Returns the paths written."""
@@ -153,7 +163,13 @@ def save(result, folder, points=None):
     wrote.append(path)
     if pts is not None:
         path = os.path.join(folder, "points.ply")
-        write_ply(path, pts, result.point_labels, result.labels)
+        # the part instances, as the C writer puts them: fit's point_boxes, parse's
+        # point_parts (when asked for), named by the boxes' template nodes
+        parts = getattr(result, "point_parts", None)
+        if parts is None:
+            parts = getattr(result, "point_boxes", None)
+        write_ply(path, pts, result.point_labels, result.labels, parts=parts,
+                  part_names=[b.get("node", "") for b in result.boxes])
         wrote.append(path)
         path = os.path.join(folder, "points.pcd")
         write_pcd(path, pts, result.point_labels)
