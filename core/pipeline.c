@@ -1,5 +1,6 @@
 #include "pipeline.h"
 
+#include <cJSON.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -25,6 +26,28 @@
 #define SIZE_GATE 3.0
 #define SIZE_WEIGHT 0.004
 
+/* Frame hypotheses. The classifier ranks every (up, yaw) turn of the scan (on at most
+ * FRAME_FIELD_POINTS points), the best REFINE_BEST are tried again REFINE_DEG either side,
+ * and the best frame_fits distinct ones are fitted; the fit decides. A scan's extent is
+ * plausible for a family between PARTIAL_SHARE of its smallest member's size (a partial
+ * scan sees part of the object) and SIZE_SLACK times its largest's. */
+#define FRAME_FIELD_POINTS 20000
+#define FRAME_MAX_HYP (SP_FRAME_MAX_UPS * SP_FRAME_YAWS + 8)
+#define REFINE_BEST 2
+#define REFINE_DEG 15.0f
+#define PARTIAL_SHARE 0.3
+#define SIZE_SLACK 1.25
+#define PI_F 3.14159265358979f
+
+/* The calibration (models/calibration.json, written by tools/calibrate): a logistic map
+ * from the answer's features to P(family right), and the confidence under which the
+ * answer is "none". */
+#define CAL_FEATURES 4
+typedef struct {
+    int loaded;
+    double weights[CAL_FEATURES], bias, none_threshold;
+} calibration;
+
 struct sp_models {
     sp_catalogue catalogue;
     sp_cdb db;
@@ -33,6 +56,8 @@ struct sp_models {
     char version[160];
     int *cluster_family;    /* per cluster: index of its members' majority family */
     double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
+    double family_size[SP_CATALOGUE_MAX_FAMILIES][2]; /* min, max diagonal (metres) */
+    calibration cal;
 };
 
 static double now(void)
@@ -113,6 +138,93 @@ static int majority_families(sp_models *m, sp_error *err)
     return 0;
 }
 
+/* Family size ranges: dir/sizes.json when present (tools/calibrate --sizes), else the
+ * collection's own sizes as the cluster database records them (the same measure). */
+static int load_sizes(sp_models *m, const char *dir, sp_error *err)
+{
+    for (int f = 0; f < m->catalogue.n_families; f++)
+        m->family_size[f][0] = INFINITY, m->family_size[f][1] = 0;
+    for (int i = 0; i < m->db.n_shapes; i++) {
+        int f = family_index(&m->catalogue, m->db.shapes[i].family);
+        double d = m->db.shapes[i].frame_scale;
+        if (f >= 0 && d > 0) {
+            m->family_size[f][0] = fmin(m->family_size[f][0], d);
+            m->family_size[f][1] = fmax(m->family_size[f][1], d);
+        }
+    }
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/sizes.json", dir);
+    FILE *probe = fopen(path, "rb");
+    if (!probe)
+        return 0;
+    fclose(probe);
+    size_t len = 0;
+    char *text = sp_read_file(path, 1 << 20, &len, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_ParseWithLength(text, len);
+    free(text);
+    const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
+    int rc = 0;
+    if (!cJSON_IsObject(fams))
+        rc = sp_fail(err, SP_EFORMAT, "%s: no \"families\" object", path);
+    for (const cJSON *it = fams ? fams->child : NULL; !rc && it; it = it->next) {
+        int f = family_index(&m->catalogue, it->string);
+        const cJSON *lo = cJSON_GetObjectItemCaseSensitive(it, "min_m"),
+                    *hi = cJSON_GetObjectItemCaseSensitive(it, "max_m");
+        if (f < 0)
+            continue; /* a family these templates do not serve */
+        if (!cJSON_IsNumber(lo) || !cJSON_IsNumber(hi) || !(lo->valuedouble > 0) ||
+            !(hi->valuedouble >= lo->valuedouble) || !isfinite(hi->valuedouble))
+            rc = sp_fail(err, SP_EFORMAT, "%s: %s: min_m and max_m must be numbers, 0 < min <= max",
+                         path, it->string);
+        else
+            m->family_size[f][0] = lo->valuedouble, m->family_size[f][1] = hi->valuedouble;
+    }
+    cJSON_Delete(root);
+    return rc;
+}
+
+static int load_calibration(sp_models *m, const char *dir, sp_error *err)
+{
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/calibration.json", dir);
+    FILE *probe = fopen(path, "rb");
+    if (!probe)
+        return 0; /* no calibration: confidence NAN, never "none" */
+    fclose(probe);
+    size_t len = 0;
+    char *text = sp_read_file(path, 1 << 20, &len, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_ParseWithLength(text, len);
+    free(text);
+    const cJSON *w = cJSON_GetObjectItemCaseSensitive(root, "weights"),
+                *b = cJSON_GetObjectItemCaseSensitive(root, "bias"),
+                *t = cJSON_GetObjectItemCaseSensitive(root, "none_threshold");
+    int rc = 0;
+    if (!cJSON_IsArray(w) || cJSON_GetArraySize(w) != CAL_FEATURES || !cJSON_IsNumber(b) ||
+        !cJSON_IsNumber(t))
+        rc = sp_fail(err, SP_EFORMAT, "%s: needs weights (%d numbers), bias and none_threshold",
+                     path, CAL_FEATURES);
+    for (int k = 0; !rc && k < CAL_FEATURES; k++) {
+        const cJSON *x = cJSON_GetArrayItem(w, k);
+        if (!cJSON_IsNumber(x) || !isfinite(x->valuedouble))
+            rc = sp_fail(err, SP_EFORMAT, "%s: weights[%d] is not a finite number", path, k);
+        else
+            m->cal.weights[k] = x->valuedouble;
+    }
+    if (!rc && (!isfinite(b->valuedouble) || !(t->valuedouble >= 0 && t->valuedouble <= 1)))
+        rc = sp_fail(err, SP_EFORMAT, "%s: bias must be finite, none_threshold in [0, 1]", path);
+    if (!rc) {
+        m->cal.bias = b->valuedouble;
+        m->cal.none_threshold = t->valuedouble;
+        m->cal.loaded = 1;
+    }
+    cJSON_Delete(root);
+    return rc;
+}
+
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err)
 {
     sp_error local;
@@ -147,7 +259,7 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
         }
         ncrc = file_crc(path);
     }
-    if (majority_families(m, err))
+    if (majority_families(m, err) || load_sizes(m, dir, err) || load_calibration(m, dir, err))
         goto fail;
     if (m->net)
         snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net %08x", tcrc,
@@ -190,6 +302,21 @@ int sp_models_has_classifier(const sp_models *m)
     return m->net != NULL;
 }
 
+int sp_models_family_size(const sp_models *m, const char *family, double range[2])
+{
+    int f = family_index(&m->catalogue, family);
+    if (f < 0 || !(m->family_size[f][1] > 0))
+        return -1;
+    range[0] = m->family_size[f][0];
+    range[1] = m->family_size[f][1];
+    return 0;
+}
+
+int sp_models_has_calibration(const sp_models *m)
+{
+    return m->cal.loaded;
+}
+
 void sp_pose_from_box(const float centre[3], const float size[3], float yaw, float pose[16])
 {
     /* canonical = R(-yaw) (p - centre) + (0, size_y / 2, 0) */
@@ -216,12 +343,17 @@ void sp_parse_options_default(sp_parse_options *o)
     o->seed = 1;
     o->want_mesh = 1;
     o->exclude_shape = -1;
+    o->frame_fits = 4;
+    /* auto is opt-in (a request's frame or up) until reports/posefree.json shows it
+     * matches the canonical reading on canonical scans: today it does not (issue 13 notes) */
+    o->frame = SP_FRAME_CANONICAL;
 }
 
 void sp_parse_result_init(sp_parse_result *r)
 {
     memset(r, 0, sizeof *r);
     r->shape = -1;
+    r->confidence = NAN;
     sp_mesh_init(&r->mesh);
 }
 
@@ -352,26 +484,17 @@ static int add_cluster_candidate(const sp_models *m, int cluster, float prob, ca
     return 0;
 }
 
-/* The classifier's top-k clusters (restricted to the family hint). */
-static int classify(const sp_models *m, const float *xyz, size_t n, const float *sensor,
-                    const sp_scan_input *s, double log_scale, int top_k, candidate *cands,
-                    int *n_cands, sp_parse_result *out, sp_error *err)
+/* The network's input for n points, quantised as the training set's fields were. */
+static int field_input(const sp_models *m, const float *xyz, size_t n, const float *sensor,
+                       float *field, sp_error *err)
 {
     const sp_net_arch *arch = sp_net_get_arch(m->net);
     sp_field_options fo;
     sp_field_options_default(&fo);
     fo.resolution = arch->in_size[0];
-    int k = sp_net_n_outputs(m->net), rc = 0;
-    float *field = malloc(sp_field_size(&fo) * sizeof *field);
-    float *prob = malloc((size_t)k * sizeof *prob);
-    sp_net_scratch *scratch = sp_net_scratch_new(m->net, 1, err);
-    if (!field || !prob || !scratch) {
-        rc = scratch ? sp_fail(err, SP_ENOMEM, "no memory to classify") : err->code;
-        goto done;
-    }
-    if ((rc = sp_field_build(xyz, n, sensor, &fo, field, err)))
-        goto done;
-    /* the network was trained on the quantised fields of the dataset: quantise alike */
+    int rc = sp_field_build(xyz, n, sensor, &fo, field, err);
+    if (rc)
+        return rc;
     size_t cells = (size_t)fo.resolution * fo.resolution * fo.resolution;
     for (size_t i = 0; i < cells; i++) {
         float v = fminf(fabsf(field[i]), 1.0f);
@@ -380,15 +503,45 @@ static int classify(const sp_models *m, const float *xyz, size_t n, const float 
         field[i] = known ? q / 127.0f : -(float)(q > 0 ? q : 1) / 127.0f;
         field[cells + i] = known ? 1.0f : 0.0f;
     }
-    if ((rc = sp_net_predict(m->net, scratch, field, 1, prob)))
-        goto done;
-    /* clusters of an implausible size drop out, unless that leaves nothing */
+    return 0;
+}
+
+static size_t field_floats(const sp_models *m)
+{
+    const sp_net_arch *arch = sp_net_get_arch(m->net);
+    sp_field_options fo;
+    sp_field_options_default(&fo);
+    fo.resolution = arch->in_size[0];
+    return sp_field_size(&fo);
+}
+
+/* Whether a scan of log diagonal log_scale (metres) can be of cluster c's family. */
+static int size_plausible(const sp_models *m, int cluster, double log_scale)
+{
+    if (!isfinite(log_scale))
+        return 1;
+    const double *r = m->family_size[m->cluster_family[cluster]];
+    if (!(r[1] > 0))
+        return 1;
+    return log_scale >= log(r[0] * PARTIAL_SHARE) && log_scale <= log(r[1] * SIZE_SLACK);
+}
+
+/* The classifier's top-k clusters of prob (restricted to the family hint, and to
+ * plausible sizes unless that leaves nothing) as candidates. */
+static void pick_clusters(const sp_models *m, const float *prob_in, const sp_scan_input *s,
+                          double log_scale, int top_k, candidate *cands, int *n_cands,
+                          sp_parse_result *out)
+{
+    int k = sp_net_n_outputs(m->net);
+    float prob[4096];
+    int kk = k < 4096 ? k : 4096;
+    memcpy(prob, prob_in, (size_t)kk * sizeof *prob);
     int plausible = 0;
-    for (int c = 0; c < k; c++)
+    for (int c = 0; c < kk; c++)
         plausible += family_allowed(m, c, s->family) && size_gap(m, c, log_scale) <= log(SIZE_GATE);
     for (int chosen = 0; chosen < top_k;) {
         int best = -1;
-        for (int c = 0; c < k; c++)
+        for (int c = 0; c < kk; c++)
             if (prob[c] >= 0 && family_allowed(m, c, s->family) &&
                 (!plausible || size_gap(m, c, log_scale) <= log(SIZE_GATE)) &&
                 (best < 0 || prob[c] > prob[best]))
@@ -399,14 +552,29 @@ static int classify(const sp_models *m, const float *xyz, size_t n, const float 
         sp_parse_candidate *pc = &out->candidates[out->n_candidates++];
         pc->cluster = best;
         pc->probability = prob[best];
+        pc->energy = pc->score = NAN;
         snprintf(pc->template_name, sizeof pc->template_name, "%s",
                  m->db.template_names[m->db.clusters[best].template_index]);
         prob[best] = -1;
         chosen++;
     }
-done:
-    free(field);
-    free(prob);
+}
+
+/* Class probabilities of nb fields, a chunk at a time (bounded scratch). */
+static int predict_fields(const sp_models *m, const float *fields, int nb, float *prob,
+                          sp_error *err)
+{
+    enum { CHUNK = 8 };
+    size_t ff = field_floats(m);
+    int k = sp_net_n_outputs(m->net);
+    sp_net_scratch *scratch = sp_net_scratch_new(m->net, nb < CHUNK ? nb : CHUNK, err);
+    if (!scratch)
+        return err->code;
+    int rc = 0;
+    for (int i = 0; i < nb && !rc; i += CHUNK) {
+        int b = nb - i < CHUNK ? nb - i : CHUNK;
+        rc = sp_net_predict(m->net, scratch, fields + (size_t)i * ff, b, prob + (size_t)i * k);
+    }
     sp_net_scratch_destroy(&scratch);
     return rc;
 }
@@ -542,6 +710,370 @@ static void to_caller(sp_parse_result *out)
         apply(out->to_caller, out->boxes[i].c, out->box_centre_caller[i]);
 }
 
+static void transform(const float *pose, const float *xyz, size_t n, float *out)
+{
+    for (size_t i = 0; i < n; i++)
+        apply(pose, xyz + 3 * i, out + 3 * i);
+}
+
+/* The direction of canonical +Y and the yaw of canonical +Z about it, in the caller's
+ * frame, from to_caller (canonical -> caller). */
+static void frame_of_pose(const float *to_caller, sp_parse_frame *f)
+{
+    float up[3] = {to_caller[1], to_caller[5], to_caller[9]};
+    float front[3] = {to_caller[2], to_caller[6], to_caller[10]};
+    float l = sqrtf(up[0] * up[0] + up[1] * up[1] + up[2] * up[2]);
+    for (int k = 0; k < 3; k++)
+        f->up[k] = l > 0 ? up[k] / l : 0;
+    float level[9];
+    sp_frame_level(f->up, level);
+    float x = level[0] * front[0] + level[1] * front[1] + level[2] * front[2];
+    float z = level[6] * front[0] + level[7] * front[1] + level[8] * front[2];
+    f->yaw = atan2f(x, z);
+}
+
+/* One turn of the scan the classifier looks at. */
+typedef struct {
+    int up;                 /* index into the up candidates */
+    float yaw;
+    double log_diag;        /* log of the turned points' bounding-box diagonal (caller units) */
+    float top;              /* best allowed, plausible cluster probability */
+} hypothesis;
+
+static void make_level_pose(const sp_frame_candidates *fc, int up, float yaw, double scale,
+                            const float *xyz, size_t n, float pose[16])
+{
+    float level[9];
+    sp_frame_level(fc->up[up], level);
+    sp_frame_pose(level, yaw, scale, xyz, n, pose);
+}
+
+static float hypothesis_top(const sp_models *m, const float *prob, const sp_scan_input *s,
+                            double log_scale)
+{
+    int k = sp_net_n_outputs(m->net);
+    float top = 0, any = 0;
+    for (int c = 0; c < k; c++) {
+        if (!family_allowed(m, c, s->family))
+            continue;
+        any = fmaxf(any, prob[c]);
+        if (size_plausible(m, c, log_scale))
+            top = fmaxf(top, prob[c]);
+    }
+    return top > 0 ? top : any;
+}
+
+static double plausible_mass(const sp_models *m, const float *prob, const sp_scan_input *s,
+                             double log_scale)
+{
+    int k = sp_net_n_outputs(m->net);
+    double mass = 0;
+    for (int c = 0; c < k; c++)
+        if (family_allowed(m, c, s->family) && size_plausible(m, c, log_scale))
+            mass += prob[c];
+    return mass;
+}
+
+/* Classifies the turns hyp[from..to) of the scan (sub: at most FRAME_FIELD_POINTS of its
+ * points; work: 3 n_sub floats) into prob (K per turn). */
+static int classify_turns(const sp_models *m, const sp_frame_candidates *fc, hypothesis *hyp,
+                          int from, int to, const float *sub, size_t n_sub, const float *sensor,
+                          float *work, float *fields, float *prob, sp_error *err)
+{
+    size_t ff = field_floats(m);
+    int k = sp_net_n_outputs(m->net);
+    for (int h = from; h < to; h++) {
+        float pose[16], sens[3];
+        make_level_pose(fc, hyp[h].up, hyp[h].yaw, 1.0, sub, n_sub, pose);
+        transform(pose, sub, n_sub, work);
+        if (sensor)
+            apply(pose, sensor, sens);
+        sp_bounds b = sp_bounds_of_points(work, n_sub);
+        hyp[h].log_diag = log(fmax(sp_bounds_diagonal(&b), 1e-9));
+        int rc = field_input(m, work, n_sub, sensor ? sens : NULL, fields + (size_t)(h - from) * ff, err);
+        if (rc)
+            return rc;
+    }
+    return predict_fields(m, fields, to - from, prob + (size_t)from * k, err);
+}
+
+typedef struct {
+    float pose[16];
+    double log_scale;
+    int hyp;
+} frame_choice;
+
+/* The frame of a scan without a pose (core/frame.h): up candidates, yaw hypotheses ranked
+ * by the classifier, a refinement of the best, the scale by plausible mass; the caller
+ * fits the best few (choices, n_choices, best first). prob_out: the K probabilities of
+ * each choice. */
+static int estimate_frame(const sp_models *m, const sp_scan_input *scan, const sp_parse_options *o,
+                          sp_parse_frame *fr, frame_choice *choices, int *n_choices,
+                          float *prob_out, sp_error *err)
+{
+    int k = sp_net_n_outputs(m->net), rc = 0;
+    size_t n = scan->n, n_sub = n, step = 1;
+    if (n > FRAME_FIELD_POINTS) {
+        step = (n + FRAME_FIELD_POINTS - 1) / FRAME_FIELD_POINTS;
+        n_sub = (n + step - 1) / step;
+    }
+    float *sub = malloc(3 * n_sub * sizeof *sub), *work = malloc(3 * n_sub * sizeof *work);
+    size_t ff = field_floats(m);
+    float *fields = malloc((size_t)FRAME_MAX_HYP * ff * sizeof *fields);
+    float *prob = malloc((size_t)FRAME_MAX_HYP * k * sizeof *prob);
+    hypothesis *hyp = calloc(FRAME_MAX_HYP, sizeof *hyp);
+    if (!sub || !work || !fields || !prob || !hyp) {
+        rc = sp_fail(err, SP_ENOMEM, "no memory for the frame hypotheses");
+        goto done;
+    }
+    for (size_t i = 0, j = 0; i < n; i += step, j++)
+        memcpy(sub + 3 * j, scan->xyz + 3 * i, 3 * sizeof *sub);
+    float given[3];
+    if (scan->has_up) {
+        memcpy(given, scan->up, sizeof given);
+        float l = sqrtf(given[0] * given[0] + given[1] * given[1] + given[2] * given[2]);
+        for (int q = 0; q < 3; q++)
+            given[q] /= l;
+    }
+    sp_frame_candidates fc;
+    if ((rc = sp_frame_candidates_find(sub, n_sub, scan->has_up ? given : NULL,
+                                       scan->has_sensor ? scan->sensor : NULL, &fc, err)))
+        goto done;
+    /* every up at four yaws square to its footprint, then the best three ups at the four
+     * between (round objects have no footprint direction) */
+    int nh = 0;
+    for (int u = 0; u < fc.n; u++)
+        for (int y = 0; y < SP_FRAME_YAWS; y += 2) {
+            float yaw = fc.yaw0[u] + 2 * PI_F * (float)y / SP_FRAME_YAWS;
+            hyp[nh++] = (hypothesis){.up = u, .yaw = yaw > PI_F ? yaw - 2 * PI_F : yaw};
+        }
+    const float *sensor = scan->has_sensor ? scan->sensor : NULL;
+    if ((rc = classify_turns(m, &fc, hyp, 0, nh, sub, n_sub, sensor, work, fields, prob, err)))
+        goto done;
+    {
+        float up_top[SP_FRAME_MAX_UPS] = {0};
+        for (int h = 0; h < nh; h++)
+            up_top[hyp[h].up] = fmaxf(up_top[hyp[h].up], fc.prior[hyp[h].up] *
+                                      hypothesis_top(m, prob + (size_t)h * k, scan, NAN));
+        int n1 = nh;
+        for (int r = 0; r < 3 && r < fc.n; r++) {
+            int bu = 0;
+            for (int u = 1; u < fc.n; u++)
+                if (up_top[u] > up_top[bu])
+                    bu = u;
+            up_top[bu] = -1;
+            for (int y = 1; y < SP_FRAME_YAWS; y += 2) {
+                float yaw = fc.yaw0[bu] + 2 * PI_F * (float)y / SP_FRAME_YAWS;
+                hyp[nh++] = (hypothesis){.up = bu, .yaw = yaw > PI_F ? yaw - 2 * PI_F : yaw};
+            }
+        }
+        if ((rc = classify_turns(m, &fc, hyp, n1, nh, sub, n_sub, sensor, work, fields, prob, err)))
+            goto done;
+    }
+    /* the scale: the unit under which the classifier's plausible mass is largest */
+    double scale = 1, mass[4] = {0, 0, 0, 0};
+    int chosen_unit = SP_UNITS_M;
+    if (o->unscaled) {
+        snprintf(fr->units, sizeof fr->units, "unscaled");
+        snprintf(fr->units_source, sizeof fr->units_source, "given");
+    } else if (o->units != SP_UNITS_AUTO) {
+        scale = sp_units_scale(o->units);
+        chosen_unit = o->units;
+        snprintf(fr->units, sizeof fr->units, "%s", sp_units_name(o->units));
+        snprintf(fr->units_source, sizeof fr->units_source, "given");
+    } else {
+        for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
+            for (int h = 0; h < nh; h++)
+                mass[u] = fmax(mass[u], plausible_mass(m, prob + (size_t)h * k, scan,
+                                                       hyp[h].log_diag + log(sp_units_scale((sp_units)u))));
+        /* metres win ties: the unit of every ROS message and most files */
+        for (int u = SP_UNITS_CM; u <= SP_UNITS_MM; u++)
+            if (mass[u] > mass[chosen_unit] + 1e-6)
+                chosen_unit = u;
+        double second = 0;
+        for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
+            if (u != chosen_unit)
+                second = fmax(second, mass[u]);
+        fr->scale_margin = (float)(mass[chosen_unit] - second);
+        scale = sp_units_scale((sp_units)chosen_unit);
+        snprintf(fr->units, sizeof fr->units, "%s", sp_units_name((sp_units)chosen_unit));
+        snprintf(fr->units_source, sizeof fr->units_source, "auto");
+    }
+    double log_unit = o->unscaled ? NAN : log(scale);
+    for (int h = 0; h < nh; h++)
+        hyp[h].top = fc.prior[hyp[h].up] *
+                     hypothesis_top(m, prob + (size_t)h * k, scan, hyp[h].log_diag + log_unit);
+    /* refinement: the best turns again, REFINE_DEG either side */
+    int order[FRAME_MAX_HYP];
+    int n0 = nh;
+    for (int r = 0; r < REFINE_BEST && nh + 2 <= FRAME_MAX_HYP; r++) {
+        int best = -1;
+        for (int h = 0; h < n0; h++) {
+            int taken = 0;
+            for (int q = 0; q < r; q++)
+                taken |= order[q] == h;
+            if (!taken && (best < 0 || hyp[h].top > hyp[best].top))
+                best = h;
+        }
+        if (best < 0)
+            break;
+        order[r] = best;
+        for (int sgn = -1; sgn <= 1; sgn += 2)
+            hyp[nh++] = (hypothesis){.up = hyp[best].up,
+                                     .yaw = hyp[best].yaw + sgn * REFINE_DEG * PI_F / 180};
+    }
+    if ((rc = classify_turns(m, &fc, hyp, n0, nh, sub, n_sub, sensor, work, fields, prob, err)))
+        goto done;
+    for (int h = n0; h < nh; h++)
+        hyp[h].top = fc.prior[hyp[h].up] *
+                     hypothesis_top(m, prob + (size_t)h * k, scan, hyp[h].log_diag + log_unit);
+    /* the best distinct turns, best first */
+    for (int h = 0; h < nh; h++)
+        order[h] = h;
+    for (int i = 1; i < nh; i++)
+        for (int j = i; j > 0 && hyp[order[j]].top > hyp[order[j - 1]].top; j--) {
+            int t = order[j];
+            order[j] = order[j - 1];
+            order[j - 1] = t;
+        }
+    int want = o->frame_fits < 1 ? 1 : o->frame_fits > 8 ? 8 : o->frame_fits;
+    *n_choices = 0;
+    for (int i = 0; i < nh && *n_choices < want; i++) {
+        const hypothesis *h = &hyp[order[i]];
+        int near = 0;
+        for (int c = 0; c < *n_choices; c++) {
+            const hypothesis *g = &hyp[choices[c].hyp];
+            /* the fit arbitrates between turns about the best up (it cannot tell ups
+             * apart: a table fits a chair on its side as well as a chair fits it) */
+            near |= g->up != h->up || sp_frame_yaw_error_deg(g->yaw, h->yaw, 1) < 20;
+        }
+        if (near)
+            continue;
+        frame_choice *c = &choices[(*n_choices)++];
+        c->hyp = order[i];
+        make_level_pose(&fc, h->up, h->yaw, scale, scan->xyz, n, c->pose);
+        c->log_scale = h->log_diag + log_unit;
+        memcpy(prob_out + (size_t)(*n_choices - 1) * k, prob + (size_t)order[i] * k,
+               (size_t)k * sizeof *prob);
+    }
+    /* margins against the best of the others */
+    const hypothesis *b = &hyp[order[0]];
+    float other_up = 0, other_yaw = 0;
+    for (int h = 0; h < nh; h++) {
+        if (sp_frame_angle_deg(fc.up[hyp[h].up], fc.up[b->up]) > 10)
+            other_up = fmaxf(other_up, hyp[h].top);
+        else if (sp_frame_yaw_error_deg(hyp[h].yaw, b->yaw, 1) > 20)
+            other_yaw = fmaxf(other_yaw, hyp[h].top);
+    }
+    fr->up_margin = fc.n > 1 ? b->top - other_up : 1;
+    fr->yaw_margin = b->top - other_yaw;
+    fr->scale = o->unscaled ? 1 : scale;
+    fr->n_ups = fc.n;
+    fr->n_hypotheses = nh;
+    fr->estimated = 1;
+    snprintf(fr->up_source, sizeof fr->up_source, "%s", scan->has_up ? "given" : "data");
+    /* keep the hypothesis index space for the caller: store the up and yaw per choice */
+    for (int c = 0; c < *n_choices; c++) {
+        const hypothesis *h = &hyp[choices[c].hyp];
+        choices[c].hyp = c;
+        (void)h;
+    }
+done:
+    free(sub);
+    free(work);
+    free(fields);
+    free(prob);
+    free(hyp);
+    return rc;
+}
+
+static double logistic(double x)
+{
+    return 1.0 / (1.0 + exp(-x));
+}
+
+/* Confidence and alternatives of the answer (out's family, template, candidates) from the
+ * probabilities prob of the chosen turn (NULL without a classifier). */
+static void judge(const sp_models *m, const float *prob, const sp_fit_result *best,
+                  sp_parse_result *out)
+{
+    double fam_mass[SP_CATALOGUE_MAX_FAMILIES] = {0};
+    float top = 0;
+    int k = m->net ? sp_net_n_outputs(m->net) : 0;
+    for (int c = 0; prob && c < k; c++) {
+        fam_mass[m->cluster_family[c]] += prob[c];
+        top = fmaxf(top, prob[c]);
+    }
+    int fi = family_index(&m->catalogue, out->family);
+    double mine = fi >= 0 ? fam_mass[fi] : 0, next = 0;
+    for (int f = 0; f < m->catalogue.n_families; f++)
+        if (f != fi)
+            next = fmax(next, fam_mass[f]);
+    out->features[0] = top;
+    out->features[1] = mine - next;
+    out->features[2] = log10(fmax(best->terms.total, 1e-6));
+    out->features[3] = best->support;
+    if (m->cal.loaded) {
+        double z = m->cal.bias;
+        for (int q = 0; q < CAL_FEATURES; q++)
+            z += m->cal.weights[q] * out->features[q];
+        out->confidence = logistic(z);
+        out->match_none = out->confidence < m->cal.none_threshold;
+    }
+    /* alternatives: fitted templates by score, then families by the classifier */
+    out->n_alternatives = 0;
+    for (int pass = 0; pass < 2 && out->n_alternatives < 2; pass++) {
+        for (;;) {
+            int pick = -1;
+            for (int j = 0; j < out->n_candidates; j++) {
+                const sp_parse_candidate *c = &out->candidates[j];
+                int fitted = isfinite(c->score);
+                if (!strcmp(c->template_name, out->template_name) || fitted != (pass == 0))
+                    continue;
+                int dup = 0;
+                for (int a = 0; a < out->n_alternatives; a++)
+                    dup |= !strcmp(out->alternatives[a].template_name, c->template_name);
+                if (dup)
+                    continue;
+                if (pick < 0 || (pass == 0 ? c->score < out->candidates[pick].score
+                                           : c->probability > out->candidates[pick].probability))
+                    pick = j;
+            }
+            if (pick < 0 || out->n_alternatives == 2)
+                break;
+            const sp_parse_candidate *c = &out->candidates[pick];
+            sp_parse_alternative *a = &out->alternatives[out->n_alternatives++];
+            snprintf(a->family, sizeof a->family, "%s",
+                     m->catalogue.families[m->cluster_family[c->cluster]].name);
+            memcpy(a->template_name, c->template_name, sizeof a->template_name);
+            a->score = c->score;
+            int f = family_index(&m->catalogue, a->family);
+            a->probability = f >= 0 ? (float)fam_mass[f] : 0;
+        }
+    }
+    /* then other families the classifier believed in, by their top cluster */
+    while (prob && out->n_alternatives < 2) {
+        int best_c = -1;
+        for (int c = 0; c < k; c++) {
+            const char *fam = m->catalogue.families[m->cluster_family[c]].name;
+            int used = !strcmp(fam, out->family);
+            for (int a = 0; a < out->n_alternatives; a++)
+                used |= !strcmp(out->alternatives[a].family, fam);
+            if (!used && (best_c < 0 || prob[c] > prob[best_c]))
+                best_c = c;
+        }
+        if (best_c < 0)
+            break;
+        sp_parse_alternative *a = &out->alternatives[out->n_alternatives++];
+        snprintf(a->family, sizeof a->family, "%s",
+                 m->catalogue.families[m->cluster_family[best_c]].name);
+        snprintf(a->template_name, sizeof a->template_name, "%s",
+                 m->db.template_names[m->db.clusters[best_c].template_index]);
+        a->score = NAN;
+        a->probability = (float)fam_mass[m->cluster_family[best_c]];
+    }
+}
+
 int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_options *opt,
              sp_parse_result *out, sp_error *err)
 {
@@ -557,52 +1089,139 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         return rc;
     if (scan->family && !sp_catalogue_family(&m->catalogue, scan->family))
         return sp_fail(err, SP_EINVAL, "family hint '%s' is not a known family", scan->family);
+    if (opt->frame != SP_FRAME_AUTO && opt->frame != SP_FRAME_CANONICAL)
+        return sp_fail(err, SP_EINVAL, "frame mode %d is not auto or canonical", (int)opt->frame);
+    if ((int)opt->units < SP_UNITS_AUTO || opt->units > SP_UNITS_MM)
+        return sp_fail(err, SP_EINVAL, "units %d is not auto, m, cm or mm", (int)opt->units);
+    if (scan->has_up) {
+        float l2 = scan->up[0] * scan->up[0] + scan->up[1] * scan->up[1] + scan->up[2] * scan->up[2];
+        if (!isfinite(l2) || !(l2 > 1e-12f))
+            return sp_fail(err, SP_EINVAL, "up: (%g, %g, %g) is not a direction", scan->up[0],
+                           scan->up[1], scan->up[2]);
+    }
     int top_k = opt->top_k < 1 ? 1 : opt->top_k > SP_PARSE_MAX_TOPK ? SP_PARSE_MAX_TOPK : opt->top_k;
+    int estimate = !scan->has_pose && opt->frame == SP_FRAME_AUTO && m->net && !opt->no_classifier;
+    int k_out = m->net ? sp_net_n_outputs(m->net) : 0;
     float *xyz = malloc(3 * scan->n * sizeof *xyz);
     candidate *cands = calloc(SP_PARSE_MAX_TOPK, sizeof *cands);
+    candidate *best_cands = calloc(SP_PARSE_MAX_TOPK, sizeof *best_cands);
+    float *probs = m->net ? malloc(8 * (size_t)k_out * sizeof *probs) : NULL;
+    sp_parse_candidate *best_list = malloc(sizeof out->candidates);
+    frame_choice choices[8];
+    int n_choices = 1, n_cands = 0, best_n_cands = 0, best_n_list = 0, chosen = 0;
     sp_cloud cloud = {0};
-    if (!xyz || !cands) {
+    if (!xyz || !cands || !best_cands || !best_list || (m->net && !probs)) {
         rc = sp_fail(err, SP_ENOMEM, "no memory for %zu points", scan->n);
         goto done;
     }
-    float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
-    const float *pose = scan->has_pose ? scan->pose : identity;
-    invert_affine(pose, out->to_caller);
-    for (size_t i = 0; i < scan->n; i++)
-        apply(pose, scan->xyz + 3 * i, xyz + 3 * i);
-    float sensor[3];
-    if (scan->has_sensor)
-        apply(pose, scan->sensor, sensor);
-    /* identification */
-    int n_cands = 0;
     t = now();
-    sp_bounds sb = sp_bounds_of_points(xyz, scan->n);
-    double log_scale = opt->unscaled ? NAN : log(fmax(sp_bounds_diagonal(&sb), 1e-6));
-    if (m->net && !opt->no_classifier)
-        rc = classify(m, xyz, scan->n, scan->has_sensor ? sensor : NULL, scan, log_scale, top_k,
-                      cands, &n_cands, out, err);
-    else
-        all_templates(m, scan->family, log_scale, cands, &n_cands);
-    out->seconds.classify = now() - t;
-    if (rc)
-        goto done;
-    if (n_cands == 0) {
-        rc = sp_fail(err, SP_EINVAL, "no cluster of the model set serves %s",
-                     scan->family ? scan->family : "any family");
-        goto done;
+    if (estimate) {
+        if ((rc = estimate_frame(m, scan, opt, &out->frame, choices, &n_choices, probs, err)))
+            goto done;
+    } else {
+        /* a given pose, or the canonical frame; explicit units scale either */
+        float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+        memcpy(choices[0].pose, scan->has_pose ? scan->pose : identity, sizeof choices[0].pose);
+        double scale = opt->units == SP_UNITS_AUTO ? 1 : sp_units_scale(opt->units);
+        for (int i = 0; i < 12; i++)
+            choices[0].pose[i] *= (float)scale;
+        out->frame.scale = scale;
+        snprintf(out->frame.units, sizeof out->frame.units, "%s",
+                 opt->unscaled ? "unscaled" : opt->units == SP_UNITS_AUTO ? "m" : sp_units_name(opt->units));
+        snprintf(out->frame.units_source, sizeof out->frame.units_source, "%s",
+                 opt->units == SP_UNITS_AUTO && !opt->unscaled ? "auto" : "given");
+        snprintf(out->frame.up_source, sizeof out->frame.up_source, "%s",
+                 scan->has_pose ? "pose" : "canonical");
+        out->frame.up_margin = out->frame.yaw_margin = out->frame.scale_margin = NAN;
+        out->frame.n_ups = out->frame.n_hypotheses = 1;
+        transform(choices[0].pose, scan->xyz, scan->n, xyz);
+        sp_bounds sb = sp_bounds_of_points(xyz, scan->n);
+        choices[0].log_scale = opt->unscaled ? NAN : log(fmax(sp_bounds_diagonal(&sb), 1e-6));
+        if (m->net && !opt->no_classifier) {
+            float sensor[3];
+            if (scan->has_sensor)
+                apply(choices[0].pose, scan->sensor, sensor);
+            size_t ff = field_floats(m);
+            float *field = malloc(ff * sizeof *field);
+            if (!field) {
+                rc = sp_fail(err, SP_ENOMEM, "no memory to classify");
+                goto done;
+            }
+            rc = field_input(m, xyz, scan->n, scan->has_sensor ? sensor : NULL, field, err);
+            if (!rc)
+                rc = predict_fields(m, field, 1, probs, err);
+            free(field);
+            if (rc)
+                goto done;
+        }
     }
+    out->seconds.classify = now() - t;
+    /* identification: each chosen frame's top clusters fitted; the lowest score wins */
     t = now();
-    if ((rc = sp_cloud_prepare(xyz, scan->n, opt->max_points, opt->seed, &cloud, err)))
-        goto done;
-    sp_fit_result best;
-    int best_cand;
-    if ((rc = fit_candidates(m, &cloud, opt, log_scale, cands, n_cands, &best, &best_cand, out,
-                             err)))
-        goto done;
+    sp_fit_result best = {0};
+    double best_score = INFINITY;
+    for (int c = 0; c < n_choices; c++) {
+        transform(choices[c].pose, scan->xyz, scan->n, xyz);
+        n_cands = 0;
+        out->n_candidates = 0;
+        memset(cands, 0, SP_PARSE_MAX_TOPK * sizeof *cands);
+        if (probs)
+            pick_clusters(m, probs + (size_t)c * k_out, scan, choices[c].log_scale, top_k, cands,
+                          &n_cands, out);
+        else
+            all_templates(m, scan->family, choices[c].log_scale, cands, &n_cands);
+        if (n_cands == 0) {
+            rc = sp_fail(err, SP_EINVAL, "no cluster of the model set serves %s",
+                         scan->family ? scan->family : "any family");
+            goto done;
+        }
+        sp_cloud_clear(&cloud);
+        if ((rc = sp_cloud_prepare(xyz, scan->n, opt->max_points, opt->seed, &cloud, err)))
+            goto done;
+        sp_fit_result r;
+        int best_cand;
+        if ((rc = fit_candidates(m, &cloud, opt, choices[c].log_scale, cands, n_cands, &r,
+                                 &best_cand, out, err)))
+            goto done;
+        /* between turns of the same points the fit's energy decides (the selection score's
+         * support term favours whichever turn hides more of the template; core/scene.h) */
+        if (c == 0 || r.terms.total < best_score) {
+            best_score = r.terms.total;
+            best = r;
+            chosen = c;
+            best_cands[0] = cands[best_cand];
+            best_n_cands = 1;
+            best_n_list = out->n_candidates;
+            memcpy(best_list, out->candidates, (size_t)out->n_candidates * sizeof *best_list);
+        }
+    }
+    out->frame.n_fitted = n_choices;
+    out->n_candidates = best_n_list;
+    memcpy(out->candidates, best_list, (size_t)best_n_list * sizeof *best_list);
+    (void)best_n_cands;
+    float *pose = choices[chosen].pose;
+    double log_scale = choices[chosen].log_scale;
+    memcpy(out->frame.pose, pose, sizeof out->frame.pose);
+    invert_affine(pose, out->to_caller);
+    frame_of_pose(out->to_caller, &out->frame);
+    if (estimate) {
+        float l = sqrtf(out->to_caller[1] * out->to_caller[1] + out->to_caller[5] * out->to_caller[5] +
+                        out->to_caller[9] * out->to_caller[9]);
+        out->frame.scale = l; /* caller units per metre is 1 / scale: the column has it */
+        out->frame.scale = 1.0 / (l > 0 ? l : 1);
+        if (!opt->unscaled)
+            out->frame.scale = sp_units_scale(sp_units_of_scale(out->frame.scale) == SP_UNITS_AUTO
+                                                  ? SP_UNITS_M
+                                                  : sp_units_of_scale(out->frame.scale));
+        else
+            out->frame.scale = 1;
+    }
+    transform(pose, scan->xyz, scan->n, xyz);
     out->seconds.fit = now() - t;
-    const sp_template *tp = &m->catalogue.templates[cands[best_cand].template_index];
+    const sp_template *tp = &m->catalogue.templates[best_cands[0].template_index];
     snprintf(out->template_name, sizeof out->template_name, "%s", tp->name);
     out->n_boxes = tp->n_nodes;
+    /* the fit's boxes are in the frame the cloud was given in: the chosen turn's */
     memcpy(out->boxes, best.boxes, sizeof out->boxes);
     for (int i = 0; i < tp->n_nodes; i++)
         snprintf(out->box_labels[i], SP_NAME_MAX, "%s", tp->nodes[i].label);
@@ -613,8 +1232,8 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     /* retrieval: among the chosen clusters of the winning template (every cluster of it
      * without a classifier) */
     t = now();
-    sp_retrieval rv = sp_retrieve(&m->db, tp, best.params, log_scale, cands[best_cand].clusters,
-                                  cands[best_cand].n_clusters, opt->exclude_shape);
+    sp_retrieval rv = sp_retrieve(&m->db, tp, best.params, log_scale, best_cands[0].clusters,
+                                  best_cands[0].n_clusters, opt->exclude_shape);
     if (rv.shape < 0)
         rv = sp_retrieve(&m->db, tp, best.params, log_scale, NULL, 0, opt->exclude_shape);
     out->seconds.retrieve = now() - t;
@@ -628,6 +1247,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         snprintf(out->shape_id, sizeof out->shape_id, "%s", m->db.shapes[rv.shape].id);
         snprintf(out->shape_family, sizeof out->shape_family, "%s", m->db.shapes[rv.shape].family);
     }
+    judge(m, probs ? probs + (size_t)chosen * k_out : NULL, &best, out);
     /* deformation */
     t = now();
     if (opt->want_mesh && rv.shape >= 0 &&
@@ -653,6 +1273,9 @@ done:
     sp_cloud_clear(&cloud);
     free(xyz);
     free(cands);
+    free(best_cands);
+    free(probs);
+    free(best_list);
     if (rc)
         sp_parse_result_clear(out);
     return rc;

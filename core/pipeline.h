@@ -15,6 +15,7 @@
 
 #include "error.h"
 #include "fit.h"
+#include "frame.h"
 #include "geometry.h"
 #include "mesh.h"
 #include "template.h"
@@ -35,10 +36,17 @@ void sp_models_destroy(sp_models **m);
 const char *sp_models_version(const sp_models *m);
 const sp_catalogue *sp_models_catalogue(const sp_models *m);
 int sp_models_has_classifier(const sp_models *m);
+/* A family's real-world size range (bounding-box diagonal, metres, over the collection;
+ * dir/sizes.json when present, else measured from the cluster database at load). */
+int sp_models_family_size(const sp_models *m, const char *family, double range[2]);
+/* 1 when dir/calibration.json was loaded (confidence and match none are given). */
+int sp_models_has_calibration(const sp_models *m);
 
 /* A scan. pose (when has_pose) maps the caller's frame into the canonical object frame
  * (+Y up, front +Z, resting on y = 0): p_canonical = pose * p (4x4, row-major, affine).
- * sp_pose_from_box builds it from an oriented box (centre, size, yaw about +Y). */
+ * sp_pose_from_box builds it from an oriented box (centre, size, yaw about +Y). Without a
+ * pose the frame is estimated (core/frame.h; sp_parse_options.frame), about the caller's
+ * up when has_up. */
 typedef struct {
     const float *xyz;
     size_t n;
@@ -47,6 +55,8 @@ typedef struct {
     int has_sensor;
     float sensor[3];       /* the sensor origin, caller's frame */
     const char *family;    /* a family hint, or NULL */
+    int has_up;
+    float up[3];           /* the caller's up (any length > 0), caller's frame */
 } sp_scan_input;
 
 /* The pose of an object box: centre and size in the caller's frame, yaw (radians) of the
@@ -64,6 +74,12 @@ typedef struct {
                                evaluation's all-templates baseline) */
     int unscaled;           /* the scan is not in metres (a normalised data set): size is
                                no evidence, so it neither gates nor ranks candidates */
+    sp_frame_mode frame;    /* without a pose: estimate the frame (auto) or take the points
+                               as canonical (the default for now; see pipeline.c) */
+    sp_units units;         /* the scan's unit; auto (default) chooses by size without a
+                               pose, and means metres with one */
+    int frame_fits;         /* frame hypotheses fitted after the classifier's ranking,
+                               default 4 */
     const atomic_int *cancel; /* optional: non-zero stops the fits (SP_ECANCELED) */
 } sp_parse_options;
 
@@ -80,6 +96,32 @@ typedef struct {
 typedef struct {
     double classify, fit, retrieve, deform, label, total; /* seconds */
 } sp_parse_timings;
+
+/* The frame a parse used and how sure it was of it. Margins are the classifier's: the
+ * chosen hypothesis' top probability less the best of those with another up (more than
+ * 10 degrees away), of another yaw about the same up (more than 20 degrees away), or, for
+ * the scale, the plausible probability mass of the chosen unit less the next one's. */
+typedef struct {
+    int estimated;          /* 1: found here (no pose given, frame auto) */
+    char up_source[16];     /* "given", "data", "pose" or "canonical" */
+    float up[3];            /* unit, caller's frame */
+    float yaw;              /* radians: the front's turn about up from the level frame's +z */
+    float up_margin, yaw_margin, scale_margin;
+    double scale;           /* metres per caller unit */
+    char units[12];         /* "m", "cm", "mm", or "unscaled" */
+    char units_source[8];   /* "given" or "auto" */
+    int n_ups, n_hypotheses, n_fitted;
+    float pose[16];         /* caller -> canonical, as a given pose would be */
+} sp_parse_frame;
+
+/* One of the answers that came next. score: the fit's selection score (lower is better;
+ * NAN where the template was not fitted); probability: the classifier's for the family. */
+typedef struct {
+    char family[SP_NAME_MAX];
+    char template_name[SP_NAME_MAX];
+    double score;
+    float probability;
+} sp_parse_alternative;
 
 typedef struct {
     /* identification */
@@ -108,6 +150,18 @@ typedef struct {
     /* the deformed mesh, caller's frame; face labels index label_names */
     sp_mesh mesh;
     sp_parse_timings seconds;
+    /* the frame, and how much to trust the answer */
+    sp_parse_frame frame;
+    double confidence;      /* calibrated P(family right) (models/calibration.json); NAN
+                               when the models carry no calibration */
+    int match_none;         /* 1: nothing fits well enough (confidence under the
+                               calibration's threshold); the best guess is still given */
+    int n_alternatives;
+    sp_parse_alternative alternatives[2];
+    /* what the confidence is computed from (tools/calibrate fits its map on them): the
+       classifier's top cluster probability, the answered family's probability less the
+       next family's, log10 of the fit's energy, the fit's unsupported share */
+    double features[4];
 } sp_parse_result;
 
 void sp_parse_result_init(sp_parse_result *r);

@@ -3,6 +3,8 @@
  *   scanparse-local parse FILE [--out DIR] [--models DIR] [--collection DIR]
  *                   [--family F] [--box cx,cy,cz,sx,sy,sz,yaw] [--sensor x,y,z]
  *                   [--seed S] [--top-k K] [--no-mesh] [--unscaled]
+ *                   [--up +y|+z|camera|x,y,z] [--units m|cm|mm|auto] [--frame auto|canonical]
+ *                   [--pose m00,m01,...,m23]
  *
  * FILE: PLY, PCD (ascii, binary, binary_compressed), XYZ or OBJ. --box gives the object's
  * box in the file's frame (centre, size, yaw about +Y in degrees): without it the points
@@ -49,7 +51,8 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: scanparse-local parse FILE [--out DIR] [--models DIR] [--collection DIR]\n"
                "         [--family F] [--box cx,cy,cz,sx,sy,sz,yaw_deg] [--sensor x,y,z]\n"
-               "         [--seed S] [--top-k K] [--no-mesh] [--unscaled]\n"
+               "         [--seed S] [--top-k K] [--no-mesh] [--unscaled] [--up U] [--units U]\n"
+               "         [--frame auto|canonical] [--pose m00,...,m23]\n"
                "       scanparse-local scene FILE --boxes BOXES.json [--out DIR] [--models DIR]\n"
                "         [--collection DIR] [--up x,y,z] [--yaw-unknown] [--complete] [--seed S]\n"
                "         [--threads N]\n"
@@ -66,6 +69,13 @@ static void usage(FILE *f)
                "  --top-k K         clusters tried (default 3)\n"
                "  --no-mesh         no retrieval and deformation\n"
                "  --unscaled        the file is not in metres: size is no evidence\n"
+               "  --up U            the scan's up: +y, +z (ROS), camera (optical frame: +Y down),\n"
+               "                    -y, -z, +x, -x or x,y,z (default: found from the data)\n"
+               "  --units U         m, cm, mm or auto (default auto: chosen by the scan's size)\n"
+               "  --frame F         auto (without a pose the frame is estimated; implied by --up)\n"
+               "                    or canonical (default: the points are +Y up, front +Z)\n"
+               "  --pose M          the pose as 12 numbers, the top three rows of the 4x4 that\n"
+               "                    maps the file's frame to the canonical one (row-major)\n"
                "  --help            this text\n"
                "Writes DIR/template.json, points.ply, mesh.obj, mesh.ply and mesh.glb;\n"
                "`scanparse render DIR` draws them. Exit status: 0 done, 1 failed, 2 bad usage.\n"
@@ -325,6 +335,27 @@ int main(int argc, char **argv)
             }
             sp_pose_from_box(b, b + 3, b[6] * 3.14159265f / 180.0f, scan.pose);
             scan.has_pose = 1;
+        } else if (!strcmp(a, "--pose")) {
+            if (parse_floats(v, scan.pose, 12)) {
+                fprintf(stderr, "scanparse-local: --pose wants 12 numbers (3 rows of 4)\n");
+                return 2;
+            }
+            scan.pose[12] = scan.pose[13] = scan.pose[14] = 0;
+            scan.pose[15] = 1;
+            scan.has_pose = 1;
+        } else if (!strcmp(a, "--up") || !strcmp(a, "--units") || !strcmp(a, "--frame")) {
+            sp_error e = {0};
+            int bad = !strcmp(a, "--up")      ? sp_frame_parse_up(v, scan.up, &e)
+                      : !strcmp(a, "--units") ? sp_units_parse(v, &po.units, &e)
+                                              : sp_frame_mode_parse(v, &po.frame, &e);
+            if (bad) {
+                fprintf(stderr, "scanparse-local: %s: %s\n", a, e.msg);
+                return 2;
+            }
+            if (!strcmp(a, "--up")) {
+                scan.has_up = 1;
+                po.frame = SP_FRAME_AUTO; /* an up asks for the rest of the frame */
+            }
         } else if (!strcmp(a, "--sensor")) {
             if (parse_floats(v, scan.sensor, 3)) {
                 fprintf(stderr, "scanparse-local: --sensor wants x,y,z\n");
@@ -362,7 +393,31 @@ int main(int argc, char **argv)
         printf("%s: %zu points (%zu NaN dropped) -> %s (%s), retrieved %s, energy %.5f\n", file,
                cf.n, cf.n_nan, r.template_name, r.family, r.shape_id[0] ? r.shape_id : "none",
                r.terms.total);
-        printf("clusters:");
+        if (r.match_none)
+            printf("match: none (confidence %.2f under the threshold): the answer above is a guess\n",
+                   r.confidence);
+        else if (isfinite(r.confidence))
+            printf("confidence %.2f\n", r.confidence);
+        for (int i = 0; i < r.n_alternatives; i++)
+            printf("alternative %d: %s (%s), score %.4f, p %.2f\n", i + 1,
+                   r.alternatives[i].template_name, r.alternatives[i].family,
+                   r.alternatives[i].score, r.alternatives[i].probability);
+        printf("frame: up (%.3f %.3f %.3f) %s, yaw %.0f deg, units %s (%s, %g m per unit)",
+               r.frame.up[0], r.frame.up[1], r.frame.up[2], r.frame.up_source,
+               r.frame.yaw * 180 / 3.14159265358979, r.frame.units, r.frame.units_source,
+               r.frame.scale);
+        if (r.frame.estimated)
+            printf(", margins up %.2f yaw %.2f scale %.2f, %d turns of %d ups classified, %d fitted",
+                   r.frame.up_margin, r.frame.yaw_margin, r.frame.scale_margin,
+                   r.frame.n_hypotheses, r.frame.n_ups, r.frame.n_fitted);
+        printf("\npoints per label:");
+        for (int l = 0; l < r.n_labels; l++) {
+            size_t c = 0;
+            for (size_t i = 0; i < r.n_points; i++)
+                c += r.point_labels[i] == l;
+            printf(" %s %zu", r.label_names[l], c);
+        }
+        printf("\nclusters:");
         for (int i = 0; i < r.n_candidates; i++)
             printf(" %d (%s, p %.2f)", r.candidates[i].cluster, r.candidates[i].template_name,
                    r.candidates[i].probability);

@@ -1,0 +1,343 @@
+#include "frame.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cmaes.h"
+#include "updir.h"
+
+#define PI_F 3.14159265358979f
+#define PCA_DISTINCT_DEG 15.0f   /* a principal axis this far from every plane axis adds */
+#define SENSOR_BELOW_DEG 30.0f   /* a sensor this far below an up's horizon rules it out */
+
+static float dot3(const float *a, const float *b)
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+static int unit3(float *v)
+{
+    float l = sqrtf(dot3(v, v));
+    if (!(l > 1e-12f) || !isfinite(l))
+        return -1;
+    for (int k = 0; k < 3; k++)
+        v[k] /= l;
+    return 0;
+}
+
+static void cross3(const float *a, const float *b, float *out)
+{
+    float r[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+    memcpy(out, r, sizeof r);
+}
+
+int sp_frame_mode_parse(const char *s, sp_frame_mode *out, sp_error *err)
+{
+    if (s && !strcmp(s, "auto"))
+        *out = SP_FRAME_AUTO;
+    else if (s && !strcmp(s, "canonical"))
+        *out = SP_FRAME_CANONICAL;
+    else
+        return sp_fail(err, SP_EINVAL, "frame '%.40s': must be auto or canonical", s ? s : "");
+    return 0;
+}
+
+const char *sp_frame_mode_name(sp_frame_mode m)
+{
+    return m == SP_FRAME_CANONICAL ? "canonical" : "auto";
+}
+
+int sp_units_parse(const char *s, sp_units *out, sp_error *err)
+{
+    static const char *const names[] = {"auto", "m", "cm", "mm"};
+    for (int i = 0; s && i < 4; i++)
+        if (!strcmp(s, names[i])) {
+            *out = (sp_units)i;
+            return 0;
+        }
+    return sp_fail(err, SP_EINVAL, "units '%.40s': must be m, cm, mm or auto", s ? s : "");
+}
+
+const char *sp_units_name(sp_units u)
+{
+    switch (u) {
+    case SP_UNITS_M: return "m";
+    case SP_UNITS_CM: return "cm";
+    case SP_UNITS_MM: return "mm";
+    default: return "auto";
+    }
+}
+
+double sp_units_scale(sp_units u)
+{
+    return u == SP_UNITS_CM ? 0.01 : u == SP_UNITS_MM ? 0.001 : 1.0;
+}
+
+sp_units sp_units_of_scale(double s)
+{
+    for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
+        if (fabs(s / sp_units_scale((sp_units)u) - 1) < 0.01)
+            return (sp_units)u;
+    return SP_UNITS_AUTO;
+}
+
+int sp_frame_parse_up(const char *s, float up[3], sp_error *err)
+{
+    static const struct { const char *name; float v[3]; } names[] = {
+        {"+y", {0, 1, 0}}, {"y", {0, 1, 0}}, {"-y", {0, -1, 0}}, {"+z", {0, 0, 1}}, {"z", {0, 0, 1}},
+        {"-z", {0, 0, -1}}, {"+x", {1, 0, 0}}, {"x", {1, 0, 0}}, {"-x", {-1, 0, 0}},
+        {"camera", {0, -1, 0}}, {"optical", {0, -1, 0}}, {"ros", {0, 0, 1}}};
+    if (!s || !*s)
+        return sp_fail(err, SP_EINVAL, "up: empty (a name such as +z or camera, or x,y,z)");
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
+        if (!strcmp(s, names[i].name)) {
+            memcpy(up, names[i].v, 3 * sizeof *up);
+            return 0;
+        }
+    float v[3];
+    const char *p = s;
+    for (int k = 0; k < 3; k++) {
+        char *end;
+        v[k] = strtof(p, &end);
+        if (end == p || !isfinite(v[k]) || (k < 2 && *end != ',') || (k == 2 && *end))
+            return sp_fail(err, SP_EINVAL,
+                           "up '%.40s': not +x, -x, +y, -y, +z, -z, camera, ros or x,y,z", s);
+        p = end + 1;
+    }
+    if (unit3(v))
+        return sp_fail(err, SP_EINVAL, "up '%.40s': a zero vector has no direction", s);
+    memcpy(up, v, sizeof v);
+    return 0;
+}
+
+void sp_frame_level(const float up[3], float level[9])
+{
+    float x[3] = {1, 0, 0};
+    if (fabsf(up[0]) > 0.9f) /* +X nearly vertical: level +Z instead */
+        x[0] = 0, x[2] = 1;
+    float t = dot3(x, up);
+    for (int k = 0; k < 3; k++)
+        x[k] -= t * up[k];
+    unit3(x);
+    float z[3];
+    cross3(x, up, z);
+    memcpy(level, x, 3 * sizeof *x);
+    memcpy(level + 3, up, 3 * sizeof *up);
+    memcpy(level + 6, z, 3 * sizeof *z);
+}
+
+float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n)
+{
+    size_t step = n > 4000 ? n / 4000 : 1;
+    float best_a = INFINITY, best = 0;
+    for (int pass = 0; pass < 2; pass++) {
+        float lo = pass ? best - 1.0f : 0.0f, hi = pass ? best + 1.0f : 90.0f;
+        float inc = pass ? 0.1f : 1.0f;
+        for (float deg = lo; deg < hi; deg += inc) {
+            float c = cosf(deg * PI_F / 180), s = sinf(deg * PI_F / 180);
+            float ulo = INFINITY, uhi = -INFINITY, vlo = INFINITY, vhi = -INFINITY;
+            for (size_t i = 0; i < n; i += step) {
+                const float *p = xyz + 3 * i;
+                float x = dot3(level, p), z = dot3(level + 6, p);
+                float u = c * x - s * z, v = s * x + c * z;
+                ulo = fminf(ulo, u), uhi = fmaxf(uhi, u), vlo = fminf(vlo, v), vhi = fmaxf(vhi, v);
+            }
+            float a = (uhi - ulo) * (vhi - vlo);
+            if (a < best_a) {
+                best_a = a;
+                best = deg;
+            }
+        }
+    }
+    best = fmodf(best + 90.0f, 90.0f);
+    return best * PI_F / 180;
+}
+
+float sp_frame_angle_deg(const float a[3], const float b[3])
+{
+    return sp_updir_angle_deg(a, b);
+}
+
+float sp_frame_yaw_error_deg(float a, float b, int fold)
+{
+    double period = 2 * 3.14159265358979 / (fold < 1 ? 1 : fold);
+    double d = fmod(fabs((double)a - b), period);
+    if (d > period / 2)
+        d = period - d;
+    return (float)(d * 180 / 3.14159265358979);
+}
+
+/* Adds u (unit) unless an existing candidate is within 10 degrees of it. */
+static void add_up(sp_frame_candidates *c, const float u[3])
+{
+    if (c->n == SP_FRAME_MAX_UPS)
+        return;
+    for (int i = 0; i < c->n; i++)
+        if (dot3(c->up[i], u) > cosf(10.0f * PI_F / 180))
+            return;
+    memcpy(c->up[c->n++], u, 3 * sizeof *u);
+}
+
+/* Snaps u onto a signed axis of the caller's frame when within SP_FRAME_SNAP_DEG. */
+static void snap(float u[3])
+{
+    for (int k = 0; k < 3; k++)
+        if (fabsf(u[k]) > cosf(SP_FRAME_SNAP_DEG * PI_F / 180)) {
+            float s = u[k] > 0 ? 1.0f : -1.0f;
+            u[0] = u[1] = u[2] = 0;
+            u[k] = s;
+            return;
+        }
+}
+
+/* Both ways of the three axes a (rows, unit). */
+static void add_axes(sp_frame_candidates *c, const float a[9])
+{
+    for (int i = 0; i < 3; i++)
+        for (int s = 0; s < 2; s++) {
+            float u[3] = {a[3 * i], a[3 * i + 1], a[3 * i + 2]};
+            if (s)
+                u[0] = -u[0], u[1] = -u[1], u[2] = -u[2];
+            snap(u);
+            add_up(c, u);
+        }
+}
+
+/* Axes from a normal: the normal, then the smallest rectangle's sides about it. */
+static void axes_about(const float normal[3], const float *xyz, size_t n, float axes[9])
+{
+    float level[9];
+    sp_frame_level(normal, level);
+    float yaw = sp_frame_footprint_yaw(level, xyz, n), c = cosf(yaw), s = sinf(yaw);
+    /* the rectangle's sides in the level frame are (c, -s) and (s, c) in (x, z) */
+    for (int k = 0; k < 3; k++) {
+        axes[k] = normal[k];
+        axes[3 + k] = c * level[k] - s * level[6 + k];
+        axes[6 + k] = s * level[k] + c * level[6 + k];
+    }
+}
+
+int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
+                             const float *sensor, sp_frame_candidates *out, sp_error *err)
+{
+    memset(out, 0, sizeof *out);
+    if (!xyz || n < 8)
+        return sp_fail(err, SP_EINVAL, "frame: %zu points, at least 8 needed", n);
+    if (given_up) {
+        float u[3] = {given_up[0], given_up[1], given_up[2]};
+        if (unit3(u))
+            return sp_fail(err, SP_EINVAL, "frame: the given up is a zero vector");
+        memcpy(out->up[0], u, sizeof u);
+        out->n = 1;
+    } else {
+        /* principal axes */
+        double mean[3] = {0, 0, 0}, cov[9] = {0}, w[3], v[9], work[64];
+        for (size_t i = 0; i < n; i++)
+            for (int k = 0; k < 3; k++)
+                mean[k] += xyz[3 * i + k] / (double)n;
+        for (size_t i = 0; i < n; i++) {
+            double d[3] = {xyz[3 * i] - mean[0], xyz[3 * i + 1] - mean[1], xyz[3 * i + 2] - mean[2]};
+            for (int a = 0; a < 3; a++)
+                for (int b = 0; b < 3; b++)
+                    cov[3 * a + b] += d[a] * d[b] / (double)n;
+        }
+        if (!(cov[0] + cov[4] + cov[8] > 0))
+            return sp_fail(err, SP_EINVAL, "frame: all points at one spot");
+        float pca[9];
+        if (sp_cmaes_symeig(3, cov, w, v, work) == 0) {
+            for (int j = 0; j < 3; j++) /* column j of v: eigenvector j, ascending */
+                for (int k = 0; k < 3; k++)
+                    pca[3 * j + k] = (float)v[3 * k + j];
+        } else {
+            float id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+            memcpy(pca, id, sizeof pca);
+        }
+        /* the dominant plane, any orientation, tolerance 1% of the scan's size */
+        float diag = 2 * sqrtf((float)(cov[0] + cov[4] + cov[8]));
+        sp_updir_options uo;
+        sp_updir_options_default(&uo);
+        uo.prior[0] = uo.prior[1] = uo.prior[2] = 0;
+        uo.tolerance = 0.01f * diag;
+        uo.iterations = 300;
+        uo.max_samples = 4000;
+        for (int k = 0; k < 3; k++)
+            uo.sensor[k] = (float)mean[k] + diag;
+        sp_plane plane;
+        sp_error perr = {0};
+        if (n >= SP_UPDIR_MIN_INLIERS * 2 && sp_updir_estimate(xyz, n, &uo, &plane, &perr) == 0 &&
+            plane.inliers * 10 >= plane.sampled) {
+            float axes[9];
+            axes_about(plane.normal, xyz, n, axes);
+            add_axes(out, axes);
+            out->from_plane = 1;
+        }
+        /* principal axes, where they say something new */
+        for (int j = 0; j < 3; j++) {
+            int distinct = 1;
+            for (int i = 0; i < out->n; i++)
+                if (fabsf(dot3(out->up[i], pca + 3 * j)) > cosf(PCA_DISTINCT_DEG * PI_F / 180))
+                    distinct = 0;
+            if (!out->from_plane || (distinct && out->n < 6)) {
+                float axes[9];
+                axes_about(pca + 3 * j, xyz, n, axes);
+                add_axes(out, axes);
+            }
+        }
+        /* the caller's own axes: robots' and cameras' frames are the world's more often
+         * than not, and a data axis can be thrown off by a slanted back or wing */
+        float id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        add_axes(out, id);
+        /* the sensor looks down at objects, rarely from far below */
+        if (sensor) {
+            float c[3] = {(float)mean[0], (float)mean[1], (float)mean[2]}, d[3];
+            for (int k = 0; k < 3; k++)
+                d[k] = sensor[k] - c[k];
+            if (unit3(d) == 0) {
+                int kept = 0;
+                for (int i = 0; i < out->n; i++)
+                    if (dot3(out->up[i], d) >= -sinf(SENSOR_BELOW_DEG * PI_F / 180))
+                        memmove(out->up[kept++], out->up[i], sizeof out->up[i]);
+                if (kept > 0)
+                    out->n = kept;
+            }
+        }
+    }
+    for (int i = 0; i < out->n; i++) {
+        const float *u = out->up[i];
+        out->prior[i] = given_up ? 1.0f
+                        : u[1] == 1 ? 1.0f
+                        : u[2] == 1 ? 0.95f
+                        : u[1] == -1 ? 0.6f
+                                     : 0.6f;
+        float level[9];
+        sp_frame_level(out->up[i], level);
+        out->yaw0[i] = sp_frame_footprint_yaw(level, xyz, n);
+    }
+    return 0;
+}
+
+void sp_frame_pose(const float level[9], float yaw, double scale, const float *xyz, size_t n,
+                   float pose[16])
+{
+    float c = cosf(yaw), s = sinf(yaw);
+    float rot[9] = {c, 0, -s, 0, 1, 0, s, 0, c}; /* R(-yaw) about +Y, as sp_pose_from_box */
+    float r[9];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            r[3 * i + j] = (float)scale * (rot[3 * i] * level[j] + rot[3 * i + 1] * level[3 + j] +
+                                           rot[3 * i + 2] * level[6 + j]);
+    float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (size_t p = 0; p < n; p++)
+        for (int i = 0; i < 3; i++) {
+            float v = dot3(r + 3 * i, xyz + 3 * p);
+            lo[i] = fminf(lo[i], v);
+            hi[i] = fmaxf(hi[i], v);
+        }
+    memset(pose, 0, 16 * sizeof *pose);
+    for (int i = 0; i < 3; i++) {
+        memcpy(pose + 4 * i, r + 3 * i, 3 * sizeof *r);
+        pose[4 * i + 3] = n == 0 ? 0 : i == 1 ? -lo[1] : -0.5f * (lo[i] + hi[i]);
+    }
+    pose[15] = 1;
+}
