@@ -173,7 +173,7 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 # from the seed): about 10 minutes on 2 cores.
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
       $(BUILD)/tools/train $(BUILD)/tools/evalrecovery $(BUILD)/tools/evalscenes \
-      $(BUILD)/tools/contactsheet \
+      $(BUILD)/tools/contactsheet $(BUILD)/tools/evalposefree $(UNKNOWN_DIR)/collection.json \
       $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
 	@mkdir -p reports $(BUILD)/scans $(BUILD)/eval
 	$(BUILD)/tools/evalcollection --db models/clusters.db --collection $(COLLECTION) \
@@ -190,6 +190,25 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	    --db models/clusters.db --out reports/contact
 	$(BUILD)/tools/evalscenes --models models --collection $(COLLECTION) \
 	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
+	$(BUILD)/tools/evalposefree --models models --collection $(COLLECTION) \
+	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 3 --unknown-count 16
+
+# Objects of no family (tools/gen/unknown.c): never part of the collection or the models,
+# generated on their own for the out-of-catalogue figures and the calibration.
+UNKNOWN_DIR := $(BUILD)/unknown
+$(UNKNOWN_DIR)/collection.json: $(BUILD)/tools/scanparse-gen
+	$(BUILD)/tools/scanparse-gen --out $(UNKNOWN_DIR) --families unknown --per-family 40 \
+	    --seed $(SEED) --format ply
+
+# The answer's confidence map and the families' size ranges (models/calibration.json,
+# models/sizes.json), refitted from the committed models and the seed (a few minutes);
+# run it again after `make models`.
+.PHONY: calibration
+calibration: $(BUILD)/tools/calibrate $(UNKNOWN_DIR)/collection.json \
+             $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
+	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --sizes models/sizes.json
+	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --unknown $(UNKNOWN_DIR) \
+	    --per-family 4 --unknown-count 16 --seed $(SEED) --out models/calibration.json
 
 # Debian's python3 (python3-torch lives there), whatever else comes first on PATH.
 PYTHON ?= $(if $(wildcard /usr/bin/python3),/usr/bin/python3,python3)

@@ -19,6 +19,7 @@
 #include <cJSON.h>
 
 #include "client.h"
+#include "frame.h"
 #include "gltf.h"
 #include "mesh.h"
 #include "meshio.h"
@@ -76,6 +77,10 @@ static void usage(FILE *f)
 "  --pose-matrix m00,m01,...,m33   (16 numbers, row-major, object to scan frame)\n"
 "  --pose-box cx,cy,cz,sx,sy,sz,yaw (an oriented box in a +Y-up scan frame)\n"
 "  --sensor-origin x,y,z\n"
+"  --up U           the scan's up: +y, +z (ROS), camera (optical frame), -y, -z, +x, -x\n"
+"                   or x,y,z; the yaw about it is then found (implies --frame auto)\n"
+"  --units U        m, cm, mm or auto (default: auto, by the scan's size)\n"
+"  --frame F        auto (without a pose, find up, yaw and scale) or canonical\n"
 "\n"
 "render options (no daemon needed):\n"
 "  --out FILE.png   the picture (default DIR/view.png, or DIR/STEM.view.png)\n"
@@ -458,6 +463,18 @@ static int cmd_job(args *a)
             printf("parse: %s (%s), energy %.5f, retrieved %s, %.1f ms in the daemon\n",
                    p->template_name, p->family, p->energy.total,
                    p->has_retrieved ? p->retrieved_shape : "nothing", p->total_ms);
+        if (!a->quiet && p->has_confidence) {
+            if (isfinite(p->confidence))
+                printf("match: %s, confidence %.2f\n", p->match_none ? "none (a guess)" : "best",
+                       p->confidence);
+            for (int i = 0; i < p->n_alternatives; i++)
+                printf("alternative %d: %s (%s), p %.2f\n", i + 1, p->alternatives[i].template_name,
+                       p->alternatives[i].family, p->alternatives[i].probability);
+        }
+        if (!a->quiet && p->has_frame)
+            printf("frame: up (%.3f %.3f %.3f) %s, yaw %.0f deg, units %s (%s)\n", p->frame.up[0],
+                   p->frame.up[1], p->frame.up[2], p->frame.up_source,
+                   p->frame.yaw * 180 / 3.14159265358979, p->frame.units, p->frame.units_source);
         if (p->point_labels && (rc = write_points(a, &cloud, p->point_labels, p->labels,
                                                   p->n_labels, a->out_dir, stem)))
             goto done;
@@ -748,6 +765,25 @@ int main(int argc, char **argv)
                 a.req.pose.size[k] = (float)d[3 + k];
             }
             a.req.pose.yaw = (float)d[6];
+        } else if ((strcmp(o, "--up") == 0 || strcmp(o, "--units") == 0 ||
+                    strcmp(o, "--frame") == 0) && type == SP_PROTO_T_PARSE) {
+            NEED_VALUE();
+            sp_error fe = {0};
+            sp_units u;
+            sp_frame_mode fm;
+            if (o[2] == 'u' && o[3] == 'p') {
+                if (sp_frame_parse_up(v, a.req.up, &fe))
+                    return die(EXIT_USAGE, "--up: %s", fe.msg);
+                a.req.has_up = 1;
+            } else if (o[2] == 'u') {
+                if (sp_units_parse(v, &u, &fe))
+                    return die(EXIT_USAGE, "--units: %s", fe.msg);
+                snprintf(a.req.parse.units, sizeof a.req.parse.units, "%s", v);
+            } else {
+                if (sp_frame_mode_parse(v, &fm, &fe))
+                    return die(EXIT_USAGE, "--frame: %s", fe.msg);
+                snprintf(a.req.parse.frame, sizeof a.req.parse.frame, "%s", v);
+            }
         } else if (strcmp(o, "--sensor-origin") == 0 && type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
             if (parse_numbers(v, d, 3))

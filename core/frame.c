@@ -303,13 +303,27 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
             }
         }
     }
+    float c[3] = {0, 0, 0}, d[3];
+    for (size_t i = 0; i < n; i++)
+        for (int k = 0; k < 3; k++)
+            c[k] += xyz[3 * i + k] / (float)n;
+    int has_dir = 0;
+    if (sensor) {
+        for (int k = 0; k < 3; k++)
+            d[k] = sensor[k] - c[k];
+        has_dir = unit3(d) == 0;
+    }
     for (int i = 0; i < out->n; i++) {
         const float *u = out->up[i];
-        out->prior[i] = given_up ? 1.0f
-                        : u[1] == 1 ? 1.0f
-                        : u[2] == 1 ? 0.95f
-                        : u[1] == -1 ? 0.6f
-                                     : 0.6f;
+        if (given_up)
+            out->prior[i] = 1.0f;
+        else if (has_dir) {
+            /* the sensor's elevation over this up's horizon: 5 to 60 degrees is how
+             * sensors look at objects; from the side or steeply above less often */
+            float e = asinf(fmaxf(-1.0f, fminf(1.0f, dot3(u, d)))) * 180 / PI_F;
+            out->prior[i] = e >= 5 && e <= 60 ? 1.0f : e > 60 ? 0.6f : 0.3f;
+        } else
+            out->prior[i] = u[1] == 1 ? 1.0f : u[2] == 1 ? 0.95f : 0.6f;
         float level[9];
         sp_frame_level(out->up[i], level);
         out->yaw0[i] = sp_frame_footprint_yaw(level, xyz, n);

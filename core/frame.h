@@ -25,8 +25,10 @@
  * Priors. The classifier was trained on upright scans only and is often as sure of an
  * upside-down or lying turn as of the upright one, so each candidate carries a prior, by
  * which its classifier probability is multiplied: the caller's +Y (mesh files, PCN,
- * ShapeNet) 1, +Z (ROS) 0.95, any other 0.6 (a given up: 1). Optical frames (-Y up) need
- * `up: camera` or a sensor origin to win over +Y reliably.
+ * ShapeNet) 1, +Z (ROS) 0.95, any other 0.6 (a given up: 1). With a sensor origin the
+ * prior is the sensor's instead: 1 where it sees the object from 5 to 60 degrees above the
+ * up's horizon, 0.6 from higher, 0.3 from lower. Optical frames (-Y up) need `up: camera`
+ * or a sensor origin to win over +Y reliably.
  *
  * Yaw. About each up, the level frame (sp_frame_level) and the yaw of the smallest
  * rectangle around the points seen from above (mod 90 degrees: man-made objects stand

@@ -343,7 +343,7 @@ void sp_parse_options_default(sp_parse_options *o)
     o->seed = 1;
     o->want_mesh = 1;
     o->exclude_shape = -1;
-    o->frame_fits = 4;
+    o->frame_fits = 2;
     /* auto is opt-in (a request's frame or up) until reports/posefree.json shows it
      * matches the canonical reading on canonical scans: today it does not (issue 13 notes) */
     o->frame = SP_FRAME_CANONICAL;
@@ -801,6 +801,7 @@ typedef struct {
     float pose[16];
     double log_scale;
     int hyp;
+    float prior;            /* of its up (core/frame.h); 1 for a given pose */
 } frame_choice;
 
 /* The frame of a scan without a pose (core/frame.h): up candidates, yaw hypotheses ranked
@@ -937,23 +938,73 @@ static int estimate_frame(const sp_models *m, const sp_scan_input *scan, const s
             order[j - 1] = t;
         }
     int want = o->frame_fits < 1 ? 1 : o->frame_fits > 8 ? 8 : o->frame_fits;
-    *n_choices = 0;
-    for (int i = 0; i < nh && *n_choices < want; i++) {
-        const hypothesis *h = &hyp[order[i]];
-        int near = 0;
-        for (int c = 0; c < *n_choices; c++) {
-            const hypothesis *g = &hyp[choices[c].hyp];
-            /* the fit arbitrates between turns about the best up (it cannot tell ups
-             * apart: a table fits a chair on its side as well as a chair fits it) */
-            near |= g->up != h->up || sp_frame_yaw_error_deg(g->yaw, h->yaw, 1) < 20;
+    /* the yaw about the best up by a quick fit of each turn's top cluster (two starts,
+     * 800 points): the fit's energy tells a chair's front from its side where the
+     * classifier, trained on upright scans at any yaw, often does not */
+    int bu = hyp[order[0]].up, bu2 = -1, n_turns = 0, turn[FRAME_MAX_HYP];
+    for (int i = 0; i < nh && bu2 < 0; i++)
+        if (hyp[order[i]].up != bu)
+            bu2 = hyp[order[i]].up;
+    double quick[FRAME_MAX_HYP];
+    /* the two best ups' turns; between ups the energy is weighed by the up's prior */
+    for (int i = 0; i < nh; i++)
+        if (hyp[order[i]].up == bu || hyp[order[i]].up == bu2)
+            turn[n_turns++] = order[i];
+    for (int i = 0; i < n_turns; i++) {
+        const hypothesis *h = &hyp[turn[i]];
+        const float *ph = prob + (size_t)turn[i] * k;
+        int best_c = -1;
+        for (int c = 0; c < k; c++)
+            if (family_allowed(m, c, scan->family) &&
+                size_gap(m, c, h->log_diag + log_unit) <= log(SIZE_GATE) &&
+                (best_c < 0 || ph[c] > ph[best_c]))
+                best_c = c;
+        quick[turn[i]] = INFINITY;
+        if (best_c < 0)
+            continue;
+        const sp_template *t = sp_catalogue_template(
+            &m->catalogue, m->db.template_names[m->db.clusters[best_c].template_index]);
+        float pose[16];
+        make_level_pose(&fc, h->up, h->yaw, 1.0, sub, n_sub, pose);
+        transform(pose, sub, n_sub, work);
+        sp_cloud cl = {0};
+        sp_fit_options fo;
+        sp_fit_options_default(&fo);
+        fo.starts = 2;
+        fo.seed = o->seed;
+        fo.cancel = o->cancel;
+        fo.inits = m->db.clusters[best_c].mean;
+        fo.n_inits = 1;
+        sp_fit_result r;
+        if ((rc = sp_cloud_prepare(work, n_sub, 800, o->seed, &cl, err)))
+            goto done;
+        rc = sp_fit_cloud(t, &cl, &fo, &r, err);
+        sp_cloud_clear(&cl);
+        if (rc)
+            goto done;
+        quick[turn[i]] = r.terms.total / fc.prior[h->up];
+    }
+    for (int i = 1; i < n_turns; i++)
+        for (int j = i; j > 0 && quick[turn[j]] < quick[turn[j - 1]]; j--) {
+            int t = turn[j];
+            turn[j] = turn[j - 1];
+            turn[j - 1] = t;
         }
+    *n_choices = 0;
+    for (int i = 0; i < n_turns && *n_choices < want; i++) {
+        const hypothesis *h = &hyp[turn[i]];
+        int near = 0;
+        for (int c = 0; c < *n_choices; c++)
+            near |= hyp[choices[c].hyp].up == h->up &&
+                    sp_frame_yaw_error_deg(hyp[choices[c].hyp].yaw, h->yaw, 1) < 20;
         if (near)
             continue;
         frame_choice *c = &choices[(*n_choices)++];
-        c->hyp = order[i];
+        c->hyp = turn[i];
+        c->prior = fc.prior[h->up];
         make_level_pose(&fc, h->up, h->yaw, scale, scan->xyz, n, c->pose);
         c->log_scale = h->log_diag + log_unit;
-        memcpy(prob_out + (size_t)(*n_choices - 1) * k, prob + (size_t)order[i] * k,
+        memcpy(prob_out + (size_t)(*n_choices - 1) * k, prob + (size_t)turn[i] * k,
                (size_t)k * sizeof *prob);
     }
     /* margins against the best of the others */
@@ -1122,6 +1173,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         /* a given pose, or the canonical frame; explicit units scale either */
         float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
         memcpy(choices[0].pose, scan->has_pose ? scan->pose : identity, sizeof choices[0].pose);
+        choices[0].prior = 1;
         double scale = opt->units == SP_UNITS_AUTO ? 1 : sp_units_scale(opt->units);
         for (int i = 0; i < 12; i++)
             choices[0].pose[i] *= (float)scale;
@@ -1185,8 +1237,9 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
             goto done;
         /* between turns of the same points the fit's energy decides (the selection score's
          * support term favours whichever turn hides more of the template; core/scene.h) */
-        if (c == 0 || r.terms.total < best_score) {
-            best_score = r.terms.total;
+        double weighed = r.terms.total / (choices[c].prior > 0 ? choices[c].prior : 1);
+        if (c == 0 || weighed < best_score) {
+            best_score = weighed;
             best = r;
             chosen = c;
             best_cands[0] = cands[best_cand];

@@ -65,7 +65,7 @@ void sp_pose_from_box(const float centre[3], const float size[3], float yaw, flo
 
 typedef struct {
     int top_k;              /* clusters to fit, default 3 */
-    int starts;             /* CMA-ES starts per fit, default 4 */
+    int starts;             /* CMA-ES starts per fit, default 2 */
     size_t max_points;      /* fitting budget, default 2000 */
     uint64_t seed;
     int want_mesh;          /* retrieve and deform a mesh (default 1) */
@@ -79,7 +79,7 @@ typedef struct {
     sp_units units;         /* the scan's unit; auto (default) chooses by size without a
                                pose, and means metres with one */
     int frame_fits;         /* frame hypotheses fitted after the classifier's ranking,
-                               default 4 */
+                               default 2 */
     const atomic_int *cancel; /* optional: non-zero stops the fits (SP_ECANCELED) */
 } sp_parse_options;
 

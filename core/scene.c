@@ -1,5 +1,7 @@
 #include "scene.h"
 
+#include "frame.h"
+
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -76,20 +78,7 @@ static int finite3(const float *p)
 
 void sp_scene_level_frame(const float up[3], float level[9])
 {
-    float x[3] = {1, 0, 0};
-    if (fabsf(up[0]) > 0.9f) /* +X nearly vertical: level +Z instead */
-        x[0] = 0, x[2] = 1;
-    float t = dot3(x, up);
-    for (int k = 0; k < 3; k++)
-        x[k] -= t * up[k];
-    float len = sqrtf(dot3(x, x));
-    for (int k = 0; k < 3; k++)
-        x[k] /= len;
-    float z[3] = {x[1] * up[2] - x[2] * up[1], x[2] * up[0] - x[0] * up[2],
-                  x[0] * up[1] - x[1] * up[0]};
-    memcpy(level, x, 3 * sizeof *x);
-    memcpy(level + 3, up, 3 * sizeof *up);
-    memcpy(level + 6, z, 3 * sizeof *z);
+    sp_frame_level(up, level); /* one level frame for scenes and pose-free parses */
 }
 
 void sp_scene_box_pose(const float level[9], const sp_scene_box *b, float pose[16])
@@ -292,31 +281,10 @@ static int select_points(const sp_scene_input *in, const sp_scene_result *sr,
 }
 
 /* The yaw (mod 90 degrees) of the smallest-area rectangle around the points seen from
- * above, in the level frame: 1-degree steps, then a 0.1-degree refinement. */
+ * above: core/frame.h's, the same as a pose-free parse uses. */
 static float footprint_yaw(const float level[9], const float *xyz, size_t n)
 {
-    size_t step = n > 4000 ? n / 4000 : 1;
-    float best_a = INFINITY, best = 0;
-    for (int pass = 0; pass < 2; pass++) {
-        float lo = pass ? best - 1.0f : 0.0f, hi = pass ? best + 1.0f : 90.0f;
-        float inc = pass ? 0.1f : 1.0f;
-        for (float deg = lo; deg < hi; deg += inc) {
-            float c = cosf(deg * PI_F / 180), s = sinf(deg * PI_F / 180);
-            float ulo = INFINITY, uhi = -INFINITY, vlo = INFINITY, vhi = -INFINITY;
-            for (size_t i = 0; i < n; i += step) {
-                const float *p = xyz + 3 * i;
-                float x = dot3(level, p), z = dot3(level + 6, p);
-                float u = c * x - s * z, v = s * x + c * z;
-                ulo = fminf(ulo, u), uhi = fmaxf(uhi, u), vlo = fminf(vlo, v), vhi = fmaxf(vhi, v);
-            }
-            float a = (uhi - ulo) * (vhi - vlo);
-            if (a < best_a) {
-                best_a = a;
-                best = deg;
-            }
-        }
-    }
-    return best * PI_F / 180;
+    return sp_frame_footprint_yaw(level, xyz, n);
 }
 
 /* The yaw (mod 90 degrees) the object's visible sides face, from the pixel normals of an

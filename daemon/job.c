@@ -286,6 +286,16 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
         po.max_points = (size_t)req->parse.max_points;
     po.want_mesh = req->parse.mesh;
     po.unscaled = req->parse.unscaled;
+    /* issue 13: the frame and unit (an up asks for the rest of the frame to be found) */
+    if (req->has_up) {
+        memcpy(scan.up, req->up, sizeof scan.up);
+        scan.has_up = 1;
+        po.frame = SP_FRAME_AUTO;
+    }
+    if (req->parse.frame[0])
+        sp_frame_mode_parse(req->parse.frame, &po.frame, NULL); /* checked by the decoder */
+    if (req->parse.units[0])
+        sp_units_parse(req->parse.units, &po.units, NULL);
     po.cancel = in->cancel;
     sp_parse_result *res = malloc(sizeof *res);
     sp_proto_parse_reply *r = calloc(1, sizeof *r);
@@ -306,6 +316,30 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     }
     const sp_template *t = sp_catalogue_template(sp_models_catalogue(models), res->template_name);
     parse_reply_from(in, res, t, r);
+    r->has_frame = 1;
+    r->frame.estimated = res->frame.estimated;
+    snprintf(r->frame.up_source, sizeof r->frame.up_source, "%s", res->frame.up_source);
+    memcpy(r->frame.up, res->frame.up, sizeof r->frame.up);
+    r->frame.yaw = res->frame.yaw;
+    snprintf(r->frame.units, sizeof r->frame.units, "%s", res->frame.units);
+    snprintf(r->frame.units_source, sizeof r->frame.units_source, "%s", res->frame.units_source);
+    r->frame.scale = res->frame.scale;
+    r->frame.up_margin = res->frame.estimated ? res->frame.up_margin : NAN;
+    r->frame.yaw_margin = res->frame.estimated ? res->frame.yaw_margin : NAN;
+    r->frame.scale_margin = res->frame.estimated ? res->frame.scale_margin : NAN;
+    r->has_confidence = 1;
+    r->confidence = res->confidence;
+    r->match_none = res->match_none;
+    r->n_alternatives = res->n_alternatives;
+    for (int i = 0; i < res->n_alternatives && i < 2; i++) {
+        snprintf(r->alternatives[i].family, sizeof r->alternatives[i].family, "%s",
+                 res->alternatives[i].family);
+        snprintf(r->alternatives[i].template_name, sizeof r->alternatives[i].template_name, "%s",
+                 res->alternatives[i].template_name);
+        r->alternatives[i].has_score = isfinite(res->alternatives[i].score);
+        r->alternatives[i].score = res->alternatives[i].score;
+        r->alternatives[i].probability = res->alternatives[i].probability;
+    }
     if (req->parse.labels) {
         r->point_labels = malloc(4 * req->n_points + 4);
         if (!r->point_labels) {

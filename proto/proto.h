@@ -141,6 +141,8 @@ typedef struct {
     int max_points;
     int mesh, labels;
     int unscaled;      /* the points are not in metres: size neither gates nor ranks */
+    char units[8];     /* "m", "cm", "mm", "auto", or "" (not given: auto) */
+    char frame[12];    /* "auto", "canonical", or "" (not given) */
 } sp_proto_parse_options;
 
 enum { SP_PROTO_POSE_NONE = 0, SP_PROTO_POSE_MATRIX, SP_PROTO_POSE_BOX };
@@ -351,6 +353,27 @@ typedef struct {
     float *vertices;         /* 3 n_vertices, owned */
     uint32_t *faces;         /* 3 n_faces, owned */
     int32_t *face_labels;    /* n_faces, owned */
+    /* the frame used and the answer's trust (PROTOCOL.md, parse reply; absent from older
+     * daemons: has_frame 0, has_confidence 0) */
+    int has_frame;
+    struct {
+        int estimated;
+        char up_source[16];
+        float up[3], yaw;
+        char units[12], units_source[8];
+        double scale;
+        float up_margin, yaw_margin, scale_margin;   /* NAN when not estimated */
+    } frame;
+    int has_confidence;
+    double confidence;
+    int match_none;          /* "match": "none" */
+    int n_alternatives;
+    struct {
+        char family[SP_PROTO_NAME_MAX], template_name[SP_PROTO_NAME_MAX];
+        int has_score;
+        double score;
+        float probability;
+    } alternatives[2];
 } sp_proto_parse_reply;
 
 /* One object of a scene reply: its result in the scene's frame, or why it has none. */

@@ -367,6 +367,40 @@ int sp_proto_encode_parse_reply(const char *job, const sp_proto_parse_reply *r,
         ADD(root, "mesh", m);
     }
     ADD(root, "labels", encode_strings(r->labels[0], sizeof r->labels[0], r->n_labels));
+    if (r->has_frame) {
+        cJSON *fr = cJSON_CreateObject();
+        ADD(fr, "estimated", cJSON_CreateBool(r->frame.estimated));
+        ADD(fr, "up", pj_floats(r->frame.up, 3));
+        ADD(fr, "up_source", cJSON_CreateString(r->frame.up_source));
+        ADD(fr, "yaw", pj_float(r->frame.yaw));
+        ADD(fr, "units", cJSON_CreateString(r->frame.units));
+        ADD(fr, "units_source", cJSON_CreateString(r->frame.units_source));
+        ADD(fr, "scale", NUM(r->frame.scale));
+        ADD(fr, "up_margin", isfinite(r->frame.up_margin) ? pj_float(r->frame.up_margin) : cJSON_CreateNull());
+        ADD(fr, "yaw_margin", isfinite(r->frame.yaw_margin) ? pj_float(r->frame.yaw_margin) : cJSON_CreateNull());
+        ADD(fr, "scale_margin", isfinite(r->frame.scale_margin) ? pj_float(r->frame.scale_margin) : cJSON_CreateNull());
+        ADD(root, "frame", fr);
+    }
+    if (r->has_confidence) {
+        ADD(root, "confidence", isfinite(r->confidence) ? NUM(r->confidence) : cJSON_CreateNull());
+        ADD(root, "match", cJSON_CreateString(r->match_none ? "none" : "best"));
+        cJSON *al = cJSON_CreateArray();
+        bad |= !al;
+        for (int i = 0; al && i < r->n_alternatives && i < 2; i++) {
+            cJSON *o = cJSON_CreateObject();
+            int b2 = !o;
+            b2 |= pj_add(o, "family", cJSON_CreateString(r->alternatives[i].family));
+            b2 |= pj_add(o, "template", cJSON_CreateString(r->alternatives[i].template_name));
+            b2 |= pj_add(o, "score", r->alternatives[i].has_score ? NUM(r->alternatives[i].score)
+                                                                  : cJSON_CreateNull());
+            b2 |= pj_add(o, "probability", pj_float(r->alternatives[i].probability));
+            if (b2 || !cJSON_AddItemToArray(al, o)) {
+                cJSON_Delete(o);
+                bad = 1;
+            }
+        }
+        ADD(root, "alternatives", al);
+    }
     ADD(root, "models", encode_models(&r->models));
     cJSON *tm = cJSON_CreateObject();
     ADD(tm, "queue", NUM(r->queue_ms));
@@ -714,6 +748,72 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
         if ((rc = read_int_frame(&frames[k++], r->n_faces, "mesh_face_labels", -1, r->n_labels,
                                  &r->face_labels, err)))
             return rc;
+    }
+    /* issue 13's fields: optional (older daemons leave them out) */
+    const cJSON *fr = cJSON_GetObjectItemCaseSensitive(root, "frame");
+    if (fr && !cJSON_IsNull(fr)) {
+        if (!cJSON_IsObject(fr))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "frame: expected an object");
+        double up[3], sc;
+        const cJSON *est = cJSON_GetObjectItemCaseSensitive(fr, "estimated");
+        if ((rc = pj_numbers(fr, "frame", "up", 1, 3, -2, 2, up, NULL, err)) ||
+            (rc = pj_string(fr, "frame", "up_source", 1, r->frame.up_source,
+                            sizeof r->frame.up_source, NULL, NULL, err)) ||
+            (rc = pj_get_float(fr, "frame", "yaw", &r->frame.yaw, err)) ||
+            (rc = pj_string(fr, "frame", "units", 1, r->frame.units, sizeof r->frame.units, NULL,
+                            NULL, err)) ||
+            (rc = pj_string(fr, "frame", "units_source", 1, r->frame.units_source,
+                            sizeof r->frame.units_source, NULL, NULL, err)) ||
+            (rc = get_d(fr, "frame", "scale", 1e-9, 1e9, &sc, err)))
+            return rc;
+        for (int q = 0; q < 3; q++)
+            r->frame.up[q] = (float)up[q];
+        r->frame.scale = sc;
+        r->frame.estimated = cJSON_IsTrue(est);
+        const char *mn[3] = {"up_margin", "yaw_margin", "scale_margin"};
+        float *mv[3] = {&r->frame.up_margin, &r->frame.yaw_margin, &r->frame.scale_margin};
+        for (int q = 0; q < 3; q++) {
+            const cJSON *x = cJSON_GetObjectItemCaseSensitive(fr, mn[q]);
+            *mv[q] = NAN;
+            if (x && !cJSON_IsNull(x) && (rc = pj_get_float(fr, "frame", mn[q], mv[q], err)))
+                return rc;
+        }
+        r->has_frame = 1;
+    }
+    const cJSON *match = cJSON_GetObjectItemCaseSensitive(root, "match");
+    if (match) {
+        if (!cJSON_IsString(match) || (strcmp(match->valuestring, "none") &&
+                                       strcmp(match->valuestring, "best")))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "match: expected \"best\" or \"none\"");
+        r->match_none = !strcmp(match->valuestring, "none");
+        r->has_confidence = 1;
+        const cJSON *cf = cJSON_GetObjectItemCaseSensitive(root, "confidence");
+        r->confidence = NAN;
+        if (cf && !cJSON_IsNull(cf) && (rc = get_d(root, "", "confidence", 0, 1, &r->confidence, err)))
+            return rc;
+        const cJSON *al;
+        if ((rc = pj_array(root, "", "alternatives", 0, 2, &al, &r->n_alternatives, err)))
+            return rc;
+        int q = 0;
+        for (const cJSON *a = al ? al->child : NULL; a; a = a->next, q++) {
+            char where[32];
+            snprintf(where, sizeof where, "alternatives[%d]", q);
+            if (!cJSON_IsObject(a))
+                return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected an object", where);
+            const cJSON *sc = cJSON_GetObjectItemCaseSensitive(a, "score");
+            double p = 0;
+            if ((rc = pj_string(a, where, "family", 1, r->alternatives[q].family,
+                                sizeof r->alternatives[q].family, NULL, NULL, err)) ||
+                (rc = pj_string(a, where, "template", 1, r->alternatives[q].template_name,
+                                sizeof r->alternatives[q].template_name, NULL, NULL, err)) ||
+                (rc = get_d(a, where, "probability", 0, 1, &p, err)))
+                return rc;
+            r->alternatives[q].probability = (float)p;
+            r->alternatives[q].has_score = sc && !cJSON_IsNull(sc);
+            if (r->alternatives[q].has_score &&
+                (rc = get_d(a, where, "score", -BIG, BIG, &r->alternatives[q].score, err)))
+                return rc;
+        }
     }
     return 0;
 }

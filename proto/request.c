@@ -42,11 +42,11 @@ static const char *const fields_fit[] = {"v",       "type",        "job", "templ
                                          "options", "deadline_ms", NULL};
 static const char *const fields_parse[] = {"v",    "type",          "job",     "points", "family",
                                            "pose", "sensor_origin", "options", "deadline_ms",
-                                           NULL};
+                                           "up", NULL};
 static const char *const fields_fit_options[] = {"seed", "starts", "restarts", "max_evals",
                                                  "max_points", NULL};
 static const char *const fields_parse_options[] = {"top_k", "seed",   "max_points", "mesh",
-                                                   "labels", "unscaled", NULL};
+                                                   "labels", "unscaled", "units", "frame", NULL};
 static const char *const fields_pose[] = {"matrix", "box", NULL};
 static const char *const fields_scene[] = {"v", "type", "job", "points", "width", "height",
                                            "boxes", "up", "options", "deadline_ms", NULL};
@@ -211,6 +211,16 @@ static int decode_parse(const cJSON *root, const sp_proto_limits *lim, sp_proto_
         for (int i = 0; i < 3; i++)
             r->sensor_origin[i] = (float)o3[i];
     }
+    /* the scan's up (issue 13): a direction, any length but not zero */
+    if ((rc = pj_numbers(root, "", "up", 0, 3, -1e9, 1e9, o3, &has, err)))
+        return rc;
+    if (has) {
+        if (!(o3[0] * o3[0] + o3[1] * o3[1] + o3[2] * o3[2] > 1e-12))
+            return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "up: a zero vector has no direction");
+        r->has_up = 1;
+        for (int i = 0; i < 3; i++)
+            r->up[i] = (float)o3[i];
+    }
     const cJSON *o;
     if ((rc = pj_object(root, "", "options", 0, &o, err)))
         return rc;
@@ -225,8 +235,19 @@ static int decode_parse(const cJSON *root, const sp_proto_limits *lim, sp_proto_
                          err)) ||
         (rc = pj_bool(o, "options", "mesh", 0, &r->parse.mesh, NULL, err)) ||
         (rc = pj_bool(o, "options", "labels", 0, &r->parse.labels, NULL, err)) ||
-        (rc = pj_bool(o, "options", "unscaled", 0, &r->parse.unscaled, NULL, err)))
+        (rc = pj_bool(o, "options", "unscaled", 0, &r->parse.unscaled, NULL, err)) ||
+        (rc = pj_string(o, "options", "units", 0, r->parse.units, sizeof r->parse.units, NULL,
+                        NULL, err)) ||
+        (rc = pj_string(o, "options", "frame", 0, r->parse.frame, sizeof r->parse.frame, NULL,
+                        NULL, err)))
         return rc;
+    if (r->parse.units[0] && strcmp(r->parse.units, "m") && strcmp(r->parse.units, "cm") &&
+        strcmp(r->parse.units, "mm") && strcmp(r->parse.units, "auto"))
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD,
+                             "options.units: \"%s\", must be m, cm, mm or auto", r->parse.units);
+    if (r->parse.frame[0] && strcmp(r->parse.frame, "auto") && strcmp(r->parse.frame, "canonical"))
+        return sp_proto_fail(err, SP_PROTO_BAD_FIELD,
+                             "options.frame: \"%s\", must be auto or canonical", r->parse.frame);
     r->parse.top_k = (int)top_k;
     r->parse.seed = (uint64_t)seed;
     r->parse.max_points = (int)mp;
@@ -484,6 +505,10 @@ static cJSON *encode_parse_options(const sp_proto_parse_options *o)
         bad |= pj_add(obj, "labels", cJSON_CreateFalse());
     if (o->unscaled)
         bad |= pj_add(obj, "unscaled", cJSON_CreateTrue());
+    if (o->units[0])
+        bad |= pj_add(obj, "units", cJSON_CreateString(o->units));
+    if (o->frame[0])
+        bad |= pj_add(obj, "frame", cJSON_CreateString(o->frame));
     if (bad) {
         cJSON_Delete(obj);
         return NULL;
@@ -608,6 +633,8 @@ int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_pro
             bad |= pj_add(root, "pose", encode_pose(&r->pose));
         if (r->has_sensor_origin)
             bad |= pj_add(root, "sensor_origin", pj_floats(r->sensor_origin, 3));
+        if (r->has_up)
+            bad |= pj_add(root, "up", pj_floats(r->up, 3));
         bad |= add_nonempty(root, "options", encode_parse_options(&r->parse));
         if (r->deadline_ms)
             bad |= pj_add(root, "deadline_ms", pj_num((double)r->deadline_ms));

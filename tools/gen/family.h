@@ -36,6 +36,7 @@ typedef struct {
 
 extern const sp_gen_family sp_gen_chair, sp_gen_sofa, sp_gen_bench, sp_gen_table, sp_gen_desk,
     sp_gen_dresser, sp_gen_monitor, sp_gen_mug, sp_gen_lamp, sp_gen_airplane;
+extern const sp_gen_family sp_gen_unknown; /* no family: never counted (gen.c) */
 
 /* Faces emitted from now on get label slot k (an index into the family's labels, which
  * are registered in the mesh in that order, so the slot is the mesh label index). */

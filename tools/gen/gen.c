@@ -12,6 +12,20 @@ static const sp_gen_family *const families[] = {
 };
 #define N_FAMILIES ((int)(sizeof families / sizeof families[0]))
 
+/* Shapes of no family (issue 13: objects a parse must answer "none" to). Reachable by name
+ * (sp_gen_family_find) at indices from N_FAMILIES on, but not counted by
+ * sp_gen_family_count, so nothing that walks the families (the default collection, and
+ * so the models) ever makes one unless asked for by name. */
+static const sp_gen_family *const extras[] = {&sp_gen_unknown};
+#define N_EXTRAS ((int)(sizeof extras / sizeof extras[0]))
+
+static const sp_gen_family *family_at(int i)
+{
+    return i >= 0 && i < N_FAMILIES ? families[i]
+           : i >= N_FAMILIES && i < N_FAMILIES + N_EXTRAS ? extras[i - N_FAMILIES]
+                                                          : NULL;
+}
+
 int sp_gen_family_count(void)
 {
     return N_FAMILIES;
@@ -19,36 +33,36 @@ int sp_gen_family_count(void)
 
 const char *sp_gen_family_name(int i)
 {
-    return i >= 0 && i < N_FAMILIES ? families[i]->name : NULL;
+    return family_at(i) ? family_at(i)->name : NULL;
 }
 
 int sp_gen_family_find(const char *name)
 {
-    for (int i = 0; name && i < N_FAMILIES; i++)
-        if (strcmp(families[i]->name, name) == 0)
+    for (int i = 0; name && i < N_FAMILIES + N_EXTRAS; i++)
+        if (strcmp(family_at(i)->name, name) == 0)
             return i;
     return -1;
 }
 
 int sp_gen_family_labels(int family, const char *const **labels)
 {
-    if (family < 0 || family >= N_FAMILIES)
+    if (!family_at(family))
         return 0;
     if (labels)
-        *labels = families[family]->labels;
-    return families[family]->n_labels;
+        *labels = family_at(family)->labels;
+    return family_at(family)->n_labels;
 }
 
 int sp_gen_style_count(int family)
 {
-    return family >= 0 && family < N_FAMILIES ? families[family]->n_styles : 0;
+    return family_at(family) ? family_at(family)->n_styles : 0;
 }
 
 const sp_gen_style *sp_gen_style_at(int family, int i)
 {
-    if (family < 0 || family >= N_FAMILIES || i < 0 || i >= families[family]->n_styles)
+    if (!family_at(family) || i < 0 || i >= family_at(family)->n_styles)
         return NULL;
-    return &families[family]->styles[i];
+    return &family_at(family)->styles[i];
 }
 
 int sp_gen_pick(sp_gen_ctx *g, const double *w, int n)
@@ -86,10 +100,10 @@ int sp_gen_shape(int family, int index, uint64_t seed, const char *style, sp_mes
                  sp_gen_info *info, sp_error *err)
 {
     sp_mesh_init(out);
-    if (family < 0 || family >= N_FAMILIES)
+    if (!family_at(family))
         return sp_fail(err, SP_EINVAL, "gen: family %d out of range (%d families)", family,
                        N_FAMILIES);
-    const sp_gen_family *fam = families[family];
+    const sp_gen_family *fam = family_at(family);
     if (index < 0)
         return sp_fail(err, SP_EINVAL, "gen: %s: index %d is negative", fam->name, index);
     int forced = -1;

@@ -167,18 +167,23 @@ class Client:
 
     def parse(self, points, family=None, pose_matrix=None, pose_box=None, sensor_origin=None,
               top_k=None, seed=None, max_points=None, mesh=None, labels=None, unscaled=None,
-              job=None):
+              up=None, units=None, frame=None, job=None):
         """Template, part labels and mesh of a partial scan -> ParseResult.
 
         points: (n, 3) in the scan's frame; pose_matrix: 4x4 (object -> scan frame, rigid);
         pose_box: (centre[3], size[3], yaw radians) in a +Y-up scan frame; results come
         back in the scan's frame; unscaled=True: the points are not in metres (PCN's
-        normalised scans), so size is no evidence."""
+        normalised scans), so size is no evidence. Without a pose: up ('+z' for ROS frames,
+        'camera' for optical frames, '+y', or a vector) has the yaw found about it, frame
+        ('auto' or 'canonical') says whether to find the frame at all, units ('m', 'cm',
+        'mm', 'auto'); the result's frame, confidence, match and alternatives say what was
+        found and how sure it is."""
         job = job or self.job_id("parse")
         frames = protocol.parse_request(job, points, family=family, pose_matrix=pose_matrix,
                                         pose_box=pose_box, sensor_origin=sensor_origin,
                                         top_k=top_k, seed=seed, max_points=max_points,
-                                        mesh=mesh, labels=labels, unscaled=unscaled)
+                                        mesh=mesh, labels=labels, unscaled=unscaled,
+                                        up=up, units=units, frame=frame)
         header, arrays = self._checked(frames, job, "parse")
         return ParseResult(header, arrays)
 

@@ -123,9 +123,13 @@ def _finite(name, values, count):
     return [float(x) for x in a]
 
 
+UP_NAMES = {"+y": [0, 1, 0], "-y": [0, -1, 0], "+z": [0, 0, 1], "-z": [0, 0, -1],
+            "+x": [1, 0, 0], "-x": [-1, 0, 0], "camera": [0, -1, 0], "ros": [0, 0, 1]}
+
+
 def parse_request(job, points, family=None, pose_matrix=None, pose_box=None,
-                  sensor_origin=None, **options):
-    n, frame = points_frame(points)
+                  sensor_origin=None, up=None, units=None, frame=None, **options):
+    n, frame_bytes = points_frame(points)
     h = {"v": VERSION, "type": "parse", "job": check_job(job), "points": n}
     if family is not None:
         if not isinstance(family, str) or not family:
@@ -142,10 +146,26 @@ def parse_request(job, points, family=None, pose_matrix=None, pose_box=None,
                              "yaw": _finite("pose_box yaw", [yaw], 1)[0]}}
     if sensor_origin is not None:
         h["sensor_origin"] = _finite("sensor_origin", sensor_origin, 3)
+    if up is not None:
+        v = UP_NAMES.get(up) if isinstance(up, str) else up
+        if v is None:
+            raise ValueError(f"up: {up!r}: a vector or one of {', '.join(UP_NAMES)}")
+        v = _finite("up", v, 3)
+        if not any(v):
+            raise ValueError("up: a zero vector has no direction")
+        h["up"] = v
     opts = _options(PARSE_OPTIONS, options)
+    if units is not None:
+        if units not in ("m", "cm", "mm", "auto"):
+            raise ValueError("units: m, cm, mm or auto")
+        opts["units"] = units
+    if frame is not None:
+        if frame not in ("auto", "canonical"):
+            raise ValueError("frame: auto or canonical")
+        opts["frame"] = frame
     if opts:
         h["options"] = opts
-    return encode(h, [frame])
+    return encode(h, [frame_bytes])
 
 
 def peek_job(frame):

@@ -45,6 +45,12 @@ class ParseResult(_Result):
         self.to_caller = np.asarray(m, dtype=np.float64).reshape(4, 4) if m else np.eye(4)
         self.clusters = list(header.get("clusters", []))
         self.retrieved = header.get("retrieved")
+        # issue 13: the frame used, the calibrated confidence, "best" or "none", and the
+        # next answers (None / [] from daemons before them)
+        self.frame = header.get("frame")
+        self.confidence = header.get("confidence")
+        self.match = header.get("match")
+        self.alternatives = list(header.get("alternatives") or [])
         v, f = arrays.get("mesh_vertices"), arrays.get("mesh_faces")
         self.vertices = v.reshape(-1, 3) if v is not None else None
         self.faces = f.reshape(-1, 3) if f is not None else None

@@ -295,6 +295,20 @@ class ParseDaemonTest(unittest.TestCase):
                 c.parse(self.points, family="spaceship")
             self.assertEqual(e.exception.code, "unknown_family")
 
+    def test_parse_of_a_z_up_scan_with_up_reports_its_frame(self):
+        # the chair turned Z-up as ROS frames are: (x, y, z) -> (x, -z, y)
+        p = np.asarray(self.points, dtype=np.float32)
+        zup = np.c_[p[:, 0], -p[:, 2], p[:, 1]]
+        with sp.Client(self.daemon.endpoint, timeout=WAIT_S) as c:
+            r = c.parse(zup, up="+z", mesh=False, unscaled=True, seed=7)
+            self.assertEqual(r.family, "chair")
+            self.assertEqual(r.frame["up_source"], "given")
+            np.testing.assert_allclose(r.frame["up"], [0, 0, 1], atol=1e-6)
+            self.assertIn(r.match, ("best", "none"))
+            self.assertLessEqual(len(r.alternatives), 2)
+            with self.assertRaises(ValueError):
+                c.parse(zup, units="feet")
+
 
 if __name__ == "__main__":
     unittest.main()

@@ -1,0 +1,341 @@
+/* calibrate - the trust map of a parse's answer (issue 13), refitted by one command from
+ * the committed models and a seed (make calibration):
+ *
+ *   calibrate [--models DIR] [--collection DIR] [--unknown DIR] [--per-family N]
+ *             [--unknown-count N] [--seed S] [--out FILE] [--sizes FILE]
+ *
+ * --sizes FILE (models/sizes.json): each family's real-world size range, the smallest and
+ * largest bounding-box diagonal (metres) of its collection shapes as the cluster database
+ * records them; what `units: auto` compares a scan's extent with.
+ *
+ * --out FILE (models/calibration.json): a logistic map from an answer's features
+ * (sp_parse_result.features: top cluster probability, family margin, log10 fit energy,
+ * unsupported share) to P(family right), fitted by Newton's method (L2 1e-3) on held-out
+ * scans of the calibration half (tools/lib/posefree.h: never the half evalposefree
+ * measures), each handed over in one of the six conditions in turn and parsed without a
+ * pose; and none_threshold, the largest confidence under which at most 4% of those known
+ * scans fall (so that "none" is said of few known objects), reported with the share of
+ * objects of no family (scanparse-gen --families unknown, shapes 20 and on: evalposefree
+ * uses the first ones) it flags. */
+#include <cJSON.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "clusterdb.h"
+#include "dataset.h"
+#include "meshio.h"
+#include "pipeline.h"
+#include "posefree.h"
+#include "progress.h"
+
+#define NF 4
+#define KNOWN_FLAG_SHARE 0.04
+#define UNKNOWN_FIRST 20
+
+typedef struct {
+    double x[NF];
+    int right, unknown;
+} sample;
+
+static double sigmoid(double z)
+{
+    return 1 / (1 + exp(-z));
+}
+
+/* Solves a (n x n, row-major, overwritten) x = b by Gaussian elimination with pivoting. */
+static int solve(int n, double *a, double *b)
+{
+    for (int c = 0; c < n; c++) {
+        int p = c;
+        for (int r = c + 1; r < n; r++)
+            if (fabs(a[r * n + c]) > fabs(a[p * n + c]))
+                p = r;
+        if (fabs(a[p * n + c]) < 1e-12)
+            return -1;
+        for (int k = 0; k < n; k++) {
+            double t = a[c * n + k];
+            a[c * n + k] = a[p * n + k];
+            a[p * n + k] = t;
+        }
+        double t = b[c];
+        b[c] = b[p];
+        b[p] = t;
+        for (int r = c + 1; r < n; r++) {
+            double f = a[r * n + c] / a[c * n + c];
+            for (int k = c; k < n; k++)
+                a[r * n + k] -= f * a[c * n + k];
+            b[r] -= f * b[c];
+        }
+    }
+    for (int r = n - 1; r >= 0; r--) {
+        for (int k = r + 1; k < n; k++)
+            b[r] -= a[r * n + k] * b[k];
+        b[r] /= a[r * n + r];
+    }
+    return 0;
+}
+
+/* Logistic regression (weights w[0..NF), bias w[NF]) on the known samples. */
+static void fit_logistic(const sample *s, int n, double *w)
+{
+    enum { D = NF + 1 };
+    memset(w, 0, D * sizeof *w);
+    for (int it = 0; it < 50; it++) {
+        double h[D * D] = {0}, g[D] = {0};
+        for (int i = 0; i < n; i++) {
+            if (s[i].unknown)
+                continue;
+            double x[D];
+            memcpy(x, s[i].x, NF * sizeof *x);
+            x[NF] = 1;
+            double z = 0;
+            for (int k = 0; k < D; k++)
+                z += w[k] * x[k];
+            double p = sigmoid(z), r = p - s[i].right, q = p * (1 - p);
+            for (int a = 0; a < D; a++) {
+                g[a] += r * x[a];
+                for (int b = 0; b < D; b++)
+                    h[a * D + b] += q * x[a] * x[b];
+            }
+        }
+        for (int a = 0; a < NF; a++) { /* L2, not on the bias */
+            g[a] += 1e-3 * w[a];
+            h[a * D + a] += 1e-3;
+        }
+        if (solve(D, h, g))
+            break;
+        double step = 0;
+        for (int a = 0; a < D; a++) {
+            w[a] -= g[a];
+            step += fabs(g[a]);
+        }
+        if (step < 1e-8)
+            break;
+    }
+}
+
+static double confidence(const double *w, const double *x)
+{
+    double z = w[NF];
+    for (int k = 0; k < NF; k++)
+        z += w[k] * x[k];
+    return sigmoid(z);
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static int write_json(const char *path, cJSON *root)
+{
+    char *text = cJSON_Print(root);
+    FILE *f = fopen(path, "w");
+    int ok = f && text && fputs(text, f) >= 0 && fputc('\n', f) != EOF;
+    if (f && fclose(f))
+        ok = 0;
+    free(text);
+    return ok ? 0 : -1;
+}
+
+int main(int argc, char **argv)
+{
+    const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
+               *out = NULL, *sizes = NULL;
+    int per_family = 4, n_unknown = 16;
+    uint64_t seed = 2018;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--help")) {
+            printf("usage: calibrate [--models DIR] [--collection DIR] [--unknown DIR]\n"
+                   "                 [--per-family N] [--unknown-count N] [--seed S]\n"
+                   "                 [--out FILE] [--sizes FILE]\n");
+            return 0;
+        }
+        if (!v) {
+            fprintf(stderr, "calibrate: %s needs a value\n", a);
+            return 2;
+        }
+        i++;
+        if (!strcmp(a, "--models")) models_dir = v;
+        else if (!strcmp(a, "--collection")) collection = v;
+        else if (!strcmp(a, "--unknown")) unknown = v;
+        else if (!strcmp(a, "--per-family")) per_family = atoi(v);
+        else if (!strcmp(a, "--unknown-count")) n_unknown = atoi(v);
+        else if (!strcmp(a, "--seed")) seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--out")) out = v;
+        else if (!strcmp(a, "--sizes")) sizes = v;
+        else {
+            fprintf(stderr, "calibrate: unknown option %s\n", a);
+            return 2;
+        }
+    }
+    sp_error err = {0};
+    char path[1400];
+    snprintf(path, sizeof path, "%.1000s/clusters.db", models_dir);
+    sp_cdb db;
+    if (sp_cdb_read(path, &db, &err)) {
+        fprintf(stderr, "calibrate: %s\n", err.msg);
+        return 1;
+    }
+    if (sizes) {
+        cJSON *root = cJSON_CreateObject(), *fams = cJSON_AddObjectToObject(root, "families");
+        cJSON_AddStringToObject(root, "measure", "bounding-box diagonal of the collection "
+                                "shapes (metres), from clusters.db (tools/calibrate --sizes)");
+        for (int i = 0; i < db.n_shapes; i++) {
+            const char *f = db.shapes[i].family;
+            double d = db.shapes[i].frame_scale;
+            cJSON *o = cJSON_GetObjectItemCaseSensitive(fams, f);
+            if (!o) {
+                o = cJSON_AddObjectToObject(fams, f);
+                cJSON_AddNumberToObject(o, "min_m", d);
+                cJSON_AddNumberToObject(o, "max_m", d);
+                cJSON_AddNumberToObject(o, "shapes", 0);
+            }
+            cJSON *lo = cJSON_GetObjectItem(o, "min_m"), *hi = cJSON_GetObjectItem(o, "max_m"),
+                  *n = cJSON_GetObjectItem(o, "shapes");
+            cJSON_SetNumberValue(lo, fmin(lo->valuedouble, d));
+            cJSON_SetNumberValue(hi, fmax(hi->valuedouble, d));
+            cJSON_SetNumberValue(n, n->valuedouble + 1);
+        }
+        int bad = write_json(sizes, root);
+        cJSON_Delete(root);
+        if (bad) {
+            fprintf(stderr, "calibrate: cannot write %s\n", sizes);
+            return 1;
+        }
+        printf("wrote %s\n", sizes);
+    }
+    if (!out) {
+        sp_cdb_clear(&db);
+        return 0;
+    }
+    sp_models *m = sp_models_load(models_dir, collection, &err);
+    if (!m) {
+        fprintf(stderr, "calibrate: %s\n", err.msg);
+        return 1;
+    }
+    const sp_catalogue *cat = sp_models_catalogue(m);
+    int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
+    sample *smp = calloc((size_t)db.n_shapes + (size_t)n_unknown + 1, sizeof *smp);
+    if (!pick || !smp)
+        return 1;
+    for (int i = 0; i < db.n_shapes; i++) {
+        if (!sp_dataset_split_of(db.shapes[i].id) || sp_pf_half(db.shapes[i].id) != 0)
+            continue;
+        int same = 0;
+        for (int k = 0; k < n_pick; k++)
+            same += !strcmp(db.shapes[pick[k]].family, db.shapes[i].family);
+        if (same < per_family)
+            pick[n_pick++] = i;
+    }
+    int ns = 0, rc = 0;
+    sp_progress pr;
+    sp_progress_start(&pr, "calibrate", n_pick + (unknown ? n_unknown : 0), 0);
+    for (int k = 0; k < n_pick && !rc; k++) {
+        const sp_cdb_shape *s = &db.shapes[pick[k]];
+        sp_mesh mesh;
+        snprintf(path, sizeof path, "%.1000s/%.300s", collection, s->source);
+        if ((rc = sp_mesh_read(path, &mesh, &err)))
+            break;
+        sp_pf_transform t;
+        uint64_t sd = seed + 131u * (uint64_t)pick[k];
+        sp_pf_condition(k % PF_CONDITIONS, sd, &t);
+        sp_parse_options po;
+        sp_parse_options_default(&po);
+        po.exclude_shape = pick[k];
+        po.frame = SP_FRAME_AUTO;
+        po.want_mesh = 0;
+        sp_pf_outcome o;
+        rc = sp_pf_run(m, &mesh, sp_catalogue_family(cat, s->family), s->family,
+                       sp_pf_yaw_fold(s->type), &t, &po, sd, &o, &err);
+        if (!rc) {
+            memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
+            smp[ns++].right = o.family_right;
+        }
+        sp_mesh_clear(&mesh);
+        sp_progress_update(&pr, k + 1);
+    }
+    for (int u = 0; unknown && u < n_unknown && !rc; u++) {
+        sp_mesh mesh;
+        snprintf(path, sizeof path, "%.1000s/unknown/unknown_%04d.ply", unknown, UNKNOWN_FIRST + u);
+        if ((rc = sp_mesh_read(path, &mesh, &err)))
+            break;
+        sp_pf_transform t;
+        sp_pf_condition(u % PF_CONDITIONS, seed + 17u * (uint64_t)u, &t);
+        sp_parse_options po;
+        sp_parse_options_default(&po);
+        po.frame = SP_FRAME_AUTO;
+        po.want_mesh = 0;
+        sp_pf_outcome o;
+        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, &t, &po, seed + 17u * (uint64_t)u, &o, &err);
+        if (!rc) {
+            memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
+            smp[ns++].unknown = 1;
+        }
+        sp_mesh_clear(&mesh);
+        sp_progress_update(&pr, n_pick + u + 1);
+    }
+    if (rc) {
+        fprintf(stderr, "calibrate: %s\n", err.msg);
+        return 1;
+    }
+    sp_progress_finish(&pr);
+    double w[NF + 1];
+    fit_logistic(smp, ns, w);
+    /* the threshold: at most KNOWN_FLAG_SHARE of the known scans under it */
+    int nk = 0, nu = 0, right = 0;
+    double *ck = malloc(((size_t)ns + 1) * sizeof *ck);
+    for (int i = 0; ck && i < ns; i++)
+        if (!smp[i].unknown) {
+            ck[nk++] = confidence(w, smp[i].x);
+            right += smp[i].right;
+        } else
+            nu++;
+    qsort(ck, (size_t)nk, sizeof *ck, cmp_double);
+    int allowed = (int)floor(KNOWN_FLAG_SHARE * nk);
+    double thr = nk ? (allowed > 0 ? 0.5 * (ck[allowed - 1] + ck[allowed]) : 0.5 * ck[0]) : 0;
+    int kf = 0, uf = 0;
+    for (int i = 0; i < ns; i++) {
+        int flag = confidence(w, smp[i].x) < thr;
+        if (smp[i].unknown)
+            uf += flag;
+        else
+            kf += flag;
+    }
+    free(ck);
+    cJSON *root = cJSON_CreateObject();
+    cJSON_AddNumberToObject(root, "version", 1);
+    const char *names[NF] = {"top_probability", "family_margin", "log10_energy", "unsupported"};
+    cJSON_AddItemToObject(root, "features", cJSON_CreateStringArray(names, NF));
+    cJSON_AddItemToObject(root, "weights", cJSON_CreateDoubleArray(w, NF));
+    cJSON_AddNumberToObject(root, "bias", w[NF]);
+    cJSON_AddNumberToObject(root, "none_threshold", thr);
+    cJSON *fit = cJSON_AddObjectToObject(root, "fitted_on");
+    cJSON_AddStringToObject(fit, "tool", "tools/calibrate (make calibration)");
+    cJSON_AddNumberToObject(fit, "seed", (double)seed);
+    cJSON_AddNumberToObject(fit, "known_scans", nk);
+    cJSON_AddNumberToObject(fit, "known_accuracy", nk ? (double)right / nk : 0);
+    cJSON_AddNumberToObject(fit, "known_flagged_none", nk ? (double)kf / nk : 0);
+    cJSON_AddNumberToObject(fit, "unknown_scans", nu);
+    cJSON_AddNumberToObject(fit, "unknown_flagged_none", nu ? (double)uf / nu : 0);
+    cJSON_AddStringToObject(fit, "scans", "held-out shapes, calibration half (tools/lib/posefree.h), "
+                            "conditions a-f in turn, frame auto");
+    if (write_json(out, root)) {
+        fprintf(stderr, "calibrate: cannot write %s\n", out);
+        return 1;
+    }
+    cJSON_Delete(root);
+    printf("calibrate: %d known scans (accuracy %.2f), %d unknown; weights %.3f %.3f %.3f %.3f "
+           "bias %.3f; none under %.3f flags %d/%d known, %d/%d unknown; wrote %s\n",
+           nk, nk ? (double)right / nk : 0, nu, w[0], w[1], w[2], w[3], w[4], thr, kf, nk, uf, nu,
+           out);
+    free(pick);
+    free(smp);
+    sp_models_destroy(&m);
+    sp_cdb_clear(&db);
+    return 0;
+}

@@ -1,0 +1,64 @@
+/* posefree.h - what the pose-free evaluation (tools/evalposefree) and the confidence
+ * calibration (tools/calibrate) share: the conditions a scan is handed over in, the
+ * held-out halves they draw from, and one scan parsed under a condition with its figures.
+ *
+ * Conditions (issue 13): a canonical; b turned by a random yaw about up; c Z-up (ROS
+ * REP-103) with a random yaw; d the sensor's optical frame (+Y down, +Z forward: canonical
+ * turned 180 degrees about X) with a random yaw; e millimetres; f c and e together. A
+ * condition is a similarity transform T: caller = s R canonical; the scan's points and its
+ * sensor origin go through T, the result is mapped back through T^-1 for the Chamfer.
+ *
+ * Halves. The classifier's held-out shapes (sp_dataset_split_of = 1) are split again by
+ * another hash of the id: half 0 calibrates (tools/calibrate), half 1 is measured
+ * (tools/evalposefree). Thresholds are never chosen on what is measured.
+ *
+ * Owns: nothing beyond the call. */
+#ifndef SP_POSEFREE_H
+#define SP_POSEFREE_H
+
+#include <stdint.h>
+
+#include "clusterdb.h"
+#include "mesh.h"
+#include "pipeline.h"
+
+enum { PF_CANONICAL, PF_YAW, PF_ZUP, PF_OPTICAL, PF_MM, PF_ZUP_MM, PF_CONDITIONS };
+extern const char *const sp_pf_condition_names[PF_CONDITIONS];
+
+/* The half (0 calibration, 1 measurement) of a held-out shape id. */
+int sp_pf_half(const char *shape_id);
+
+typedef struct {
+    float rot[9];      /* row-major, canonical -> caller */
+    double scale;      /* caller units per metre */
+    float up[3];       /* R (0, 1, 0) */
+    float front[3];    /* R (0, 0, 1) */
+} sp_pf_transform;
+
+/* The transform of a condition, its random yaw drawn from seed. */
+void sp_pf_condition(int condition, uint64_t seed, sp_pf_transform *t);
+
+/* The yaw symmetry of a structural type: 1 none, 2 front and back alike, 0 any turn. */
+int sp_pf_yaw_fold(const char *structure);
+
+typedef struct {
+    int ok;                 /* parsed */
+    int family_right;
+    double part_iou;        /* 0..1 */
+    double chamfer;         /* on the unit-diagonal truth, after T^-1 */
+    double up_error_deg, yaw_error_deg, scale_error; /* yaw NAN where fold is 0 */
+    double seconds;
+    double confidence;      /* NAN without calibration */
+    int match_none;
+    double features[4];
+    char family[SP_NAME_MAX];
+} sp_pf_outcome;
+
+/* Scans mesh (its labels the family's) from seed, hands it over under t, parses with po
+ * (frame auto unless po says otherwise) and measures. fam: the true family's label set,
+ * NULL for objects of no family (then only the flags are meaningful); fold as above. */
+int sp_pf_run(const sp_models *m, const sp_mesh *mesh, const sp_family *fam, const char *family,
+              int fold, const sp_pf_transform *t, const sp_parse_options *po, uint64_t seed,
+              sp_pf_outcome *out, sp_error *err);
+
+#endif
