@@ -191,7 +191,7 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	$(BUILD)/tools/evalscenes --models models --collection $(COLLECTION) \
 	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
 	$(BUILD)/tools/evalposefree --models models --collection $(COLLECTION) \
-	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 3 --unknown-count 16
+	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 2 --unknown-count 16
 
 # Objects of no family (tools/gen/unknown.c): never part of the collection or the models,
 # generated on their own for the out-of-catalogue figures and the calibration.

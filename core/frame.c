@@ -253,6 +253,11 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
             float id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
             memcpy(pca, id, sizeof pca);
         }
+        /* the caller's own axes first, exactly: robots' and cameras' frames are the
+         * world's more often than not, and a data axis can be thrown off by a slanted
+         * back or wing; data axes within 10 degrees of them add nothing */
+        float id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        add_axes(out, id);
         /* the dominant plane, any orientation, tolerance 1% of the scan's size */
         float diag = 2 * sqrtf((float)(cov[0] + cov[4] + cov[8]));
         sp_updir_options uo;
@@ -278,16 +283,12 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
             for (int i = 0; i < out->n; i++)
                 if (fabsf(dot3(out->up[i], pca + 3 * j)) > cosf(PCA_DISTINCT_DEG * PI_F / 180))
                     distinct = 0;
-            if (!out->from_plane || (distinct && out->n < 6)) {
+            if (distinct) {
                 float axes[9];
                 axes_about(pca + 3 * j, xyz, n, axes);
                 add_axes(out, axes);
             }
         }
-        /* the caller's own axes: robots' and cameras' frames are the world's more often
-         * than not, and a data axis can be thrown off by a slanted back or wing */
-        float id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-        add_axes(out, id);
         /* the sensor looks down at objects, rarely from far below */
         if (sensor) {
             float c[3] = {(float)mean[0], (float)mean[1], (float)mean[2]}, d[3];
@@ -322,6 +323,7 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
              * sensors look at objects; from the side or steeply above less often */
             float e = asinf(fmaxf(-1.0f, fminf(1.0f, dot3(u, d)))) * 180 / PI_F;
             out->prior[i] = e >= 5 && e <= 60 ? 1.0f : e > 60 ? 0.6f : 0.3f;
+            out->prior[i] *= u[1] == 1 ? 1.0f : u[2] == 1 ? 0.95f : 0.8f;
         } else
             out->prior[i] = u[1] == 1 ? 1.0f : u[2] == 1 ? 0.95f : 0.6f;
         float level[9];

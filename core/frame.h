@@ -10,7 +10,8 @@
  *
  * Up candidates. A given up (a vector, or a name: `+y`, `+z` for ROS REP-103 frames,
  * `camera` for an optical frame, +Y down and +Z forward, that is up = -Y) is the only
- * candidate. Otherwise the scan's own axes: the normal of its dominant plane (RANSAC,
+ * candidate. Otherwise the six signed axes of the caller's frame, then the scan's own axes
+ * where they differ from those by more than 10 degrees: the normal of its dominant plane (RANSAC,
  * core/updir, any orientation: a seat, a top, a side, a floor), then, in the plane at
  * right angles to it, the sides of the smallest rectangle around the points seen along
  * that normal; these three axes, both ways, are six candidates. The principal axes of the
@@ -26,8 +27,9 @@
  * upside-down or lying turn as of the upright one, so each candidate carries a prior, by
  * which its classifier probability is multiplied: the caller's +Y (mesh files, PCN,
  * ShapeNet) 1, +Z (ROS) 0.95, any other 0.6 (a given up: 1). With a sensor origin the
- * prior is the sensor's instead: 1 where it sees the object from 5 to 60 degrees above the
- * up's horizon, 0.6 from higher, 0.3 from lower. Optical frames (-Y up) need `up: camera`
+ * prior is the sensor's times a milder one of the frame (1, 0.95, else 0.8): 1 where the
+ * sensor sees the object from 5 to 60 degrees above the up's horizon, 0.6 from higher,
+ * 0.3 from lower. Optical frames (-Y up) need `up: camera`
  * or a sensor origin to win over +Y reliably.
  *
  * Yaw. About each up, the level frame (sp_frame_level) and the yaw of the smallest

@@ -26,14 +26,22 @@
 #define SIZE_GATE 3.0
 #define SIZE_WEIGHT 0.004
 
-/* Frame hypotheses. The classifier ranks every (up, yaw) turn of the scan (on at most
- * FRAME_FIELD_POINTS points), the best REFINE_BEST are tried again REFINE_DEG either side,
- * and the best frame_fits distinct ones are fitted; the fit decides. A scan's extent is
- * plausible for a family between PARTIAL_SHARE of its smallest member's size (a partial
- * scan sees part of the object) and SIZE_SLACK times its largest's. */
+/* Frame hypotheses (core/frame.h proposes them). The classifier sees every up at four
+ * yaws square to its footprint, and its three best ups at the four between (on at most
+ * FRAME_FIELD_POINTS points); the best REFINE_BEST turns are tried again REFINE_DEG either
+ * side. Every classified turn then gets a quick fit (its top cluster's template, two
+ * starts, QUICK_POINTS points), whose energy divided by the up's prior ranks the turns:
+ * the classifier was trained on upright scans and is as sure of many a lying turn, while
+ * a template fits its own upright shape best. The unit is chosen on the best turn, and the
+ * best frame_fits distinct turns get the full fit (top-k clusters); the lowest energy over
+ * prior wins. A scan's extent is plausible for a family between PARTIAL_SHARE of its
+ * smallest member's size (a partial scan sees part of the object) and SIZE_SLACK times
+ * its largest's. */
 #define FRAME_FIELD_POINTS 20000
 #define FRAME_MAX_HYP (SP_FRAME_MAX_UPS * SP_FRAME_YAWS + 8)
 #define REFINE_BEST 2
+#define QUICK_POINTS 500         /* points of a quick fit */
+#define QUICK_UPS SP_FRAME_MAX_UPS /* ups whose turns get a quick fit: all */
 #define REFINE_DEG 15.0f
 #define PARTIAL_SHARE 0.3
 #define SIZE_SLACK 1.25
@@ -871,36 +879,9 @@ static int estimate_frame(const sp_models *m, const sp_scan_input *scan, const s
         if ((rc = classify_turns(m, &fc, hyp, n1, nh, sub, n_sub, sensor, work, fields, prob, err)))
             goto done;
     }
-    /* the scale: the unit under which the classifier's plausible mass is largest */
-    double scale = 1, mass[4] = {0, 0, 0, 0};
-    int chosen_unit = SP_UNITS_M;
-    if (o->unscaled) {
-        snprintf(fr->units, sizeof fr->units, "unscaled");
-        snprintf(fr->units_source, sizeof fr->units_source, "given");
-    } else if (o->units != SP_UNITS_AUTO) {
-        scale = sp_units_scale(o->units);
-        chosen_unit = o->units;
-        snprintf(fr->units, sizeof fr->units, "%s", sp_units_name(o->units));
-        snprintf(fr->units_source, sizeof fr->units_source, "given");
-    } else {
-        for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
-            for (int h = 0; h < nh; h++)
-                mass[u] = fmax(mass[u], plausible_mass(m, prob + (size_t)h * k, scan,
-                                                       hyp[h].log_diag + log(sp_units_scale((sp_units)u))));
-        /* metres win ties: the unit of every ROS message and most files */
-        for (int u = SP_UNITS_CM; u <= SP_UNITS_MM; u++)
-            if (mass[u] > mass[chosen_unit] + 1e-6)
-                chosen_unit = u;
-        double second = 0;
-        for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
-            if (u != chosen_unit)
-                second = fmax(second, mass[u]);
-        fr->scale_margin = (float)(mass[chosen_unit] - second);
-        scale = sp_units_scale((sp_units)chosen_unit);
-        snprintf(fr->units, sizeof fr->units, "%s", sp_units_name((sp_units)chosen_unit));
-        snprintf(fr->units_source, sizeof fr->units_source, "auto");
-    }
-    double log_unit = o->unscaled ? NAN : log(scale);
+    /* until the unit is chosen (after the turn), size is evidence only when given */
+    double log_unit = o->unscaled || o->units == SP_UNITS_AUTO ? NAN : log(sp_units_scale(o->units));
+
     for (int h = 0; h < nh; h++)
         hyp[h].top = fc.prior[hyp[h].up] *
                      hypothesis_top(m, prob + (size_t)h * k, scan, hyp[h].log_diag + log_unit);
@@ -941,15 +922,20 @@ static int estimate_frame(const sp_models *m, const sp_scan_input *scan, const s
     /* the yaw about the best up by a quick fit of each turn's top cluster (two starts,
      * 800 points): the fit's energy tells a chair's front from its side where the
      * classifier, trained on upright scans at any yaw, often does not */
-    int bu = hyp[order[0]].up, bu2 = -1, n_turns = 0, turn[FRAME_MAX_HYP];
-    for (int i = 0; i < nh && bu2 < 0; i++)
-        if (hyp[order[i]].up != bu)
-            bu2 = hyp[order[i]].up;
+    int ups[QUICK_UPS], n_qu = 0, n_turns = 0, turn[FRAME_MAX_HYP];
+    for (int i = 0; i < nh && n_qu < QUICK_UPS; i++) {
+        int seen = 0;
+        for (int q = 0; q < n_qu; q++)
+            seen |= ups[q] == hyp[order[i]].up;
+        if (!seen)
+            ups[n_qu++] = hyp[order[i]].up;
+    }
     double quick[FRAME_MAX_HYP];
-    /* the two best ups' turns; between ups the energy is weighed by the up's prior */
+    /* the best ups' turns; between ups the energy is weighed by the up's prior */
     for (int i = 0; i < nh; i++)
-        if (hyp[order[i]].up == bu || hyp[order[i]].up == bu2)
-            turn[n_turns++] = order[i];
+        for (int q = 0; q < n_qu; q++)
+            if (hyp[order[i]].up == ups[q])
+                turn[n_turns++] = order[i];
     for (int i = 0; i < n_turns; i++) {
         const hypothesis *h = &hyp[turn[i]];
         const float *ph = prob + (size_t)turn[i] * k;
@@ -976,7 +962,7 @@ static int estimate_frame(const sp_models *m, const sp_scan_input *scan, const s
         fo.inits = m->db.clusters[best_c].mean;
         fo.n_inits = 1;
         sp_fit_result r;
-        if ((rc = sp_cloud_prepare(work, n_sub, 800, o->seed, &cl, err)))
+        if ((rc = sp_cloud_prepare(work, n_sub, QUICK_POINTS, o->seed, &cl, err)))
             goto done;
         rc = sp_fit_cloud(t, &cl, &fo, &r, err);
         sp_cloud_clear(&cl);
@@ -990,6 +976,36 @@ static int estimate_frame(const sp_models *m, const sp_scan_input *scan, const s
             turn[j] = turn[j - 1];
             turn[j - 1] = t;
         }
+    /* the scale: the unit under which the chosen turn's plausible mass is largest */
+    double scale = 1, mass[4] = {0, 0, 0, 0};
+    int chosen_unit = SP_UNITS_M;
+    if (o->unscaled) {
+        snprintf(fr->units, sizeof fr->units, "unscaled");
+        snprintf(fr->units_source, sizeof fr->units_source, "given");
+    } else if (o->units != SP_UNITS_AUTO) {
+        scale = sp_units_scale(o->units);
+        chosen_unit = o->units;
+        snprintf(fr->units, sizeof fr->units, "%s", sp_units_name(o->units));
+        snprintf(fr->units_source, sizeof fr->units_source, "given");
+    } else {
+        /* on the chosen turn: a wrong turn's probabilities say little about the size */
+        for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
+            mass[u] = plausible_mass(m, prob + (size_t)turn[0] * k, scan,
+                                     hyp[turn[0]].log_diag + log(sp_units_scale((sp_units)u)));
+        /* metres win ties: the unit of every ROS message and most files */
+        for (int u = SP_UNITS_CM; u <= SP_UNITS_MM; u++)
+            if (mass[u] > mass[chosen_unit] + 1e-6)
+                chosen_unit = u;
+        double second = 0;
+        for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
+            if (u != chosen_unit)
+                second = fmax(second, mass[u]);
+        fr->scale_margin = (float)(mass[chosen_unit] - second);
+        scale = sp_units_scale((sp_units)chosen_unit);
+        snprintf(fr->units, sizeof fr->units, "%s", sp_units_name((sp_units)chosen_unit));
+        snprintf(fr->units_source, sizeof fr->units_source, "auto");
+    }
+    log_unit = o->unscaled ? NAN : log(scale);
     *n_choices = 0;
     for (int i = 0; i < n_turns && *n_choices < want; i++) {
         const hypothesis *h = &hyp[turn[i]];

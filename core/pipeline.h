@@ -78,8 +78,8 @@ typedef struct {
                                as canonical (the default for now; see pipeline.c) */
     sp_units units;         /* the scan's unit; auto (default) chooses by size without a
                                pose, and means metres with one */
-    int frame_fits;         /* frame hypotheses fitted after the classifier's ranking,
-                               default 2 */
+    int frame_fits;         /* frame hypotheses given the full fit after the quick fits'
+                               ranking (pipeline.c), default 2 */
     const atomic_int *cancel; /* optional: non-zero stops the fits (SP_ECANCELED) */
 } sp_parse_options;
 

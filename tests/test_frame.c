@@ -230,23 +230,28 @@ TEST(frame_pcn_airplane_without_a_box_has_its_fuselage_as_body)
     sp_cloud_file_clear(&cf);
 }
 
-TEST(frame_pcn_chair_turned_z_up_comes_out_chair_with_and_without_up)
+TEST(frame_pcn_chair_upright_and_turned_z_up_comes_out_chair_with_its_back_as_back)
 {
     if (!have_models())
         return;
     sp_error e = {0};
     sp_cloud_file cf;
     REQUIRE(sp_points_read("tests/data/pcn-partial/chair.pcd", NULL, &cf, &e) == 0);
+    float *zup = malloc(3 * cf.n * sizeof *zup);
+    REQUIRE(zup);
     /* Y-up to Z-up as ROS frames are: (x, y, z) -> (x, -z, y) */
     for (size_t i = 0; i < cf.n; i++) {
-        float y = cf.xyz[3 * i + 1], z = cf.xyz[3 * i + 2];
-        cf.xyz[3 * i + 1] = -z;
-        cf.xyz[3 * i + 2] = y;
+        zup[3 * i] = cf.xyz[3 * i];
+        zup[3 * i + 1] = -cf.xyz[3 * i + 2];
+        zup[3 * i + 2] = cf.xyz[3 * i + 1];
     }
     sp_models *m = sp_models_load("models", "/nonexistent", &e);
     REQUIRE(m);
-    for (int hint = 0; hint < 2; hint++) {
-        sp_scan_input in = {.xyz = cf.xyz, .n = cf.n, .has_up = hint, .up = {0, 0, 1}};
+    /* PCN's own frame (+Y up, the chair facing +X) without a box; Z-up without a hint;
+     * Z-up with up +z */
+    for (int c = 0; c < 3; c++) {
+        sp_scan_input in = {.xyz = c ? zup : cf.xyz, .n = cf.n, .has_up = c == 2,
+                            .up = {0, 0, 1}};
         sp_parse_options po;
         sp_parse_options_default(&po);
         po.frame = SP_FRAME_AUTO;
@@ -254,13 +259,119 @@ TEST(frame_pcn_chair_turned_z_up_comes_out_chair_with_and_without_up)
         po.want_mesh = 0;
         sp_parse_result r;
         REQUIRE(sp_parse(m, &in, &po, &r, &e) == 0);
-        printf("    chair z-up %s: %s (%s), up (%.2f %.2f %.2f) %s, back %zu arm %zu\n",
-               hint ? "up +z" : "no hint", r.template_name, r.family, r.frame.up[0],
-               r.frame.up[1], r.frame.up[2], r.frame.up_source, count_label(&r, "back"),
-               count_label(&r, "arm"));
+        size_t back = count_label(&r, "back"), arm = count_label(&r, "arm");
+        printf("    chair %s: %s (%s), up (%.2f %.2f %.2f) %s, yaw %.0f, back %zu arm %zu\n",
+               c == 0 ? "pcn frame" : c == 1 ? "z-up, no hint" : "z-up, up +z", r.template_name,
+               r.family, r.frame.up[0], r.frame.up[1], r.frame.up[2], r.frame.up_source,
+               r.frame.yaw * 180 / PI, back, arm);
         CHECK(strcmp(r.family, "chair") == 0);
-        CHECK(r.frame.up[2] > 0.99f);
-        CHECK(strcmp(r.frame.up_source, hint ? "given" : "data") == 0);
+        CHECK(c ? r.frame.up[2] > 0.99f : r.frame.up[1] > 0.99f);
+        CHECK(strcmp(r.frame.up_source, c == 2 ? "given" : "data") == 0);
+        /* the back is the back (issue 13: it was taken for two arms): most of PCN's
+         * points are on it, and it faces +X */
+        CHECK(back > arm);
+        CHECK(back > r.n_points / 3);
+        CHECK(sp_frame_yaw_error_deg(r.frame.yaw, (float)(PI / 2), 1) < 20);
+        sp_parse_result_clear(&r);
+    }
+    free(zup);
+    sp_models_destroy(&m);
+    sp_cloud_file_clear(&cf);
+}
+
+TEST(frame_parse_reply_carries_frame_confidence_match_and_alternatives)
+{
+    sp_proto_parse_reply *p = calloc(1, sizeof *p);
+    REQUIRE(p);
+    snprintf(p->template_name, sizeof p->template_name, "chair_arms");
+    snprintf(p->family, sizeof p->family, "chair");
+    for (int i = 0; i < 4; i++)
+        p->to_caller[5 * i] = 1;
+    snprintf(p->models.version, sizeof p->models.version, "templates 1 clusters 2 net 3");
+    p->has_frame = 1;
+    p->frame.estimated = 1;
+    snprintf(p->frame.up_source, sizeof p->frame.up_source, "data");
+    p->frame.up[2] = 1;
+    p->frame.yaw = 0.5f;
+    snprintf(p->frame.units, sizeof p->frame.units, "mm");
+    snprintf(p->frame.units_source, sizeof p->frame.units_source, "auto");
+    p->frame.scale = 0.001;
+    p->frame.up_margin = 0.25f;
+    p->frame.yaw_margin = NAN; /* sent as null */
+    p->frame.scale_margin = 0.5f;
+    p->has_confidence = 1;
+    p->confidence = 0.125;
+    p->match_none = 1;
+    p->n_alternatives = 2;
+    snprintf(p->alternatives[0].family, SP_PROTO_NAME_MAX, "sofa");
+    snprintf(p->alternatives[0].template_name, SP_PROTO_NAME_MAX, "sofa_arms");
+    p->alternatives[0].has_score = 1;
+    p->alternatives[0].score = 0.03;
+    p->alternatives[0].probability = 0.25f;
+    snprintf(p->alternatives[1].family, SP_PROTO_NAME_MAX, "bench");
+    snprintf(p->alternatives[1].template_name, SP_PROTO_NAME_MAX, "bench_back");
+    p->alternatives[1].probability = 0.125f;
+    sp_proto_msg m = {0};
+    sp_proto_error e = {0};
+    int rc = sp_proto_encode_parse_reply("j", p, &m, &e);
+    if (rc)
+        printf("    encode: %s\n", e.msg);
+    REQUIRE(rc == 0);
+    sp_proto_reply *r = malloc(sizeof *r);
+    REQUIRE(r);
+    sp_proto_reply_init(r);
+    rc = sp_proto_decode_reply(m.f, m.n, r, &e);
+    if (rc)
+        printf("    decode: %s\n", e.msg);
+    REQUIRE(rc == 0);
+    const sp_proto_parse_reply *q = &r->parse;
+    CHECK_INT(q->has_frame, 1);
+    CHECK_INT(q->frame.estimated, 1);
+    CHECK(strcmp(q->frame.up_source, "data") == 0 && strcmp(q->frame.units, "mm") == 0);
+    CHECK(q->frame.up[2] == 1 && q->frame.yaw == 0.5f && q->frame.scale == 0.001);
+    CHECK(q->frame.up_margin == 0.25f && isnan(q->frame.yaw_margin));
+    CHECK_INT(q->has_confidence, 1);
+    CHECK(q->confidence == 0.125);
+    CHECK_INT(q->match_none, 1);
+    CHECK_INT(q->n_alternatives, 2);
+    CHECK(strcmp(q->alternatives[0].template_name, "sofa_arms") == 0);
+    CHECK(q->alternatives[0].has_score && q->alternatives[0].score == 0.03);
+    CHECK(!q->alternatives[1].has_score && q->alternatives[1].probability == 0.125f);
+    sp_proto_reply_clear(r);
+    free(r);
+    sp_proto_msg_clear(&m);
+    free(p);
+}
+
+TEST(frame_pcl_milk_carton_comes_out_none)
+{
+    if (!have_models())
+        return;
+    sp_error e = {0};
+    sp_models *m = sp_models_load("models", "/nonexistent", &e);
+    REQUIRE(m);
+    if (!sp_models_has_calibration(m)) { /* models/calibration.json: make calibration */
+        sp_models_destroy(&m);
+        return;
+    }
+    sp_cloud_file cf;
+    REQUIRE(sp_points_read("tests/data/pcl-scans/milk.pcd", NULL, &cf, &e) == 0);
+    /* the carton as PCL's frame has it (the sensor's optical frame, sensor at the origin),
+     * with no hint at all, and with the camera's up */
+    for (int hint = 0; hint < 2; hint++) {
+        sp_scan_input in = {.xyz = cf.xyz, .n = cf.n, .has_sensor = 1, .has_up = hint,
+                            .up = {0, -1, 0}};
+        sp_parse_options po;
+        sp_parse_options_default(&po);
+        po.frame = SP_FRAME_AUTO;
+        po.want_mesh = 0;
+        sp_parse_result r;
+        REQUIRE(sp_parse(m, &in, &po, &r, &e) == 0);
+        printf("    milk %s: %s (%s), confidence %.3f, match %s\n", hint ? "up camera" : "no hint",
+               r.template_name, r.family, r.confidence, r.match_none ? "none" : "best");
+        CHECK(isfinite(r.confidence) && r.confidence >= 0 && r.confidence <= 1);
+        CHECK_INT(r.match_none, 1);
+        CHECK(r.family[0] != '\0'); /* the best guess is still attached */
         sp_parse_result_clear(&r);
     }
     sp_models_destroy(&m);

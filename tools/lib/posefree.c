@@ -23,11 +23,18 @@ const char *const sp_pf_condition_names[PF_CONDITIONS] = {"a_canonical", "b_yaw"
 
 int sp_pf_half(const char *id)
 {
-    /* FNV-1a with another basis than the dataset split's, so the halves cut across it */
-    uint64_t h = 0x84222325cbf29ce4ULL;
+    /* FNV-1a, then splitmix64's finaliser: the dataset split takes (h >> 33) % 5 of the
+     * plain hash, and a bit of that hash (or of one with another basis) is correlated
+     * with it; the finaliser's bits are not */
+    uint64_t h = 1469598103934665603ull;
     for (; *id; id++)
-        h = (h ^ (unsigned char)*id) * 0x100000001b3ULL;
-    return (int)((h >> 29) & 1);
+        h = (h ^ (unsigned char)*id) * 1099511628211ull;
+    h ^= h >> 30;
+    h *= 0xbf58476d1ce4e5b9ULL;
+    h ^= h >> 27;
+    h *= 0x94d049bb133111ebULL;
+    h ^= h >> 31;
+    return (int)(h & 1);
 }
 
 static void matmul3(const float *a, const float *b, float *out)
