@@ -23,6 +23,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "args.h"
 #include "clusterdb.h"
 #include "dataset.h"
 #include "meshio.h"
@@ -163,9 +164,18 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--unknown")) unknown = v;
-        else if (!strcmp(a, "--per-family")) per_family = atoi(v);
-        else if (!strcmp(a, "--unknown-count")) n_unknown = atoi(v);
-        else if (!strcmp(a, "--seed")) seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--per-family")) {
+            if (sp_arg_int("calibrate", a, v, 0, 100000, &per_family))
+                return 2;
+        }
+        else if (!strcmp(a, "--unknown-count")) {
+            if (sp_arg_int("calibrate", a, v, 0, 10000, &n_unknown))
+                return 2;
+        }
+        else if (!strcmp(a, "--seed")) {
+            if (sp_arg_u64("calibrate", a, v, &seed))
+                return 2;
+        }
         else if (!strcmp(a, "--out")) out = v;
         else if (!strcmp(a, "--sizes")) sizes = v;
         else {

@@ -20,6 +20,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "args.h"
 #include "clusterdb.h"
 #include "dataset.h"
 #include "meshio.h"
@@ -122,9 +123,18 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--unknown")) unknown = v;
         else if (!strcmp(a, "--out")) out = v;
-        else if (!strcmp(a, "--per-family")) per_family = atoi(v);
-        else if (!strcmp(a, "--unknown-count")) n_unknown = atoi(v);
-        else if (!strcmp(a, "--seed")) seed = strtoull(v, NULL, 10);
+        else if (!strcmp(a, "--per-family")) {
+            if (sp_arg_int("evalposefree", a, v, 0, 100000, &per_family))
+                return 2;
+        }
+        else if (!strcmp(a, "--unknown-count")) {
+            if (sp_arg_int("evalposefree", a, v, 0, 10000, &n_unknown))
+                return 2;
+        }
+        else if (!strcmp(a, "--seed")) {
+            if (sp_arg_u64("evalposefree", a, v, &seed))
+                return 2;
+        }
         else {
             fprintf(stderr, "evalposefree: unknown option %s\n", a);
             return 2;
