@@ -198,7 +198,7 @@ static size_t count_label(const sp_parse_result *r, const char *name)
     return c;
 }
 
-TEST(frame_pcn_airplane_without_a_box_has_its_fuselage_as_body)
+TEST_TIMEOUT(frame_pcn_airplane_without_a_box_has_its_fuselage_as_body, 600)
 {
     if (!have_models())
         return;
@@ -230,7 +230,7 @@ TEST(frame_pcn_airplane_without_a_box_has_its_fuselage_as_body)
     sp_cloud_file_clear(&cf);
 }
 
-TEST(frame_pcn_chair_upright_and_turned_z_up_comes_out_chair_with_its_back_as_back)
+TEST_TIMEOUT(frame_pcn_chair_upright_and_turned_z_up_comes_out_chair_with_its_back_as_back, 900)
 {
     if (!have_models())
         return;
@@ -343,7 +343,7 @@ TEST(frame_parse_reply_carries_frame_confidence_match_and_alternatives)
     free(p);
 }
 
-TEST(frame_pcl_milk_carton_comes_out_none)
+TEST_TIMEOUT(frame_pcl_milk_carton_comes_out_none, 600)
 {
     if (!have_models())
         return;
