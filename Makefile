@@ -53,7 +53,8 @@ RENDER_LIBS  := $(ZLIB_LIBS)
 #   daemon -> proto, core, libev, libzmq, libsystemd
 #   client -> proto, render, core
 #   broker -> the daemon's log module, proto, libzmq, libsystemd
-#   tools  -> tools/lib, render, core; tools/gen -> tools/lib, core
+#   tools  -> tools/lib, render, proto (the codec: scanparse-local checks requests with the
+#             daemon's decoder), core; tools/gen -> tools/lib, core
 #   bench  -> proto, core;  tests -> everything they test
 CORE_INC   := -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS)
 PROTO_INC  := -Iproto $(CJSON_CFLAGS) $(ZMQ_CFLAGS)
@@ -62,7 +63,7 @@ DAEMON_INC := -Idaemon -Iproto -Icore $(CJSON_CFLAGS) $(ZMQ_CFLAGS) $(EV_CFLAGS)
 CLIENT_INC := -Iclient -Iproto -Irender -Icore $(CJSON_CFLAGS)
 BROKER_INC := -Ibroker -Idaemon -Iproto $(ZMQ_CFLAGS) $(SYSTEMD_CFLAGS) $(CJSON_CFLAGS)
 TLIB_INC   := -Itools/lib -Icore $(CJSON_CFLAGS)
-TOOLS_INC  := -Itools/lib -Irender -Icore $(CJSON_CFLAGS)
+TOOLS_INC  := -Itools/lib -Irender -Iproto -Icore $(CJSON_CFLAGS)
 GEN_INC    := -Itools/gen -Itools/lib -Icore $(CJSON_CFLAGS)
 BENCH_INC  := -Iproto -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZMQ_CFLAGS)
 TESTS_INC  := -Itests -Idaemon -Iproto -Irender -Itools/lib -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) \
@@ -89,12 +90,12 @@ LAYER_FORBIDDEN := CORE:proto.h CORE:client.h CORE:server.h CORE:job.h CORE:rend
                    CORE:progress.h CORE:scenecmd.h PROTO:geometry.h PROTO:pipeline.h \
                    PROTO:server.h PROTO:render.h RENDER:proto.h RENDER:server.h \
                    DAEMON:render.h DAEMON:scenecmd.h DAEMON:progress.h CLIENT:server.h \
-                   CLIENT:job.h BROKER:pipeline.h TLIB:proto.h TLIB:render.h TOOLS:proto.h \
+                   CLIENT:job.h BROKER:pipeline.h TLIB:proto.h TLIB:render.h TOOLS:job.h \
                    TOOLS:server.h GEN:proto.h BENCH:server.h
 LAYER_ALLOWED   := CORE:geometry.h CORE:pipeline.h PROTO:proto.h PROTO:client.h RENDER:render.h \
                    RENDER:mesh.h DAEMON:server.h DAEMON:proto.h DAEMON:pipeline.h \
                    CLIENT:scenecmd.h CLIENT:client.h CLIENT:render.h CLIENT:pipeline.h \
-                   BROKER:log.h BROKER:proto.h TLIB:progress.h TOOLS:render.h GEN:progress.h \
+                   BROKER:log.h BROKER:proto.h TLIB:progress.h TOOLS:render.h TOOLS:proto.h GEN:progress.h \
                    GEN:mesh.h BENCH:client.h BENCH:pipeline.h
 
 # --- sources and objects ------------------------------------------------------------------
@@ -125,6 +126,9 @@ BENCH_BIN  := $(BENCH_SRC:bench/%.c=$(BUILD)/bench/%)
 # Libraries and multi-file programs: each folder links into one, built when it has sources.
 LIB        := $(BUILD)/libscanparse.a
 PROTO_LIB  := $(if $(PROTO_SRC),$(BUILD)/libscanproto.a)
+# libscanparse-client: proto/ as a shared library for programs of one's own (see below).
+CLIENT_SO_NAME := libscanparse-client.so.0
+CLIENT_SO  := $(if $(PROTO_SRC),$(BUILD)/$(CLIENT_SO_NAME))
 # The rasteriser and PNG files (render/): the client's `render` and the contact sheets.
 RENDER_LIB := $(if $(RENDER_SRC),$(BUILD)/libscanrender.a)
 TLIB       := $(BUILD)/libsptools.a
@@ -147,8 +151,8 @@ SELFTEST_BIN := $(BUILD)/tests/selftest/run_selftest
         demo install install-service install-list uninstall uninstall-service gltf-validator \
         clean
 
-all: $(LIB) $(PROTO_LIB) $(RENDER_LIB) $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) $(TOOL_BIN) \
-     $(GEN_BIN) $(BENCH_BIN) $(TEST_BIN) $(SELFTEST_BIN) $(REL_BIN)
+all: $(LIB) $(PROTO_LIB) $(CLIENT_SO) $(RENDER_LIB) $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN) \
+     $(TOOL_BIN) $(GEN_BIN) $(BENCH_BIN) $(TEST_BIN) $(SELFTEST_BIN) $(REL_BIN)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -184,6 +188,37 @@ $(BUILD)/broker/scanparse-broker: $(BROKER_OBJ) $(BUILD)/daemon/log.o
 $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
 
+# The local tool checks its options with the protocol's decoder (proto/, cJSON only), so
+# it refuses what the daemon refuses, and writes its results through the daemon's mapping
+# of a result to a reply and the client's result folder writer (one result format).
+LOCAL_SHARED := $(BUILD)/daemon/resultreply.o $(BUILD)/client/resultdir.o
+$(BUILD)/tools/scanparse-local.o: LAYER_INC = $(TOOLS_INC) -Iproto -Idaemon -Iclient
+$(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(LOCAL_SHARED) $(PROTO_LIB) \
+                                $(TLIB) $(LIB)
+	$(CC) $(LDFLAGS) $< $(LOCAL_SHARED) $(PROTO_LIB) $(TLIB) $(LIB) $(LDLIBS) -o $@
+
+# Installed programs find installed models: the install prefix is compiled into
+# core/datadir.c (SCANPARSE_DATADIR overrides it at run time). A stamp holding the prefix
+# (rewritten when PREFIX changes, read when the Makefile is) rebuilds it then; a rule-made
+# stamp would not do, as .SECONDARY lets a missing prerequisite be.
+PREFIX_STAMP := $(BUILD)/.prefix
+$(shell mkdir -p $(BUILD) && [ "`cat $(PREFIX_STAMP) 2>/dev/null`" = "$(abspath $(PREFIX))" ] || \
+    echo "$(abspath $(PREFIX))" > $(PREFIX_STAMP))
+$(BUILD)/core/datadir.o: CFLAGS += -DSP_DATADIR='"$(abspath $(PREFIX))/share/scanparse"'
+$(BUILD)/core/datadir.o: $(PREFIX_STAMP)
+
+# libscanparse-client: the protocol's codec and the ZeroMQ client (proto/) as a shared
+# library, with proto.h, client.h and keys.h and scanparse.pc, for programs of one's own
+# (README, "From C"). Position-independent objects of their own, beside the static ones.
+PIC_OBJ        := $(PROTO_SRC:%.c=$(BUILD)/pic/%.o)
+$(BUILD)/pic/%.o: LAYER_INC = $(PROTO_INC)
+$(BUILD)/pic/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) $(LAYER_INC) -fPIC -MMD -MP -c $< -o $@
+$(CLIENT_SO): $(PIC_OBJ)
+	$(CC) -shared -Wl,-soname,$(CLIENT_SO_NAME) $(SAN_FLAGS) $^ $(ZMQ_LIBS) $(CJSON_LIBS) -lm -o $@
+-include $(PIC_OBJ:.o=.d)
+
 # The contact sheets of make eval draw results with render/.
 $(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
@@ -209,17 +244,31 @@ collection: $(GEN_DIR)/collection.json
 # Fitting and clustering (minutes), then virtual scans and the classifier (about 20-40
 # minutes on 2 cores). Each step shows progress; buildmodels and train resume when
 # interrupted (a partial database, a checkpoint), and all are deterministic from SEED.
+# MODELS=OUT writes the models there (the templates copied in) instead of models/; a
+# collection of one's own (COLLECTION=DIR) must name one, so the shipped models are never
+# overwritten by accident. DIR/labels.json maps the meshes' part names to the families'
+# (core/labelmap.h); buildmodels checks them, and the output folder, before any fitting.
 EPOCHS ?= 10
+MODELS ?= models
+OWN_MODELS := $(filter-out models models/ ./models,$(MODELS))
+SCANS_DIR  := $(BUILD)/scans$(if $(OWN_MODELS),-$(notdir $(abspath $(MODELS))))
+MODELS_REPORT := $(if $(OWN_MODELS),$(MODELS)/classifier.json,reports/classifier.json)
 models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train \
         $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
-	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --out models/clusters.db --seed $(SEED)
-	@mkdir -p $(BUILD)/scans reports
-	$(BUILD)/tools/makescans --db models/clusters.db --collection $(COLLECTION) \
-	    --out $(BUILD)/scans/dataset.bin --seed $(SEED)
-	rm -f $(BUILD)/scans/train.ckpt
-	$(BUILD)/tools/train --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
-	    --out models/net.weights --checkpoint $(BUILD)/scans/train.ckpt --epochs $(EPOCHS) \
-	    --seed $(SEED) --report reports/classifier.json
+	@if [ "$(COLLECTION)" != "$(GEN_DIR)" ] && [ -z "$(OWN_MODELS)" ]; then \
+	    echo "make models COLLECTION=$(COLLECTION) needs MODELS=OUT (a folder for the new" \
+	         "models; models/ holds the shipped ones)" >&2; exit 2; fi
+	@mkdir -p $(MODELS)/templates $(SCANS_DIR) reports
+	$(if $(OWN_MODELS),cp models/templates/*.json $(MODELS)/templates/)
+	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --templates $(MODELS)/templates \
+	    --out $(MODELS)/clusters.db --seed $(SEED)
+	$(BUILD)/tools/makescans --db $(MODELS)/clusters.db --collection $(COLLECTION) \
+	    --out $(SCANS_DIR)/dataset.bin --seed $(SEED)
+	rm -f $(SCANS_DIR)/train.ckpt
+	$(BUILD)/tools/train --data $(SCANS_DIR)/dataset.bin --db $(MODELS)/clusters.db \
+	    --out $(MODELS)/net.weights --checkpoint $(SCANS_DIR)/train.ckpt --epochs $(EPOCHS) \
+	    --seed $(SEED) --report $(MODELS_REPORT) --collection $(COLLECTION)
+	@echo "models: $(MODELS) (scanparsed --models $(MODELS) --collection $(COLLECTION))"
 
 # From the committed models, never rebuilding them (the held-out scans are regenerated
 # from the seed): about 10 minutes on 2 cores.
@@ -281,13 +330,13 @@ test: $(TEST_BIN) check-layers
 # The same tests under AddressSanitizer and UBSan, in their own build folder. The
 # statistical tests run fewer cases there (SP_TEST_QUICK), with the same assertions. Each
 # test runs in its own process (tests/main.c), so a leak report names its test; the
-# sanitizer runs give each test SAN_TEST_TIMEOUT seconds instead of the runner's 120.
-SAN_TEST_TIMEOUT ?= 600
+# sanitizer runs multiply each test's time limit by SAN_TEST_TIMEOUT_SCALE.
+SAN_TEST_TIMEOUT_SCALE ?= 5
 test-asan:
 	$(MAKE) BUILD=build/asan OPT=-O1 \
 	    SAN_FLAGS="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all" \
 	    build/asan/tests/run_tests
-	SP_TEST_QUICK=1 SP_TEST_TIMEOUT=$(SAN_TEST_TIMEOUT) ASAN_OPTIONS=detect_leaks=1 \
+	SP_TEST_QUICK=1 SP_TEST_TIMEOUT_SCALE=$(SAN_TEST_TIMEOUT_SCALE) ASAN_OPTIONS=detect_leaks=1 \
 	    UBSAN_OPTIONS=print_stacktrace=1 build/asan/tests/run_tests
 
 # make test-tsan: the daemon's integration tests (the tests that start the real daemon,
@@ -309,7 +358,7 @@ test-tsan:
 	$(MAKE) BUILD=build/tsan OPT=-O1 SAN_FLAGS="-fsanitize=thread -fno-omit-frame-pointer" \
 	    build/tsan/tests/run_tests build/tsan/daemon/scanparsed build/tsan/client/scanparse \
 	    $(if $(BROKER_SRC),build/tsan/broker/scanparse-broker)
-	SP_TEST_QUICK=1 SP_TEST_TIMEOUT=$(SAN_TEST_TIMEOUT) OMP_NUM_THREADS=1 \
+	SP_TEST_QUICK=1 SP_TEST_TIMEOUT_SCALE=$(SAN_TEST_TIMEOUT_SCALE) OMP_NUM_THREADS=1 \
 	    SP_TEST_DAEMON_FLAGS="--omp-threads 1" \
 	    TSAN_OPTIONS="suppressions=$(CURDIR)/tests/tsan.supp exitcode=66 \
 	    halt_on_error=0 second_deadlock_stack=1" build/tsan/tests/run_tests $(TSAN_TESTS)
@@ -411,7 +460,7 @@ FUZZ_CFLAGS     := -std=c11 -O1 -g $(WARN_FLAGS) -Wno-unknown-pragmas \
 FUZZ_LIB_SRC    := core/error.c core/fileio.c core/token.c core/mesh.c core/meshio.c \
                    core/pointio.c core/geometry.c core/rng.c core/template.c core/lebuf.c \
                    core/clusterdb.c core/net.c proto/proto.c proto/protojson.c \
-                   proto/request.c proto/reply.c proto/scenereply.c daemon/config.c \
+                   proto/request.c proto/reply.c proto/scenereply.c daemon/config.c core/datadir.c \
                    daemon/log.c
 FUZZ_LIB_OBJ    := $(FUZZ_LIB_SRC:%.c=$(FUZZ_BUILD)/obj/%.o)
 FUZZ_LIB        := $(FUZZ_BUILD)/libparsers.a
@@ -455,7 +504,7 @@ SYSCONFDIR  ?= /etc
 # PREFIX/lib/python3.X/dist-packages (/usr/local/lib/python3.11/dist-packages on Debian 12).
 PYTHON_SITE ?= $(if $(filter /usr,$(PREFIX)),/usr/lib/python3/dist-packages,$(PREFIX)/lib/python$(shell \
     $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')/dist-packages)
-INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen
+INSTALL_BIN  := scanparsed scanparse scanparse-broker scanparse-local scanparse-gen scanparse-models
 INSTALL_LIBEXEC := buildmodels makescans train
 INSTALL_MAN1 := scanparse.1 scanparse-local.1 scanparse-gen.1 scanparse-models.1
 INSTALL_MAN8 := scanparsed.8 scanparse-broker.8
@@ -467,11 +516,18 @@ install: all $(GEN_DIR)/collection.json install-service
 	    $(DESTDIR)$(PYTHON_SITE)/scanparse_client
 	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
 	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
+	install -m 644 proto/proto.h proto/client.h proto/keys.h $(DESTDIR)$(PREFIX)/include/scanparse/
+	install -d $(DESTDIR)$(PREFIX)/lib/pkgconfig
+	install -m 755 $(CLIENT_SO) $(DESTDIR)$(PREFIX)/lib/
+	ln -sf $(CLIENT_SO_NAME) $(DESTDIR)$(PREFIX)/lib/libscanparse-client.so
+	sed -e 's|@PREFIX@|$(PREFIX)|g' -e 's|@VERSION@|0.1.0|g' client/scanparse.pc.in \
+	    > $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
+	chmod 644 $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
 	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
 	install -m 644 models/clusters.db models/net.weights models/README.md \
 	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
 	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
-	    $(DESTDIR)$(PREFIX)/bin/
+	    $(BUILD)/tools/scanparse-models $(DESTDIR)$(PREFIX)/bin/
 	install -m 755 $(addprefix $(BUILD)/tools/,$(INSTALL_LIBEXEC)) $(DESTDIR)$(PREFIX)/lib/scanparse/
 	install -m 644 $(addprefix man/,$(INSTALL_MAN1)) $(DESTDIR)$(PREFIX)/share/man/man1/
 	install -m 644 $(addprefix man/,$(INSTALL_MAN8)) $(DESTDIR)$(PREFIX)/share/man/man8/
@@ -498,8 +554,9 @@ install-service: $(DAEMON_BIN) $(CLIENT_BIN) $(BROKER_BIN)
 	    chmod 644 $(DESTDIR)$(SYSCONFDIR)/scanparse/scanparsed.conf; }
 
 uninstall: uninstall-service
-	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a \
-	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen) \
+	rm -f $(DESTDIR)$(PREFIX)/lib/libscanparse.a $(DESTDIR)$(PREFIX)/lib/$(CLIENT_SO_NAME) \
+	    $(DESTDIR)$(PREFIX)/lib/libscanparse-client.so $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc \
+	    $(addprefix $(DESTDIR)$(PREFIX)/bin/,scanparse-local scanparse-gen scanparse-models) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man1/,$(INSTALL_MAN1)) \
 	    $(addprefix $(DESTDIR)$(PREFIX)/share/man/man8/,$(INSTALL_MAN8))
 	rm -rf $(DESTDIR)$(PREFIX)/include/scanparse $(DESTDIR)$(PREFIX)/share/scanparse \
@@ -520,6 +577,9 @@ install-list:
 	@for f in $(INSTALL_MAN1); do echo $(PREFIX)/share/man/man1/$$f; done
 	@for f in $(INSTALL_MAN8); do echo $(PREFIX)/share/man/man8/$$f; done
 	@echo $(PREFIX)/lib/libscanparse.a
+	@echo $(PREFIX)/lib/$(CLIENT_SO_NAME)
+	@echo $(PREFIX)/lib/pkgconfig/scanparse.pc
+	@echo $(PREFIX)/include/scanparse/client.h
 	@echo $(PREFIX)/include/scanparse/pipeline.h
 	@echo $(PREFIX)/share/scanparse/models/clusters.db
 	@echo $(PREFIX)/share/scanparse/models/net.weights
@@ -538,7 +598,8 @@ DEMO_ENDPOINT ?= tcp://127.0.0.1:5599
 # PCN's chair faces +X and is not in metres: its box (as a detector would give it, turned
 # 90 degrees about +Y) and --unscaled say so.
 DEMO_POSE := --pose-box -0.0003,-0.0022,-0.0002,0.456,0.739,0.478,1.5708 --unscaled
-demo: $(DAEMON_BIN) $(CLIENT_BIN) $(GEN_DIR)/collection.json
+demo: $(DAEMON_BIN) $(CLIENT_BIN) $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-models \
+      $(GEN_DIR)/collection.json
 	@rm -rf $(DEMO_DIR) && mkdir -p $(DEMO_DIR)
 	@$(DAEMON_BIN) --endpoint $(DEMO_ENDPOINT) --models models --collection $(GEN_DIR) \
 	    2>$(DEMO_DIR)/daemon.log & echo $$! > $(DEMO_DIR)/daemon.pid

@@ -1,17 +1,21 @@
 #include "pipeline.h"
+#include "modelhash.h"
 
 #include <cJSON.h>
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "clusterdb.h"
 #include "deform.h"
 #include "field.h"
 #include "fileio.h"
 #include "label.h"
+#include "labelmap.h"
 #include "meshio.h"
 #include "net.h"
 #include "retrieve.h"
@@ -61,6 +65,7 @@ struct sp_models {
     sp_cdb db;
     sp_net *net;            /* NULL: no classifier */
     char collection[1024];
+    sp_labelmap labelmap;   /* the collection's labels.json (empty without one) */
     char version[160];
     int *cluster_family;    /* per cluster: index of its members' majority family */
     double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
@@ -73,29 +78,6 @@ static double now(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
-static uint32_t file_crc(const char *path)
-{
-    size_t n = 0;
-    char *data = sp_read_file(path, (size_t)1 << 31, &n, NULL);
-    uint32_t c = data ? sp_crc32(0, data, n) : 0;
-    free(data);
-    return c;
-}
-
-/* The templates' version: a CRC over families.json and every template file. */
-static uint32_t templates_crc(const char *dir, const sp_catalogue *c)
-{
-    char path[1200];
-    snprintf(path, sizeof path, "%.1000s/families.json", dir);
-    uint32_t crc = file_crc(path);
-    for (int i = 0; i < c->n_templates; i++) {
-        snprintf(path, sizeof path, "%.1000s/%.60s.json", dir, c->templates[i].name);
-        uint32_t t = file_crc(path);
-        crc = sp_crc32(crc, &t, sizeof t);
-    }
-    return crc;
 }
 
 static int family_index(const sp_catalogue *c, const char *name)
@@ -245,19 +227,22 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
     }
     char path[1200];
     snprintf(m->collection, sizeof m->collection, "%s", collection ? collection : ".");
+    if (collection && sp_labelmap_read(collection, &m->labelmap, err))
+        goto fail;
     snprintf(path, sizeof path, "%.1000s/templates", dir);
     if (sp_catalogue_load(path, &m->catalogue, err))
         goto fail;
-    uint32_t tcrc = templates_crc(path, &m->catalogue);
     snprintf(path, sizeof path, "%.1000s/clusters.db", dir);
     if (sp_cdb_read(path, &m->db, err) || check_db_against_catalogue(m, path, err))
         goto fail;
-    uint32_t dcrc = file_crc(path);
     snprintf(path, sizeof path, "%.1000s/net.weights", dir);
-    uint32_t ncrc = 0;
-    FILE *probe = fopen(path, "rb");
-    if (probe) {
-        fclose(probe);
+    /* Only a missing net.weights means "no classifier": one that is there and cannot be
+     * read (not a regular file, no permission) fails the load. */
+    if (access(path, F_OK) != 0 && errno != ENOENT) {
+        sp_fail(err, SP_EIO, "%s: %s", path, strerror(errno));
+        goto fail;
+    }
+    if (access(path, F_OK) == 0) {
         if (!(m->net = sp_net_load(path, err)))
             goto fail;
         if (sp_net_n_outputs(m->net) != m->db.n_clusters) {
@@ -265,16 +250,13 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
                     path, sp_net_n_outputs(m->net), m->db.n_clusters);
             goto fail;
         }
-        ncrc = file_crc(path);
     }
     if (majority_families(m, err) || load_sizes(m, dir, err) || load_calibration(m, dir, err))
         goto fail;
-    if (m->net)
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net %08x", tcrc,
-                 dcrc, ncrc);
-    else
-        snprintf(m->version, sizeof m->version, "templates %08x clusters %08x net none", tcrc,
-                 dcrc);
+    /* over the bytes as stored (modelhash.h): what status, replies and scanparse-models
+     * info report */
+    if (sp_model_files_version(dir, m->version, NULL, err))
+        goto fail;
     return m;
 fail:
     sp_models_destroy(&m);
@@ -338,6 +320,21 @@ void sp_pose_from_box(const float centre[3], const float size[3], float yaw, flo
             t -= rot[3 * i + j] * centre[j];
         }
         pose[4 * i + 3] = t + (i == 1 ? 0.5f * size[1] : 0.0f);
+    }
+    pose[15] = 1;
+}
+
+void sp_pose_from_matrix(const double m[16], float pose[16])
+{
+    /* a rigid inverse: the transposed rotation, and minus it times the translation */
+    memset(pose, 0, 16 * sizeof *pose);
+    for (int r = 0; r < 3; r++) {
+        double t = 0;
+        for (int c = 0; c < 3; c++) {
+            pose[4 * r + c] = (float)m[4 * c + r];
+            t -= m[4 * c + r] * m[4 * c + 3];
+        }
+        pose[4 * r + 3] = (float)t;
     }
     pose[15] = 1;
 }
@@ -696,8 +693,16 @@ static int deform_mesh(const sp_models *m, const sp_template *t, int shape, int 
     for (int i = 0; i < t->n_nodes; i++)
         sp_frame_box_to_caller(&fr, &nb[i], &sb[i]);
     sp_deform_points(sb, target, t->n_nodes, src.v, src.n_vertices, 1);
-    /* the result's labels are the family's; faces keep their collection labels */
+    /* the result's labels are the family's: the collection's names go through its
+     * labels.json, and a face whose part is not one of the family's has none, so a reply
+     * never carries a label outside the family's range */
     sp_mesh_clear(&out->mesh);
+    const sp_family *fam = sp_catalogue_family(&m->catalogue, out->family);
+    sp_labelmap_apply(&m->labelmap, &src);
+    if (fam && (rc = sp_labelmap_restrict(&src, fam, err))) {
+        sp_mesh_clear(&src);
+        return rc;
+    }
     for (int i = 0; i < out->n_labels; i++)
         if (sp_mesh_label(&out->mesh, out->label_names[i], err) < 0) {
             sp_mesh_clear(&src);
@@ -1141,6 +1146,15 @@ static void judge(const sp_models *m, const float *prob, const sp_fit_result *be
     }
 }
 
+/* Between stages: the cancel flag (a deadline or a cancel request) stops the parse there,
+ * not only inside the fitter. */
+static int stop_asked(const sp_parse_options *o, const char *stage, sp_error *err)
+{
+    if (o->cancel && atomic_load_explicit(o->cancel, memory_order_relaxed))
+        return sp_fail(err, SP_ECANCELED, "canceled before %s", stage);
+    return 0;
+}
+
 int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_options *opt,
              sp_parse_result *out, sp_error *err)
 {
@@ -1229,6 +1243,8 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     sp_fit_result best = {0};
     double best_score = INFINITY;
     for (int c = 0; c < n_choices; c++) {
+        if ((rc = stop_asked(opt, "fitting", err)))
+            goto done;
         transform(choices[c].pose, scan->xyz, scan->n, xyz);
         n_cands = 0;
         out->n_candidates = 0;
@@ -1300,6 +1316,8 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     out->score = best.score;
     /* retrieval: among the chosen clusters of the winning template (every cluster of it
      * without a classifier) */
+    if ((rc = stop_asked(opt, "retrieval", err)))
+        goto done;
     t = now();
     sp_retrieval rv = sp_retrieve(&m->db, tp, best.params, log_scale, best_cands[0].clusters,
                                   best_cands[0].n_clusters, opt->exclude_shape);
@@ -1318,6 +1336,8 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     }
     judge(m, probs ? probs + (size_t)chosen * k_out : NULL, &best, out);
     /* deformation */
+    if ((rc = stop_asked(opt, "deformation", err)))
+        goto done;
     t = now();
     if (opt->want_mesh && rv.shape >= 0 &&
         (rc = deform_mesh(m, tp, rv.shape, rv.fit, out->boxes, out, err)))

@@ -340,6 +340,12 @@ static void run_task(const sp_models *m, const sp_scene_input *in, const sp_scen
     if (o->exclude_shapes)
         po.exclude_shape = o->exclude_shapes[t->object];
     sp_parse_result_init(&t->result);
+    if (po.cancel && atomic_load_explicit(po.cancel, memory_order_relaxed)) {
+        /* canceled (deadline, cancel request): the objects not started are not begun */
+        t->code = SP_ECANCELED;
+        snprintf(t->message, sizeof t->message, "canceled before box %d", t->object);
+        return;
+    }
     t->code = sp_parse(m, &s, &po, &t->result, &e);
     if (t->code)
         snprintf(t->message, sizeof t->message, "box %d: %.200s", t->object, e.msg);
@@ -700,6 +706,10 @@ int sp_scene_parse(const sp_models *m, const sp_scene_input *in, const sp_scene_
         ob->yaw = best->yaw;
         memcpy(ob->pose, best->pose, sizeof ob->pose);
     }
+    if (opt->parse.cancel && atomic_load_explicit(opt->parse.cancel, memory_order_relaxed)) {
+        rc = sp_fail(err, SP_ECANCELED, "canceled before the labels and the merged mesh");
+        goto free_tasks;
+    }
     if ((rc = label_points(in, out, bps, err)) || (rc = merge_meshes(out, err)))
         goto free_tasks;
     if (opt->complete && (rc = complete_scan(in, opt, out, err)))
@@ -767,7 +777,8 @@ int sp_scene_write_merged(const char *path, const float *xyz, const uint8_t *rgb
         rc = sp_fail(err, SP_ENOMEM, "%s: no memory for %zu vertices", path, nv);
         goto done;
     }
-    memcpy(v, mesh->v, 3 * mesh->n_vertices * sizeof *v);
+    if (mesh->n_vertices) /* an empty mesh (no object parsed) has no vertex array */
+        memcpy(v, mesh->v, 3 * mesh->n_vertices * sizeof *v);
     for (size_t i = 0; i < mesh->n_vertices; i++) {
         vlabel[i] = -1;
         memset(col + 3 * i, 200, 3);

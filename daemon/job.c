@@ -10,6 +10,7 @@
 #include "fit.h"
 #include "label.h"
 #include "pipeline.h"
+#include "resultreply.h"
 #include "scene.h"
 
 static double now_ms(void)
@@ -47,17 +48,51 @@ void sp_job_cancel(sp_job *j)
  * fit holds xyz (12 n), the cloud preparation's index and scratch (12 n), labels, boxes
  * and nearest (12 n), the reply's frames and their encoding (16 n); the kept cloud with
  * its coarse copy (16 m) and up to SP_FIT_MAX_STARTS float scratch rows (256 m). parse
- * holds xyz and the recovery's copy (24 n), the preparation (12 n), labels three times
- * (12 n), the same fitting per candidate, the field and a mesh allowance. */
+ * holds the request's frame while it is decoded, xyz and the recovery's copy (36 n), the
+ * preparation (8 n), labels three times (12 n), the same fitting per candidate, the field
+ * and its workspace, the classifier's allowance and a mesh allowance. */
 #define EST_FIT_PER_POINT 52u
-#define EST_PARSE_PER_POINT 48u
+#define EST_PARSE_PER_POINT 56u
 #define EST_PER_KEPT_POINT (16u + 4u * SP_FIT_MAX_STARTS)
 #define EST_FIXED ((size_t)256 << 10)        /* headers, template, result structs */
 #define EST_PARSE_MESH ((size_t)16 << 20)    /* a deformed collection mesh and its frames */
 
-size_t sp_job_memory_estimate(const sp_proto_request *req)
+/* scene: the frame's own arrays per frame point (see sp_job_memory_estimate): xyz and the
+ * per-box copies with their indices (36 n), point objects, labels and the labelling's
+ * distances (12 n), the reply's two int32 frames and their encoding (16 n); per object
+ * parsed at once (one per OpenMP thread) a parse without its per-point part; per object
+ * kept until the merge its labels and, with the mesh, its deformed mesh and its share of
+ * the merged copy. */
+#define EST_SCENE_PER_POINT 64u
+#define EST_SCENE_MESH ((size_t)4 << 20)     /* an object's mesh and its merged copy */
+/* Measured, not derived (tests/test_daemon_tenancy.c prints both): what one parse holds
+ * besides its points, its kept cloud and its field - the classifier's activations, the
+ * fitter's per-thread scratch and the allocator's rounding of them - about 3 MiB for a
+ * parse and 7 MiB per object of a scene parsed beside others (each OpenMP thread's own
+ * arena). */
+#define EST_PARSE_CLASSIFY ((size_t)4 << 20)
+#define EST_SCENE_OBJECT ((size_t)8 << 20)
+
+size_t sp_job_memory_estimate(const sp_proto_request *req, int threads)
 {
     size_t n = req->n_points;
+    if (req->type == SP_PROTO_T_SCENE) {
+        size_t m = req->scene.max_points ? (size_t)req->scene.max_points : 2000;
+        if (m > n)
+            m = n;
+        size_t boxes = (size_t)req->n_boxes;
+        size_t at_once = threads < 1 ? 1 : (size_t)threads;
+        if (at_once > boxes)
+            at_once = boxes;
+        size_t hyp = req->scene.yaw_unknown ? (size_t)req->scene.yaw_hypotheses : 1;
+        sp_field_options fo;
+        sp_field_options_default(&fo);
+        size_t object = EST_SCENE_OBJECT + EST_PER_KEPT_POINT * m +
+                        sp_field_size(&fo) * sizeof(float) + sp_field_work_size(&fo);
+        int mesh = req->scene.mesh || req->scene.complete;
+        return EST_FIXED + (EST_SCENE_PER_POINT + EST_PARSE_PER_POINT) * n + at_once * object +
+               boxes * hyp * EST_FIXED + (mesh ? boxes * EST_SCENE_MESH : 0);
+    }
     if (req->type == SP_PROTO_T_FIT) {
         size_t m = req->fit.max_points ? (size_t)req->fit.max_points : 2000;
         if (m > n)
@@ -69,8 +104,9 @@ size_t sp_job_memory_estimate(const sp_proto_request *req)
         m = n;
     sp_field_options fo;
     sp_field_options_default(&fo);
-    return EST_FIXED + EST_PARSE_PER_POINT * n + EST_PER_KEPT_POINT * m +
-           sp_field_size(&fo) * sizeof(float) + (req->parse.mesh ? EST_PARSE_MESH : 0);
+    return EST_FIXED + EST_PARSE_CLASSIFY + EST_PARSE_PER_POINT * n + EST_PER_KEPT_POINT * m +
+           sp_field_size(&fo) * sizeof(float) + sp_field_work_size(&fo) +
+           (req->parse.mesh ? EST_PARSE_MESH : 0);
 }
 
 static void fail(sp_job_output *out, int code, const char *msg)
@@ -194,70 +230,6 @@ done:
     free(boxes);
 }
 
-/* The protocol's pose maps the object frame to the scan's; the recovery call wants the
- * other way round (scan -> canonical). The codec has checked the matrix is rigid. */
-static void invert_rigid(const double *m, float *inv)
-{
-    memset(inv, 0, 16 * sizeof *inv);
-    for (int r = 0; r < 3; r++) {
-        double t = 0;
-        for (int c = 0; c < 3; c++) {
-            inv[4 * r + c] = (float)m[4 * c + r]; /* the transpose of the rotation */
-            t -= m[4 * c + r] * m[4 * c + 3];
-        }
-        inv[4 * r + 3] = (float)t;
-    }
-    inv[15] = 1;
-}
-
-static void parse_reply_from(const sp_job_input *in, const sp_parse_result *res,
-                             const sp_template *t, sp_proto_parse_reply *r)
-{
-    r->n_points = in->req->n_points;
-    snprintf(r->template_name, sizeof r->template_name, "%s", res->template_name);
-    snprintf(r->family, sizeof r->family, "%s", res->family);
-    r->n_params = res->n_params;
-    for (int i = 0; i < res->n_params && i < SP_PROTO_MAX_PARAMS; i++) {
-        snprintf(r->param_names[i], sizeof r->param_names[i], "%s", t->params[i].name);
-        r->params[i] = res->params[i];
-    }
-    r->n_boxes = res->n_boxes;
-    for (int i = 0; i < res->n_boxes && i < SP_PROTO_MAX_BOXES; i++) {
-        snprintf(r->boxes[i].node, sizeof r->boxes[i].node, "%s", t->nodes[i].name);
-        snprintf(r->boxes[i].label, sizeof r->boxes[i].label, "%s", res->box_labels[i]);
-        memcpy(r->boxes[i].centre, res->boxes[i].c, sizeof r->boxes[i].centre);
-        memcpy(r->boxes[i].size, res->boxes[i].s, sizeof r->boxes[i].size);
-    }
-    r->energy = (sp_proto_energy){res->terms.proj, res->terms.bbox, res->terms.min,
-                                  res->terms.disent, res->terms.total};
-    for (int i = 0; i < res->n_candidates && r->n_clusters < SP_PROTO_MAX_TOP_K; i++) {
-        sp_proto_cluster *c = &r->clusters[r->n_clusters++];
-        c->rank = i + 1;
-        c->id = res->candidates[i].cluster;
-        snprintf(c->template_name, sizeof c->template_name, "%s", res->candidates[i].template_name);
-        c->probability = res->candidates[i].probability;
-        c->has_energy = res->candidates[i].energy != 0;
-        c->energy = (float)res->candidates[i].energy;
-    }
-    for (int k = 0; k < 16; k++)
-        r->to_caller[k] = res->to_caller[k];
-    r->has_retrieved = res->shape >= 0;
-    snprintf(r->retrieved_shape, sizeof r->retrieved_shape, "%s", res->shape_id);
-    snprintf(r->retrieved_family, sizeof r->retrieved_family, "%s", res->shape_family);
-    r->n_labels = res->n_labels;
-    for (int i = 0; i < res->n_labels && i < SP_PROTO_MAX_LABELS; i++)
-        snprintf(r->labels[i], sizeof r->labels[i], "%s", res->label_names[i]);
-    snprintf(r->models.version, sizeof r->models.version, "%s", in->models->version);
-    r->models.generation = in->models->generation;
-    r->queue_ms = in->queue_ms;
-    r->classify_ms = 1e3 * res->seconds.classify;
-    r->fit_ms = 1e3 * res->seconds.fit;
-    r->retrieve_ms = 1e3 * res->seconds.retrieve;
-    r->deform_ms = 1e3 * res->seconds.deform;
-    r->label_ms = 1e3 * res->seconds.label;
-    r->total_ms = in->queue_ms + 1e3 * res->seconds.total;
-}
-
 /* parse: the recovery call (core/pipeline.h) on the worker, its result as the reply. */
 static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
 {
@@ -267,7 +239,7 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     sp_scan_input scan = {.xyz = req->xyz, .n = req->n_points,
                           .family = req->family[0] ? req->family : NULL};
     if (req->pose.kind == SP_PROTO_POSE_MATRIX) {
-        invert_rigid(req->pose.matrix, scan.pose);
+        sp_pose_from_matrix(req->pose.matrix, scan.pose); /* scan -> canonical */
         scan.has_pose = 1;
     } else if (req->pose.kind == SP_PROTO_POSE_BOX) {
         sp_pose_from_box(req->pose.centre, req->pose.size, req->pose.yaw, scan.pose);
@@ -315,55 +287,11 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
         goto done;
     }
     const sp_template *t = sp_catalogue_template(sp_models_catalogue(models), res->template_name);
-    parse_reply_from(in, res, t, r);
-    r->has_frame = 1;
-    r->frame.estimated = res->frame.estimated;
-    snprintf(r->frame.up_source, sizeof r->frame.up_source, "%s", res->frame.up_source);
-    memcpy(r->frame.up, res->frame.up, sizeof r->frame.up);
-    r->frame.yaw = res->frame.yaw;
-    snprintf(r->frame.units, sizeof r->frame.units, "%s", res->frame.units);
-    snprintf(r->frame.units_source, sizeof r->frame.units_source, "%s", res->frame.units_source);
-    r->frame.scale = res->frame.scale;
-    r->frame.up_margin = res->frame.estimated ? res->frame.up_margin : NAN;
-    r->frame.yaw_margin = res->frame.estimated ? res->frame.yaw_margin : NAN;
-    r->frame.scale_margin = res->frame.estimated ? res->frame.scale_margin : NAN;
-    r->has_confidence = 1;
-    r->confidence = res->confidence;
-    r->match_none = res->match_none;
-    r->n_alternatives = res->n_alternatives;
-    for (int i = 0; i < res->n_alternatives && i < 2; i++) {
-        snprintf(r->alternatives[i].family, sizeof r->alternatives[i].family, "%s",
-                 res->alternatives[i].family);
-        snprintf(r->alternatives[i].template_name, sizeof r->alternatives[i].template_name, "%s",
-                 res->alternatives[i].template_name);
-        r->alternatives[i].has_score = isfinite(res->alternatives[i].score);
-        r->alternatives[i].score = res->alternatives[i].score;
-        r->alternatives[i].probability = res->alternatives[i].probability;
-    }
-    if (req->parse.labels) {
-        r->point_labels = malloc(4 * req->n_points + 4);
-        if (!r->point_labels) {
-            fail(out, SP_PROTO_INTERNAL, "no memory for labels");
-            goto done;
-        }
-        for (size_t i = 0; i < req->n_points; i++)
-            r->point_labels[i] = res->point_labels[i];
-    }
-    if (po.want_mesh && res->mesh.n_faces) {
-        /* The reply owns copies: the result's mesh goes with the result. */
-        r->has_mesh = 1;
-        r->n_vertices = res->mesh.n_vertices;
-        r->n_faces = res->mesh.n_faces;
-        r->vertices = malloc(12 * r->n_vertices + 4);
-        r->faces = malloc(12 * r->n_faces + 4);
-        r->face_labels = malloc(4 * r->n_faces + 4);
-        if (!r->vertices || !r->faces || !r->face_labels) {
-            fail(out, SP_PROTO_INTERNAL, "no memory for the mesh");
-            goto done;
-        }
-        memcpy(r->vertices, res->mesh.v, 12 * r->n_vertices);
-        memcpy(r->faces, res->mesh.f, 12 * r->n_faces);
-        memcpy(r->face_labels, res->mesh.face_label, 4 * r->n_faces);
+    sp_reply_origin from = {in->models->version, in->models->generation, in->queue_ms};
+    if (sp_parse_reply_fill(res, t, req->n_points, req->parse.labels, po.want_mesh, &from, r,
+                            &err)) {
+        fail(out, SP_PROTO_INTERNAL, err.msg);
+        goto done;
     }
     sp_proto_error perr;
     if (sp_proto_encode_parse_reply(req->job, r, &out->reply, &perr)) {
@@ -375,12 +303,8 @@ done:
     if (res)
         sp_parse_result_clear(res);
     free(res);
-    if (r) {
-        free(r->point_labels);
-        free(r->vertices);
-        free(r->faces);
-        free(r->face_labels);
-    }
+    if (r)
+        sp_parse_reply_free(r);
     free(r);
 }
 
@@ -429,70 +353,12 @@ static void run_scene(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
         fail(out, code_of(rc, rc == SP_EINVAL), err.msg);
         goto done;
     }
-    r->n_points = req->n_points;
-    memcpy(r->up, res->up, sizeof r->up);
-    r->up_estimated = res->up_estimated;
-    r->has_plane = res->has_plane;
-    memcpy(r->plane_normal, res->plane.normal, sizeof r->plane_normal);
-    r->plane_d = res->plane.d;
-    r->plane_inliers = res->plane.inliers;
-    r->has_disagreement = !isnan(res->up_disagreement_deg);
-    r->up_disagreement_deg = r->has_disagreement ? res->up_disagreement_deg : 0;
-    snprintf(r->warning, sizeof r->warning, "%s", res->warning);
-    r->n_objects = res->n_objects;
-    r->objects = calloc((size_t)res->n_objects + 1, sizeof *r->objects);
-    if (!r->objects) {
-        fail(out, SP_PROTO_INTERNAL, "no memory for the scene reply");
+    sp_reply_origin from = {in->models->version, in->models->generation, in->queue_ms};
+    if (sp_scene_reply_fill(res, req->n_points, req->scene.mesh, &from,
+                            in->queue_ms + (now_ms() - t0), r, &err)) {
+        fail(out, SP_PROTO_INTERNAL, err.msg);
         goto done;
     }
-    size_t face = 0;
-    for (int k = 0; k < res->n_objects; k++) {
-        const sp_scene_object *ob = &res->objects[k];
-        sp_proto_scene_object *o = &r->objects[k];
-        o->ok = ob->code == 0;
-        snprintf(o->error, sizeof o->error, "%s", ob->message);
-        o->n_points = ob->n_points;
-        o->n_support = ob->n_support;
-        o->yaw = ob->yaw;
-        if (!o->ok)
-            continue;
-        snprintf(o->template_name, sizeof o->template_name, "%s", ob->result.template_name);
-        snprintf(o->family, sizeof o->family, "%s", ob->result.family);
-        snprintf(o->retrieved_shape, sizeof o->retrieved_shape, "%s", ob->result.shape_id);
-        o->energy = (float)ob->result.terms.total;
-        o->score = (float)ob->result.score;
-        for (int i = 0; i < 16; i++)
-            o->to_scene[i] = ob->result.to_caller[i];
-        o->n_labels = ob->result.n_labels < SP_PROTO_MAX_OBJECT_LABELS ? ob->result.n_labels
-                                                                       : SP_PROTO_MAX_OBJECT_LABELS;
-        for (int i = 0; i < o->n_labels; i++)
-            snprintf(o->labels[i], sizeof o->labels[i], "%s", ob->result.label_names[i]);
-        o->first_face = face;
-        o->n_faces = ob->result.mesh.n_faces;
-        face += o->n_faces;
-    }
-    r->n_mesh_labels = res->mesh.n_labels < SP_PROTO_MAX_LABELS ? res->mesh.n_labels
-                                                                : SP_PROTO_MAX_LABELS;
-    for (int i = 0; i < r->n_mesh_labels; i++)
-        snprintf(r->mesh_labels[i], sizeof r->mesh_labels[i], "%s", res->mesh.label_names[i]);
-    r->point_objects = res->point_object;
-    r->point_labels = res->point_label;
-    r->has_mesh = req->scene.mesh;
-    if (r->has_mesh) {
-        r->n_vertices = res->mesh.n_vertices;
-        r->n_faces = res->mesh.n_faces;
-        r->vertices = res->mesh.v;
-        r->faces = res->mesh.f;
-        r->face_objects = res->face_object;
-        r->face_labels = res->mesh.face_label;
-    }
-    r->n_inferred = res->n_inferred;
-    r->inferred = res->inferred_xyz;
-    r->inferred_objects = res->inferred_object;
-    snprintf(r->models.version, sizeof r->models.version, "%s", in->models->version);
-    r->models.generation = in->models->generation;
-    r->queue_ms = in->queue_ms;
-    r->total_ms = in->queue_ms + (now_ms() - t0);
     sp_proto_error perr;
     /* the reply borrows the result's arrays: encoded before the result is cleared */
     if (sp_proto_encode_scene_reply(req->job, r, &out->reply, &perr)) {
@@ -502,7 +368,7 @@ static void run_scene(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     out->code = SP_PROTO_OK;
 done:
     if (r)
-        free(r->objects);
+        sp_scene_reply_free(r);
     free(r);
     sp_scene_result_clear(res);
     free(res);

@@ -50,6 +50,10 @@ typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_scratch *scratch, sp_jo
 sp_job_fn sp_job_function(int type);
 
 enum { SP_JOB_QUEUED, SP_JOB_RUNNING, SP_JOB_DONE };
+
+/* A job's owner: a kind byte ('k' a CURVE key, 'b' a client behind a trusted broker, 'd' a
+ * direct client's routing id) and up to 255 bytes. */
+#define SP_JOB_OWNER_MAX 256
 enum { SP_JOB_CANCEL_NONE, SP_JOB_CANCEL_REQUEST, SP_JOB_CANCEL_DRAIN, SP_JOB_CANCEL_DEADLINE };
 
 typedef struct sp_job {
@@ -60,6 +64,12 @@ typedef struct sp_job {
     unsigned char peer[256];        /* the client's routing id */
     size_t peer_len;
     int delimiter;                  /* the request came with an empty delimiter frame */
+    unsigned char owner[SP_JOB_OWNER_MAX]; /* who the job belongs to (server.c: the CURVE
+                                       key, or the routing id without CURVE) */
+    size_t owner_len;
+    int conn_fd;                    /* the connection the reply goes back on, and its */
+    unsigned conn_gen;              /* generation: another connection on the same fd (or
+                                       the routing id taken over) never gets the reply */
     uint64_t digest;
     double t_received;              /* monotonic seconds */
     double deadline;                /* monotonic seconds: past it the job is stopped and
@@ -85,11 +95,13 @@ typedef struct sp_job {
  * deadline and the job's own deadline. */
 void sp_job_cancel(sp_job *j);
 
-/* An upper estimate of the bytes a fit or parse job of this request holds at its peak on
- * a worker, from its point count and options: the decoded points, the fitter's kept
- * cloud and per-start scratch, the labels, the reply and its encoding, and for parse the
- * distance field, the recovery's copies and a mesh allowance. The daemon refuses a job
+/* An upper estimate of the bytes a fit, parse or scene job of this request holds at its
+ * peak on a worker, from its point count and options (threads: the worker's OpenMP
+ * threads, the objects a scene parses at once): the decoded points, the fitter's kept
+ * cloud and per-start scratch, the labels, the reply and its encoding, for parse the
+ * distance field, the recovery's copies and a mesh allowance, and for scene the frame's
+ * arrays, the objects parsed at once and what each keeps until the merge. The daemon refuses a job
  * over max_job_memory (too_much_memory) before it is queued. */
-size_t sp_job_memory_estimate(const sp_proto_request *req);
+size_t sp_job_memory_estimate(const sp_proto_request *req, int threads);
 
 #endif

@@ -134,11 +134,14 @@ static void *zap_main(void *arg)
             send_reply(z->sock, &p[1], "400", "CURVE only", "");
         } else {
             const unsigned char *key = zmq_msg_data(&p[6]);
-            char user[16];
+            char user[16], id[41];
             snprintf(user, sizeof user, "%08x", (unsigned)fingerprint(key, 32));
-            if (allowed_key(z, key)) {
+            if (allowed_key(z, key) && zmq_z85_encode(id, key, 32)) {
+                /* The User-Id every message of this connection carries: the whole public
+                 * key (Z85), which the daemon makes the owner of the client's jobs. A
+                 * fingerprint would let two keys share an owner. */
                 sp_log(SP_LOG_DEBUG, NULL, "CURVE client from %s let in (key %s)", address, user);
-                send_reply(z->sock, &p[1], "200", "OK", user);
+                send_reply(z->sock, &p[1], "200", "OK", id);
             } else {
                 unsigned long more;
                 if (log_refusal_now(&more))
@@ -208,6 +211,19 @@ fail:
     pthread_mutex_destroy(&z->lock);
     free(z);
     return NULL;
+}
+
+int sp_zap_key_allowed(sp_zap *z, const char *z85)
+{
+    unsigned char key[32];
+    if (strlen(z85) != 40 || !zmq_z85_decode(key, z85))
+        return 0;
+    int found = 0;
+    pthread_mutex_lock(&z->lock);
+    for (size_t i = 0; i < z->n_keys && !found; i++)
+        found = memcmp(z->keys[i], key, 32) == 0;
+    pthread_mutex_unlock(&z->lock);
+    return found;
 }
 
 int sp_zap_reload(sp_zap *z, sp_error *err)

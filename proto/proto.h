@@ -24,6 +24,12 @@
 #define SP_PROTO_JOB_MAX 64              /* characters of a job id */
 #define SP_PROTO_NAME_MAX 48             /* template and family names, NUL included */
 #define SP_PROTO_MESSAGE_MAX 256         /* error messages, NUL included */
+/* The largest coordinate magnitude a request may carry (metres). The fitter normalises a
+ * cloud by its bounding-box centre and diagonal in float: with every |coordinate| <= 1e15
+ * the extent is <= 2e15, its square summed over three axes <= 1.2e31 and over a million
+ * points <= 1.2e37, all below FLT_MAX (3.4e38); past it the diagonal (or the sums) can
+ * overflow and the normalised cloud is no longer finite. Larger is bad_points. */
+#define SP_PROTO_MAX_COORD 1e15
 #define SP_PROTO_MIN_POINTS 8            /* fewer points carry no structure (core's minimum) */
 #define SP_PROTO_MAX_BOXES 32            /* boxes in a reply (template nodes) */
 #define SP_PROTO_MAX_PARAMS 96
@@ -230,6 +236,11 @@ void sp_proto_peek_request(const sp_proto_frame *header, char job[SP_PROTO_JOB_M
  * cleared first and empty on failure. Options equal to the defaults are left out. */
 int sp_proto_encode_request(const sp_proto_request *r, sp_proto_msg *out, sp_proto_error *err);
 
+/* Whether the daemon's decoder takes r (the point limit aside, which is the daemon's
+ * setting): r is encoded and decoded, nothing is kept. What a program that runs the method
+ * itself (scanparse-local) checks, so that it refuses exactly what the daemon refuses. */
+int sp_proto_request_check(const sp_proto_request *r, sp_proto_error *err);
+
 /* --- Replies -------------------------------------------------------------------------- */
 
 typedef struct {
@@ -269,6 +280,9 @@ typedef struct {
     int queue_capacity, queued, running;
     uint64_t received, accepted, done, failed, rejected, busy, cached, canceled;
     uint64_t timed_out;                 /* jobs answered timeout (0 from older daemons) */
+    uint64_t replies_dropped;           /* replies not sent: their reader was too slow
+                                           (pending-reply bounds; 0 from older daemons) */
+    uint64_t pending_reply_bytes;       /* replies sent and not yet taken by their readers */
     int latency_count;
     double p50_ms, p90_ms, p99_ms, max_ms;
     char models_dir[1024];
@@ -393,6 +407,9 @@ typedef struct {
     int n_labels;
     char labels[SP_PROTO_MAX_OBJECT_LABELS][SP_PROTO_NAME_MAX];
     size_t first_face, n_faces;         /* its faces in the merged mesh */
+    int n_boxes;                        /* the fitted template's boxes (0 from older daemons) */
+    sp_proto_box boxes[SP_PROTO_MAX_BOXES]; /* canonical object frame (to_scene: the frame's);
+                                           node "" */
 } sp_proto_scene_object;
 
 typedef struct {

@@ -281,7 +281,8 @@ TEST(daemon_answers_every_kind_of_bad_request_with_its_code_and_keeps_serving)
     wire_fit_request(&dup, "b-holder", &s, 0);
     CHECK(wire_send(c, &hold) == 0);
     CHECK(wire_wait_queue(c2, 0, 1) == 0);
-    BAD(wire_ask(c, &dup), SP_PROTO_JOB_RUNNING, "b-holder");
+    BAD(wire_ask(c, &hold), SP_PROTO_JOB_RUNNING, "b-holder");
+    BAD(wire_ask(c, &dup), SP_PROTO_JOB_ID_REUSED, "b-holder"); /* another request, same id */
     CHECK(wire_send(c, &hold2) == 0);
     CHECK(wire_wait_queue(c2, 1, 1) == 0);
     BAD(wire_ask(c, &third), SP_PROTO_TOO_MANY_JOBS, "b-third");
@@ -411,8 +412,7 @@ TEST(daemon_client_binary_reads_scans_writes_results_and_exits_with_its_codes)
     const char *fit[] = {"fit", "tests/data/pcn-partial/chair.pcd", "--template", "chair_four_legs",
                          "--endpoint", d.endpoint, "--out", outdir, "--starts", "2", NULL};
     CHECK_INT(harness_run_built("client/scanparse", fit, out, sizeof out), 0);
-    const char *files[] = {"chair.template.json", "chair.labels.ply", "chair.boxes.obj",
-                           "chair.boxes.ply"};
+    const char *files[] = {"template.json", "points.ply", "boxes.obj", "boxes.ply"};
     for (int i = 0; i < 4; i++) {
         char p[PATH_MAX + 64];
         snprintf(p, sizeof p, "%s/%s", outdir, files[i]);
@@ -518,35 +518,10 @@ TEST(daemon_refuses_bad_settings_and_a_missing_model_dir_at_start)
         {"--connect", "udp://broker:5558", NULL},
         {"--queue-length", NULL},
     };
-    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
-        pid_t pid = fork();
-        if (pid == 0) {
-            const char *argv[8] = {exe};
-            int a = 1;
-            for (int k = 0; cases[i][k]; k++)
-                argv[a++] = cases[i][k];
-            argv[a] = NULL;
-            int devnull = open("/dev/null", O_WRONLY);
-            dup2(devnull, 2);
-            execve(exe, (char *const *)argv, environ);
-            _exit(127);
-        }
-        int st;
-        waitpid(pid, &st, 0);
-        CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 2);
-    }
-    pid_t pid = fork();
-    if (pid == 0) {
-        const char *argv[] = {exe, "--models", "/nonexistent/models", "--check", NULL};
-        int devnull = open("/dev/null", O_WRONLY);
-        dup2(devnull, 1);
-        dup2(devnull, 2);
-        execve(exe, (char *const *)argv, environ);
-        _exit(127);
-    }
-    int st;
-    waitpid(pid, &st, 0);
-    CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 1);
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++)
+        CHECK_INT(harness_run(exe, cases[i], NULL, 0), 2);
+    const char *missing[] = {"--models", "/nonexistent/models", "--check", NULL};
+    CHECK_INT(harness_run(exe, missing, NULL, 0), 1);
 }
 
 TEST(daemon_lazy_pirate_retries_of_a_long_job_wait_for_it_and_compute_it_once)
