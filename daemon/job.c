@@ -258,6 +258,16 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
         po.max_points = (size_t)req->parse.max_points;
     po.want_mesh = req->parse.mesh;
     po.unscaled = req->parse.unscaled;
+    /* issue 13: the frame and unit (an up asks for the rest of the frame to be found) */
+    if (req->has_up) {
+        memcpy(scan.up, req->up, sizeof scan.up);
+        scan.has_up = 1;
+        po.frame = SP_FRAME_AUTO;
+    }
+    if (req->parse.frame[0])
+        sp_frame_mode_parse(req->parse.frame, &po.frame, NULL); /* checked by the decoder */
+    if (req->parse.units[0])
+        sp_units_parse(req->parse.units, &po.units, NULL);
     po.cancel = in->cancel;
     sp_parse_result *res = malloc(sizeof *res);
     sp_proto_parse_reply *r = calloc(1, sizeof *r);

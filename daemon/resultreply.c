@@ -6,6 +6,35 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* What the parse found of the scan's frame (core/frame.h) and how sure it is. */
+static void copy_frame_and_confidence(const sp_parse_result *res, sp_proto_parse_reply *r)
+{
+    r->has_frame = 1;
+    r->frame.estimated = res->frame.estimated;
+    snprintf(r->frame.up_source, sizeof r->frame.up_source, "%s", res->frame.up_source);
+    memcpy(r->frame.up, res->frame.up, sizeof r->frame.up);
+    r->frame.yaw = res->frame.yaw;
+    snprintf(r->frame.units, sizeof r->frame.units, "%s", res->frame.units);
+    snprintf(r->frame.units_source, sizeof r->frame.units_source, "%s", res->frame.units_source);
+    r->frame.scale = res->frame.scale;
+    r->frame.up_margin = res->frame.estimated ? res->frame.up_margin : NAN;
+    r->frame.yaw_margin = res->frame.estimated ? res->frame.yaw_margin : NAN;
+    r->frame.scale_margin = res->frame.estimated ? res->frame.scale_margin : NAN;
+    r->has_confidence = 1;
+    r->confidence = res->confidence;
+    r->match_none = res->match_none;
+    r->n_alternatives = res->n_alternatives;
+    for (int i = 0; i < res->n_alternatives && i < 2; i++) {
+        snprintf(r->alternatives[i].family, sizeof r->alternatives[i].family, "%s",
+                 res->alternatives[i].family);
+        snprintf(r->alternatives[i].template_name, sizeof r->alternatives[i].template_name, "%s",
+                 res->alternatives[i].template_name);
+        r->alternatives[i].has_score = isfinite(res->alternatives[i].score);
+        r->alternatives[i].score = res->alternatives[i].score;
+        r->alternatives[i].probability = res->alternatives[i].probability;
+    }
+}
+
 int sp_parse_reply_fill(const sp_parse_result *res, const sp_template *t, size_t n_points,
                         int labels, int parts, int mesh, const sp_reply_origin *from,
                         sp_proto_parse_reply *r, sp_error *err)
@@ -54,6 +83,7 @@ int sp_parse_reply_fill(const sp_parse_result *res, const sp_template *t, size_t
     r->deform_ms = 1e3 * res->seconds.deform;
     r->label_ms = 1e3 * res->seconds.label;
     r->total_ms = from->queue_ms + 1e3 * res->seconds.total;
+    copy_frame_and_confidence(res, r);
     if (labels) {
         if (!(r->point_labels = malloc(4 * n_points + 4)))
             goto nomem;

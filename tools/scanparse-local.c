@@ -4,6 +4,7 @@
  *                   [--family F] [--pose-box cx,cy,cz,sx,sy,sz,yaw] [--pose-matrix M]
  *                   [--sensor-origin x,y,z] [--seed S] [--top-k K] [--max-points N]
  *                   [--no-mesh] [--unscaled]
+ *                   [--up +y|+z|camera|x,y,z] [--units m|cm|mm|auto] [--frame auto|canonical]
  *
  * The options are the client's (scanparse parse), with the same units (metres, yaw in
  * radians about +Y) and the same checks: they are gathered into the protocol request the
@@ -100,6 +101,7 @@ static void usage(FILE *f)
                "         [--family F] [--pose-box cx,cy,cz,sx,sy,sz,yaw] [--pose-matrix M]\n"
                "         [--sensor-origin x,y,z] [--seed S] [--top-k K] [--max-points N]\n"
                "         [--no-mesh] [--unscaled]\n"
+               "         [--up U] [--units U] [--frame auto|canonical]\n"
                "       scanparse-local scene FILE --boxes BOXES.json [--out DIR] [--models DIR]\n"
                "         [--collection DIR] [--up x,y,z] [--yaw-unknown] [--complete] [--seed S]\n"
                "         [--threads N]\n"
@@ -128,6 +130,13 @@ static void usage(FILE *f)
                "  --max-points N    points fitted, 0 (the default budget) .. %d\n"
                "  --no-mesh         no retrieval and deformation\n"
                "  --unscaled        the file is not in metres: size is no evidence\n"
+               "  --up U            the scan's up: +y, +z (ROS), camera (optical frame: +Y down),\n"
+               "                    -y, -z, +x, -x or x,y,z (default: found from the data)\n"
+               "  --units U         m, cm, mm or auto (default auto: chosen by the scan's size)\n"
+               "  --frame F         auto (without a pose the frame is estimated; implied by --up)\n"
+               "                    or canonical (default: the points are +Y up, front +Z)\n"
+               "  --pose M          the pose as 12 numbers, the top three rows of the 4x4 that\n"
+               "                    maps the file's frame to the canonical one (row-major)\n"
                "  --help            this text\n"
                "Writes DIR/template.json, points.ply, mesh.obj, mesh.ply and mesh.glb;\n"
                "`scanparse render DIR` draws them. Exit status: 0 done, 1 failed, 2 bad usage.\n"
@@ -424,7 +433,31 @@ static int parse_one(const char *file, const char *out, const sp_models *m,
         printf("%s: %zu points (%zu NaN dropped) -> %s (%s), retrieved %s, energy %.5f\n", file,
                cf.n, cf.n_nan, r.template_name, r.family, r.shape_id[0] ? r.shape_id : "none",
                r.terms.total);
-        printf("clusters:");
+        if (r.match_none)
+            printf("match: none (confidence %.2f under the threshold): the answer above is a guess\n",
+                   r.confidence);
+        else if (isfinite(r.confidence))
+            printf("confidence %.2f\n", r.confidence);
+        for (int i = 0; i < r.n_alternatives; i++)
+            printf("alternative %d: %s (%s), score %.4f, p %.2f\n", i + 1,
+                   r.alternatives[i].template_name, r.alternatives[i].family,
+                   r.alternatives[i].score, r.alternatives[i].probability);
+        printf("frame: up (%.3f %.3f %.3f) %s, yaw %.0f deg, units %s (%s, %g m per unit)",
+               r.frame.up[0], r.frame.up[1], r.frame.up[2], r.frame.up_source,
+               r.frame.yaw * 180 / 3.14159265358979, r.frame.units, r.frame.units_source,
+               r.frame.scale);
+        if (r.frame.estimated)
+            printf(", margins up %.2f yaw %.2f scale %.2f, %d turns of %d ups classified, %d fitted",
+                   r.frame.up_margin, r.frame.yaw_margin, r.frame.scale_margin,
+                   r.frame.n_hypotheses, r.frame.n_ups, r.frame.n_fitted);
+        printf("\npoints per label:");
+        for (int l = 0; l < r.n_labels; l++) {
+            size_t c = 0;
+            for (size_t i = 0; i < r.n_points; i++)
+                c += r.point_labels[i] == l;
+            printf(" %s %zu", r.label_names[l], c);
+        }
+        printf("\nclusters:");
         for (int i = 0; i < r.n_candidates; i++)
             printf(" %d (%s, p %.2f)", r.candidates[i].cluster, r.candidates[i].template_name,
                    r.candidates[i].probability);
@@ -523,6 +556,18 @@ int main(int argc, char **argv)
             }
             req->pose.kind = SP_PROTO_POSE_MATRIX;
             memcpy(req->pose.matrix, d, sizeof req->pose.matrix);
+        } else if (!strcmp(a, "--up")) {
+            sp_error fe = {0};
+            if (sp_frame_parse_up(v, req->up, &fe)) {
+                fprintf(stderr, "scanparse-local: --up: %s\n", fe.msg);
+                goto usage_fail;
+            }
+            req->has_up = 1;
+        } else if (!strcmp(a, "--units") || !strcmp(a, "--frame")) {
+            /* the decoder checks the names, as the daemon's does */
+            char *dst = a[2] == 'u' ? req->parse.units : req->parse.frame;
+            size_t cap = a[2] == 'u' ? sizeof req->parse.units : sizeof req->parse.frame;
+            snprintf(dst, cap, "%s", v);
         } else if (!strcmp(a, "--sensor-origin") || !strcmp(a, "--sensor")) {
             if (parse_floats(v, req->sensor_origin, 3)) {
                 fprintf(stderr, "scanparse-local: %s wants x,y,z\n", a);
@@ -573,6 +618,15 @@ int main(int argc, char **argv)
         po.max_points = (size_t)req->parse.max_points;
     po.want_mesh = req->parse.mesh;
     po.unscaled = req->parse.unscaled;
+    if (req->has_up) { /* an up asks for the rest of the frame to be found */
+        memcpy(scan.up, req->up, sizeof scan.up);
+        scan.has_up = 1;
+        po.frame = SP_FRAME_AUTO;
+    }
+    if (req->parse.frame[0])
+        sp_frame_mode_parse(req->parse.frame, &po.frame, NULL); /* checked above */
+    if (req->parse.units[0])
+        sp_units_parse(req->parse.units, &po.units, NULL);
     sp_error err = {0};
     sp_models *m = sp_models_load(models_dir, collection, &err);
     if (!m) {
