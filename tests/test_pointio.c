@@ -511,7 +511,7 @@ TEST(pointio_labelled_points_ply_writer_round_trips_and_colours_by_label)
 
 TEST(pointio_points_ply_with_parts_names_them_and_still_reads_as_labelled_points)
 {
-    enum { N = 12 };
+    enum { N = 20 }; /* spiral() writes NaN into points 5 and 17 */
     float xyz[3 * N];
     uint8_t rgb[3 * N];
     int32_t label[N], part[N];
