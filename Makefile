@@ -472,7 +472,7 @@ $(FUZZ_LIB): $(FUZZ_LIB_OBJ)
 	ar rcs $@ $^
 
 $(FUZZ_BUILD)/fuzz_%: $(FUZZ_BUILD)/obj/fuzz/fuzz_%.o $(FUZZ_LIB)
-	$(FUZZ_CC) $(FUZZ_SAN) -fsanitize=fuzzer $^ $(CJSON_LIBS) $(BLAS_LIBS) -lm -o $@
+	$(FUZZ_CC) $(FUZZ_SAN) -fsanitize=fuzzer $^ $(CJSON_LIBS) $(BLAS_LIBS) $(ZLIB_LIBS) -lm -o $@
 
 fuzz-build: $(FUZZ_BIN)
 
