@@ -64,44 +64,6 @@ TEST(daemon_refuses_a_network_endpoint_without_curve_unless_insecure)
     CHECK_INT(harness_run_built("daemon/scanparsed", half, NULL, 0), 2);
 }
 
-/* Key files for a CURVE test: a server pair and two client pairs, A on the allow-list. */
-typedef struct {
-    char dir[64];
-    char server_key[PATH_MAX], allow[PATH_MAX];
-    sp_client_curve a, b;   /* a: allowed; b: a stranger */
-    sp_key_z85 server_secret;
-} curve_keys;
-
-static int curve_keys_make(curve_keys *k)
-{
-    memset(k, 0, sizeof *k);
-    snprintf(k->dir, sizeof k->dir, "/tmp/sp-keys-XXXXXX");
-    if (!mkdtemp(k->dir))
-        return -1;
-    sp_key_z85 spub;
-    sp_proto_error e;
-    char base[PATH_MAX];
-    snprintf(base, sizeof base, "%s/server", k->dir);
-    if (sp_keys_generate(spub, k->server_secret, &e) ||
-        sp_keys_write_pair(base, spub, k->server_secret, &e) ||
-        sp_keys_generate(k->a.public_key, k->a.secret_key, &e) ||
-        sp_keys_generate(k->b.public_key, k->b.secret_key, &e)) {
-        printf("    keys: %s\n", e.msg);
-        return -1;
-    }
-    snprintf(k->server_key, sizeof k->server_key, "%s/server.key", k->dir);
-    snprintf(k->allow, sizeof k->allow, "%s/allowed", k->dir);
-    /* the server's .pub file is what clients are given */
-    snprintf(base, sizeof base, "%s/server.pub", k->dir);
-    if (sp_keys_read_public(base, k->a.server_public, &e)) {
-        printf("    keys: %s\n", e.msg);
-        return -1;
-    }
-    memcpy(k->b.server_public, k->a.server_public, sizeof k->b.server_public);
-    char line[128];
-    snprintf(line, sizeof line, "# the clients let in\n%s robot-a\n", k->a.public_key);
-    return harness_write_text(k->allow, line, "w");
-}
 
 /* Whether a ping on c is answered within ms (a refused client never is). */
 static int ping_within(sp_client *c, int ms)

@@ -15,6 +15,7 @@
 
 #include "client.h"
 #include "harness.h"
+#include "keys.h"
 #include "proto.h"
 #include "template.h"
 
@@ -70,5 +71,16 @@ int wire_expect_error(sp_proto_reply *r, int code, const char *job, int line);
 int wire_expect_ok(sp_proto_reply *r, int type, int line); /* does not free r */
 #define EXPECT_ERROR(r, code, job) wire_expect_error((r), (code), (job), __LINE__)
 #define EXPECT_OK(r, type) wire_expect_ok((r), (type), __LINE__)
+
+/* Key files for a CURVE test: a server pair and two client pairs, A on the allow-list. */
+typedef struct {
+    char dir[64];
+    char server_key[PATH_MAX], allow[PATH_MAX];
+    sp_client_curve a, b;   /* a: allowed; b: a stranger */
+    sp_key_z85 server_secret;
+} curve_keys;
+/* Makes fresh key files in a new /tmp folder (the caller removes k->dir); 0 or -1 with a
+ * line printed. */
+int curve_keys_make(curve_keys *k);
 
 #endif
