@@ -2,6 +2,7 @@
 
 #include <math.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "rng.h"
 
@@ -297,4 +298,40 @@ size_t sp_boxes_sample_surface(const sp_box *boxes, size_t n, size_t k, unsigned
             out++;
     }
     return out;
+}
+
+void sp_affine_apply(const float m[16], const float p[3], float out[3])
+{
+    for (int i = 0; i < 3; i++)
+        out[i] = m[4 * i] * p[0] + m[4 * i + 1] * p[1] + m[4 * i + 2] * p[2] + m[4 * i + 3];
+}
+
+void sp_affine_apply_points(const float m[16], const float *xyz, size_t n, float *out)
+{
+    for (size_t i = 0; i < n; i++)
+        sp_affine_apply(m, xyz + 3 * i, out + 3 * i);
+}
+
+/* Inverse of an affine 4x4 (row-major); returns -1 when its 3x3 part is singular. */
+int sp_affine_invert(const float m[16], float inv[16])
+{
+    double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6], g = m[8], h = m[9], i = m[10];
+    double det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g);
+    double scale = fabs(a) + fabs(b) + fabs(c) + fabs(d) + fabs(e) + fabs(f) + fabs(g) + fabs(h) + fabs(i);
+    if (!isfinite(det) || fabs(det) <= 1e-9 * scale * scale * scale || scale == 0)
+        return -1;
+    double r[9] = {(e * i - f * h) / det, (c * h - b * i) / det, (b * f - c * e) / det,
+                   (f * g - d * i) / det, (a * i - c * g) / det, (c * d - a * f) / det,
+                   (d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det};
+    memset(inv, 0, 16 * sizeof *inv);
+    for (int row = 0; row < 3; row++) {
+        double t = 0;
+        for (int col = 0; col < 3; col++) {
+            inv[4 * row + col] = (float)r[3 * row + col];
+            t -= r[3 * row + col] * m[4 * col + 3];
+        }
+        inv[4 * row + 3] = (float)t;
+    }
+    inv[15] = 1;
+    return 0;
 }

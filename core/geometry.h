@@ -53,6 +53,13 @@ sp_bounds sp_bounds_of_boxes(const sp_box *boxes, size_t n);
 double sp_boxes_union_volume(const sp_box *boxes, size_t n);
 double sp_boxes_iou(const sp_box *a, size_t na, const sp_box *b, size_t nb);
 
+/* Row-major 4x4 affine transforms (the last row 0 0 0 1), as poses are given. */
+void sp_affine_apply(const float m[16], const float p[3], float out[3]);
+/* n points of xyz through m into out (out may not alias xyz). */
+void sp_affine_apply_points(const float m[16], const float *xyz, size_t n, float *out);
+/* The inverse of m; -1 (inv untouched) when its 3x3 part is singular. */
+int sp_affine_invert(const float m[16], float inv[16]);
+
 #endif
 
 /* Samples up to k points uniformly (by area) on the exposed surface of a union of boxes:

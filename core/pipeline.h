@@ -2,9 +2,8 @@
  * partial scan to the fitted template, a part label per point and a complete mesh
  * retrieved from the collection and deformed onto the fit.
  *
- * Owns: sp_models (templates, cluster database, classifier weights, where the collection
- * meshes are; immutable once loaded, shared read-only by any number of threads) and
- * sp_parse_result (everything a parse returns, owned by the result).
+ * Owns: sp_parse_result (everything a parse returns, owned by the result); the model set
+ * it reads is core/models.h's.
  * Promises: sp_parse reads the models and the scan, writes only the result and the error;
  * results are given in the caller's frame; no printing, no static state. */
 #ifndef SP_PIPELINE_H
@@ -18,34 +17,12 @@
 #include "frame.h"
 #include "geometry.h"
 #include "mesh.h"
+#include "models.h"
 #include "template.h"
 
 #define SP_PARSE_MAX_TOPK 16
 #define SP_PARSE_MAX_POINTS 5000000
 
-typedef struct sp_models sp_models;
-
-/* Loads models from dir: dir/templates, dir/clusters.db and, when present, dir/net.weights
- * (without it identification fits every template of the family hint, or of every family)
- * and dir/label_sources.json (where each family's point labels come from, sp_label_source: see
- * models/README.md; without it every family takes the boxes' labels).
- * collection is the folder of the collection's meshes (the shapes' sources). The caller
- * owns the result (sp_models_destroy). */
-sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
-void sp_models_destroy(sp_models **m);
-
-/* The folder's content hash, "fnv1a64:" and 16 hex digits (core/modelhash.h): what a
- * daemon reports as its models' version. */
-const char *sp_models_version(const sp_models *m);
-const sp_catalogue *sp_models_catalogue(const sp_models *m);
-int sp_models_has_classifier(const sp_models *m);
-/* The sp_label_source a family's point labels come from (label_sources.json; boxes by default). */
-int sp_models_label_source(const sp_models *m, const char *family);
-/* A family's real-world size range (bounding-box diagonal, metres, over the collection;
- * dir/sizes.json when present, else measured from the cluster database at load). */
-int sp_models_family_size(const sp_models *m, const char *family, double range[2]);
-/* 1 when dir/calibration.json was loaded (confidence and match none are given). */
-int sp_models_has_calibration(const sp_models *m);
 
 /* A scan. pose (when has_pose) maps the caller's frame into the canonical object frame
  * (+Y up, front +Z, resting on y = 0): p_canonical = pose * p (4x4, row-major, affine).

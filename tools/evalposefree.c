@@ -104,14 +104,20 @@ int main(int argc, char **argv)
 {
     const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
                *out = "reports/posefree.json";
-    int per_family = 3, n_unknown = 16;
+    const char *only_family = NULL, *only_condition = NULL;
+    int per_family = 3, n_unknown = 16, half = 1;
     uint64_t seed = 1313;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
             printf("usage: evalposefree [--models DIR] [--collection DIR] [--unknown DIR]\n"
                    "                    [--out FILE] [--per-family N] [--unknown-count N]\n"
-                   "                    [--seed S]\n");
+                   "                    [--seed S] [--family F] [--condition NAME] [--half H]\n"
+                   "  --family F        only that family's shapes\n"
+                   "  --half H          the held-out half measured: 1 (default) or 0, the\n"
+                   "                    calibration's half (for tuning the frame search)\n"
+                   "  --condition NAME  only that condition (a_canonical, b_yaw, ...), and\n"
+                   "                    neither the canonical reading nor unknown objects\n");
             return 0;
         }
         if (!v) {
@@ -122,6 +128,23 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--unknown")) unknown = v;
+        else if (!strcmp(a, "--family")) only_family = v;
+        else if (!strcmp(a, "--half")) {
+            if (sp_arg_int("evalposefree", a, v, 0, 1, &half))
+                return 2;
+        }
+        else if (!strcmp(a, "--condition")) {
+            int c = 0;
+            while (c < PF_CONDITIONS && strcmp(v, sp_pf_condition_names[c]))
+                c++;
+            if (c == PF_CONDITIONS) {
+                fprintf(stderr, "evalposefree: --condition %s: not a condition (a_canonical, "
+                                "b_yaw, c_zup_yaw, d_optical_yaw, e_millimetres, "
+                                "f_zup_yaw_millimetres)\n", v);
+                return 2;
+            }
+            only_condition = v;
+        }
         else if (!strcmp(a, "--out")) out = v;
         else if (!strcmp(a, "--per-family")) {
             if (sp_arg_int("evalposefree", a, v, 0, 100000, &per_family))
@@ -155,7 +178,8 @@ int main(int argc, char **argv)
     if (!pick || !tables)
         return 1;
     for (int i = 0; i < db.n_shapes; i++) {
-        if (!sp_dataset_split_of(db.shapes[i].id) || sp_pf_half(db.shapes[i].id) != 1)
+        if (!sp_dataset_split_of(db.shapes[i].id) || sp_pf_half(db.shapes[i].id) != half ||
+            (only_family && strcmp(only_family, db.shapes[i].family)))
             continue;
         int same = 0;
         for (int k = 0; k < n_pick; k++)
@@ -167,7 +191,8 @@ int main(int argc, char **argv)
     double bins_conf[BINS] = {0}, bins_right[BINS] = {0};
     int calibrated = sp_models_has_calibration(m), known_scans = 0;
     sp_progress pr;
-    sp_progress_start(&pr, "posefree", n_pick * (PF_CONDITIONS + 1) + (unknown ? n_unknown : 0), 0);
+    sp_progress_start(&pr, "posefree", n_pick * (only_condition ? 1 : PF_CONDITIONS + 1) +
+                                           (unknown && !only_condition ? n_unknown : 0), 0);
     int done = 0, rc = 0;
     for (int k = 0; k < n_pick && !rc; k++) {
         const sp_cdb_shape *s = &db.shapes[pick[k]];
@@ -178,6 +203,8 @@ int main(int argc, char **argv)
         if ((rc = sp_mesh_read(path, &mesh, &err)))
             break;
         for (int c = 0; c <= PF_CONDITIONS && !rc; c++) {
+            if (only_condition && (c == PF_CONDITIONS || strcmp(only_condition, sp_pf_condition_names[c])))
+                continue;
             sp_pf_transform t;
             uint64_t sd = seed + 31u * (uint64_t)pick[k];
             sp_pf_condition(c == PF_CONDITIONS ? PF_CANONICAL : c, sd + (uint64_t)c, &t);
@@ -205,7 +232,7 @@ int main(int argc, char **argv)
     }
     /* objects of no family: condition a and b alternately */
     acc unk = {0};
-    for (int u = 0; unknown && u < n_unknown && !rc; u++) {
+    for (int u = 0; unknown && !only_condition && u < n_unknown && !rc; u++) {
         sp_mesh mesh;
         snprintf(path, sizeof path, "%.1000s/unknown/unknown_%04d.ply", unknown, u);
         if ((rc = sp_mesh_read(path, &mesh, &err)))

@@ -1,0 +1,387 @@
+/* models.c - the model set: templates, cluster database, classifier, the families' sizes,
+ * label sources and calibration, loaded once and read by parse, fit and the frame search
+ * (models.h). */
+#include "models.h"
+
+#include <cJSON.h>
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "field.h"
+#include "fileio.h"
+#include "label.h"
+#include "modelhash.h"
+
+/* A scan's extent is plausible for a family between PARTIAL_SHARE of its smallest member's
+ * size (a partial scan sees part of the object) and SIZE_SLACK times its largest's. */
+#define PARTIAL_SHARE 0.3
+#define SIZE_SLACK 1.25
+
+static int family_index(const sp_catalogue *c, const char *name)
+{
+    for (int i = 0; i < c->n_families; i++)
+        if (strcmp(c->families[i].name, name) == 0)
+            return i;
+    return -1;
+}
+
+int sp_models_family_index(const sp_models *m, const char *name)
+{
+    return family_index(&m->catalogue, name);
+}
+
+static int check_db_against_catalogue(const sp_models *m, const char *path, sp_error *err)
+{
+    for (int t = 0; t < m->db.n_templates; t++) {
+        const sp_template *tp = sp_catalogue_template(&m->catalogue, m->db.template_names[t]);
+        if (!tp || tp->n_params != m->db.template_params[t])
+            return sp_fail(err, SP_EFORMAT, "%s: template %s %s", path, m->db.template_names[t],
+                           tp ? "has another parameter count than its file"
+                              : "is not in the template folder");
+    }
+    return 0;
+}
+
+static int majority_families(sp_models *m, sp_error *err)
+{
+    m->cluster_family = calloc((size_t)m->db.n_clusters + 1, sizeof *m->cluster_family);
+    if (!m->cluster_family)
+        return sp_fail(err, SP_ENOMEM, "no memory for clusters");
+    for (int c = 0; c < m->db.n_clusters; c++) {
+        int votes[SP_CATALOGUE_MAX_FAMILIES] = {0}, best = 0;
+        const sp_cdb_cluster *cl = &m->db.clusters[c];
+        for (int k = 0; k < cl->n_members; k++) {
+            int f = family_index(&m->catalogue, m->db.shapes[cl->members[k]].family);
+            if (f >= 0 && ++votes[f] > votes[best])
+                best = f;
+        }
+        m->cluster_family[c] = best;
+    }
+    m->cluster_log_scale = calloc((size_t)m->db.n_clusters + 1, sizeof *m->cluster_log_scale);
+    if (!m->cluster_log_scale)
+        return sp_fail(err, SP_ENOMEM, "no memory for clusters");
+    for (int c = 0; c < m->db.n_clusters; c++) {
+        const sp_cdb_cluster *cl = &m->db.clusters[c];
+        double sum = 0;
+        for (int k = 0; k < cl->n_members; k++)
+            sum += log((double)m->db.shapes[cl->members[k]].frame_scale);
+        m->cluster_log_scale[c] = cl->n_members ? sum / cl->n_members : 0;
+    }
+    return 0;
+}
+
+/* Family size ranges: dir/sizes.json when present (tools/calibrate --sizes), else the
+ * collection's own sizes as the cluster database records them (the same measure). */
+static int load_sizes(sp_models *m, const char *dir, sp_error *err)
+{
+    for (int f = 0; f < m->catalogue.n_families; f++)
+        m->family_size[f][0] = INFINITY, m->family_size[f][1] = 0;
+    for (int i = 0; i < m->db.n_shapes; i++) {
+        int f = family_index(&m->catalogue, m->db.shapes[i].family);
+        double d = m->db.shapes[i].frame_scale;
+        if (f >= 0 && d > 0) {
+            m->family_size[f][0] = fmin(m->family_size[f][0], d);
+            m->family_size[f][1] = fmax(m->family_size[f][1], d);
+        }
+    }
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/sizes.json", dir);
+    FILE *probe = fopen(path, "rb");
+    if (!probe)
+        return 0;
+    fclose(probe);
+    size_t len = 0;
+    char *text = sp_read_file(path, 1 << 20, &len, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_ParseWithLength(text, len);
+    free(text);
+    const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
+    int rc = 0;
+    if (!cJSON_IsObject(fams))
+        rc = sp_fail(err, SP_EFORMAT, "%s: no \"families\" object", path);
+    for (const cJSON *it = fams ? fams->child : NULL; !rc && it; it = it->next) {
+        int f = family_index(&m->catalogue, it->string);
+        const cJSON *lo = cJSON_GetObjectItemCaseSensitive(it, "min_m"),
+                    *hi = cJSON_GetObjectItemCaseSensitive(it, "max_m");
+        if (f < 0)
+            continue; /* a family these templates do not serve */
+        if (!cJSON_IsNumber(lo) || !cJSON_IsNumber(hi) || !(lo->valuedouble > 0) ||
+            !(hi->valuedouble >= lo->valuedouble) || !isfinite(hi->valuedouble))
+            rc = sp_fail(err, SP_EFORMAT, "%s: %s: min_m and max_m must be numbers, 0 < min <= max",
+                         path, it->string);
+        else
+            m->family_size[f][0] = lo->valuedouble, m->family_size[f][1] = hi->valuedouble;
+    }
+    cJSON_Delete(root);
+    return rc;
+}
+
+static int load_calibration(sp_models *m, const char *dir, sp_error *err)
+{
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/calibration.json", dir);
+    FILE *probe = fopen(path, "rb");
+    if (!probe)
+        return 0; /* no calibration: confidence NAN, never "none" */
+    fclose(probe);
+    size_t len = 0;
+    char *text = sp_read_file(path, 1 << 20, &len, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_ParseWithLength(text, len);
+    free(text);
+    const cJSON *w = cJSON_GetObjectItemCaseSensitive(root, "weights"),
+                *b = cJSON_GetObjectItemCaseSensitive(root, "bias"),
+                *t = cJSON_GetObjectItemCaseSensitive(root, "none_threshold");
+    int rc = 0;
+    if (!cJSON_IsArray(w) || cJSON_GetArraySize(w) != CAL_FEATURES || !cJSON_IsNumber(b) ||
+        !cJSON_IsNumber(t))
+        rc = sp_fail(err, SP_EFORMAT, "%s: needs weights (%d numbers), bias and none_threshold",
+                     path, CAL_FEATURES);
+    for (int k = 0; !rc && k < CAL_FEATURES; k++) {
+        const cJSON *x = cJSON_GetArrayItem(w, k);
+        if (!cJSON_IsNumber(x) || !isfinite(x->valuedouble))
+            rc = sp_fail(err, SP_EFORMAT, "%s: weights[%d] is not a finite number", path, k);
+        else
+            m->cal.weights[k] = x->valuedouble;
+    }
+    if (!rc && (!isfinite(b->valuedouble) || !(t->valuedouble >= 0 && t->valuedouble <= 1)))
+        rc = sp_fail(err, SP_EFORMAT, "%s: bias must be finite, none_threshold in [0, 1]", path);
+    if (!rc) {
+        m->cal.bias = b->valuedouble;
+        m->cal.none_threshold = t->valuedouble;
+        m->cal.loaded = 1;
+    }
+    cJSON_Delete(root);
+    return rc;
+}
+
+/* dir/label_sources.json: {"families": {"<family>": "boxes" | "mesh" | "fused", ...}, and
+ * optionally "chosen_on" (text) and "validation" (the figures the choice was made on, any
+ * JSON)}. Absent: every family takes the boxes' labels. */
+static int load_label_sources(sp_models *m, const char *dir, sp_error *err)
+{
+    for (int f = 0; f < SP_CATALOGUE_MAX_FAMILIES; f++)
+        m->label_source[f] = SP_LABELS_BOXES;
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/label_sources.json", dir);
+    FILE *probe = fopen(path, "rb");
+    if (!probe)
+        return 0;
+    fclose(probe);
+    char *text = sp_read_file(path, (size_t)1 << 20, NULL, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_Parse(text);
+    free(text);
+    int rc = 0;
+    const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
+    if (!cJSON_IsObject(root) || !cJSON_IsObject(fams)) {
+        rc = sp_fail(err, SP_EFORMAT, "%s: expected {\"families\": {family: source}}", path);
+        goto done;
+    }
+    for (const cJSON *it = root->child; it; it = it->next)
+        if (strcmp(it->string, "families") && strcmp(it->string, "chosen_on") &&
+            strcmp(it->string, "validation")) {
+            rc = sp_fail(err, SP_EFORMAT, "%s: unknown field '%s'", path, it->string);
+            goto done;
+        }
+    for (const cJSON *it = fams->child; it; it = it->next) {
+        int f = family_index(&m->catalogue, it->string);
+        int s = cJSON_IsString(it) ? sp_label_source_parse(it->valuestring) : -1;
+        if (f < 0 || s < 0) {
+            rc = sp_fail(err, SP_EFORMAT, "%s: families.%s: %s", path, it->string,
+                         f < 0 ? "not a family of the templates"
+                               : "expected \"boxes\", \"mesh\" or \"fused\"");
+            goto done;
+        }
+        m->label_source[f] = s;
+    }
+done:
+    cJSON_Delete(root);
+    return rc;
+}
+
+sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err)
+{
+    sp_error local;
+    if (!err)
+        err = &local;
+    sp_models *m = calloc(1, sizeof *m);
+    if (!m) {
+        sp_fail(err, SP_ENOMEM, "no memory for a model set");
+        return NULL;
+    }
+    char path[1200];
+    snprintf(m->collection, sizeof m->collection, "%s", collection ? collection : ".");
+    if (collection && sp_labelmap_read(collection, &m->labelmap, err))
+        goto fail;
+    snprintf(path, sizeof path, "%.1000s/templates", dir);
+    if (sp_catalogue_load(path, &m->catalogue, err))
+        goto fail;
+    snprintf(path, sizeof path, "%.1000s/clusters.db", dir);
+    if (sp_cdb_read(path, &m->db, err) || check_db_against_catalogue(m, path, err))
+        goto fail;
+    snprintf(path, sizeof path, "%.1000s/net.weights", dir);
+    /* Only a missing net.weights means "no classifier": one that is there and cannot be
+     * read (not a regular file, no permission) fails the load. */
+    if (access(path, F_OK) != 0 && errno != ENOENT) {
+        sp_fail(err, SP_EIO, "%s: %s", path, strerror(errno));
+        goto fail;
+    }
+    if (access(path, F_OK) == 0) {
+        if (!(m->net = sp_net_load(path, err)))
+            goto fail;
+        if (sp_net_n_outputs(m->net) != m->db.n_clusters) {
+            sp_fail(err, SP_EFORMAT, "%s: %d classes, but the cluster database has %d clusters",
+                    path, sp_net_n_outputs(m->net), m->db.n_clusters);
+            goto fail;
+        }
+    }
+    if (majority_families(m, err) || load_label_sources(m, dir, err) ||
+        load_sizes(m, dir, err) || load_calibration(m, dir, err))
+        goto fail;
+    /* over the bytes as stored (modelhash.h): what status, replies and scanparse-models
+     * info report */
+    if (sp_model_files_version(dir, m->version, NULL, err))
+        goto fail;
+    return m;
+fail:
+    sp_models_destroy(&m);
+    return NULL;
+}
+
+void sp_models_destroy(sp_models **mp)
+{
+    sp_models *m = mp ? *mp : NULL;
+    if (!m)
+        return;
+    sp_catalogue_clear(&m->catalogue);
+    sp_cdb_clear(&m->db);
+    sp_net_destroy(&m->net);
+    free(m->cluster_family);
+    free(m->cluster_log_scale);
+    free(m);
+    *mp = NULL;
+}
+
+const char *sp_models_version(const sp_models *m)
+{
+    return m->version;
+}
+
+const sp_catalogue *sp_models_catalogue(const sp_models *m)
+{
+    return &m->catalogue;
+}
+
+int sp_models_has_classifier(const sp_models *m)
+{
+    return m->net != NULL;
+}
+
+int sp_models_label_source(const sp_models *m, const char *family)
+{
+    int f = family_index(&m->catalogue, family);
+    return f >= 0 ? m->label_source[f] : SP_LABELS_BOXES;
+}
+
+int sp_models_family_size(const sp_models *m, const char *family, double range[2])
+{
+    int f = family_index(&m->catalogue, family);
+    if (f < 0 || !(m->family_size[f][1] > 0))
+        return -1;
+    range[0] = m->family_size[f][0];
+    range[1] = m->family_size[f][1];
+    return 0;
+}
+
+int sp_models_has_calibration(const sp_models *m)
+{
+    return m->cal.loaded;
+}
+
+double sp_models_size_gap(const sp_models *m, int cluster, double log_scale)
+{
+    return isfinite(log_scale) ? fabs(log_scale - m->cluster_log_scale[cluster]) : 0.0;
+}
+
+int sp_models_cluster_serves(const sp_models *m, int cluster, const char *family)
+{
+    if (!family)
+        return 1;
+    int f = family_index(&m->catalogue, family);
+    if (f < 0)
+        return 0;
+    const sp_cdb_cluster *cl = &m->db.clusters[cluster];
+    for (int k = 0; k < cl->n_members; k++)
+        if (strcmp(m->db.shapes[cl->members[k]].family, family) == 0)
+            return 1;
+    return 0;
+}
+
+/* The network's input for n points, quantised as the training set's fields were. */
+int sp_models_field(const sp_models *m, const float *xyz, size_t n, const float *sensor,
+                       float *field, sp_error *err)
+{
+    const sp_net_arch *arch = sp_net_get_arch(m->net);
+    sp_field_options fo;
+    sp_field_options_default(&fo);
+    fo.resolution = arch->in_size[0];
+    int rc = sp_field_build(xyz, n, sensor, &fo, field, err);
+    if (rc)
+        return rc;
+    size_t cells = (size_t)fo.resolution * fo.resolution * fo.resolution;
+    for (size_t i = 0; i < cells; i++) {
+        float v = fminf(fabsf(field[i]), 1.0f);
+        int q = (int)lrintf(v * 127.0f);
+        int known = field[cells + i] > 0.5f;
+        field[i] = known ? q / 127.0f : -(float)(q > 0 ? q : 1) / 127.0f;
+        field[cells + i] = known ? 1.0f : 0.0f;
+    }
+    return 0;
+}
+
+size_t sp_models_field_floats(const sp_models *m)
+{
+    const sp_net_arch *arch = sp_net_get_arch(m->net);
+    sp_field_options fo;
+    sp_field_options_default(&fo);
+    fo.resolution = arch->in_size[0];
+    return sp_field_size(&fo);
+}
+
+/* Whether a scan of log diagonal log_scale (metres) can be of cluster c's family. */
+int sp_models_size_plausible(const sp_models *m, int cluster, double log_scale)
+{
+    if (!isfinite(log_scale))
+        return 1;
+    const double *r = m->family_size[m->cluster_family[cluster]];
+    if (!(r[1] > 0))
+        return 1;
+    return log_scale >= log(r[0] * PARTIAL_SHARE) && log_scale <= log(r[1] * SIZE_SLACK);
+}
+
+/* Class probabilities of nb fields, a chunk at a time (bounded scratch). */
+int sp_models_predict(const sp_models *m, const float *fields, int nb, float *prob,
+                          sp_error *err)
+{
+    enum { CHUNK = 8 };
+    size_t ff = sp_models_field_floats(m);
+    int k = sp_net_n_outputs(m->net);
+    sp_net_scratch *scratch = sp_net_scratch_new(m->net, nb < CHUNK ? nb : CHUNK, err);
+    if (!scratch)
+        return err->code;
+    int rc = 0;
+    for (int i = 0; i < nb && !rc; i += CHUNK) {
+        int b = nb - i < CHUNK ? nb - i : CHUNK;
+        rc = sp_net_predict(m->net, scratch, fields + (size_t)i * ff, b, prob + (size_t)i * k);
+    }
+    sp_net_scratch_destroy(&scratch);
+    return rc;
+}
