@@ -289,13 +289,13 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	$(BUILD)/tools/evalscenes --models models --collection $(COLLECTION) \
 	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
 	$(BUILD)/tools/evalposefree --models models --collection $(COLLECTION) \
-	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 2 --unknown-count 16
+	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 4 --unknown-count 20
 
 # Objects of no family (tools/gen/unknown.c): never part of the collection or the models,
 # generated on their own for the out-of-catalogue figures and the calibration.
 UNKNOWN_DIR := $(BUILD)/unknown
 $(UNKNOWN_DIR)/collection.json: $(BUILD)/tools/scanparse-gen
-	$(BUILD)/tools/scanparse-gen --out $(UNKNOWN_DIR) --families unknown --per-family 40 \
+	$(BUILD)/tools/scanparse-gen --out $(UNKNOWN_DIR) --families unknown --per-family 80 \
 	    --seed $(SEED) --format ply
 
 # The answer's confidence map and the families' size ranges (models/calibration.json,
@@ -306,7 +306,7 @@ calibration: $(BUILD)/tools/calibrate $(UNKNOWN_DIR)/collection.json \
              $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
 	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --sizes models/sizes.json
 	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --unknown $(UNKNOWN_DIR) \
-	    --per-family 4 --unknown-count 16 --seed $(SEED) --out models/calibration.json
+	    --per-family 8 --unknown-count 40 --seed $(SEED) --out models/calibration.json
 
 # --- tests: the runner, the sanitizer runs, the layer check ---------------------------------
 # The runner links the client library (proto/client.c, libzmq) to talk to the real daemon;

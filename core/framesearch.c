@@ -5,22 +5,37 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
-/* Frame hypotheses (core/frame.h proposes them). The classifier sees every up at four
- * yaws square to its footprint, and its three best ups at the four between (on at most
- * FRAME_FIELD_POINTS points); the best REFINE_BEST turns are tried again REFINE_DEG either
- * side. Every classified turn then gets a quick fit (its top cluster's template, two
- * starts, QUICK_POINTS points), whose energy divided by the up's prior ranks the turns:
- * the classifier was trained on upright scans and is as sure of many a lying turn, while
- * a template fits its own upright shape best. The unit is chosen on the best turn, and the
- * best frame_fits distinct turns get the full fit (top-k clusters); the lowest energy over
- * prior wins. */
+#include "retrieve.h"
+
+/* The search, in four steps; each step looks at fewer turns, and more closely.
+ * 1. Views: the classifier sees every up candidate at its footprint yaw and a quarter turn
+ *    from it (on at most FRAME_FIELD_POINTS points): which clusters each up looks like.
+ * 2. Screening: every up at its four yaws square to the footprint (and the two best ups at
+ *    the four between, for round objects, which have no footprint direction) gets a short
+ *    fit of its view's most probable template (SCREEN_POINTS points, one start, a share of
+ *    the budget); a half turn takes the view of the same axis.
+ * 3. Close look: the CLOSE_TURNS best by the turn score (sp_frame_turn_score: fit energy,
+ *    up prior, distance from the collection's shapes, classifier belief) are classified
+ *    themselves and fitted again as a quick fit of the chosen frame would be (QUICK_POINTS,
+ *    two starts, the whole budget).
+ * 4. The unit is chosen on the best of them, and the best frame_fits distinct turns go to
+ *    sp_parse's full fit, which decides between them by the same score.
+ * The classifier was trained on upright scans and is as sure of many a lying turn, and a
+ * box-like object fits a box template on any side: the fits, the collection and the
+ * classifier together tell the upright turn. */
 #define FRAME_FIELD_POINTS 20000
 #define FRAME_MAX_HYP (SP_FRAME_MAX_UPS * SP_FRAME_YAWS + 8)
-#define REFINE_BEST 2
-#define QUICK_POINTS 500         /* points of a quick fit */
-#define QUICK_UPS SP_FRAME_MAX_UPS /* ups whose turns get a quick fit: all */
-#define REFINE_DEG 15.0f
+#define SCREEN_POINTS 250
+#define SCREEN_EVAL_SHARE 0.12
+#define ROUND_UPS 2              /* ups whose turns between the square ones are screened */
+#define CLOSE_TURNS 3
+#define CLOSE_STARTS 1
+#define QUICK_POINTS 500
+#define PRIOR_WEIGHT 1.0
+#define DIST_WEIGHT 0.5
+#define TOP_WEIGHT 0.2
 #define PI_F 3.14159265358979f
 
 void sp_frame_of_pose(const float to_caller[16], sp_parse_frame *f)
@@ -37,14 +52,16 @@ void sp_frame_of_pose(const float to_caller[16], sp_parse_frame *f)
     f->yaw = atan2f(x, z);
 }
 
-/* One turn of the scan the classifier looks at. */
+/* One turn of the scan: an up candidate and a yaw about it. */
 typedef struct {
     int up;                 /* index into the up candidates */
     float yaw;
+    int view;               /* the classified turn whose probabilities it uses (itself once
+                               classified) */
     double log_diag;        /* log of the turned points' bounding-box diagonal (caller units) */
-    float top;              /* best allowed, plausible cluster probability */
+    float top_raw;          /* the view's best allowed, plausible cluster probability */
+    double score;           /* sp_frame_turn_score of its latest fit */
 } hypothesis;
-
 
 static void make_level_pose(const sp_frame_candidates *fc, int up, float yaw, double scale,
                             const float *xyz, size_t n, float pose[16])
@@ -80,33 +97,177 @@ static double plausible_mass(const sp_models *m, const float *prob, const sp_sca
     return mass;
 }
 
-/* Classifies the turns hyp[from..to) of the scan (sub: at most FRAME_FIELD_POINTS of its
- * points; work: 3 n_sub floats) into prob (K per turn). */
+/* Classifies the turns list[0..n) of the scan (sub: at most FRAME_FIELD_POINTS of its
+ * points; work: 3 n_sub floats; fields: n fields) into prob (K per turn, at the turn's
+ * index); each becomes its own view. */
 static int classify_turns(const sp_models *m, const sp_frame_candidates *fc, hypothesis *hyp,
-                          int from, int to, const float *sub, size_t n_sub, const float *sensor,
-                          float *work, float *fields, float *prob, sp_error *err)
+                          const int *list, int n, const float *sub, size_t n_sub,
+                          const float *sensor, float *work, float *fields, float *prob,
+                          float *batch, sp_error *err)
 {
     size_t ff = sp_models_field_floats(m);
     int k = sp_net_n_outputs(m->net);
-    for (int h = from; h < to; h++) {
+    for (int i = 0; i < n; i++) {
+        hypothesis *h = &hyp[list[i]];
         float pose[16], sens[3];
-        make_level_pose(fc, hyp[h].up, hyp[h].yaw, 1.0, sub, n_sub, pose);
+        make_level_pose(fc, h->up, h->yaw, 1.0, sub, n_sub, pose);
         sp_affine_apply_points(pose, sub, n_sub, work);
         if (sensor)
             sp_affine_apply(pose, sensor, sens);
-        sp_bounds b = sp_bounds_of_points(work, n_sub);
-        hyp[h].log_diag = log(fmax(sp_bounds_diagonal(&b), 1e-9));
-        int rc = sp_models_field(m, work, n_sub, sensor ? sens : NULL, fields + (size_t)(h - from) * ff, err);
+        int rc = sp_models_field(m, work, n_sub, sensor ? sens : NULL, fields + (size_t)i * ff, err);
         if (rc)
             return rc;
     }
-    return sp_models_predict(m, fields, to - from, prob + (size_t)from * k, err);
+    int rc = n ? sp_models_predict(m, fields, n, batch, err) : 0;
+    for (int i = 0; !rc && i < n; i++) {
+        memcpy(prob + (size_t)list[i] * k, batch + (size_t)i * k, (size_t)k * sizeof *prob);
+        hyp[list[i]].view = list[i];
+    }
+    return rc;
 }
 
-/* The frame of a scan without a pose (core/frame.h): up candidates, yaw hypotheses ranked
- * by the classifier, a refinement of the best, the scale by plausible mass; the caller
- * fits the best few (choices, n_choices, best first). prob_out: the K probabilities of
- * each choice. */
+/* A quick fit of turn h: the template of its view's most probable cluster (of the family
+ * hint, of a plausible size under log_unit) from that cluster's mean, starts starts on
+ * points points, each given eval_share of the fitter's default budget. Sets h->log_diag;
+ * energy: the fit's total energy (INFINITY when no cluster qualifies); dist: how far the
+ * fitted parameters lie from the nearest collection shape's fit of the template
+ * (retrieve.h), which shows a turn that fits only by stretching the template into a shape
+ * no member has (a dresser lying on its side, a table turned a quarter with its width and
+ * depth swapped). */
+static int quick_fit(const sp_models *m, const sp_frame_candidates *fc, hypothesis *h,
+                     const float *prob, double log_unit, const sp_scan_input *scan,
+                     const sp_parse_options *o, const float *sub, size_t n_sub, float *work,
+                     size_t points, int starts, double eval_share, double *energy,
+                     double *dist, sp_error *err)
+{
+    int k = sp_net_n_outputs(m->net), best_c = -1;
+    *energy = INFINITY;
+    *dist = 0;
+    float pose[16];
+    make_level_pose(fc, h->up, h->yaw, 1.0, sub, n_sub, pose);
+    sp_affine_apply_points(pose, sub, n_sub, work);
+    sp_bounds b = sp_bounds_of_points(work, n_sub);
+    h->log_diag = log(fmax(sp_bounds_diagonal(&b), 1e-9));
+    for (int c = 0; c < k; c++)
+        if (sp_models_cluster_serves(m, c, scan->family) &&
+            sp_models_size_gap(m, c, h->log_diag + log_unit) <= log(SP_MODELS_SIZE_GATE) &&
+            (best_c < 0 || prob[c] > prob[best_c]))
+            best_c = c;
+    if (best_c < 0)
+        return 0;
+    const sp_template *t = sp_catalogue_template(
+        &m->catalogue, m->db.template_names[m->db.clusters[best_c].template_index]);
+    sp_fit_options fo;
+    sp_fit_options_default(&fo);
+    fo.starts = starts;
+    fo.seed = o->seed;
+    fo.cancel = o->cancel;
+    fo.energy.isa = o->energy_isa;
+    fo.inits = m->db.clusters[best_c].mean;
+    fo.n_inits = 1;
+    fo.max_evals = (long)(eval_share * (250.0 * t->n_params + 1000.0));
+    sp_cloud cl = {0};
+    sp_fit_result r;
+    int rc = sp_cloud_prepare(work, n_sub, points, o->seed, &cl, err);
+    if (!rc)
+        rc = sp_fit_cloud(t, &cl, &fo, &r, err);
+    sp_cloud_clear(&cl);
+    if (rc)
+        return rc;
+    *energy = r.terms.total;
+    *dist = sp_retrieve(&m->db, t, r.params, NAN, NULL, 0, o->exclude_shape).distance;
+    return 0;
+}
+
+double sp_frame_turn_score(double energy, double dist, float prior, float top)
+{
+    if (!isfinite(energy))
+        return INFINITY;
+    return log(fmax(energy, 1e-9)) - PRIOR_WEIGHT * log(fmax(prior, 1e-3)) +
+           DIST_WEIGHT * dist * dist - TOP_WEIGHT * log(fmax(top, 1e-3));
+}
+
+static void sort_by_score(int *turn, int n, const hypothesis *hyp)
+{
+    for (int i = 1; i < n; i++)
+        for (int j = i; j > 0 && hyp[turn[j]].score < hyp[turn[j - 1]].score; j--) {
+            int t = turn[j];
+            turn[j] = turn[j - 1];
+            turn[j - 1] = t;
+        }
+}
+
+static float wrap_yaw(float yaw)
+{
+    return yaw > PI_F ? yaw - 2 * PI_F : yaw < -PI_F ? yaw + 2 * PI_F : yaw;
+}
+
+/* Scratch of one search, owned by sp_frame_search. */
+typedef struct {
+    float *sub, *work, *fields, *prob, *batch;
+    hypothesis *hyp;
+} search_scratch;
+
+static void scratch_free(search_scratch *w)
+{
+    free(w->sub);
+    free(w->work);
+    free(w->fields);
+    free(w->prob);
+    free(w->batch);
+    free(w->hyp);
+}
+
+/* Step 1 and the turns of step 2: the views of every up, then its square turns (and the
+ * two best ups' turns between) borrowing them. Returns the number of turns. */
+static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
+                         const sp_scan_input *scan, double log_unit, search_scratch *w,
+                         size_t n_sub, int *n_turns, sp_error *err)
+{
+    int k = sp_net_n_outputs(m->net), nh = 0, list[2 * SP_FRAME_MAX_UPS];
+    hypothesis *hyp = w->hyp;
+    for (int u = 0; u < fc->n; u++)
+        for (int q = 0; q < 2; q++) {
+            list[nh] = nh;
+            hyp[nh++] = (hypothesis){.up = u, .yaw = wrap_yaw(fc->yaw0[u] + q * PI_F / 2)};
+        }
+    int rc = classify_turns(m, fc, hyp, list, nh, w->sub, n_sub, scan->has_sensor ? scan->sensor : NULL,
+                            w->work, w->fields, w->prob, w->batch, err);
+    if (rc)
+        return rc;
+    float up_top[SP_FRAME_MAX_UPS] = {0};
+    int best_view[SP_FRAME_MAX_UPS];
+    for (int h = 0; h < nh; h++) {
+        hyp[h].top_raw = hypothesis_top(m, w->prob + (size_t)h * k, scan, NAN);
+        float t = fc->prior[hyp[h].up] * hyp[h].top_raw;
+        if (h % 2 == 0 || t > up_top[hyp[h].up]) {
+            up_top[hyp[h].up] = t;
+            best_view[hyp[h].up] = h;
+        }
+    }
+    /* the other square turns of each up take the view of the same axis (a half turn's) */
+    for (int u = 0; u < fc->n; u++)
+        for (int q = 2; q < 4; q++) {
+            int v = u * 2 + q % 2;
+            hyp[nh++] = (hypothesis){.up = u, .yaw = wrap_yaw(fc->yaw0[u] + q * PI_F / 2), .view = v,
+                                     .top_raw = hyp[v].top_raw};
+        }
+    for (int r = 0; r < ROUND_UPS && r < fc->n; r++) {
+        int bu = 0;
+        for (int u = 1; u < fc->n; u++)
+            if (up_top[u] > up_top[bu])
+                bu = u;
+        up_top[bu] = -1;
+        int v = best_view[bu];
+        for (int q = 0; q < 4; q++)
+            hyp[nh++] = (hypothesis){.up = bu, .yaw = wrap_yaw(fc->yaw0[bu] + PI_F / 4 + q * PI_F / 2),
+                                     .view = v, .top_raw = hyp[v].top_raw};
+    }
+    (void)log_unit;
+    *n_turns = nh;
+    return 0;
+}
+
 int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_parse_options *o,
                     sp_parse_frame *fr, sp_frame_choice *choices, int *n_choices,
                     float *prob_out, sp_error *err)
@@ -117,17 +278,22 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
         step = (n + FRAME_FIELD_POINTS - 1) / FRAME_FIELD_POINTS;
         n_sub = (n + step - 1) / step;
     }
-    float *sub = malloc(3 * n_sub * sizeof *sub), *work = malloc(3 * n_sub * sizeof *work);
     size_t ff = sp_models_field_floats(m);
-    float *fields = malloc((size_t)FRAME_MAX_HYP * ff * sizeof *fields);
-    float *prob = malloc((size_t)FRAME_MAX_HYP * k * sizeof *prob);
-    hypothesis *hyp = calloc(FRAME_MAX_HYP, sizeof *hyp);
-    if (!sub || !work || !fields || !prob || !hyp) {
+    search_scratch w = {
+        .sub = malloc(3 * n_sub * sizeof *w.sub),
+        .work = malloc(3 * n_sub * sizeof *w.work),
+        .fields = malloc((size_t)2 * SP_FRAME_MAX_UPS * ff * sizeof *w.fields),
+        .prob = malloc((size_t)FRAME_MAX_HYP * k * sizeof *w.prob),
+        .batch = malloc((size_t)2 * SP_FRAME_MAX_UPS * k * sizeof *w.batch),
+        .hyp = calloc(FRAME_MAX_HYP, sizeof *w.hyp),
+    };
+    hypothesis *hyp = w.hyp;
+    if (!w.sub || !w.work || !w.fields || !w.prob || !w.batch || !hyp) {
         rc = sp_fail(err, SP_ENOMEM, "no memory for the frame hypotheses");
         goto done;
     }
     for (size_t i = 0, j = 0; i < n; i += step, j++)
-        memcpy(sub + 3 * j, scan->xyz + 3 * i, 3 * sizeof *sub);
+        memcpy(w.sub + 3 * j, scan->xyz + 3 * i, 3 * sizeof *w.sub);
     float given[3];
     if (scan->has_up) {
         memcpy(given, scan->up, sizeof given);
@@ -136,137 +302,48 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
             given[q] /= l;
     }
     sp_frame_candidates fc;
-    if ((rc = sp_frame_candidates_find(sub, n_sub, scan->has_up ? given : NULL,
+    if ((rc = sp_frame_candidates_find(w.sub, n_sub, scan->has_up ? given : NULL,
                                        scan->has_sensor ? scan->sensor : NULL, &fc, err)))
         goto done;
-    /* every up at four yaws square to its footprint, then the best three ups at the four
-     * between (round objects have no footprint direction) */
-    int nh = 0;
-    for (int u = 0; u < fc.n; u++)
-        for (int y = 0; y < SP_FRAME_YAWS; y += 2) {
-            float yaw = fc.yaw0[u] + 2 * PI_F * (float)y / SP_FRAME_YAWS;
-            hyp[nh++] = (hypothesis){.up = u, .yaw = yaw > PI_F ? yaw - 2 * PI_F : yaw};
-        }
-    const float *sensor = scan->has_sensor ? scan->sensor : NULL;
-    if ((rc = classify_turns(m, &fc, hyp, 0, nh, sub, n_sub, sensor, work, fields, prob, err)))
-        goto done;
-    {
-        float up_top[SP_FRAME_MAX_UPS] = {0};
-        for (int h = 0; h < nh; h++)
-            up_top[hyp[h].up] = fmaxf(up_top[hyp[h].up], fc.prior[hyp[h].up] *
-                                      hypothesis_top(m, prob + (size_t)h * k, scan, NAN));
-        int n1 = nh;
-        for (int r = 0; r < 3 && r < fc.n; r++) {
-            int bu = 0;
-            for (int u = 1; u < fc.n; u++)
-                if (up_top[u] > up_top[bu])
-                    bu = u;
-            up_top[bu] = -1;
-            for (int y = 1; y < SP_FRAME_YAWS; y += 2) {
-                float yaw = fc.yaw0[bu] + 2 * PI_F * (float)y / SP_FRAME_YAWS;
-                hyp[nh++] = (hypothesis){.up = bu, .yaw = yaw > PI_F ? yaw - 2 * PI_F : yaw};
-            }
-        }
-        if ((rc = classify_turns(m, &fc, hyp, n1, nh, sub, n_sub, sensor, work, fields, prob, err)))
-            goto done;
-    }
     /* until the unit is chosen (after the turn), size is evidence only when given */
     double log_unit = o->unscaled || o->units == SP_UNITS_AUTO ? NAN : log(sp_units_scale(o->units));
-
-    for (int h = 0; h < nh; h++)
-        hyp[h].top = fc.prior[hyp[h].up] *
-                     hypothesis_top(m, prob + (size_t)h * k, scan, hyp[h].log_diag + log_unit);
-    /* refinement: the best turns again, REFINE_DEG either side */
-    int order[FRAME_MAX_HYP];
-    int n0 = nh;
-    for (int r = 0; r < REFINE_BEST && nh + 2 <= FRAME_MAX_HYP; r++) {
-        int best = -1;
-        for (int h = 0; h < n0; h++) {
-            int taken = 0;
-            for (int q = 0; q < r; q++)
-                taken |= order[q] == h;
-            if (!taken && (best < 0 || hyp[h].top > hyp[best].top))
-                best = h;
-        }
-        if (best < 0)
-            break;
-        order[r] = best;
-        for (int sgn = -1; sgn <= 1; sgn += 2)
-            hyp[nh++] = (hypothesis){.up = hyp[best].up,
-                                     .yaw = hyp[best].yaw + sgn * REFINE_DEG * PI_F / 180};
-    }
-    if ((rc = classify_turns(m, &fc, hyp, n0, nh, sub, n_sub, sensor, work, fields, prob, err)))
+    int nh = 0, turn[FRAME_MAX_HYP];
+    if ((rc = propose_turns(m, &fc, scan, log_unit, &w, n_sub, &nh, err)))
         goto done;
-    for (int h = n0; h < nh; h++)
-        hyp[h].top = fc.prior[hyp[h].up] *
-                     hypothesis_top(m, prob + (size_t)h * k, scan, hyp[h].log_diag + log_unit);
-    /* the best distinct turns, best first */
-    for (int h = 0; h < nh; h++)
-        order[h] = h;
-    for (int i = 1; i < nh; i++)
-        for (int j = i; j > 0 && hyp[order[j]].top > hyp[order[j - 1]].top; j--) {
-            int t = order[j];
-            order[j] = order[j - 1];
-            order[j - 1] = t;
-        }
-    int want = o->frame_fits < 1 ? 1 : o->frame_fits > SP_FRAME_MAX_CHOICES ? SP_FRAME_MAX_CHOICES : o->frame_fits;
-    /* the yaw about the best up by a quick fit of each turn's top cluster (two starts,
-     * 800 points): the fit's energy tells a chair's front from its side where the
-     * classifier, trained on upright scans at any yaw, often does not */
-    int ups[QUICK_UPS], n_qu = 0, n_turns = 0, turn[FRAME_MAX_HYP];
-    for (int i = 0; i < nh && n_qu < QUICK_UPS; i++) {
-        int seen = 0;
-        for (int q = 0; q < n_qu; q++)
-            seen |= ups[q] == hyp[order[i]].up;
-        if (!seen)
-            ups[n_qu++] = hyp[order[i]].up;
-    }
-    double quick[FRAME_MAX_HYP];
-    /* the best ups' turns; between ups the energy is weighed by the up's prior */
-    for (int i = 0; i < nh; i++)
-        for (int q = 0; q < n_qu; q++)
-            if (hyp[order[i]].up == ups[q])
-                turn[n_turns++] = order[i];
-    for (int i = 0; i < n_turns; i++) {
-        const hypothesis *h = &hyp[turn[i]];
-        const float *ph = prob + (size_t)turn[i] * k;
-        int best_c = -1;
-        for (int c = 0; c < k; c++)
-            if (sp_models_cluster_serves(m, c, scan->family) &&
-                sp_models_size_gap(m, c, h->log_diag + log_unit) <= log(SP_MODELS_SIZE_GATE) &&
-                (best_c < 0 || ph[c] > ph[best_c]))
-                best_c = c;
-        quick[turn[i]] = INFINITY;
-        if (best_c < 0)
-            continue;
-        const sp_template *t = sp_catalogue_template(
-            &m->catalogue, m->db.template_names[m->db.clusters[best_c].template_index]);
-        float pose[16];
-        make_level_pose(&fc, h->up, h->yaw, 1.0, sub, n_sub, pose);
-        sp_affine_apply_points(pose, sub, n_sub, work);
-        sp_cloud cl = {0};
-        sp_fit_options fo;
-        sp_fit_options_default(&fo);
-        fo.starts = 2;
-        fo.seed = o->seed;
-        fo.cancel = o->cancel;
-        fo.inits = m->db.clusters[best_c].mean;
-        fo.n_inits = 1;
-        sp_fit_result r;
-        if ((rc = sp_cloud_prepare(work, n_sub, QUICK_POINTS, o->seed, &cl, err)))
+    for (int h = 0; h < nh; h++) {
+        double e, d;
+        if (o->cancel && atomic_load_explicit(o->cancel, memory_order_relaxed)) {
+            rc = sp_fail(err, SP_ECANCELED, "canceled in the frame search");
             goto done;
-        rc = sp_fit_cloud(t, &cl, &fo, &r, err);
-        sp_cloud_clear(&cl);
-        if (rc)
-            goto done;
-        quick[turn[i]] = r.terms.total / fc.prior[h->up];
-    }
-    for (int i = 1; i < n_turns; i++)
-        for (int j = i; j > 0 && quick[turn[j]] < quick[turn[j - 1]]; j--) {
-            int t = turn[j];
-            turn[j] = turn[j - 1];
-            turn[j - 1] = t;
         }
+        if ((rc = quick_fit(m, &fc, &hyp[h], w.prob + (size_t)hyp[h].view * k, log_unit, scan, o,
+                            w.sub, n_sub, w.work, SCREEN_POINTS, 1, SCREEN_EVAL_SHARE, &e, &d, err)))
+            goto done;
+        hyp[h].score = sp_frame_turn_score(e, d, fc.prior[hyp[h].up], hyp[h].top_raw);
+        turn[h] = h;
+    }
+    sort_by_score(turn, nh, hyp);
+    /* step 3: the best few classified themselves and fitted closely */
+    int n_close = nh < CLOSE_TURNS ? nh : CLOSE_TURNS, unseen[CLOSE_TURNS], n_unseen = 0;
+    for (int i = 0; i < n_close; i++)
+        if (hyp[turn[i]].view != turn[i])
+            unseen[n_unseen++] = turn[i];
+    if ((rc = classify_turns(m, &fc, hyp, unseen, n_unseen, w.sub, n_sub,
+                             scan->has_sensor ? scan->sensor : NULL, w.work, w.fields, w.prob,
+                             w.batch, err)))
+        goto done;
+    for (int i = 0; i < n_close; i++) {
+        hypothesis *h = &hyp[turn[i]];
+        double e, d;
+        h->top_raw = hypothesis_top(m, w.prob + (size_t)turn[i] * k, scan, h->log_diag + log_unit);
+        if ((rc = quick_fit(m, &fc, h, w.prob + (size_t)turn[i] * k, log_unit, scan, o, w.sub,
+                            n_sub, w.work, QUICK_POINTS, CLOSE_STARTS, 1.0, &e, &d, err)))
+            goto done;
+        h->score = sp_frame_turn_score(e, d, fc.prior[h->up], h->top_raw);
+    }
+    sort_by_score(turn, n_close, hyp);
+    int want = o->frame_fits < 1 ? 1 : o->frame_fits > SP_FRAME_MAX_CHOICES ? SP_FRAME_MAX_CHOICES
+                                                                             : o->frame_fits;
     /* the scale: the unit under which the chosen turn's plausible mass is largest */
     double scale = 1, mass[4] = {0, 0, 0, 0};
     int chosen_unit = SP_UNITS_M;
@@ -281,7 +358,7 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     } else {
         /* on the chosen turn: a wrong turn's probabilities say little about the size */
         for (int u = SP_UNITS_M; u <= SP_UNITS_MM; u++)
-            mass[u] = plausible_mass(m, prob + (size_t)turn[0] * k, scan,
+            mass[u] = plausible_mass(m, w.prob + (size_t)turn[0] * k, scan,
                                      hyp[turn[0]].log_diag + log(sp_units_scale((sp_units)u)));
         /* metres win ties: the unit of every ROS message and most files */
         for (int u = SP_UNITS_CM; u <= SP_UNITS_MM; u++)
@@ -299,7 +376,7 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     log_unit = o->unscaled ? NAN : log(scale);
     *n_choices = 0;
     int chosen_hyp[SP_FRAME_MAX_CHOICES];
-    for (int i = 0; i < n_turns && *n_choices < want; i++) {
+    for (int i = 0; i < n_close && *n_choices < want; i++) {
         const hypothesis *h = &hyp[turn[i]];
         int near = 0;
         for (int c = 0; c < *n_choices; c++)
@@ -310,32 +387,32 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
         chosen_hyp[*n_choices] = turn[i];
         sp_frame_choice *c = &choices[(*n_choices)++];
         c->prior = fc.prior[h->up];
+        c->top = h->top_raw;
         make_level_pose(&fc, h->up, h->yaw, scale, scan->xyz, n, c->pose);
         c->log_scale = h->log_diag + log_unit;
-        memcpy(prob_out + (size_t)(*n_choices - 1) * k, prob + (size_t)turn[i] * k,
-               (size_t)k * sizeof *prob);
+        memcpy(prob_out + (size_t)(*n_choices - 1) * k, w.prob + (size_t)turn[i] * k,
+               (size_t)k * sizeof *w.prob);
     }
-    /* margins against the best of the others */
-    const hypothesis *b = &hyp[order[0]];
-    float other_up = 0, other_yaw = 0;
-    for (int h = 0; h < nh; h++) {
-        if (sp_frame_angle_deg(fc.up[hyp[h].up], fc.up[b->up]) > 10)
-            other_up = fmaxf(other_up, hyp[h].top);
-        else if (sp_frame_yaw_error_deg(hyp[h].yaw, b->yaw, 1) > 20)
-            other_yaw = fmaxf(other_yaw, hyp[h].top);
+    /* margins: the best turn's score against the best of another up (more than 10 degrees
+     * away) and of another yaw about the same up (more than 20 degrees), over the turns
+     * fitted closely, or screened where none of the close ones is such */
+    const hypothesis *b = &hyp[turn[0]];
+    double other_up = INFINITY, other_yaw = INFINITY;
+    for (int i = 1; i < nh; i++) {
+        const hypothesis *h = &hyp[turn[i]];
+        if (sp_frame_angle_deg(fc.up[h->up], fc.up[b->up]) > 10)
+            other_up = fmin(other_up, h->score);
+        else if (sp_frame_yaw_error_deg(h->yaw, b->yaw, 1) > 20)
+            other_yaw = fmin(other_yaw, h->score);
     }
-    fr->up_margin = fc.n > 1 ? b->top - other_up : 1;
-    fr->yaw_margin = b->top - other_yaw;
+    fr->up_margin = isfinite(other_up) ? (float)(other_up - b->score) : NAN;
+    fr->yaw_margin = isfinite(other_yaw) ? (float)(other_yaw - b->score) : NAN;
     fr->scale = o->unscaled ? 1 : scale;
     fr->n_ups = fc.n;
     fr->n_hypotheses = nh;
     fr->estimated = 1;
     snprintf(fr->up_source, sizeof fr->up_source, "%s", scan->has_up ? "given" : "data");
 done:
-    free(sub);
-    free(work);
-    free(fields);
-    free(prob);
-    free(hyp);
+    scratch_free(&w);
     return rc;
 }

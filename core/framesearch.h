@@ -19,6 +19,7 @@ typedef struct {
     float pose[16];         /* caller -> canonical (scaled to metres), row-major */
     double log_scale;       /* log of the turned points' diagonal in metres (NAN unscaled) */
     float prior;            /* of its up (core/frame.h); 1 for a given pose */
+    float top;              /* the classifier's best plausible cluster probability there */
 } sp_frame_choice;
 
 /* The best distinct turns of the scan (choices, best first, at most o->frame_fits and
@@ -28,6 +29,12 @@ typedef struct {
 int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_parse_options *o,
                     sp_parse_frame *fr, sp_frame_choice *choices, int *n_choices,
                     float *prob_out, sp_error *err);
+
+/* How well a turn explains the scan, lower is better: from a fit's energy there, the
+ * distance of the fitted parameters from the nearest collection shape's fit of the same
+ * template (core/retrieve.h), the up's prior and the classifier's top probability. The
+ * frame search ranks its quick fits with it and sp_parse its full fits. */
+double sp_frame_turn_score(double energy, double dist, float prior, float top);
 
 /* The direction of canonical +Y and the yaw of canonical +Z about it, in the caller's
  * frame, from to_caller (canonical -> caller), into f->up and f->yaw. */

@@ -16,11 +16,6 @@
 #include "label.h"
 #include "modelhash.h"
 
-/* A scan's extent is plausible for a family between PARTIAL_SHARE of its smallest member's
- * size (a partial scan sees part of the object) and SIZE_SLACK times its largest's. */
-#define PARTIAL_SHARE 0.3
-#define SIZE_SLACK 1.25
-
 static int family_index(const sp_catalogue *c, const char *name)
 {
     for (int i = 0; i < c->n_families; i++)
@@ -121,6 +116,28 @@ static int load_sizes(sp_models *m, const char *dir, sp_error *err)
     return rc;
 }
 
+/* One logistic map, root.name = {"weights": [CAL_FEATURES numbers], "bias": number}. */
+static int read_map(const cJSON *root, const char *name, const char *path, sp_logistic_map *map,
+                    sp_error *err)
+{
+    const cJSON *o = cJSON_GetObjectItemCaseSensitive(root, name);
+    const cJSON *w = cJSON_GetObjectItemCaseSensitive(o, "weights"),
+                *b = cJSON_GetObjectItemCaseSensitive(o, "bias");
+    if (!cJSON_IsObject(o) || !cJSON_IsArray(w) || cJSON_GetArraySize(w) != CAL_FEATURES ||
+        !cJSON_IsNumber(b) || !isfinite(b->valuedouble))
+        return sp_fail(err, SP_EFORMAT, "%s: %s needs weights (%d numbers) and a finite bias",
+                       path, name, CAL_FEATURES);
+    for (int k = 0; k < CAL_FEATURES; k++) {
+        const cJSON *x = cJSON_GetArrayItem(w, k);
+        if (!cJSON_IsNumber(x) || !isfinite(x->valuedouble))
+            return sp_fail(err, SP_EFORMAT, "%s: %s.weights[%d] is not a finite number", path,
+                           name, k);
+        map->weights[k] = x->valuedouble;
+    }
+    map->bias = b->valuedouble;
+    return 0;
+}
+
 static int load_calibration(sp_models *m, const char *dir, sp_error *err)
 {
     char path[1200];
@@ -135,30 +152,31 @@ static int load_calibration(sp_models *m, const char *dir, sp_error *err)
         return err->code;
     cJSON *root = cJSON_ParseWithLength(text, len);
     free(text);
-    const cJSON *w = cJSON_GetObjectItemCaseSensitive(root, "weights"),
-                *b = cJSON_GetObjectItemCaseSensitive(root, "bias"),
+    const cJSON *v = cJSON_GetObjectItemCaseSensitive(root, "version"),
                 *t = cJSON_GetObjectItemCaseSensitive(root, "none_threshold");
     int rc = 0;
-    if (!cJSON_IsArray(w) || cJSON_GetArraySize(w) != CAL_FEATURES || !cJSON_IsNumber(b) ||
-        !cJSON_IsNumber(t))
-        rc = sp_fail(err, SP_EFORMAT, "%s: needs weights (%d numbers), bias and none_threshold",
-                     path, CAL_FEATURES);
-    for (int k = 0; !rc && k < CAL_FEATURES; k++) {
-        const cJSON *x = cJSON_GetArrayItem(w, k);
-        if (!cJSON_IsNumber(x) || !isfinite(x->valuedouble))
-            rc = sp_fail(err, SP_EFORMAT, "%s: weights[%d] is not a finite number", path, k);
-        else
-            m->cal.weights[k] = x->valuedouble;
-    }
-    if (!rc && (!isfinite(b->valuedouble) || !(t->valuedouble >= 0 && t->valuedouble <= 1)))
-        rc = sp_fail(err, SP_EFORMAT, "%s: bias must be finite, none_threshold in [0, 1]", path);
-    if (!rc) {
-        m->cal.bias = b->valuedouble;
+    if (!cJSON_IsObject(root))
+        rc = sp_fail(err, SP_EFORMAT, "%s: not a JSON object", path);
+    else if (!cJSON_IsNumber(v) || v->valuedouble != 2)
+        rc = sp_fail(err, SP_EFORMAT, "%s: version must be 2 (this one is from an older "
+                     "tools/calibrate: run make calibration)", path);
+    else if (!cJSON_IsNumber(t) || !(t->valuedouble >= 0 && t->valuedouble <= 1))
+        rc = sp_fail(err, SP_EFORMAT, "%s: none_threshold must be a number in [0, 1]", path);
+    if (!rc && !(rc = read_map(root, "confidence", path, &m->cal.confidence, err)) &&
+        !(rc = read_map(root, "in_catalogue", path, &m->cal.in_catalogue, err))) {
         m->cal.none_threshold = t->valuedouble;
         m->cal.loaded = 1;
     }
     cJSON_Delete(root);
     return rc;
+}
+
+double sp_models_logistic(const sp_logistic_map *map, const double *x)
+{
+    double z = map->bias;
+    for (int k = 0; k < CAL_FEATURES; k++)
+        z += map->weights[k] * x[k];
+    return 1.0 / (1.0 + exp(-z));
 }
 
 /* dir/label_sources.json: {"families": {"<family>": "boxes" | "mesh" | "fused", ...}, and
@@ -207,7 +225,7 @@ done:
     return rc;
 }
 
-sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err)
+static sp_models *load(const char *dir, const char *collection, int calibrated, sp_error *err)
 {
     sp_error local;
     if (!err)
@@ -244,7 +262,7 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
         }
     }
     if (majority_families(m, err) || load_label_sources(m, dir, err) ||
-        load_sizes(m, dir, err) || load_calibration(m, dir, err))
+        load_sizes(m, dir, err) || (calibrated && load_calibration(m, dir, err)))
         goto fail;
     /* over the bytes as stored (modelhash.h): what status, replies and scanparse-models
      * info report */
@@ -254,6 +272,16 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
 fail:
     sp_models_destroy(&m);
     return NULL;
+}
+
+sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err)
+{
+    return load(dir, collection, 1, err);
+}
+
+sp_models *sp_models_load_uncalibrated(const char *dir, const char *collection, sp_error *err)
+{
+    return load(dir, collection, 0, err);
 }
 
 void sp_models_destroy(sp_models **mp)
@@ -364,7 +392,7 @@ int sp_models_size_plausible(const sp_models *m, int cluster, double log_scale)
     const double *r = m->family_size[m->cluster_family[cluster]];
     if (!(r[1] > 0))
         return 1;
-    return log_scale >= log(r[0] * PARTIAL_SHARE) && log_scale <= log(r[1] * SIZE_SLACK);
+    return log_scale >= log(r[0] * SP_MODELS_PARTIAL_SHARE) && log_scale <= log(r[1] * SP_MODELS_SIZE_SLACK);
 }
 
 /* Class probabilities of nb fields, a chunk at a time (bounded scratch). */

@@ -32,6 +32,9 @@ typedef struct sp_models sp_models;
  * collection is the folder of the collection's meshes (the shapes' sources). The caller
  * owns the result (sp_models_destroy). */
 sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err);
+/* The same without dir/calibration.json (confidence NAN, never "none"): what tools/calibrate
+ * fits that file from. */
+sp_models *sp_models_load_uncalibrated(const char *dir, const char *collection, sp_error *err);
 void sp_models_destroy(sp_models **m);
 
 /* The folder's content hash, "fnv1a64:" and 16 hex digits (core/modelhash.h): what a
@@ -49,14 +52,21 @@ int sp_models_has_calibration(const sp_models *m);
 
 /* ---- core's own: the set's contents and the queries parse and the frame search share -- */
 
-/* The calibration (models/calibration.json, written by tools/calibrate): a logistic map
- * from the answer's features to P(family right), and the confidence under which the
- * answer is "none". */
-#define CAL_FEATURES 4
+/* The calibration (models/calibration.json, version 2, written by tools/calibrate): two
+ * logistic maps over the answer's features (sp_parse_result.features). The confidence map
+ * gives P(family right) for objects of the catalogue; the catalogue map gives P(the object
+ * is of a family the models know); an answer whose two values multiply to less than
+ * none_threshold is "none": likely wrong, or likely of no family. */
+#define CAL_FEATURES 6
+typedef struct {
+    double weights[CAL_FEATURES], bias;
+} sp_logistic_map;
+
 typedef struct {
     int loaded;
-    double weights[CAL_FEATURES], bias, none_threshold;
-} calibration;
+    sp_logistic_map confidence, in_catalogue;
+    double none_threshold;
+} sp_calibration;
 
 struct sp_models {
     sp_catalogue catalogue;
@@ -69,7 +79,7 @@ struct sp_models {
     int label_source[SP_CATALOGUE_MAX_FAMILIES]; /* per catalogue family (label_sources.json) */
     double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
     double family_size[SP_CATALOGUE_MAX_FAMILIES][2]; /* min, max diagonal (metres) */
-    calibration cal;
+    sp_calibration cal;
 };
 
 
@@ -78,6 +88,12 @@ struct sp_models {
  * the scan's are no candidates (a partial scan is smaller than its object: hence the wide
  * gate). */
 #define SP_MODELS_SIZE_GATE 3.0
+
+/* A scan's extent is plausible for a family between SP_MODELS_PARTIAL_SHARE of its smallest
+ * member's size (a partial scan sees part of the object) and SP_MODELS_SIZE_SLACK times its
+ * largest's (sp_models_size_plausible). */
+#define SP_MODELS_PARTIAL_SHARE 0.3
+#define SP_MODELS_SIZE_SLACK 1.25
 
 /* The catalogue index of a family, -1 when it has none of that name. */
 int sp_models_family_index(const sp_models *m, const char *name);
@@ -104,5 +120,8 @@ int sp_models_field(const sp_models *m, const float *xyz, size_t n, const float 
 /* Class probabilities (one per cluster) of nb fields into prob (nb times K floats). */
 int sp_models_predict(const sp_models *m, const float *fields, int nb, float *prob,
                       sp_error *err);
+
+/* A logistic map's probability for features x (CAL_FEATURES values). */
+double sp_models_logistic(const sp_logistic_map *map, const double *x);
 
 #endif

@@ -77,10 +77,8 @@ void sp_parse_options_default(sp_parse_options *o)
     o->seed = 1;
     o->want_mesh = 1;
     o->exclude_shape = -1;
-    o->frame_fits = 2;
-    /* auto is opt-in (a request's frame or up) until reports/posefree.json shows it
-     * matches the canonical reading on canonical scans: today it does not (issue 13 notes) */
-    o->frame = SP_FRAME_CANONICAL;
+    o->frame_fits = 1;
+    o->frame = SP_FRAME_AUTO;
 }
 
 void sp_parse_result_init(sp_parse_result *r)
@@ -418,15 +416,24 @@ static void to_caller(sp_parse_result *out)
 
 
 
-static double logistic(double x)
+/* How far (log) the scan's size lies outside the sizes of a family's collection shapes:
+ * 0 inside, and 0 when the size is unknown. A partial scan is somewhat smaller than its
+ * object, so a little under the smallest is common; a carton scanned as a dresser is a
+ * third of the smallest dresser. */
+static double size_outside(const sp_models *m, const char *family, double log_scale)
 {
-    return 1.0 / (1.0 + exp(-x));
+    double r[2];
+    if (!isfinite(log_scale) || sp_models_family_size(m, family, r))
+        return 0;
+    double lo = log(r[0]), hi = log(r[1]);
+    return log_scale < lo ? lo - log_scale : log_scale > hi ? log_scale - hi : 0;
 }
 
 /* Confidence and alternatives of the answer (out's family, template, candidates) from the
- * probabilities prob of the chosen turn (NULL without a classifier). */
+ * probabilities prob of the chosen turn (NULL without a classifier), the fit, the
+ * retrieved shape's distance and the scan's log size (metres; NAN unscaled). */
 static void judge(const sp_models *m, const float *prob, const sp_fit_result *best,
-                  sp_parse_result *out)
+                  double shape_distance, double log_scale, sp_parse_result *out)
 {
     double fam_mass[SP_CATALOGUE_MAX_FAMILIES] = {0};
     float top = 0;
@@ -444,12 +451,13 @@ static void judge(const sp_models *m, const float *prob, const sp_fit_result *be
     out->features[1] = mine - next;
     out->features[2] = log10(fmax(best->terms.total, 1e-6));
     out->features[3] = best->support;
+    out->features[4] = isfinite(shape_distance) ? shape_distance : 2.0;
+    out->features[5] = size_outside(m, out->family, log_scale);
     if (m->cal.loaded) {
-        double z = m->cal.bias;
-        for (int q = 0; q < CAL_FEATURES; q++)
-            z += m->cal.weights[q] * out->features[q];
-        out->confidence = logistic(z);
-        out->match_none = out->confidence < m->cal.none_threshold;
+        out->confidence = sp_models_logistic(&m->cal.confidence, out->features);
+        out->match_none = out->confidence *
+                              sp_models_logistic(&m->cal.in_catalogue, out->features) <
+                          m->cal.none_threshold;
     }
     /* alternatives: fitted templates by score, then families by the classifier */
     out->n_alternatives = 0;
@@ -563,6 +571,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         float identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
         memcpy(choices[0].pose, scan->has_pose ? scan->pose : identity, sizeof choices[0].pose);
         choices[0].prior = 1;
+        choices[0].top = 1;
         double scale = opt->units == SP_UNITS_AUTO ? 1 : sp_units_scale(opt->units);
         for (int i = 0; i < 12; i++)
             choices[0].pose[i] *= (float)scale;
@@ -626,9 +635,15 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         if ((rc = fit_candidates(m, &cloud, opt, choices[c].log_scale, cands, n_cands, &r,
                                  &best_cand, out, err)))
             goto done;
-        /* between turns of the same points the fit's energy decides (the selection score's
-         * support term favours whichever turn hides more of the template; core/scene.h) */
-        double weighed = r.terms.total / (choices[c].prior > 0 ? choices[c].prior : 1);
+        /* between turns of the same points the frame search's turn score decides, on the
+         * full fit (the selection score's support term favours whichever turn hides more
+         * of the template; core/scene.h) */
+        double weighed = 0;
+        if (n_choices > 1) {
+            const sp_template *ct = &m->catalogue.templates[cands[best_cand].template_index];
+            double dist = sp_retrieve(&m->db, ct, r.params, NAN, NULL, 0, opt->exclude_shape).distance;
+            weighed = sp_frame_turn_score(r.terms.total, dist, choices[c].prior, choices[c].top);
+        }
         if (c == 0 || weighed < best_score) {
             best_score = weighed;
             best = r;
@@ -695,7 +710,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         snprintf(out->shape_id, sizeof out->shape_id, "%s", m->db.shapes[rv.shape].id);
         snprintf(out->shape_family, sizeof out->shape_family, "%s", m->db.shapes[rv.shape].family);
     }
-    judge(m, probs ? probs + (size_t)chosen * k_out : NULL, &best, out);
+    judge(m, probs ? probs + (size_t)chosen * k_out : NULL, &best, rv.distance, log_scale, out);
     /* deformation: also when the mesh is not wanted but the family's labels come from it */
     if ((rc = stop_asked(opt, "deformation", err)))
         goto done;

@@ -60,12 +60,12 @@ typedef struct {
                                evaluation's all-templates baseline) */
     int unscaled;           /* the scan is not in metres (a normalised data set): size is
                                no evidence, so it neither gates nor ranks candidates */
-    sp_frame_mode frame;    /* without a pose: estimate the frame (auto) or take the points
-                               as canonical (the default for now; see pipeline.c) */
+    sp_frame_mode frame;    /* without a pose: estimate the frame (auto, the default) or
+                               take the points as canonical */
     sp_units units;         /* the scan's unit; auto (default) chooses by size without a
                                pose, and means metres with one */
     int frame_fits;         /* frame hypotheses given the full fit after the quick fits'
-                               ranking (pipeline.c), default 2 */
+                               ranking (framesearch.h), default 1 */
     const atomic_int *cancel; /* optional: non-zero stops the fits (SP_ECANCELED) */
     sp_energy_isa energy_isa; /* the energy kernel's variant; AUTO (default) picks the
                                  widest the CPU runs, the benchmark forces each in turn */
@@ -85,10 +85,11 @@ typedef struct {
     double classify, fit, retrieve, deform, label, total; /* seconds */
 } sp_parse_timings;
 
-/* The frame a parse used and how sure it was of it. Margins are the classifier's: the
- * chosen hypothesis' top probability less the best of those with another up (more than
- * 10 degrees away), of another yaw about the same up (more than 20 degrees away), or, for
- * the scale, the plausible probability mass of the chosen unit less the next one's. */
+/* The frame a parse used and how sure it was of it. up_margin and yaw_margin: how much
+ * worse the best turn with another up (more than 10 degrees away), or with another yaw
+ * about the same up (more than 20 degrees away), scored than the chosen one in the frame
+ * search's turn score (sp_frame_turn_score, a log scale); NAN when there was none.
+ * scale_margin: the chosen unit's plausible classifier mass less the next unit's. */
 typedef struct {
     int estimated;          /* 1: found here (no pose given, frame auto) */
     char up_source[16];     /* "given", "data", "pose" or "canonical" */
@@ -149,16 +150,20 @@ typedef struct {
     sp_parse_timings seconds;
     /* the frame, and how much to trust the answer */
     sp_parse_frame frame;
-    double confidence;      /* calibrated P(family right) (models/calibration.json); NAN
-                               when the models carry no calibration */
-    int match_none;         /* 1: nothing fits well enough (confidence under the
-                               calibration's threshold); the best guess is still given */
+    double confidence;      /* calibrated P(family right) for objects of the catalogue
+                               (models/calibration.json); NAN when the models carry no
+                               calibration */
+    int match_none;         /* 1: nothing fits well enough: the confidence times the
+                               calibration's in-catalogue probability is under its
+                               threshold; the best guess is still given */
     int n_alternatives;
     sp_parse_alternative alternatives[2];
-    /* what the confidence is computed from (tools/calibrate fits its map on them): the
-       classifier's top cluster probability, the answered family's probability less the
-       next family's, log10 of the fit's energy, the fit's unsupported share */
-    double features[4];
+    /* what the confidence and match are computed from (tools/calibrate fits its maps on
+       them): the classifier's top cluster probability, the answered family's probability
+       less the next family's, log10 of the fit's energy, the fit's unsupported share, the
+       retrieved shape's distance in parameter space (core/retrieve.h), and how far (log)
+       the scan's size lies outside the answered family's collection sizes */
+    double features[6];
 } sp_parse_result;
 
 void sp_parse_result_init(sp_parse_result *r);

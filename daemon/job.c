@@ -71,6 +71,10 @@ void sp_job_cancel(sp_job *j)
  * parse and 7 MiB per object of a scene parsed beside others (each OpenMP thread's own
  * arena). */
 #define EST_PARSE_CLASSIFY ((size_t)4 << 20)
+/* A parse without a pose searches its frame first (core/framesearch.h): two dozen fields
+ * (6 MiB) and the classifier's activations for them a batch at a time; measured as above
+ * (34 MiB peak for a 200,000-point parse, 18 MiB of it the search's). */
+#define EST_FRAME_SEARCH ((size_t)24 << 20)
 #define EST_SCENE_OBJECT ((size_t)8 << 20)
 
 size_t sp_job_memory_estimate(const sp_proto_request *req, int threads)
@@ -104,9 +108,10 @@ size_t sp_job_memory_estimate(const sp_proto_request *req, int threads)
         m = n;
     sp_field_options fo;
     sp_field_options_default(&fo);
+    int searches = req->pose.kind == SP_PROTO_POSE_NONE && strcmp(req->parse.frame, "canonical");
     return EST_FIXED + EST_PARSE_CLASSIFY + EST_PARSE_PER_POINT * n + EST_PER_KEPT_POINT * m +
            sp_field_size(&fo) * sizeof(float) + sp_field_work_size(&fo) +
-           (req->parse.mesh ? EST_PARSE_MESH : 0);
+           (req->parse.mesh ? EST_PARSE_MESH : 0) + (searches ? EST_FRAME_SEARCH : 0);
 }
 
 static void fail(sp_job_output *out, int code, const char *msg)

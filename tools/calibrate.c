@@ -2,21 +2,24 @@
  * the committed models and a seed (make calibration):
  *
  *   calibrate [--models DIR] [--collection DIR] [--unknown DIR] [--per-family N]
- *             [--unknown-count N] [--seed S] [--out FILE] [--sizes FILE]
+ *             [--unknown-count N] [--seed S] [--out FILE] [--sizes FILE] [--samples FILE]
  *
  * --sizes FILE (models/sizes.json): each family's real-world size range, the smallest and
  * largest bounding-box diagonal (metres) of its collection shapes as the cluster database
  * records them; what `units: auto` compares a scan's extent with.
  *
- * --out FILE (models/calibration.json): a logistic map from an answer's features
- * (sp_parse_result.features: top cluster probability, family margin, log10 fit energy,
- * unsupported share) to P(family right), fitted by Newton's method (L2 1e-3) on held-out
- * scans of the calibration half (tools/lib/posefree.h: never the half evalposefree
- * measures), each handed over in one of the six conditions in turn and parsed without a
- * pose; and none_threshold, the largest confidence under which at most 4% of those known
- * scans fall (so that "none" is said of few known objects), reported with the share of
- * objects of no family (scanparse-gen --families unknown, shapes 20 and on: evalposefree
- * uses the first ones) it flags. */
+ * --out FILE (models/calibration.json, version 2): two logistic maps from an answer's
+ * features (sp_parse_result.features: top cluster probability, family margin, log10 fit
+ * energy, unsupported share, retrieved shape distance, size outside the family's range),
+ * fitted by Newton's method (L2 0.05) on held-out scans of the calibration half
+ * (tools/lib/posefree.h: never the half evalposefree measures), each handed over in one
+ * of the six conditions in turn and parsed without a pose, beside objects of no family
+ * (scanparse-gen --families unknown, shapes 20 and on: evalposefree uses the first ones):
+ * "confidence", P(family right) over the known scans; "in_catalogue", P(known) over all,
+ * the two kinds weighed alike; and none_threshold, the value of their product under which
+ * at most 4% of the known scans fall (so that "none" is said of few known objects),
+ * reported with the share of unknown objects it flags. The models' own calibration.json is not read
+ * (sp_models_load_uncalibrated): what it would say plays no part in the features. */
 #include <cJSON.h>
 #include <math.h>
 #include <stdio.h>
@@ -31,7 +34,8 @@
 #include "posefree.h"
 #include "progress.h"
 
-#define NF 4
+#define NF 6
+#define L2 0.05
 #define KNOWN_FLAG_SHARE 0.04
 #define UNKNOWN_FIRST 20
 
@@ -78,15 +82,23 @@ static int solve(int n, double *a, double *b)
     return 0;
 }
 
-/* Logistic regression (weights w[0..NF), bias w[NF]) on the known samples. */
-static void fit_logistic(const sample *s, int n, double *w)
+/* Weighted logistic regression by Newton's method (weights w[0..NF), bias w[NF]; L2 on the
+ * weights, not the bias). target 0: P(family right) over the known samples; target 1:
+ * P(known) over all, each class weighed to count as much as the other, so that the map
+ * separates rather than counts them. */
+static void fit_logistic(const sample *s, int n, int target, double *w)
 {
     enum { D = NF + 1 };
+    int n_known = 0;
+    for (int i = 0; i < n; i++)
+        n_known += !s[i].unknown;
+    double wk = target && n_known ? 0.5 * n / n_known : 1,
+           wu = target && n > n_known ? 0.5 * n / (n - n_known) : 1;
     memset(w, 0, D * sizeof *w);
-    for (int it = 0; it < 50; it++) {
+    for (int it = 0; it < 100; it++) {
         double h[D * D] = {0}, g[D] = {0};
         for (int i = 0; i < n; i++) {
-            if (s[i].unknown)
+            if (!target && s[i].unknown)
                 continue;
             double x[D];
             memcpy(x, s[i].x, NF * sizeof *x);
@@ -94,16 +106,17 @@ static void fit_logistic(const sample *s, int n, double *w)
             double z = 0;
             for (int k = 0; k < D; k++)
                 z += w[k] * x[k];
-            double p = sigmoid(z), r = p - s[i].right, q = p * (1 - p);
+            double y = target ? !s[i].unknown : s[i].right, sw = s[i].unknown ? wu : wk;
+            double p = sigmoid(z), r = sw * (p - y), q = sw * p * (1 - p);
             for (int a = 0; a < D; a++) {
                 g[a] += r * x[a];
                 for (int b = 0; b < D; b++)
                     h[a * D + b] += q * x[a] * x[b];
             }
         }
-        for (int a = 0; a < NF; a++) { /* L2, not on the bias */
-            g[a] += 1e-3 * w[a];
-            h[a * D + a] += 1e-3;
+        for (int a = 0; a < NF; a++) {
+            g[a] += L2 * w[a];
+            h[a * D + a] += L2;
         }
         if (solve(D, h, g))
             break;
@@ -117,7 +130,7 @@ static void fit_logistic(const sample *s, int n, double *w)
     }
 }
 
-static double confidence(const double *w, const double *x)
+static double map_value(const double *w, const double *x)
 {
     double z = w[NF];
     for (int k = 0; k < NF; k++)
@@ -142,10 +155,25 @@ static int write_json(const char *path, cJSON *root)
     return ok ? 0 : -1;
 }
 
+static int write_samples(const char *path, const sample *s, int n)
+{
+    FILE *f = fopen(path, "w");
+    if (!f)
+        return -1;
+    fprintf(f, "top_probability,family_margin,log10_energy,unsupported,shape_distance,"
+               "size_outside,right,unknown\n");
+    for (int i = 0; i < n; i++) {
+        for (int k = 0; k < NF; k++)
+            fprintf(f, "%.6g,", s[i].x[k]);
+        fprintf(f, "%d,%d\n", s[i].right, s[i].unknown);
+    }
+    return fclose(f) ? -1 : 0;
+}
+
 int main(int argc, char **argv)
 {
     const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
-               *out = NULL, *sizes = NULL;
+               *out = NULL, *sizes = NULL, *samples_out = NULL;
     int per_family = 4, n_unknown = 16;
     uint64_t seed = 2018;
     for (int i = 1; i < argc; i++) {
@@ -153,7 +181,9 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--help")) {
             printf("usage: calibrate [--models DIR] [--collection DIR] [--unknown DIR]\n"
                    "                 [--per-family N] [--unknown-count N] [--seed S]\n"
-                   "                 [--out FILE] [--sizes FILE]\n");
+                   "                 [--out FILE] [--sizes FILE] [--samples FILE]\n"
+                   "  --samples FILE  also write every scan's features, family and whether it\n"
+                   "                  was right or of no family, as CSV (to study the maps)\n");
             return 0;
         }
         if (!v) {
@@ -178,6 +208,7 @@ int main(int argc, char **argv)
         }
         else if (!strcmp(a, "--out")) out = v;
         else if (!strcmp(a, "--sizes")) sizes = v;
+        else if (!strcmp(a, "--samples")) samples_out = v;
         else {
             fprintf(stderr, "calibrate: unknown option %s\n", a);
             return 2;
@@ -223,7 +254,7 @@ int main(int argc, char **argv)
         sp_cdb_clear(&db);
         return 0;
     }
-    sp_models *m = sp_models_load(models_dir, collection, &err);
+    sp_models *m = sp_models_load_uncalibrated(models_dir, collection, &err);
     if (!m) {
         fprintf(stderr, "calibrate: %s\n", err.msg);
         return 1;
@@ -261,7 +292,8 @@ int main(int argc, char **argv)
         po.want_mesh = 0;
         sp_pf_outcome o;
         rc = sp_pf_run(m, &mesh, sp_catalogue_family(cat, s->family), s->family,
-                       sp_pf_yaw_fold(s->type), &t, &po, sd, &o, &err);
+                       sp_pf_shape_fold(cat, &db, s), sp_pf_yaw_fold(s->type), &t, &po, sd, &o,
+                       &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
             smp[ns++].right = o.family_right;
@@ -281,7 +313,7 @@ int main(int argc, char **argv)
         po.frame = SP_FRAME_AUTO;
         po.want_mesh = 0;
         sp_pf_outcome o;
-        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, &t, &po, seed + 17u * (uint64_t)u, &o, &err);
+        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 17u * (uint64_t)u, &o, &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
             smp[ns++].unknown = 1;
@@ -294,14 +326,20 @@ int main(int argc, char **argv)
         return 1;
     }
     sp_progress_finish(&pr);
-    double w[NF + 1];
-    fit_logistic(smp, ns, w);
-    /* the threshold: at most KNOWN_FLAG_SHARE of the known scans under it */
+    if (samples_out && write_samples(samples_out, smp, ns)) {
+        fprintf(stderr, "calibrate: cannot write %s\n", samples_out);
+        return 1;
+    }
+    double w[NF + 1], wc[NF + 1];
+    fit_logistic(smp, ns, 0, w);
+    fit_logistic(smp, ns, 1, wc);
+    /* the threshold: at most KNOWN_FLAG_SHARE of the known scans under it, on the product
+     * of the two maps (an answer is "none" when it is likely wrong or likely of no family) */
     int nk = 0, nu = 0, right = 0;
     double *ck = malloc(((size_t)ns + 1) * sizeof *ck);
     for (int i = 0; ck && i < ns; i++)
         if (!smp[i].unknown) {
-            ck[nk++] = confidence(w, smp[i].x);
+            ck[nk++] = map_value(w, smp[i].x) * map_value(wc, smp[i].x);
             right += smp[i].right;
         } else
             nu++;
@@ -310,7 +348,7 @@ int main(int argc, char **argv)
     double thr = nk ? (allowed > 0 ? 0.5 * (ck[allowed - 1] + ck[allowed]) : 0.5 * ck[0]) : 0;
     int kf = 0, uf = 0;
     for (int i = 0; i < ns; i++) {
-        int flag = confidence(w, smp[i].x) < thr;
+        int flag = map_value(w, smp[i].x) * map_value(wc, smp[i].x) < thr;
         if (smp[i].unknown)
             uf += flag;
         else
@@ -318,11 +356,19 @@ int main(int argc, char **argv)
     }
     free(ck);
     cJSON *root = cJSON_CreateObject();
-    cJSON_AddNumberToObject(root, "version", 1);
-    const char *names[NF] = {"top_probability", "family_margin", "log10_energy", "unsupported"};
+    cJSON_AddNumberToObject(root, "version", 2);
+    const char *names[NF] = {"top_probability", "family_margin", "log10_energy", "unsupported",
+                             "shape_distance", "size_outside"};
     cJSON_AddItemToObject(root, "features", cJSON_CreateStringArray(names, NF));
-    cJSON_AddItemToObject(root, "weights", cJSON_CreateDoubleArray(w, NF));
-    cJSON_AddNumberToObject(root, "bias", w[NF]);
+    cJSON *conf = cJSON_AddObjectToObject(root, "confidence");
+    cJSON_AddStringToObject(conf, "means", "P(family right), objects of the catalogue");
+    cJSON_AddItemToObject(conf, "weights", cJSON_CreateDoubleArray(w, NF));
+    cJSON_AddNumberToObject(conf, "bias", w[NF]);
+    cJSON *inc = cJSON_AddObjectToObject(root, "in_catalogue");
+    cJSON_AddStringToObject(inc, "means", "P(the object is of a known family), known and "
+                            "unknown scans weighed alike");
+    cJSON_AddItemToObject(inc, "weights", cJSON_CreateDoubleArray(wc, NF));
+    cJSON_AddNumberToObject(inc, "bias", wc[NF]);
     cJSON_AddNumberToObject(root, "none_threshold", thr);
     cJSON *fit = cJSON_AddObjectToObject(root, "fitted_on");
     cJSON_AddStringToObject(fit, "tool", "tools/calibrate (make calibration)");
@@ -339,10 +385,9 @@ int main(int argc, char **argv)
         return 1;
     }
     cJSON_Delete(root);
-    printf("calibrate: %d known scans (accuracy %.2f), %d unknown; weights %.3f %.3f %.3f %.3f "
-           "bias %.3f; none under %.3f flags %d/%d known, %d/%d unknown; wrote %s\n",
-           nk, nk ? (double)right / nk : 0, nu, w[0], w[1], w[2], w[3], w[4], thr, kf, nk, uf, nu,
-           out);
+    printf("calibrate: %d known scans (accuracy %.2f), %d unknown; none under %.3f flags "
+           "%d/%d known, %d/%d unknown; wrote %s\n", nk, nk ? (double)right / nk : 0, nu, thr,
+           kf, nk, uf, nu, out);
     free(pick);
     free(smp);
     sp_models_destroy(&m);

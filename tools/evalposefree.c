@@ -2,8 +2,8 @@
  * over in six conditions (tools/lib/posefree.h: canonical, random yaw, Z-up with yaw,
  * optical frame with yaw, millimetres, Z-up with yaw in millimetres) and parsed without a
  * pose (frame auto, units auto); per condition and family: family accuracy, part IoU,
- * Chamfer after undoing the true transform, up error, yaw error modulo the structure's
- * symmetry, scale error, seconds per scan. Beside them: today's canonical reading of (a)
+ * Chamfer after undoing the true transform, up error, yaw error modulo the symmetry of
+ * the shape's template instance (sp_pf_shape_fold; modulo the structure's alone beside it), scale error, seconds per scan. Beside them: today's canonical reading of (a)
  * (frame canonical), objects of no family (tools/gen "unknown": the share flagged none),
  * the share of known objects flagged none, and the calibration table with its expected
  * calibration error.
@@ -33,7 +33,7 @@
 typedef struct {
     int n;
     double family, iou, chamfer, seconds;
-    int up_n, up_ok, yaw_n, yaw_ok, scale_ok, flagged;
+    int up_n, up_ok, yaw_n, yaw_ok, strict_n, strict_ok, scale_ok, flagged;
     double up_err, yaw_err, scale_err;
 } acc;
 
@@ -51,6 +51,10 @@ static void add(acc *a, const sp_pf_outcome *o)
         a->yaw_n++;
         a->yaw_ok += o->yaw_error_deg <= 20;
         a->yaw_err += o->yaw_error_deg;
+    }
+    if (isfinite(o->yaw_error_strict_deg)) {
+        a->strict_n++;
+        a->strict_ok += o->yaw_error_strict_deg <= 20;
     }
     a->scale_ok += o->scale_error <= 0.1;
     a->scale_err += o->scale_error;
@@ -70,6 +74,8 @@ static cJSON *acc_json(const acc *a)
     cJSON_AddNumberToObject(o, "yaw_scans", a->yaw_n);
     cJSON_AddNumberToObject(o, "yaw_error_deg_mean", a->yaw_n ? a->yaw_err / a->yaw_n : 0);
     cJSON_AddNumberToObject(o, "yaw_within_20deg", a->yaw_n ? (double)a->yaw_ok / a->yaw_n : 0);
+    cJSON_AddNumberToObject(o, "yaw_within_20deg_structure_fold",
+                            a->strict_n ? (double)a->strict_ok / a->strict_n : 0);
     cJSON_AddNumberToObject(o, "scale_error_mean", a->scale_err / n);
     cJSON_AddNumberToObject(o, "scale_within_10pct", a->scale_ok / n);
     cJSON_AddNumberToObject(o, "flagged_none", a->flagged / n);
@@ -213,7 +219,8 @@ int main(int argc, char **argv)
             po.exclude_shape = pick[k];
             po.frame = c == PF_CONDITIONS ? SP_FRAME_CANONICAL : SP_FRAME_AUTO;
             sp_pf_outcome o;
-            if ((rc = sp_pf_run(m, &mesh, fam, s->family, sp_pf_yaw_fold(s->type), &t, &po, sd,
+            if ((rc = sp_pf_run(m, &mesh, fam, s->family, sp_pf_shape_fold(cat, &db, s),
+                                sp_pf_yaw_fold(s->type), &t, &po, sd,
                                 &o, &err)))
                 break;
             add(&tables[c].all, &o);
@@ -243,7 +250,7 @@ int main(int argc, char **argv)
         sp_parse_options_default(&po);
         po.frame = SP_FRAME_AUTO;
         sp_pf_outcome o;
-        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, &t, &po, seed + 7u * (uint64_t)u, &o, &err);
+        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 7u * (uint64_t)u, &o, &err);
         if (!rc)
             add(&unk, &o);
         sp_mesh_clear(&mesh);
@@ -269,7 +276,7 @@ int main(int argc, char **argv)
         const acc *x = &tables[c].all;
 #define SUM(fld) moved.all.fld += x->fld
         SUM(n); SUM(family); SUM(iou); SUM(chamfer); SUM(seconds); SUM(up_n); SUM(up_ok);
-        SUM(yaw_n); SUM(yaw_ok); SUM(scale_ok); SUM(flagged); SUM(up_err); SUM(yaw_err);
+        SUM(yaw_n); SUM(yaw_ok); SUM(strict_n); SUM(strict_ok); SUM(scale_ok); SUM(flagged); SUM(up_err); SUM(yaw_err);
         SUM(scale_err);
         for (int f = 0; f < cat->n_families; f++) {
             const acc *y = &tables[c].fam[f];
@@ -277,6 +284,7 @@ int main(int argc, char **argv)
             z->n += y->n, z->family += y->family, z->iou += y->iou, z->chamfer += y->chamfer;
             z->seconds += y->seconds, z->up_n += y->up_n, z->up_ok += y->up_ok;
             z->yaw_n += y->yaw_n, z->yaw_ok += y->yaw_ok, z->scale_ok += y->scale_ok;
+            z->strict_n += y->strict_n, z->strict_ok += y->strict_ok;
             z->flagged += y->flagged, z->up_err += y->up_err, z->yaw_err += y->yaw_err;
             z->scale_err += y->scale_err;
         }

@@ -121,7 +121,7 @@ static void usage(FILE *f)
                "  --pose-box B      the object's box in the file's frame, +Y up: centre and size\n"
                "                    in metres, yaw in RADIANS about +Y (-6.2832 .. 6.2832;\n"
                "                    90 degrees is 1.5708). Also spelt --box.\n"
-               "                    Default: the points are in the canonical frame\n"
+               "                    Default: the frame is found (see --frame)\n"
                "  --pose-matrix M   16 numbers, row-major, a rigid object-to-file transform\n"
                "  --sensor-origin P the sensor's position x,y,z, for signed distance fields\n"
                "                    (also spelt --sensor)\n"
@@ -133,8 +133,8 @@ static void usage(FILE *f)
                "  --up U            the scan's up: +y, +z (ROS), camera (optical frame: +Y down),\n"
                "                    -y, -z, +x, -x or x,y,z (default: found from the data)\n"
                "  --units U         m, cm, mm or auto (default auto: chosen by the scan's size)\n"
-               "  --frame F         auto (without a pose the frame is estimated; implied by --up)\n"
-               "                    or canonical (default: the points are +Y up, front +Z)\n"
+               "  --frame F         auto (default: without a pose the up, yaw and unit are\n"
+               "                    estimated) or canonical (the points are +Y up, front +Z)\n"
                "  --pose M          the pose as 12 numbers, the top three rows of the 4x4 that\n"
                "                    maps the file's frame to the canonical one (row-major)\n"
                "  --help            this text\n"
@@ -447,7 +447,7 @@ static int parse_one(const char *file, const char *out, const sp_models *m,
                r.frame.yaw * 180 / 3.14159265358979, r.frame.units, r.frame.units_source,
                r.frame.scale);
         if (r.frame.estimated)
-            printf(", margins up %.2f yaw %.2f scale %.2f, %d turns of %d ups classified, %d fitted",
+            printf(", margins up %.2f yaw %.2f scale %.2f, %d turns of %d ups screened, %d fitted",
                    r.frame.up_margin, r.frame.yaw_margin, r.frame.scale_margin,
                    r.frame.n_hypotheses, r.frame.n_ups, r.frame.n_fitted);
         printf("\npoints per label:");

@@ -80,6 +80,57 @@ int sp_pf_yaw_fold(const char *s)
     return 1;
 }
 
+/* Whether turning every box a half (quarters 2) or a quarter (quarters 1) turn about the
+ * vertical axis through (cx, cz) lands it on a box of b of the same size, within tol. */
+static int turn_maps_onto(const sp_box *b, int n, float cx, float cz, int quarters, float tol)
+{
+    for (int i = 0; i < n; i++) {
+        if (b[i].s[0] <= 0 || b[i].s[1] <= 0 || b[i].s[2] <= 0)
+            continue;
+        float dx = b[i].c[0] - cx, dz = b[i].c[2] - cz, c[3], sz[3];
+        if (quarters == 2) {
+            c[0] = cx - dx, c[2] = cz - dz;
+            sz[0] = b[i].s[0], sz[2] = b[i].s[2];
+        } else {
+            c[0] = cx + dz, c[2] = cz - dx;
+            sz[0] = b[i].s[2], sz[2] = b[i].s[0];
+        }
+        c[1] = b[i].c[1];
+        sz[1] = b[i].s[1];
+        int found = 0;
+        for (int j = 0; j < n && !found; j++) {
+            int same = 1;
+            for (int k = 0; k < 3; k++)
+                same &= fabsf(b[j].c[k] - c[k]) <= tol && fabsf(b[j].s[k] - sz[k]) <= tol;
+            found = same;
+        }
+        if (!found)
+            return 0;
+    }
+    return 1;
+}
+
+int sp_pf_shape_fold(const sp_catalogue *cat, const sp_cdb *db, const sp_cdb_shape *s)
+{
+    int structure = sp_pf_yaw_fold(s->type);
+    if (structure == 0 || s->n_fits <= 0 || s->best_fit < 0 || s->best_fit >= s->n_fits)
+        return structure;
+    const sp_cdb_fit *f = &s->fits[s->best_fit];
+    const sp_template *t = sp_catalogue_template(cat, db->template_names[f->template_index]);
+    if (!t)
+        return structure;
+    sp_box b[SP_TEMPLATE_MAX_NODES];
+    sp_template_instantiate(t, f->params, b);
+    sp_bounds r = sp_bounds_of_boxes(b, (size_t)t->n_nodes);
+    float cx = 0.5f * (r.lo[0] + r.hi[0]), cz = 0.5f * (r.lo[2] + r.hi[2]);
+    float tol = 0.03f * sp_bounds_diagonal(&r);
+    if (turn_maps_onto(b, t->n_nodes, cx, cz, 1, tol))
+        return 4;
+    if (turn_maps_onto(b, t->n_nodes, cx, cz, 2, tol))
+        return structure > 2 ? structure : 2;
+    return structure;
+}
+
 static void to_caller(const sp_pf_transform *t, const float *p, float *out)
 {
     for (int i = 0; i < 3; i++)
@@ -103,11 +154,11 @@ static int label_in(const sp_family *f, const char *name)
 }
 
 int sp_pf_run(const sp_models *m, const sp_mesh *mesh, const sp_family *fam, const char *family,
-              int fold, const sp_pf_transform *t, const sp_parse_options *po, uint64_t seed,
+              int fold, int strict_fold, const sp_pf_transform *t, const sp_parse_options *po, uint64_t seed,
               sp_pf_outcome *out, sp_error *err)
 {
     memset(out, 0, sizeof *out);
-    out->yaw_error_deg = out->confidence = NAN;
+    out->yaw_error_deg = out->yaw_error_strict_deg = out->confidence = NAN;
     sp_bvh *bvh = sp_bvh_new(mesh, err);
     if (!bvh)
         return err->code;
@@ -160,6 +211,8 @@ int sp_pf_run(const sp_models *m, const sp_mesh *mesh, const sp_family *fam, con
         float b = atan2f(level[0] * t->front[0] + level[1] * t->front[1] + level[2] * t->front[2],
                          level[6] * t->front[0] + level[7] * t->front[1] + level[8] * t->front[2]);
         out->yaw_error_deg = sp_frame_yaw_error_deg(a, b, fold);
+        if (strict_fold > 0)
+            out->yaw_error_strict_deg = sp_frame_yaw_error_deg(a, b, strict_fold);
     }
     /* scale: caller units per metre, estimated (1 / frame.scale) against the truth */
     out->scale_error = fabs(1.0 / (r.frame.scale * t->scale) - 1.0);

@@ -41,16 +41,27 @@ void sp_pf_condition(int condition, uint64_t seed, sp_pf_transform *t);
 /* The yaw symmetry of a structural type: 1 none, 2 front and back alike, 0 any turn. */
 int sp_pf_yaw_fold(const char *structure);
 
+/* The yaw symmetry of a collection shape's own template instance (its best fit in the
+ * cluster database, the parameters buildmodels fitted to the whole shape): 0 where its
+ * structure is round (sp_pf_yaw_fold); else 4 when a quarter turn about the instance's
+ * vertical axis puts every box onto a box of the same size (within 3% of the instance's
+ * diagonal), 2 when a half turn does, and otherwise the structure's fold. A dresser on
+ * four legs is one box on a symmetric base: nothing in the template tells its front from
+ * its back, and a yaw error of half a turn is then the template's symmetry, not the
+ * frame search's mistake (the evaluation reports both). */
+int sp_pf_shape_fold(const sp_catalogue *cat, const sp_cdb *db, const sp_cdb_shape *s);
+
 typedef struct {
     int ok;                 /* parsed */
     int family_right;
     double part_iou;        /* 0..1 */
     double chamfer;         /* on the unit-diagonal truth, after T^-1 */
     double up_error_deg, yaw_error_deg, scale_error; /* yaw NAN where fold is 0 */
+    double yaw_error_strict_deg;  /* the same modulo the structure's fold only */
     double seconds;
     double confidence;      /* NAN without calibration */
     int match_none;
-    double features[4];
+    double features[6];
     char family[SP_NAME_MAX];
 } sp_pf_outcome;
 
@@ -58,7 +69,7 @@ typedef struct {
  * (frame auto unless po says otherwise) and measures. fam: the true family's label set,
  * NULL for objects of no family (then only the flags are meaningful); fold as above. */
 int sp_pf_run(const sp_models *m, const sp_mesh *mesh, const sp_family *fam, const char *family,
-              int fold, const sp_pf_transform *t, const sp_parse_options *po, uint64_t seed,
+              int fold, int strict_fold, const sp_pf_transform *t, const sp_parse_options *po, uint64_t seed,
               sp_pf_outcome *out, sp_error *err);
 
 #endif
