@@ -521,7 +521,8 @@ install: all $(GEN_DIR)/collection.json install-service
 	    > $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
 	chmod 644 $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
 	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
-	install -m 644 models/clusters.db models/net.weights models/README.md \
+	install -m 644 models/clusters.db models/net.weights models/sizes.json \
+	    models/calibration.json models/label_sources.json models/README.md \
 	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
 	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
 	    $(BUILD)/tools/scanparse-models $(DESTDIR)$(PREFIX)/bin/
@@ -580,6 +581,9 @@ install-list:
 	@echo $(PREFIX)/include/scanparse/pipeline.h
 	@echo $(PREFIX)/share/scanparse/models/clusters.db
 	@echo $(PREFIX)/share/scanparse/models/net.weights
+	@echo $(PREFIX)/share/scanparse/models/sizes.json
+	@echo $(PREFIX)/share/scanparse/models/calibration.json
+	@echo $(PREFIX)/share/scanparse/models/label_sources.json
 	@echo $(PREFIX)/share/scanparse/models/templates/families.json
 	@echo $(PREFIX)/share/scanparse/collection/collection.json
 	@echo $(PREFIX)/share/doc/scanparse/PROTOCOL.md

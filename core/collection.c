@@ -1,11 +1,15 @@
 #include "collection.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
+#include <cJSON.h>
+
 #include "cluster.h"
+#include "fileio.h"
 
 int sp_cdb_template_index(const sp_cdb *db, const char *name)
 {
@@ -256,4 +260,168 @@ int sp_collection_nearest_cluster(const sp_cdb *db, const sp_catalogue *c,
         }
     }
     return best;
+}
+
+/* --- units and facing ------------------------------------------------------------------ */
+
+int sp_sizes_read(const char *path, const sp_catalogue *c, double *lo_m, double *hi_m,
+                  sp_error *err)
+{
+    for (int f = 0; f < c->n_families; f++)
+        lo_m[f] = hi_m[f] = 0;
+    size_t len = 0;
+    char *text = sp_read_file(path, 1 << 20, &len, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_ParseWithLength(text, len); /* owner: this function */
+    free(text);
+    const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
+    int rc = cJSON_IsObject(fams) ? 0 : sp_fail(err, SP_EFORMAT, "%s: no \"families\" object", path);
+    for (int f = 0; !rc && f < c->n_families; f++) {
+        const cJSON *it = cJSON_GetObjectItemCaseSensitive(fams, c->families[f].name);
+        if (!it)
+            continue; /* a family the sizes were not measured for: not judged */
+        const cJSON *lo = cJSON_GetObjectItemCaseSensitive(it, "min_m"),
+                    *hi = cJSON_GetObjectItemCaseSensitive(it, "max_m");
+        if (!cJSON_IsNumber(lo) || !cJSON_IsNumber(hi) || !(lo->valuedouble > 0) ||
+            !(hi->valuedouble >= lo->valuedouble) || !isfinite(hi->valuedouble))
+            rc = sp_fail(err, SP_EFORMAT, "%s: families.%s: min_m and max_m must be numbers, "
+                         "0 < min_m <= max_m", path, c->families[f].name);
+        else
+            lo_m[f] = lo->valuedouble, hi_m[f] = hi->valuedouble;
+    }
+    cJSON_Delete(root);
+    return rc;
+}
+
+void sp_mesh_extent(const sp_mesh *m, float extent[3])
+{
+    float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (size_t k = 0; k < 3 * m->n_faces; k++)
+        for (int a = 0; a < 3; a++) {
+            float x = m->v[3 * (size_t)m->f[k] + a];
+            lo[a] = fminf(lo[a], x);
+            hi[a] = fmaxf(hi[a], x);
+        }
+    for (int a = 0; a < 3; a++)
+        extent[a] = m->n_faces ? hi[a] - lo[a] : 0;
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* The median of x[0..n) (sorted in place). */
+static double median_of(double *x, int n)
+{
+    qsort(x, (size_t)n, sizeof *x, cmp_double);
+    return n % 2 ? x[n / 2] : 0.5 * (x[n / 2 - 1] + x[n / 2]);
+}
+
+/* A range is met with this much slack either way: it was measured on the generated
+ * collection, and a user's chairs may be a little larger or smaller than any of those. */
+#define SIZE_SLACK 1.5
+/* A placement other than the stored one is named when its squared log distance to the
+ * templates' proportions is smaller by this much: a Z-up chair scores about 0.6, a mug
+ * (as tall as it is wide) under 0.1 whichever way it stands, so it is never called. */
+#define FACING_MARGIN 0.15
+
+int sp_collection_judge(const sp_catalogue *c, const sp_family *f, double lo_m, double hi_m,
+                        const float *extents, int n, sp_collection_verdict *v, sp_error *err)
+{
+    memset(v, 0, sizeof *v);
+    v->n = n;
+    v->width = 0, v->up = 1, v->front = 2;
+    v->unit = "m", v->scale = 1;
+    double *x = malloc(((size_t)n + 1) * sizeof *x); /* owner: this function */
+    if (!x)
+        return sp_fail(err, SP_ENOMEM, "no memory to judge %d shapes", n);
+    for (int i = 0; i < n; i++) {
+        const float *e = extents + 3 * (size_t)i;
+        x[i] = sqrt((double)e[0] * e[0] + (double)e[1] * e[1] + (double)e[2] * e[2]);
+        v->n_outside += lo_m > 0 && (x[i] < lo_m || x[i] > hi_m);
+    }
+    v->diagonal = median_of(x, n);
+    for (int a = 0; a < 3; a++) {
+        int m = 0;
+        for (int i = 0; i < n; i++) {
+            const float *e = extents + 3 * (size_t)i;
+            double d = sqrt((double)e[0] * e[0] + (double)e[1] * e[1] + (double)e[2] * e[2]);
+            if (d > 0)
+                x[m++] = e[a] / d;
+        }
+        v->proportions[a] = m ? median_of(x, m) : 0;
+    }
+    free(x);
+    if (lo_m > 0 && !(v->diagonal >= lo_m / SIZE_SLACK && v->diagonal <= hi_m * SIZE_SLACK)) {
+        /* the common unit whose reading falls in the range, nearest its middle (log) */
+        static const struct { const char *name; double metres; } units[] = {
+            {"cm", 0.01}, {"mm", 0.001}, {"in", 0.0254}};
+        double mid = 0.5 * (log(lo_m) + log(hi_m)), best = INFINITY;
+        v->unit = NULL, v->scale = 0;
+        for (size_t u = 0; u < sizeof units / sizeof units[0]; u++) {
+            double d = v->diagonal * units[u].metres;
+            if (d >= lo_m / SIZE_SLACK && d <= hi_m * SIZE_SLACK && fabs(log(d) - mid) < best) {
+                best = fabs(log(d) - mid);
+                v->unit = units[u].name, v->scale = units[u].metres;
+            }
+        }
+    }
+    /* Facing: every placement of the stored axes as (width, height, depth) against the
+     * nearest template's proportions at its start values. */
+    static const int perms[6][3] = {{0, 1, 2}, {2, 1, 0}, {0, 2, 1}, {1, 2, 0}, {1, 0, 2}, {2, 0, 1}};
+    double cost[6];
+    for (int p = 0; p < 6; p++)
+        cost[p] = INFINITY;
+    for (int k = 0; k < f->n_templates; k++) {
+        const sp_template *t = &c->templates[f->templates[k]];
+        double params[SP_TEMPLATE_MAX_PARAMS], e[3];
+        sp_box boxes[SP_TEMPLATE_MAX_NODES];
+        sp_template_start(t, params);
+        sp_template_instantiate(t, params, boxes);
+        float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        for (int b = 0; b < t->n_nodes; b++)
+            for (int a = 0; a < 3; a++) {
+                lo[a] = fminf(lo[a], boxes[b].c[a] - 0.5f * boxes[b].s[a]);
+                hi[a] = fmaxf(hi[a], boxes[b].c[a] + 0.5f * boxes[b].s[a]);
+            }
+        double d = 0;
+        for (int a = 0; a < 3; a++)
+            d += (double)(hi[a] - lo[a]) * (hi[a] - lo[a]);
+        d = sqrt(d);
+        for (int a = 0; a < 3; a++)
+            e[a] = d > 0 ? (hi[a] - lo[a]) / d : 0;
+        for (int p = 0; p < 6; p++) {
+            double s = 0;
+            for (int a = 0; a < 3; a++) {
+                double m = v->proportions[perms[p][a]];
+                s += m > 0 && e[a] > 0 ? log(m / e[a]) * log(m / e[a]) : INFINITY;
+            }
+            if (s < cost[p]) {
+                cost[p] = s;
+                if (p == 0)
+                    memcpy(v->expected, e, sizeof e);
+            }
+        }
+    }
+    int best = 0;
+    for (int p = 1; p < 6; p++)
+        if (cost[p] < cost[best])
+            best = p;
+    v->placed = !(cost[best] + FACING_MARGIN < cost[0]);
+    if (v->placed)
+        return 0;
+    /* what every placement about as good as the best agrees on; the rest is unknown (a
+     * sofa about as tall as it is deep turned on its side: width known, up not) */
+    v->width = perms[best][0], v->up = perms[best][1], v->front = perms[best][2];
+    for (int p = 1; p < 6; p++) {
+        if (!(cost[p] < cost[best] + FACING_MARGIN))
+            continue;
+        v->width = perms[p][0] == v->width ? v->width : -1;
+        v->up = perms[p][1] == v->up ? v->up : -1;
+        v->front = perms[p][2] == v->front ? v->front : -1;
+    }
+    return 0;
 }

@@ -33,6 +33,12 @@ for f in $(make -s BUILD="$BUILD" install-list PREFIX=/usr); do
     [ -f "$dest$f" ] || fail "$f not installed"
     n=$((n + 1))
 done
+# every file the pipeline reads from a model folder, so the installed daemon answers as the
+# checkout's does (calibrated confidence, the families' sizes, the label sources)
+for f in clusters.db net.weights sizes.json calibration.json label_sources.json; do
+    cmp -s "models/$f" "$dest/usr/share/scanparse/models/$f" ||
+        fail "/usr/share/scanparse/models/$f is not models/$f"
+done
 for f in scanparsed scanparse scanparse-local scanparse-gen; do
     [ -x "$dest/usr/bin/$f" ] || fail "/usr/bin/$f not executable"
 done

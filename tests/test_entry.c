@@ -4,6 +4,7 @@
  * start the real one on a free loopback port. */
 #include <errno.h>
 #include <limits.h>
+#include <math.h>
 #include <netinet/in.h>
 #include <signal.h>
 #include <stdio.h>
@@ -518,8 +519,17 @@ static int add_box(sp_mesh *m, const char *label, const float lo[3], const float
     return 0;
 }
 
+static int write_chair_as(const char *path, const char *back, float scale, int z_up);
+
 /* A four-legged chair of boxes whose back is named `back` (an author's own name). */
 static int write_chair(const char *path, const char *back)
+{
+    return write_chair_as(path, back, 1, 0);
+}
+
+/* The same chair in another unit (scale: units per metre) and, with z_up, turned +90
+ * degrees about +X so that its height lies along +Z (as a Z-up modeller stores it). */
+static int write_chair_as(const char *path, const char *back, float scale, int z_up)
 {
     sp_mesh m;
     sp_mesh_init(&m);
@@ -532,6 +542,13 @@ static int write_chair(const char *path, const char *back)
         float x = (k & 1) ? 0.18f : -0.22f, z = (k & 2) ? 0.18f : -0.22f;
         float lo[3] = {x, 0, z}, hi[3] = {x + 0.04f, 0.42f, z + 0.04f};
         rc |= add_box(&m, "leg", lo, hi);
+    }
+    for (size_t i = 0; i < m.n_vertices; i++) {
+        float *v = m.v + 3 * i, y = v[1], z = v[2];
+        v[1] = z_up ? -z : y;
+        v[2] = z_up ? y : z;
+        for (int a = 0; a < 3; a++)
+            v[a] *= scale;
     }
     sp_error err = {0};
     if (!rc && sp_mesh_write(path, &m, &err))
@@ -593,6 +610,102 @@ TEST(entry_buildmodels_checks_part_names_and_the_output_folder_before_any_work)
     CHECK_INT(run_prog("tools/buildmodels", build, out, sizeof out), 1);
     CHECK(strstr(out, "1 part names mapped") && !strstr(out, "Back_LP\" (") &&
           strstr(out, "zz_broken.obj"));
+    rm_dir(dir);
+}
+
+/* buildmodels --check on DIR: its exit status, the output in out. */
+static int check_collection(const char *dir, char *out, size_t cap)
+{
+    char db[PATH_MAX];
+    snprintf(db, sizeof db, "%.3000s.db", dir);
+    const char *args[] = {"--collection", dir, "--out", db, "--check", NULL};
+    return run_prog("tools/buildmodels", args, out, cap);
+}
+
+/* DIR/chair/c1.obj and c2.obj, chairs in the given unit and facing. */
+static int chair_collection(const char *dir, float scale, int z_up)
+{
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%.3000s/chair", dir);
+    if (mkdir(dir, 0755) || mkdir(path, 0755))
+        return -1;
+    for (int k = 1; k <= 2; k++) {
+        snprintf(path, sizeof path, "%.3000s/chair/c%d.obj", dir, k);
+        if (write_chair_as(path, "back", scale, z_up))
+            return -1;
+    }
+    return 0;
+}
+
+TEST(entry_buildmodels_warns_of_a_collection_in_millimetres_or_z_up_and_convert_fixes_it)
+{
+    char dir[64], metres[128], mm[128], zup[128], out[16384], fixed[128], file[192];
+    REQUIRE(temp_dir(dir, sizeof dir) == 0);
+    snprintf(metres, sizeof metres, "%s/metres", dir);
+    snprintf(mm, sizeof mm, "%s/mm", dir);
+    snprintf(zup, sizeof zup, "%s/zup", dir);
+    REQUIRE(chair_collection(metres, 1, 0) == 0 && chair_collection(mm, 1000, 0) == 0 &&
+            chair_collection(zup, 1, 1) == 0);
+    /* metres, +Y up: checked, no warning */
+    int rc = check_collection(metres, out, sizeof out);
+    if (rc == -2) {
+        rm_dir(dir);
+        return;
+    }
+    CHECK_INT(rc, 0);
+    CHECK(strstr(out, "2 shapes checked; nothing fitted (--check)") && !strstr(out, "warning"));
+    /* millimetres: the folder, the family, a file, what was measured and expected, the fix */
+    CHECK_INT(check_collection(mm, out, sizeof out), 0);
+    snprintf(file, sizeof file, "e.g. %s/chair/c1.obj", mm);
+    CHECK(strstr(out, "warning: ") && strstr(out, mm) && strstr(out, "(family chair, 2 shapes") &&
+          strstr(out, file) && strstr(out, "median bounding-box diagonal is 109") &&
+          strstr(out, "2 of 2 outside") && strstr(out, "a chair measures 0.64 .. 1.49 m") &&
+          strstr(out, "sizes.json") && strstr(out, "they look like millimetres") &&
+          strstr(out, "--units mm"));
+    CHECK(strstr(out, "Z-up") == NULL);
+    /* Z-up: the proportions and the fix */
+    CHECK_INT(check_collection(zup, out, sizeof out), 0);
+    CHECK(strstr(out, "warning: ") && strstr(out, "(family chair, 2 shapes") &&
+          strstr(out, "height along z") && strstr(out, "the meshes look Z-up") &&
+          strstr(out, "--up z") && !strstr(out, "millimetres"));
+    /* the command the warnings name gives collections that pass, part labels kept */
+    snprintf(fixed, sizeof fixed, "%s/mm-fixed", dir);
+    const char *conv_mm[] = {"convert", mm, fixed, "--units", "mm", NULL};
+    CHECK_INT(run_prog("tools/scanparse-models", conv_mm, out, sizeof out), 0);
+    CHECK(strstr(out, "2 meshes from mm to metres") != NULL);
+    CHECK_INT(check_collection(fixed, out, sizeof out), 0);
+    CHECK(strstr(out, "2 shapes checked") && !strstr(out, "warning"));
+    snprintf(fixed, sizeof fixed, "%s/zup-fixed", dir);
+    const char *conv_up[] = {"convert", zup, fixed, "--up", "z", NULL};
+    CHECK_INT(run_prog("tools/scanparse-models", conv_up, out, sizeof out), 0);
+    CHECK_INT(check_collection(fixed, out, sizeof out), 0);
+    CHECK(strstr(out, "2 shapes checked") && !strstr(out, "warning"));
+    /* turned back exactly: the chair stands on y = 0 with its back at -z again */
+    sp_mesh orig, back;
+    sp_error err = {0};
+    sp_mesh_init(&orig);
+    sp_mesh_init(&back);
+    snprintf(file, sizeof file, "%s/chair/c1.obj", metres);
+    REQUIRE(sp_mesh_read(file, &orig, &err) == 0);
+    snprintf(file, sizeof file, "%s/chair/c1.obj", fixed);
+    REQUIRE(sp_mesh_read(file, &back, &err) == 0);
+    CHECK(orig.n_vertices == back.n_vertices && orig.n_faces == back.n_faces &&
+          orig.n_labels == back.n_labels);
+    double worst = 0;
+    for (size_t i = 0; i < 3 * orig.n_vertices && orig.n_vertices == back.n_vertices; i++)
+        worst = fmax(worst, fabs((double)orig.v[i] - back.v[i]));
+    CHECK(worst < 1e-5);
+    sp_mesh_clear(&orig);
+    sp_mesh_clear(&back);
+    /* convert refuses what it cannot do: a folder that is there, an unknown unit or axis */
+    CHECK_INT(run_prog("tools/scanparse-models", conv_up, out, sizeof out), 1);
+    CHECK(strstr(out, "convert writes a new folder") != NULL);
+    const char *bad_unit[] = {"convert", zup, "/nowhere", "--units", "ft", NULL};
+    CHECK_INT(run_prog("tools/scanparse-models", bad_unit, out, sizeof out), 2);
+    CHECK(strstr(out, "--units ft: one of m, cm, mm, in") != NULL);
+    const char *same[] = {"convert", zup, "/nowhere", "--up", "z", "--front", "-z", NULL};
+    CHECK_INT(run_prog("tools/scanparse-models", same, out, sizeof out), 2);
+    CHECK(strstr(out, "the same axis") != NULL);
     rm_dir(dir);
 }
 

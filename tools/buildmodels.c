@@ -42,6 +42,7 @@
 #include <dirent.h>
 #include <errno.h>
 #include <limits.h>
+#include <math.h>
 #include <omp.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -54,6 +55,7 @@
 #include "args.h"
 #include "clusterdb.h"
 #include "collection.h"
+#include "datadir.h"
 #include "fileio.h"
 #include "labelmap.h"
 #include "mesh.h"
@@ -196,8 +198,10 @@ static int list_collection(const char *dir, entry_list *out, sp_error *err)
 
 typedef struct {
     const char *collection, *templates, *out, *held_out;
+    const char *sizes;         /* NULL: the default models folder's sizes.json, if any */
     uint64_t seed;
     int points, clusters, batch, limit, fresh, bootstrap, split, zero_seconds;
+    int check_only;            /* --check: stop after the checks */
     int shard_i, shard_n;      /* shard_n 0: not a shard run */
     const char **merge;        /* shard files (argv), n_merge of them; NULL: no merge */
     int n_merge;
@@ -209,7 +213,7 @@ static void usage(FILE *f)
     fprintf(f, "usage: buildmodels --collection DIR [--templates DIR] [--out FILE] [--held-out FILE]\n"
                "                   [--seed S] [--points N] [--clusters K] [--batch N] [--limit N]\n"
                "                   [--bootstrap B] [--no-split] [--zero-seconds] [--fresh]\n"
-               "                   [--shard I/N | --merge SHARD...]\n"
+               "                   [--sizes FILE] [--check] [--shard I/N | --merge SHARD...]\n"
                "  --points N      surface samples per shape (default 2000)\n"
                "  --clusters K    clusters per template (default 10)\n"
                "  --batch N       shapes per checkpoint (default 32)\n"
@@ -219,13 +223,20 @@ static void usage(FILE *f)
                "  --no-split      every shape in the database, none held out (contaminated)\n"
                "  --zero-seconds  write 0 for every fit's seconds (byte-comparable builds)\n"
                "  --fresh         ignore a partial run and start again\n"
+               "  --sizes FILE    the families' real size ranges (default: sizes.json of the\n"
+               "                  default models folder, models/ in a checkout)\n"
+               "  --check         run the checks below, then stop (nothing is fitted)\n"
                "  --shard I/N     fit the I-th of N parts only, into --out (OUT.shard-I-of-N)\n"
                "  --merge SHARD.. join the N shard files into --out and --held-out\n"
                "Before any fitting it checks that --out's folder is writable, that every\n"
                "shape's family is one of the templates' and that every part its mesh names\n"
                "(OBJ group, face label) is one of that family's labels\n"
                "(models/templates/families.json), after DIR/labels.json when there is one:\n"
-               "{\"Back_LP\": \"back\", \"Cushion\": \"seat\", \"Screw\": null}.\n");
+               "{\"Back_LP\": \"back\", \"Cushion\": \"seat\", \"Screw\": null}.\n"
+               "It warns (and goes on) when a family's meshes are not in the canonical frame\n"
+               "(metres, +Y up, front +Z): their median bounding-box diagonal outside the\n"
+               "family's range (--sizes), or their proportions those of the family's\n"
+               "templates lying along other axes; `scanparse-models convert` fixes either.\n");
 }
 
 static int parse_args(int argc, char **argv, options *o)
@@ -251,6 +262,10 @@ static int parse_args(int argc, char **argv, options *o)
             o->zero_seconds = 1;
             continue;
         }
+        if (!strcmp(a, "--check")) {
+            o->check_only = 1;
+            continue;
+        }
         if (!strcmp(a, "--merge")) {
             o->merge = (const char **)(argv + i + 1);
             while (i + 1 < argc && argv[i + 1][0] != '-') {
@@ -268,6 +283,7 @@ static int parse_args(int argc, char **argv, options *o)
         else if (!strcmp(a, "--templates")) o->templates = v;
         else if (!strcmp(a, "--out")) o->out = v;
         else if (!strcmp(a, "--held-out")) o->held_out = v;
+        else if (!strcmp(a, "--sizes")) o->sizes = v;
         else if (!strcmp(a, "--seed"))
             bad |= sp_arg_u64("buildmodels", a, v, &o->seed);
         else if (!strcmp(a, "--points"))
@@ -365,16 +381,134 @@ static int check_out(const char *out, sp_error *err)
     return 0;
 }
 
+static const char *unit_words(const char *unit)
+{
+    return !strcmp(unit, "mm") ? "millimetres" : !strcmp(unit, "cm") ? "centimetres" : "inches";
+}
+
+/* The family's range from --sizes (or the default models folder's sizes.json): 0 and a
+ * note when the default is absent, so the sizes are not judged; an error when a named
+ * file is absent or malformed. */
+static int read_sizes(const options *o, const sp_catalogue *c, double *lo, double *hi,
+                      char *path, size_t cap, sp_error *err)
+{
+    if (o->sizes)
+        snprintf(path, cap, "%s", o->sizes);
+    else {
+        char dir[1024];
+        sp_datadir_models(dir, sizeof dir);
+        snprintf(path, cap, "%.1000s/sizes.json", dir);
+        if (access(path, R_OK) != 0) {
+            fprintf(stderr, "buildmodels: no %s: the meshes' sizes are not checked "
+                    "(--sizes FILE names one)\n", path);
+            for (int f = 0; f < c->n_families; f++)
+                lo[f] = hi[f] = 0;
+            return 0;
+        }
+    }
+    return sp_sizes_read(path, c, lo, hi, err);
+}
+
+/* Warns, per family, when its meshes are not in metres or not +Y up and front +Z (core's
+ * sp_collection_judge), naming the collection, the family, an example file, what was
+ * measured, what was expected and the command that converts them. Never fails the build:
+ * a family of unusual objects may be right where the measure is not. */
+static int warn_frame(const options *o, const sp_catalogue *c, const entry_list *l,
+                      const float *extents, sp_error *err)
+{
+    double lo[SP_CATALOGUE_MAX_FAMILIES], hi[SP_CATALOGUE_MAX_FAMILIES];
+    char sizes[1100];
+    int rc = read_sizes(o, c, lo, hi, sizes, sizeof sizes, err);
+    float *mine = malloc(((size_t)l->n + 1) * 3 * sizeof *mine); /* owner: this function */
+    if (!rc && !mine)
+        rc = sp_fail(err, SP_ENOMEM, "no memory for %d shapes' sizes", l->n);
+    static const char axis[] = "xyz";
+    for (int f = 0; !rc && f < c->n_families; f++) {
+        const sp_family *fam = &c->families[f];
+        int n = 0, first = -1, outside = -1; /* the example named: the first outside */
+        for (int i = 0; i < l->n; i++) {
+            if (strcmp(l->e[i].family, fam->name))
+                continue;
+            const float *e = extents + 3 * (size_t)i;
+            double d = sqrt((double)e[0] * e[0] + (double)e[1] * e[1] + (double)e[2] * e[2]);
+            if (first < 0)
+                first = i;
+            if (outside < 0 && lo[f] > 0 && (d < lo[f] || d > hi[f]))
+                outside = i;
+            memcpy(mine + 3 * (size_t)n++, e, 3 * sizeof *e);
+        }
+        if (n == 0)
+            continue;
+        int example = outside >= 0 ? outside : first;
+        sp_collection_verdict v;
+        if ((rc = sp_collection_judge(c, fam, lo[f], hi[f], mine, n, &v, err)))
+            break;
+        char where[1400];
+        snprintf(where, sizeof where, "%.600s (family %s, %d shape%s, e.g. %.600s/%.150s)",
+                 o->collection, fam->name, n, n == 1 ? "" : "s", o->collection,
+                 l->e[example].source);
+        if (!v.unit || strcmp(v.unit, "m"))
+            fprintf(stderr, "buildmodels: warning: %s: the meshes' median bounding-box "
+                    "diagonal is %.4g (%d of %d outside the range), where a %s measures "
+                    "%.2f .. %.2f m (%s): %s%s%s. The collection must be in metres: "
+                    "convert it with `scanparse-models convert %s OUT --units %s` and build "
+                    "from OUT.\n", where, v.diagonal, v.n_outside, n, fam->name, lo[f], hi[f],
+                    sizes, v.unit ? "they look like " : "no common unit (cm, mm, in) brings "
+                    "them into it", v.unit ? unit_words(v.unit) : "", v.unit ? "" : "; check "
+                    "their scale", o->collection, v.unit ? v.unit : "UNIT");
+        if (!v.placed) {
+            char seen[160] = "", fix[1400];
+            static const char *what[3] = {"width", "height", "depth"};
+            int along[3] = {v.width, v.up, v.front};
+            for (int k = 0; k < 3; k++)
+                if (along[k] >= 0) {
+                    size_t len = strlen(seen);
+                    snprintf(seen + len, sizeof seen - len, "%s%s along %c", len ? ", " : "",
+                             what[k], axis[along[k]]);
+                }
+            char front[16] = "";
+            if (v.front >= 0)
+                snprintf(front, sizeof front, " --front %c", axis[v.front]);
+            if (v.up >= 0)
+                snprintf(fix, sizeof fix, "`scanparse-models convert %.600s OUT --up %c%s` "
+                         "(proportions show no sign: look at one converted mesh, and give -%c "
+                         "or another --front if it is upside down or turned)", o->collection,
+                         axis[v.up], front, axis[v.up]);
+            else
+                snprintf(fix, sizeof fix, "`scanparse-models convert %.600s OUT --up AXIS "
+                         "--front AXIS`, the axes read off one mesh (its proportions leave up "
+                         "open)", o->collection);
+            fprintf(stderr, "buildmodels: warning: %s: the meshes' median proportions "
+                    "(x %.2f, y %.2f, z %.2f of the diagonal) are those of a %s with %s, where "
+                    "the canonical frame has width along x, height along y and depth along z "
+                    "(the %s templates: %.2f, %.2f, %.2f): the meshes look %s. The collection "
+                    "must be +Y up, front +Z: convert it with %s and build from OUT.\n", where,
+                    v.proportions[0], v.proportions[1], v.proportions[2], fam->name,
+                    seen[0] ? seen : "no clear placement", fam->name, v.expected[0],
+                    v.expected[1], v.expected[2],
+                    v.up == 2 ? "Z-up" : v.up == 0 ? "X-up" : v.up == 1 ? "turned about +Y"
+                    : "turned off +Y up, front +Z", fix);
+        }
+    }
+    free(mine);
+    return rc;
+}
+
 /* Before any fitting: every shape's family is the catalogue's and every part its meshes
  * name is one of that family's labels (through the collection's labels.json), so a
  * collection whose OBJ groups say "Back_LP" is refused at once, naming the file and the
- * group, rather than served with labels outside the family's. */
-static int check_labels(const options *o, const sp_catalogue *c, const entry_list *l,
-                        sp_error *err)
+ * group, rather than served with labels outside the family's. The same pass measures
+ * every mesh for warn_frame. */
+static int check_collection(const options *o, const sp_catalogue *c, const entry_list *l,
+                            sp_error *err)
 {
     sp_labelmap *map = malloc(sizeof *map); /* owner: this function (28 KB) */
-    if (!map)
+    float *extents = malloc(((size_t)l->n + 1) * 3 * sizeof *extents); /* owner: here */
+    if (!map || !extents) {
+        free(map);
+        free(extents);
         return sp_fail(err, SP_ENOMEM, "no memory for the label map");
+    }
     int rc = sp_labelmap_read(o->collection, map, err);
     if (!rc && map->n)
         fprintf(stderr, "buildmodels: %s/labels.json: %d part names mapped\n", o->collection,
@@ -400,13 +534,17 @@ static int check_labels(const options *o, const sp_catalogue *c, const entry_lis
         sp_mesh_init(&m);
         if (!(rc = sp_mesh_read(path, &m, err)))
             rc = sp_labelmap_check(map, &m, f, path, o->collection, err);
+        sp_mesh_extent(&m, extents + 3 * (size_t)i);
         sp_mesh_clear(&m);
         if (i % 64 == 0)
             sp_progress_update(&pr, i);
     }
     if (!rc)
         sp_progress_finish(&pr);
+    if (!rc)
+        rc = warn_frame(o, c, l, extents, err);
     free(map);
+    free(extents);
     return rc;
 }
 
@@ -816,7 +954,15 @@ int main(int argc, char **argv)
     if (check_out(o.out, &err) || list_collection(o.collection, &l, &err))
         goto fail;
     apply_limit(&l, o.limit);
-    if (check_labels(&o, &c, &l, &err) || make_plan(&o, &l, &p, &err))
+    if (check_collection(&o, &c, &l, &err))
+        goto fail;
+    if (o.check_only) {
+        fprintf(stderr, "buildmodels: %s: %d shapes checked; nothing fitted (--check)\n",
+                o.collection, l.n);
+        rc = 0;
+        goto fail;
+    }
+    if (make_plan(&o, &l, &p, &err))
         goto fail;
     if (o.merge) {
         if (merge(&o, &c, &l, &p, &err))
