@@ -1,5 +1,5 @@
 # scanparse - one plain Makefile. Targets: all (default), test, test-asan, test-tsan,
-# test-valgrind, test-install, test-python, check-layers, bench, models, eval, reliability,
+# test-valgrind, test-install, test-demo, test-python, check-layers, bench, models, eval, reliability,
 # fuzz, fuzz-ci, demo, install, uninstall, clean. Parallel-safe: every rule writes only
 # its own target, and objects of different build flavours live in different folders under
 # build/. docs/ARCHITECTURE.md draws the layers that the include flags below enforce.
@@ -146,7 +146,7 @@ SELFTEST_BIN := $(BUILD)/tests/selftest/run_selftest
 
 .SECONDARY:
 
-.PHONY: all test test-asan test-tsan test-valgrind test-install test-python check-layers \
+.PHONY: all test test-asan test-tsan test-valgrind test-install test-demo test-python check-layers \
         bench models eval collection reliability reliability-asan fuzz fuzz-ci fuzz-build \
         demo install install-service install-list uninstall uninstall-service gltf-validator \
         clean
@@ -391,6 +391,12 @@ test-python: $(DAEMON_BIN) $(CLIENT_BIN) $(if $(filter $(GEN_DIR),$(COLLECTION))
 # (scanparsed --check loads the installed models), uninstalls and checks what is left.
 test-install: all $(GEN_DIR)/collection.json
 	tests/install.sh
+
+# make test-demo: `make demo` builds every program the README's "Using it" block runs (a dry
+# run into an empty build folder), and a real demo run leaves the files the README lists,
+# each parsing (tests/demo.sh).
+test-demo:
+	BUILD=$(BUILD) tests/demo.sh
 
 # Khronos' glTF validator (npm), for tests/test_gltf.c: optional, never needed by CI; it
 # goes into build/npm, not into the system.
