@@ -23,6 +23,7 @@
 #include "gltf.h"
 #include "mesh.h"
 #include "meshio.h"
+#include "numbers.h"
 #include "pointio.h"
 #include "proto.h"
 #include "scenecmd.h"
@@ -135,24 +136,6 @@ static int die(int code, const char *fmt, ...)
     va_end(ap);
     fputc('\n', stderr);
     return code;
-}
-
-static int parse_numbers(const char *s, double *out, int n)
-{
-    for (int i = 0; i < n; i++) {
-        char *end;
-        errno = 0;
-        out[i] = strtod(s, &end);
-        if (errno || end == s || !isfinite(out[i]))
-            return -1;
-        s = end;
-        if (i + 1 < n) {
-            if (*s != ',')
-                return -1;
-            s++;
-        }
-    }
-    return *s ? -1 : 0;
 }
 
 static int parse_int_arg(const char *flag, const char *s, long lo, long hi, long *out)
@@ -611,7 +594,7 @@ static int run(int argc, char **argv, sp_scan_list *files)
             a.client_key = v;
         } else if (strcmp(o, "--deadline") == 0 && needs_file) {
             NEED_VALUE();
-            if (parse_numbers(v, d, 1) || d[0] < 0.001 || d[0] > SP_PROTO_MAX_DEADLINE_MS / 1000)
+            if (sp_numbers_parse(v, d, 1) || d[0] < 0.001 || d[0] > SP_PROTO_MAX_DEADLINE_MS / 1000)
                 return die(EXIT_USAGE, "--deadline %s: seconds, 0.001 .. %ld", v,
                            SP_PROTO_MAX_DEADLINE_MS / 1000);
             a.req.deadline_ms = (long)ceil(d[0] * 1000);
@@ -626,7 +609,7 @@ static int run(int argc, char **argv, sp_scan_list *files)
             a.job = v;
         } else if (strcmp(o, "--timeout") == 0) {
             NEED_VALUE();
-            if (parse_numbers(v, d, 1) || d[0] <= 0 || d[0] > 86400)
+            if (sp_numbers_parse(v, d, 1) || d[0] <= 0 || d[0] > 86400)
                 return die(EXIT_USAGE, "--timeout %s: seconds, > 0", v);
             a.timeout_s = d[0];
         } else if (strcmp(o, "--retries") == 0) {
@@ -677,14 +660,14 @@ static int run(int argc, char **argv, sp_scan_list *files)
             a.req.parse.top_k = (int)n;
         } else if (strcmp(o, "--pose-matrix") == 0 && type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
-            if (parse_numbers(v, d, 16))
+            if (sp_numbers_parse(v, d, 16))
                 return die(EXIT_USAGE, "--pose-matrix: 16 numbers separated by commas");
             a.req.pose.kind = SP_PROTO_POSE_MATRIX;
             memcpy(a.req.pose.matrix, d, sizeof a.req.pose.matrix);
         } else if ((strcmp(o, "--pose-box") == 0 || strcmp(o, "--box") == 0) &&
                    type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
-            if (parse_numbers(v, d, 7))
+            if (sp_numbers_parse(v, d, 7))
                 return die(EXIT_USAGE, "%s: cx,cy,cz,sx,sy,sz,yaw (yaw in radians)", o);
             a.req.pose.kind = SP_PROTO_POSE_BOX;
             for (int k = 0; k < 3; k++) {
@@ -714,7 +697,7 @@ static int run(int argc, char **argv, sp_scan_list *files)
         } else if ((strcmp(o, "--sensor-origin") == 0 || strcmp(o, "--sensor") == 0) &&
                    type == SP_PROTO_T_PARSE) {
             NEED_VALUE();
-            if (parse_numbers(v, d, 3))
+            if (sp_numbers_parse(v, d, 3))
                 return die(EXIT_USAGE, "%s: x,y,z", o);
             a.req.has_sensor_origin = 1;
             for (int k = 0; k < 3; k++)

@@ -39,37 +39,9 @@
 #include "scene.h"
 #include "scenefile.h"
 #include "pointio.h"
+#include "numbers.h"
 #include "resultdir.h"
 #include "resultreply.h"
-
-/* n finite numbers separated by commas, nothing else. */
-static int parse_doubles(const char *s, double *out, int n)
-{
-    for (int i = 0; i < n; i++) {
-        char *end;
-        errno = 0;
-        out[i] = strtod(s, &end);
-        if (errno || end == s || !isfinite(out[i]))
-            return -1;
-        s = end;
-        if (i + 1 < n) {
-            if (*s != ',')
-                return -1;
-            s++;
-        }
-    }
-    return *s ? -1 : 0;
-}
-
-static int parse_floats(const char *s, float *out, int n)
-{
-    double d[16];
-    if (n > 16 || parse_doubles(s, d, n))
-        return -1;
-    for (int i = 0; i < n; i++)
-        out[i] = (float)d[i];
-    return 0;
-}
 
 /* An integer flag: the whole text, lo .. hi; prints why not. */
 static int parse_int(const char *flag, const char *s, long long lo, long long hi, long long *out)
@@ -273,7 +245,7 @@ static int run_scene(int argc, char **argv)
                 return 2;
             so.threads = (int)n;
         } else if (!strcmp(a, "--up")) {
-            if (parse_floats(v, up, 3)) {
+            if (sp_numbers_parse_float(v, up, 3)) {
                 fprintf(stderr, "scanparse-local: --up wants x,y,z\n");
                 return 2;
             }
@@ -537,7 +509,7 @@ int main(int argc, char **argv)
                 goto usage_fail;
             req->parse.max_points = (int)n;
         } else if (!strcmp(a, "--pose-box") || !strcmp(a, "--box")) {
-            if (parse_doubles(v, d, 7)) {
+            if (sp_numbers_parse(v, d, 7)) {
                 fprintf(stderr, "scanparse-local: %s wants cx,cy,cz,sx,sy,sz,yaw (yaw in "
                         "radians)\n", a);
                 goto usage_fail;
@@ -549,7 +521,7 @@ int main(int argc, char **argv)
             }
             req->pose.yaw = (float)d[6];
         } else if (!strcmp(a, "--pose-matrix")) {
-            if (parse_doubles(v, d, 16)) {
+            if (sp_numbers_parse(v, d, 16)) {
                 fprintf(stderr, "scanparse-local: --pose-matrix wants 16 numbers separated "
                         "by commas\n");
                 goto usage_fail;
@@ -569,7 +541,7 @@ int main(int argc, char **argv)
             size_t cap = a[2] == 'u' ? sizeof req->parse.units : sizeof req->parse.frame;
             snprintf(dst, cap, "%s", v);
         } else if (!strcmp(a, "--sensor-origin") || !strcmp(a, "--sensor")) {
-            if (parse_floats(v, req->sensor_origin, 3)) {
+            if (sp_numbers_parse_float(v, req->sensor_origin, 3)) {
                 fprintf(stderr, "scanparse-local: %s wants x,y,z\n", a);
                 goto usage_fail;
             }
