@@ -1050,10 +1050,11 @@ TEST(entry_bulk_parse_of_a_folder_gives_a_folder_each_a_table_and_the_exit_statu
                          "--max-evals", "300", "--endpoint", d.endpoint, "--out", dst, NULL};
     CHECK_INT(run_prog("client/scanparse", two, out, sizeof out), 0);
     CHECK(strstr(out, "2 of 2 done, 0 failed") != NULL);
-    /* a job longer than the client's timeout: the retry finds it still running (the fit
-     * takes 2.5 s on an idle machine; a 1 s timeout leaves a loaded daemon time to answer
-     * the retry with job_running, where 0.3 s failed now and then under a full test run) */
-    const char *slow[] = {"fit", CHAIR, "--template", "chair_arms", "--starts", "8",
+    /* a job longer than the client's timeout: the retry finds it still running. 32 starts
+     * take about 5 s on the shared 2-core machine (8 starts converged in about 1 s, so the
+     * old 0.3 s timeout raced the job under a full test run); a 1 s timeout leaves a
+     * loaded daemon time to answer the retry with job_running. */
+    const char *slow[] = {"fit", CHAIR, "--template", "chair_arms", "--starts", "32",
                           "--max-evals", "400000", "--endpoint", d.endpoint, "--timeout", "1",
                           "--retries", "1", "--out", dst, NULL};
     CHECK_INT(run_prog("client/scanparse", slow, out, sizeof out), 0);
