@@ -1053,8 +1053,15 @@ TEST(entry_bulk_parse_of_a_folder_gives_a_folder_each_a_table_and_the_exit_statu
     /* a job longer than the client's timeout: the retry finds it still running. 32 starts
      * take about 5 s on the shared 2-core machine (8 starts converged in about 1 s, so the
      * old 0.3 s timeout raced the job under a full test run); a 1 s timeout leaves a
-     * loaded daemon time to answer the retry with job_running. */
-    const char *slow[] = {"fit", CHAIR, "--template", "chair_arms", "--starts", "32",
+     * loaded daemon time to answer the retry with job_running. Under ASan the programs
+     * are about ten times slower: 8 starts are long enough there, and 32 outlast the
+     * daemon's job deadline. */
+#ifdef __SANITIZE_ADDRESS__
+    const char *starts = "8";
+#else
+    const char *starts = "32";
+#endif
+    const char *slow[] = {"fit", CHAIR, "--template", "chair_arms", "--starts", starts,
                           "--max-evals", "400000", "--endpoint", d.endpoint, "--timeout", "1",
                           "--retries", "1", "--out", dst, NULL};
     CHECK_INT(run_prog("client/scanparse", slow, out, sizeof out), 0);
