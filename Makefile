@@ -1,5 +1,5 @@
 # scanparse - one plain Makefile. Targets: all (default), test, test-asan, test-tsan,
-# test-valgrind, test-install, test-python, check-layers, bench, models, eval, reliability,
+# test-valgrind, test-install, test-demo, test-python, check-layers, bench, models, eval, reliability,
 # fuzz, fuzz-ci, demo, install, uninstall, clean. Parallel-safe: every rule writes only
 # its own target, and objects of different build flavours live in different folders under
 # build/. docs/ARCHITECTURE.md draws the layers that the include flags below enforce.
@@ -146,7 +146,7 @@ SELFTEST_BIN := $(BUILD)/tests/selftest/run_selftest
 
 .SECONDARY:
 
-.PHONY: all test test-asan test-tsan test-valgrind test-install test-python check-layers \
+.PHONY: all test test-asan test-tsan test-valgrind test-install test-demo test-python check-layers \
         bench models eval collection reliability reliability-asan fuzz fuzz-ci fuzz-build \
         demo install install-service install-list uninstall uninstall-service gltf-validator \
         clean
@@ -188,7 +188,7 @@ $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 # The local tool checks its options with the protocol's decoder (proto/, cJSON only), so
 # it refuses what the daemon refuses, and writes its results through the daemon's mapping
 # of a result to a reply and the client's result folder writer (one result format).
-LOCAL_SHARED := $(BUILD)/daemon/resultreply.o $(BUILD)/client/resultdir.o
+LOCAL_SHARED := $(BUILD)/daemon/resultreply.o $(BUILD)/client/resultdir.o $(BUILD)/client/numbers.o
 $(BUILD)/tools/scanparse-local.o: LAYER_INC = $(TOOLS_INC) -Idaemon -Iclient
 $(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(LOCAL_SHARED) $(PROTO_LIB) \
                                 $(TLIB) $(LIB)
@@ -392,6 +392,12 @@ test-python: $(DAEMON_BIN) $(CLIENT_BIN) $(if $(filter $(GEN_DIR),$(COLLECTION))
 test-install: all $(GEN_DIR)/collection.json
 	tests/install.sh
 
+# make test-demo: `make demo` builds every program the README's "Using it" block runs (a dry
+# run into an empty build folder), and a real demo run leaves the files the README lists,
+# each parsing (tests/demo.sh).
+test-demo:
+	BUILD=$(BUILD) tests/demo.sh
+
 # Khronos' glTF validator (npm), for tests/test_gltf.c: optional, never needed by CI; it
 # goes into build/npm, not into the system.
 gltf-validator:
@@ -521,7 +527,8 @@ install: all $(GEN_DIR)/collection.json install-service
 	    > $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
 	chmod 644 $(DESTDIR)$(PREFIX)/lib/pkgconfig/scanparse.pc
 	install -m 644 models/templates/*.json $(DESTDIR)$(PREFIX)/share/scanparse/models/templates/
-	install -m 644 models/clusters.db models/net.weights models/README.md \
+	install -m 644 models/clusters.db models/net.weights models/sizes.json \
+	    models/calibration.json models/label_sources.json models/README.md \
 	    $(DESTDIR)$(PREFIX)/share/scanparse/models/
 	install -m 755 $(BUILD)/tools/scanparse-local $(BUILD)/tools/scanparse-gen \
 	    $(BUILD)/tools/scanparse-models $(DESTDIR)$(PREFIX)/bin/
@@ -580,6 +587,9 @@ install-list:
 	@echo $(PREFIX)/include/scanparse/pipeline.h
 	@echo $(PREFIX)/share/scanparse/models/clusters.db
 	@echo $(PREFIX)/share/scanparse/models/net.weights
+	@echo $(PREFIX)/share/scanparse/models/sizes.json
+	@echo $(PREFIX)/share/scanparse/models/calibration.json
+	@echo $(PREFIX)/share/scanparse/models/label_sources.json
 	@echo $(PREFIX)/share/scanparse/models/templates/families.json
 	@echo $(PREFIX)/share/scanparse/collection/collection.json
 	@echo $(PREFIX)/share/doc/scanparse/PROTOCOL.md
