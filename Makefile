@@ -306,7 +306,8 @@ calibration: $(BUILD)/tools/calibrate $(UNKNOWN_DIR)/collection.json \
              $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
 	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --sizes models/sizes.json
 	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --unknown $(UNKNOWN_DIR) \
-	    --per-family 8 --unknown-count 40 --seed $(SEED) --out models/calibration.json
+	    --per-family 8 --conditions-per-shape 3 --unknown-count 60 --seed $(SEED) \
+	    --out models/calibration.json
 
 # --- tests: the runner, the sanitizer runs, the layer check ---------------------------------
 # The runner links the client library (proto/client.c, libzmq) to talk to the real daemon;

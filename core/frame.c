@@ -141,7 +141,9 @@ float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n)
                 const float *p = xyz + 3 * i;
                 float x = dot3(level, p), z = dot3(level + 6, p);
                 float u = c * x - s * z, v = s * x + c * z;
-                ulo = fminf(ulo, u), uhi = fmaxf(uhi, u), vlo = fminf(vlo, v), vhi = fmaxf(vhi, v);
+                /* comparisons, not fminf/fmaxf: library calls in this loop (geometry.c) */
+                ulo = u < ulo ? u : ulo, uhi = u > uhi ? u : uhi;
+                vlo = v < vlo ? v : vlo, vhi = v > vhi ? v : vhi;
             }
             float a = (uhi - ulo) * (vhi - vlo);
             if (a < best_a) {
@@ -347,8 +349,8 @@ void sp_frame_pose(const float level[9], float yaw, double scale, const float *x
     for (size_t p = 0; p < n; p++)
         for (int i = 0; i < 3; i++) {
             float v = dot3(r + 3 * i, xyz + 3 * p);
-            lo[i] = fminf(lo[i], v);
-            hi[i] = fmaxf(hi[i], v);
+            lo[i] = v < lo[i] ? v : lo[i];
+            hi[i] = v > hi[i] ? v : hi[i];
         }
     memset(pose, 0, 16 * sizeof *pose);
     for (int i = 0; i < 3; i++) {

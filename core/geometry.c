@@ -83,11 +83,14 @@ sp_bounds sp_bounds_empty(void)
     return r;
 }
 
+/* Comparisons rather than fminf/fmaxf: those are library calls here (IEEE NaN rules keep
+ * gcc from inlining them without -ffinite-math-only) on the hottest loop of a frame search,
+ * and a NaN coordinate is ignored the same way by both (the comparison is false). */
 void sp_bounds_extend_point(sp_bounds *r, const float p[3])
 {
     for (int k = 0; k < 3; k++) {
-        r->lo[k] = fminf(r->lo[k], p[k]);
-        r->hi[k] = fmaxf(r->hi[k], p[k]);
+        r->lo[k] = p[k] < r->lo[k] ? p[k] : r->lo[k];
+        r->hi[k] = p[k] > r->hi[k] ? p[k] : r->hi[k];
     }
 }
 

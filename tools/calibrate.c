@@ -3,6 +3,7 @@
  *
  *   calibrate [--models DIR] [--collection DIR] [--unknown DIR] [--per-family N]
  *             [--unknown-count N] [--seed S] [--out FILE] [--sizes FILE] [--samples FILE]
+ *             [--conditions-per-shape N]
  *
  * --sizes FILE (models/sizes.json): each family's real-world size range, the smallest and
  * largest bounding-box diagonal (metres) of its collection shapes as the cluster database
@@ -37,7 +38,7 @@
 #define NF 6
 #define L2 0.05
 #define KNOWN_FLAG_SHARE 0.04
-#define UNKNOWN_FIRST 20
+#define UNKNOWN_FIRST 20 /* evalposefree measures unknown objects 0 to 19 */
 
 typedef struct {
     double x[NF];
@@ -174,7 +175,7 @@ int main(int argc, char **argv)
 {
     const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
                *out = NULL, *sizes = NULL, *samples_out = NULL;
-    int per_family = 4, n_unknown = 16;
+    int per_family = 4, n_unknown = 16, per_shape = 1;
     uint64_t seed = 2018;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -182,6 +183,9 @@ int main(int argc, char **argv)
             printf("usage: calibrate [--models DIR] [--collection DIR] [--unknown DIR]\n"
                    "                 [--per-family N] [--unknown-count N] [--seed S]\n"
                    "                 [--out FILE] [--sizes FILE] [--samples FILE]\n"
+                   "                 [--conditions-per-shape N]\n"
+                   "  --conditions-per-shape N  each known shape scanned N times (1 .. 6),\n"
+                   "                  each time in another condition and from another seed\n"
                    "  --samples FILE  also write every scan's features, family and whether it\n"
                    "                  was right or of no family, as CSV (to study the maps)\n");
             return 0;
@@ -209,6 +213,10 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--out")) out = v;
         else if (!strcmp(a, "--sizes")) sizes = v;
         else if (!strcmp(a, "--samples")) samples_out = v;
+        else if (!strcmp(a, "--conditions-per-shape")) {
+            if (sp_arg_int("calibrate", a, v, 1, PF_CONDITIONS, &per_shape))
+                return 2;
+        }
         else {
             fprintf(stderr, "calibrate: unknown option %s\n", a);
             return 2;
@@ -261,7 +269,8 @@ int main(int argc, char **argv)
     }
     const sp_catalogue *cat = sp_models_catalogue(m);
     int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
-    sample *smp = calloc((size_t)db.n_shapes + (size_t)n_unknown + 1, sizeof *smp);
+    sample *smp = calloc((size_t)db.n_shapes * (size_t)per_shape + (size_t)n_unknown + 1,
+                         sizeof *smp);
     if (!pick || !smp)
         return 1;
     for (int i = 0; i < db.n_shapes; i++) {
@@ -275,19 +284,21 @@ int main(int argc, char **argv)
     }
     int ns = 0, rc = 0;
     sp_progress pr;
-    sp_progress_start(&pr, "calibrate", n_pick + (unknown ? n_unknown : 0), 0);
-    for (int k = 0; k < n_pick && !rc; k++) {
-        const sp_cdb_shape *s = &db.shapes[pick[k]];
+    sp_progress_start(&pr, "calibrate", n_pick * per_shape + (unknown ? n_unknown : 0), 0);
+    for (int k = 0; k < n_pick * per_shape && !rc; k++) {
+        /* shape k % n_pick, under conditions spread over the six as k grows */
+        int shape = pick[k % n_pick], cond = (k % n_pick + 2 * (k / n_pick)) % PF_CONDITIONS;
+        const sp_cdb_shape *s = &db.shapes[shape];
         sp_mesh mesh;
         snprintf(path, sizeof path, "%.1000s/%.300s", collection, s->source);
         if ((rc = sp_mesh_read(path, &mesh, &err)))
             break;
         sp_pf_transform t;
-        uint64_t sd = seed + 131u * (uint64_t)pick[k];
-        sp_pf_condition(k % PF_CONDITIONS, sd, &t);
+        uint64_t sd = seed + 131u * (uint64_t)shape + 7919u * (uint64_t)(k / n_pick);
+        sp_pf_condition(cond, sd, &t);
         sp_parse_options po;
         sp_parse_options_default(&po);
-        po.exclude_shape = pick[k];
+        po.exclude_shape = shape;
         po.frame = SP_FRAME_AUTO;
         po.want_mesh = 0;
         sp_pf_outcome o;
@@ -319,7 +330,7 @@ int main(int argc, char **argv)
             smp[ns++].unknown = 1;
         }
         sp_mesh_clear(&mesh);
-        sp_progress_update(&pr, n_pick + u + 1);
+        sp_progress_update(&pr, n_pick * per_shape + u + 1);
     }
     if (rc) {
         fprintf(stderr, "calibrate: %s\n", err.msg);
