@@ -64,7 +64,16 @@ TEST(daemon_tcp_fit_matches_the_library_call_and_retries_come_from_the_cache)
         CHECK_INT(st->status.workers, 2);
         CHECK_INT(st->status.models_generation, 1);
         CHECK(strncmp(st->status.models_version, "fnv1a64:", 8) == 0);
-        CHECK_INT(st->status.models_templates, 22);
+        /* every template of the folder it serves (fit takes any; parse only those with
+         * clusters), so the count follows models/templates rather than a constant */
+        sp_catalogue cat;
+        sp_error cerr = {0};
+        int n_templates = -1;
+        if (sp_catalogue_load("models/templates", &cat, &cerr) == 0) {
+            n_templates = cat.n_templates;
+            sp_catalogue_clear(&cat);
+        }
+        CHECK_INT(st->status.models_templates, n_templates);
         CHECK_INT(st->status.draining, 0);
         CHECK_INT(st->status.n_capabilities, 4); /* ping status cancel fit; no parse yet */
         CHECK_INT(st->status.has_last_reload, 0);

@@ -1,7 +1,7 @@
 /* lamp.c - lamps: table and floor lamps with turned or cylindrical bases and conical or
  * drum shades, torchieres, desk lamps with a jointed arm, arc floor lamps, and pendant
- * lamps hanging from a ceiling canopy, which no template captures exactly. Shades are thin
- * shells (a lathed loop), open at both ends as real shades are. */
+ * lamps hanging from a ceiling canopy (lamp_pendant: a straight lamp upside down). Shades
+ * are thin shells (a lathed loop), open at both ends as real shades are. */
 #include <math.h>
 
 #include "family.h"
@@ -19,8 +19,7 @@ static const sp_gen_style styles[] = {
      "desk lamp: base, upright, forward arm, conical shade hanging from its end"},
     {"arc_floor", "lamp_arm", 1, 0.13,
      "heavy base, tube rising and arcing forwards, dome shade hanging from it"},
-    {"pendant", "lamp_straight", 0, 0.15,
-     "ceiling canopy, cord, shade below (nearest: straight lamp, upside down)"},
+    {"pendant", "lamp_pendant", 1, 0.15, "ceiling canopy, cord, shade below"},
 };
 
 /* A shade as a thin shell: bottom radius rb at y, top radius rt at y + h, wall t; a dome

@@ -1,6 +1,6 @@
 /* mug.c - mugs and cups: hollow turned bodies (straight, tapered, bellied) with a torus
  * or D-shaped tube handle on the right (+X), handleless tumblers and paper cups, and a
- * teacup on its saucer, which no template captures exactly. */
+ * teacup on its saucer (mug_saucer). */
 #include <math.h>
 
 #include "family.h"
@@ -13,8 +13,8 @@ static const sp_gen_style styles[] = {
     {"mug_round_handle", "mug_handle", 1, 0.45,
      "hollow mug, straight, tapered or bellied, torus-arc handle"},
     {"mug_d_handle", "mug_handle", 1, 0.20, "hollow mug with a D-shaped handle swept from a tube"},
-    {"teacup_saucer", "mug_handle", 0, 0.08,
-     "wide teacup with a small handle, on a saucer (part of the body; nearest: mug with handle)"},
+    {"teacup_saucer", "mug_saucer", 1, 0.08,
+     "wide teacup with a small handle, on a saucer (labelled body, as ShapeNet has no saucer)"},
     {"tumbler", "mug_plain", 1, 0.17, "handleless cup or beaker, straight or flared"},
     {"paper_cup", "mug_plain", 1, 0.10, "strongly tapered cup with a rolled rim"},
 };
