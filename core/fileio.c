@@ -92,3 +92,26 @@ char *sp_read_input(const char *path, const sp_bytes *mem, size_t max_bytes, siz
         *len = mem->len;
     return buf;
 }
+
+FILE *sp_file_create(const char *path, sp_error *err)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f)
+        sp_fail(err, SP_EIO, "%s: cannot open for writing: %s", path, strerror(errno));
+    return f;
+}
+
+int sp_file_close(FILE *f, const char *path, int rc, sp_error *err)
+{
+    int bad = ferror(f);
+    int saved = errno;
+    if (fclose(f) != 0 && !bad) {
+        bad = 1;
+        saved = errno;
+    }
+    if (!rc && bad)
+        rc = sp_fail(err, SP_EIO, "%s: write failed: %s", path, strerror(saved));
+    if (rc)
+        remove(path);
+    return rc;
+}

@@ -6,6 +6,7 @@
 #define SP_FILEIO_H
 
 #include <stddef.h>
+#include <stdio.h>
 
 #include "error.h"
 
@@ -27,5 +28,12 @@ typedef struct {
  * them in messages. So one reader serves files and memory with the same checks. */
 char *sp_read_input(const char *path, const sp_bytes *mem, size_t max_bytes, size_t *len,
                     sp_error *err);
+
+/* The writers' two ends. sp_file_create opens path for writing ("wb"), or NULL with err
+ * naming the path and the reason. sp_file_close closes f and, when rc (the writer's own
+ * result) is not 0 or any write to f failed, removes the partial file; it returns rc, or
+ * SP_EIO for a failed write. */
+FILE *sp_file_create(const char *path, sp_error *err);
+int sp_file_close(FILE *f, const char *path, int rc, sp_error *err);
 
 #endif

@@ -1,5 +1,6 @@
 /* meshio.h - reading and writing sp_mesh as OBJ, OFF and PLY, and the one PLY codec that
- * the point readers (pointio) share.
+ * the point readers (pointio) share. meshio.c holds OBJ, OFF, the mesh side of PLY and the
+ * choice by extension; ply.c the PLY codec; textscan.c the text scanner both use.
  *
  * Owns: nothing beyond the meshes and sp_ply buffers it fills, which belong to the caller.
  * Promises: every reader checks the whole file and, on the first thing wrong, fails with a

@@ -148,7 +148,7 @@ int sp_net_train_forward(sp_net_train *t, const float *input, int batch, uint64_
             break;
         case L_BN:
             sp_netk_bn_train(L, P + L->w_off, P + L->b_off, net->stats, x, y, batch,
-                     t->bn_mean + L->st_off / 2, t->bn_invstd + L->st_off / 2);
+                             t->bn_mean + L->st_off / 2, t->bn_invstd + L->st_off / 2);
             break;
         case L_RELU:
             sp_netk_relu_forward(x, y, n);
@@ -185,8 +185,8 @@ int sp_net_train_backward(sp_net_train *t, const float *d_output, float *d_input
         size_t n = (size_t)L->out_c * B * L->out_p;
         switch (L->kind) {
         case L_CONV:
-            sp_netk_conv_backward(L, P + L->w_off, x, dy, G + L->w_off, G + L->b_off, dxi, B, t->col,
-                          t->ph, t->dph);
+            sp_netk_conv_backward(L, P + L->w_off, x, dy, G + L->w_off, G + L->b_off, dxi, B,
+                                  t->col, t->ph, t->dph);
             break;
         case L_CONV1:
             sp_netk_conv1_backward(L, P + L->w_off, x, dy, G + L->w_off, G + L->b_off, dxi, B);
@@ -196,7 +196,7 @@ int sp_net_train_backward(sp_net_train *t, const float *d_output, float *d_input
             break;
         case L_BN:
             sp_netk_bn_backward(L, P + L->w_off, x, dy, dxi, t->bn_mean + L->st_off / 2,
-                        t->bn_invstd + L->st_off / 2, G + L->w_off, G + L->b_off, B);
+                                t->bn_invstd + L->st_off / 2, G + L->w_off, G + L->b_off, B);
             break;
         case L_RELU:
             if (dxi)

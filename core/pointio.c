@@ -12,106 +12,10 @@
 
 #include "fileio.h"
 #include "meshio.h"
+#include "textscan.h"
 #include "token.h"
 
-/* ---- Files and lines ------------------------------------------------------------------ */
-
-static char *load(const char *path, const sp_bytes *mem, size_t *len, sp_error *err)
-{
-    char *buf = sp_read_input(path, mem, SP_POINTIO_MAX_FILE_BYTES, len, err);
-    if (buf && *len == 0) {
-        sp_fail(err, SP_EFORMAT, "%s: empty file", path);
-        free(buf);
-        return NULL;
-    }
-    return buf;
-}
-
-/* A NUL byte means a binary file handed to a text reader. */
-static int check_text(const char *path, const char *buf, size_t from, size_t len,
-                      sp_error *err)
-{
-    const char *nul = memchr(buf + from, '\0', len - from);
-    if (nul)
-        return sp_fail(err, SP_EFORMAT, "%s: byte %zu: NUL byte, not a text file", path,
-                       (size_t)(nul - buf));
-    return 0;
-}
-
-/* A text read line by line; [ls, le) is the current line. `#` starts a comment; with
- * csv, commas and semicolons separate like blanks. */
-typedef struct {
-    const char *path;
-    const char *buf;
-    size_t len, pos, line;
-    const char *ls, *le;
-    int csv;
-} text;
-
-static int text_next(text *t)
-{
-    if (t->pos >= t->len)
-        return 0;
-    const char *s = t->buf + t->pos;
-    const char *nl = memchr(s, '\n', t->len - t->pos);
-    t->ls = s;
-    t->le = nl ? nl : t->buf + t->len;
-    t->pos = (size_t)(t->le - t->buf) + (nl ? 1 : 0);
-    t->line++;
-    return 1;
-}
-
-static int is_sep(const text *t, char c)
-{
-    return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f' ||
-           (t->csv && (c == ',' || c == ';'));
-}
-
-static int token(const text *t, const char **q, const char **ts, const char **te)
-{
-    const char *p = *q;
-    while (p < t->le && is_sep(t, *p))
-        p++;
-    if (p == t->le || *p == '#') {
-        *q = p;
-        return 0;
-    }
-    *ts = p;
-    while (p < t->le && !is_sep(t, *p) && *p != '#')
-        p++;
-    *te = p;
-    *q = p;
-    return 1;
-}
-
-static int rest_blank(const text *t, const char *q)
-{
-    const char *ts, *te;
-    return !token(t, &q, &ts, &te);
-}
-
-static int next_content(text *t)
-{
-    while (text_next(t))
-        if (!rest_blank(t, t->ls))
-            return 1;
-    return 0;
-}
-
-static int text_fail(const text *t, sp_error *err, int code, const char *fmt, ...)
-    __attribute__((format(printf, 4, 5)));
-static int text_fail(const text *t, sp_error *err, int code, const char *fmt, ...)
-{
-    char msg[256];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(msg, sizeof msg, fmt, ap);
-    va_end(ap);
-    return sp_fail(err, code, "%s:%zu: %s", t->path, t->line, msg);
-}
-
-#define TOK_FMT "'%.*s'"
-#define TOK_ARG(ts, te) (int)((te) - (ts) > 24 ? 24 : (te) - (ts)), (ts)
+/* ---- Coordinates ---------------------------------------------------------------------- */
 
 /* A coordinate: NaN passes (missing depth), infinity and overflow of float do not. */
 static int coordinate_ok(double d)
@@ -163,18 +67,18 @@ static int finish(const char *path, const sp_points_options *opt, sp_cloud_file 
 }
 
 /* xyz triples growing by doubling, up to the point limit. */
-static int push_point(sp_cloud_file *c, size_t *cap, const float p[3], const text *t,
+static int push_point(sp_cloud_file *c, size_t *cap, const float p[3], const sp_text *t,
                       sp_error *err)
 {
     if (c->n == *cap) {
         if (c->n >= SP_POINTIO_MAX_POINTS)
-            return text_fail(t, err, SP_ELIMIT, "more than %zu points", SP_POINTIO_MAX_POINTS);
+            return sp_text_fail(t, err, SP_ELIMIT, "more than %zu points", SP_POINTIO_MAX_POINTS);
         size_t nc = *cap ? 2 * *cap : 1024;
         if (nc > SP_POINTIO_MAX_POINTS)
             nc = SP_POINTIO_MAX_POINTS;
         float *q = realloc(c->xyz, nc * 3 * sizeof(float));
         if (!q)
-            return text_fail(t, err, SP_ENOMEM, "no memory for %zu points", nc);
+            return sp_text_fail(t, err, SP_ENOMEM, "no memory for %zu points", nc);
         c->xyz = q;
         *cap = nc;
     }
@@ -184,19 +88,19 @@ static int push_point(sp_cloud_file *c, size_t *cap, const float p[3], const tex
 }
 
 /* x y z from the tokens after q; at least three numbers. */
-static int line_xyz(const text *t, const char **q, float p[3], sp_error *err)
+static int line_xyz(const sp_text *t, const char **q, float p[3], sp_error *err)
 {
     const char *ts, *te;
     for (int k = 0; k < 3; k++) {
         double d;
-        if (!token(t, q, &ts, &te))
-            return text_fail(t, err, SP_EFORMAT, "%d values, expected at least 3 (x y z)", k);
+        if (!sp_text_token(t, q, &ts, &te))
+            return sp_text_fail(t, err, SP_EFORMAT, "%d values, expected at least 3 (x y z)", k);
         if (sp_tok_double(ts, te, &d))
-            return text_fail(t, err, SP_EFORMAT, "coordinate " TOK_FMT " is not a number",
-                             TOK_ARG(ts, te));
+            return sp_text_fail(t, err, SP_EFORMAT, "coordinate " SP_TOK_FMT " is not a number",
+                                SP_TOK_ARG(ts, te));
         if (!coordinate_ok(d))
-            return text_fail(t, err, SP_EFORMAT, "coordinate " TOK_FMT " is not a finite "
-                             "float", TOK_ARG(ts, te));
+            return sp_text_fail(t, err, SP_EFORMAT, "coordinate " SP_TOK_FMT " is not a finite "
+                                "float", SP_TOK_ARG(ts, te));
         p[k] = (float)d;
     }
     return 0;
@@ -215,14 +119,16 @@ static int read_text_points(const char *path, const sp_bytes *mem,
         opt = &default_options;
     memset(out, 0, sizeof *out);
     size_t len, cap = 0;
-    char *buf = load(path, mem, &len, err);
+    char *buf = sp_text_load(path, mem, SP_POINTIO_MAX_FILE_BYTES, &len, err);
     if (!buf)
         return err->code;
-    int rc = check_text(path, buf, 0, len, err);
-    text t = {.path = path, .buf = buf, .len = len, .csv = !obj};
-    while (!rc && text_next(&t)) {
+    int rc = sp_text_check(path, buf, 0, len, err);
+    sp_text t;
+    sp_text_init(&t, path, buf, len, '#');
+    t.csv = !obj;
+    while (!rc && sp_text_next(&t)) {
         const char *q = t.ls, *ts, *te;
-        if (!token(&t, &q, &ts, &te))
+        if (!sp_text_token(&t, &q, &ts, &te))
             continue;
         if (obj) {
             if (!sp_tok_is(ts, te, "v"))
@@ -373,43 +279,43 @@ typedef struct {
 } pcd_header;
 
 /* A list of values on a header line; n must match FIELDS where it is given. */
-static int pcd_list(const text *t, const char *q, const pcd_header *h, const char *kw,
+static int pcd_list(const sp_text *t, const char *q, const pcd_header *h, const char *kw,
                     const char **ts, const char **te, int max, int *n, sp_error *err)
 {
     *n = 0;
-    while (token(t, &q, &ts[*n], &te[*n]))
+    while (sp_text_token(t, &q, &ts[*n], &te[*n]))
         if (++*n > max)
-            return text_fail(t, err, SP_ELIMIT, "%s has more than %d entries", kw, max);
+            return sp_text_fail(t, err, SP_ELIMIT, "%s has more than %d entries", kw, max);
     if (*n == 0)
-        return text_fail(t, err, SP_EFORMAT, "bad header: %s has no entries", kw);
+        return sp_text_fail(t, err, SP_EFORMAT, "bad header: %s has no entries", kw);
     if (h && *n != h->n_fields)
-        return text_fail(t, err, SP_EFORMAT, "bad header: %s has %d entries, FIELDS has %d",
-                         kw, *n, h->n_fields);
+        return sp_text_fail(t, err, SP_EFORMAT, "bad header: %s has %d entries, FIELDS has %d",
+                            kw, *n, h->n_fields);
     return 0;
 }
 
-static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
+static int pcd_header_read(sp_text *t, pcd_header *h, sp_error *err)
 {
     const char *ts[SP_PCD_MAX_FIELDS + 1], *te[SP_PCD_MAX_FIELDS + 1];
     int n, rc;
     h->ix = h->iy = h->iz = h->irgb = h->ilabel = -1;
     for (;;) {
-        if (!next_content(t))
-            return text_fail(t, err, SP_EFORMAT, "truncated header: no DATA line");
+        if (!sp_text_next_content(t))
+            return sp_text_fail(t, err, SP_EFORMAT, "truncated header: no DATA line");
         const char *q = t->ls, *ks, *ke;
-        token(t, &q, &ks, &ke);
+        sp_text_token(t, &q, &ks, &ke);
         int kw = 0;
         while (kw < KW_N && !sp_tok_is(ks, ke, pcd_keywords[kw]))
             kw++;
         if (kw == KW_N)
-            return text_fail(t, err, SP_EFORMAT, "bad header: unknown line " TOK_FMT
-                             " (not a PCD file?)", TOK_ARG(ks, ke));
+            return sp_text_fail(t, err, SP_EFORMAT, "bad header: unknown line " SP_TOK_FMT
+                                " (not a PCD file?)", SP_TOK_ARG(ks, ke));
         if (h->seen[kw])
-            return text_fail(t, err, SP_EFORMAT, "bad header: second %s line",
-                             pcd_keywords[kw]);
+            return sp_text_fail(t, err, SP_EFORMAT, "bad header: second %s line",
+                                pcd_keywords[kw]);
         if ((kw == KW_SIZE || kw == KW_TYPE || kw == KW_COUNT) && !h->seen[KW_FIELDS])
-            return text_fail(t, err, SP_EFORMAT, "bad header: %s before FIELDS",
-                             pcd_keywords[kw]);
+            return sp_text_fail(t, err, SP_EFORMAT, "bad header: %s before FIELDS",
+                                pcd_keywords[kw]);
         h->seen[kw] = 1;
         switch (kw) {
         case KW_VERSION:
@@ -418,8 +324,8 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
             if (!(sp_tok_is(ts[0], te[0], "0.7") || sp_tok_is(ts[0], te[0], ".7") ||
                   sp_tok_is(ts[0], te[0], "0.6") || sp_tok_is(ts[0], te[0], ".6") ||
                   sp_tok_is(ts[0], te[0], "0.5") || sp_tok_is(ts[0], te[0], ".5")))
-                return text_fail(t, err, SP_EFORMAT, "unsupported PCD version " TOK_FMT,
-                                 TOK_ARG(ts[0], te[0]));
+                return sp_text_fail(t, err, SP_EFORMAT, "unsupported PCD version " SP_TOK_FMT,
+                                    SP_TOK_ARG(ts[0], te[0]));
             break;
         case KW_FIELDS:
             if ((rc = pcd_list(t, q, NULL, "FIELDS", ts, te, SP_PCD_MAX_FIELDS, &n, err)))
@@ -429,8 +335,8 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
                 pcd_field *f = &h->f[i];
                 size_t len = (size_t)(te[i] - ts[i]);
                 if (len >= sizeof f->name)
-                    return text_fail(t, err, SP_ELIMIT, "field name " TOK_FMT " too long",
-                                     TOK_ARG(ts[i], te[i]));
+                    return sp_text_fail(t, err, SP_ELIMIT, "field name " SP_TOK_FMT " too long",
+                                        SP_TOK_ARG(ts[i], te[i]));
                 memcpy(f->name, ts[i], len);
                 f->name[len] = '\0';
                 f->count = 1;
@@ -441,8 +347,8 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
                                 ? &h->irgb
                             : strcmp(f->name, "label") == 0 ? &h->ilabel : NULL;
                 if (slot && *slot >= 0)
-                    return text_fail(t, err, SP_EFORMAT, "bad header: field '%s' given twice",
-                                     f->name);
+                    return sp_text_fail(t, err, SP_EFORMAT, "bad header: field '%s' given twice",
+                                        f->name);
                 if (slot)
                     *slot = i;
             }
@@ -455,9 +361,9 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
                 long long v;
                 long long max = kw == KW_SIZE ? 8 : 1000000;
                 if (sp_tok_int(ts[i], te[i], &v) || v < 1 || v > max)
-                    return text_fail(t, err, SP_EFORMAT, "bad header: %s of field '%s' is "
-                                     TOK_FMT " (1 to %lld allowed)", pcd_keywords[kw],
-                                     h->f[i].name, TOK_ARG(ts[i], te[i]), max);
+                    return sp_text_fail(t, err, SP_EFORMAT, "bad header: %s of field '%s' is "
+                                        SP_TOK_FMT " (1 to %lld allowed)", pcd_keywords[kw],
+                                        h->f[i].name, SP_TOK_ARG(ts[i], te[i]), max);
                 if (kw == KW_SIZE)
                     h->f[i].size = (int)v;
                 else
@@ -469,9 +375,9 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
                 return rc;
             for (int i = 0; i < n; i++) {
                 if (te[i] - ts[i] != 1 || !strchr("FIU", *ts[i]))
-                    return text_fail(t, err, SP_EFORMAT, "bad header: TYPE of field '%s' is "
-                                     TOK_FMT ", expected F, I or U", h->f[i].name,
-                                     TOK_ARG(ts[i], te[i]));
+                    return sp_text_fail(t, err, SP_EFORMAT, "bad header: TYPE of field '%s' is "
+                                        SP_TOK_FMT ", expected F, I or U", h->f[i].name,
+                                        SP_TOK_ARG(ts[i], te[i]));
                 h->f[i].type = *ts[i];
             }
             break;
@@ -482,11 +388,11 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
             if ((rc = pcd_list(t, q, NULL, pcd_keywords[kw], ts, te, 1, &n, err)))
                 return rc;
             if (sp_tok_int(ts[0], te[0], &v) || v < 0)
-                return text_fail(t, err, SP_EFORMAT, "bad header: %s " TOK_FMT " is not a "
-                                 "count", pcd_keywords[kw], TOK_ARG(ts[0], te[0]));
+                return sp_text_fail(t, err, SP_EFORMAT, "bad header: %s " SP_TOK_FMT " is not a "
+                                    "count", pcd_keywords[kw], SP_TOK_ARG(ts[0], te[0]));
             if ((unsigned long long)v > SP_POINTIO_MAX_POINTS)
-                return text_fail(t, err, SP_ELIMIT, "%s %lld, limit %zu", pcd_keywords[kw], v,
-                                 SP_POINTIO_MAX_POINTS);
+                return sp_text_fail(t, err, SP_ELIMIT, "%s %lld, limit %zu", pcd_keywords[kw], v,
+                                    SP_POINTIO_MAX_POINTS);
             *(kw == KW_WIDTH ? &h->width : kw == KW_HEIGHT ? &h->height : &h->points) = v;
             break;
         }
@@ -496,12 +402,12 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
             for (int i = 0; i < n; i++) {
                 double d;
                 if (sp_tok_double(ts[i], te[i], &d) || !isfinite(d))
-                    return text_fail(t, err, SP_EFORMAT, "bad header: VIEWPOINT value "
-                                     TOK_FMT " is not a number", TOK_ARG(ts[i], te[i]));
+                    return sp_text_fail(t, err, SP_EFORMAT, "bad header: VIEWPOINT value "
+                                        SP_TOK_FMT " is not a number", SP_TOK_ARG(ts[i], te[i]));
             }
             if (n != 7)
-                return text_fail(t, err, SP_EFORMAT, "bad header: VIEWPOINT has %d values, "
-                                 "expected 7 (tx ty tz qw qx qy qz)", n);
+                return sp_text_fail(t, err, SP_EFORMAT, "bad header: VIEWPOINT has %d values, "
+                                    "expected 7 (tx ty tz qw qx qy qz)", n);
             break;
         case KW_DATA:
             if ((rc = pcd_list(t, q, NULL, "DATA", ts, te, 1, &n, err)))
@@ -513,32 +419,32 @@ static int pcd_header_read(text *t, pcd_header *h, sp_error *err)
             else if (sp_tok_is(ts[0], te[0], "binary_compressed"))
                 h->data = SP_PCD_BINARY_COMPRESSED;
             else
-                return text_fail(t, err, SP_EFORMAT, "unknown DATA format " TOK_FMT
-                                 " (expected ascii, binary or binary_compressed)",
-                                 TOK_ARG(ts[0], te[0]));
+                return sp_text_fail(t, err, SP_EFORMAT, "unknown DATA format " SP_TOK_FMT
+                                    " (expected ascii, binary or binary_compressed)",
+                                    SP_TOK_ARG(ts[0], te[0]));
             goto check;
         }
     }
 check:
     for (int kw = KW_FIELDS; kw <= KW_HEIGHT; kw++)
         if (kw != KW_COUNT && !h->seen[kw])
-            return text_fail(t, err, SP_EFORMAT, "bad header: no %s line before DATA",
-                             pcd_keywords[kw]);
+            return sp_text_fail(t, err, SP_EFORMAT, "bad header: no %s line before DATA",
+                                pcd_keywords[kw]);
     if (!h->seen[KW_POINTS])
         h->points = h->width * h->height;
     if ((unsigned long long)h->points > SP_POINTIO_MAX_POINTS)
-        return text_fail(t, err, SP_ELIMIT, "%lld points, limit %zu", h->points,
-                         SP_POINTIO_MAX_POINTS);
+        return sp_text_fail(t, err, SP_ELIMIT, "%lld points, limit %zu", h->points,
+                            SP_POINTIO_MAX_POINTS);
     if (h->width * h->height != h->points)
-        return text_fail(t, err, SP_EFORMAT, "bad header: POINTS %lld, but WIDTH x HEIGHT = "
-                         "%lld x %lld", h->points, h->width, h->height);
+        return sp_text_fail(t, err, SP_EFORMAT, "bad header: POINTS %lld, but WIDTH x HEIGHT = "
+                            "%lld x %lld", h->points, h->width, h->height);
     for (int i = 0; i < h->n_fields; i++) {
         pcd_field *f = &h->f[i];
         int ok = f->type == 'F' ? f->size == 4 || f->size == 8
                                 : f->size == 1 || f->size == 2 || f->size == 4 || f->size == 8;
         if (!ok)
-            return text_fail(t, err, SP_EFORMAT, "bad header: field '%s' has TYPE %c and "
-                             "SIZE %d", f->name, f->type, f->size);
+            return sp_text_fail(t, err, SP_EFORMAT, "bad header: field '%s' has TYPE %c and "
+                                "SIZE %d", f->name, f->type, f->size);
         f->offset = h->point_size;
         h->point_size += (size_t)f->size * f->count;
         h->n_values += f->count;
@@ -547,17 +453,17 @@ check:
     int ixyz[3] = {h->ix, h->iy, h->iz};
     for (int k = 0; k < 3; k++) {
         if (ixyz[k] < 0)
-            return text_fail(t, err, SP_EFORMAT, "bad header: no field '%s'", axis[k]);
+            return sp_text_fail(t, err, SP_EFORMAT, "bad header: no field '%s'", axis[k]);
         if (h->f[ixyz[k]].type != 'F' || h->f[ixyz[k]].count != 1)
-            return text_fail(t, err, SP_EFORMAT, "field '%s' must be one float (TYPE F, "
-                             "COUNT 1)", axis[k]);
+            return sp_text_fail(t, err, SP_EFORMAT, "field '%s' must be one float (TYPE F, "
+                                "COUNT 1)", axis[k]);
     }
     if (h->irgb >= 0 && (h->f[h->irgb].size != 4 || h->f[h->irgb].count != 1))
-        return text_fail(t, err, SP_EFORMAT, "field '%s' must be 4 packed bytes (SIZE 4, "
-                         "COUNT 1)", h->f[h->irgb].name);
+        return sp_text_fail(t, err, SP_EFORMAT, "field '%s' must be 4 packed bytes (SIZE 4, "
+                            "COUNT 1)", h->f[h->irgb].name);
     if (h->ilabel >= 0 && (h->f[h->ilabel].type == 'F' || h->f[h->ilabel].count != 1))
-        return text_fail(t, err, SP_EFORMAT, "field 'label' must be one integer (TYPE I or U, "
-                         "COUNT 1)");
+        return sp_text_fail(t, err, SP_EFORMAT, "field 'label' must be one integer (TYPE I or U, "
+                            "COUNT 1)");
     return 0;
 }
 
@@ -619,32 +525,32 @@ static int label_ok(double v)
     return v <= INT32_MAX && v >= INT32_MIN;
 }
 
-static int pcd_ascii(text *t, const pcd_header *h, sp_cloud_file *out, sp_error *err)
+static int pcd_ascii(sp_text *t, const pcd_header *h, sp_cloud_file *out, sp_error *err)
 {
     size_t n = (size_t)h->points;
     for (size_t i = 0; i < n; i++) {
-        if (!next_content(t))
-            return text_fail(t, err, SP_EFORMAT, "truncated: file ends after %zu of %zu points",
-                             i, n);
+        if (!sp_text_next_content(t))
+            return sp_text_fail(t, err, SP_EFORMAT, "truncated: file ends after %zu of %zu points",
+                                i, n);
         const char *q = t->ls, *ts, *te;
         for (int fi = 0; fi < h->n_fields; fi++) {
             const pcd_field *f = &h->f[fi];
             for (size_t c = 0; c < f->count; c++) {
-                if (!token(t, &q, &ts, &te))
-                    return text_fail(t, err, SP_EFORMAT, "point %zu has too few values "
-                                     "(missing field '%s'; %zu values per point)", i, f->name,
-                                     h->n_values);
+                if (!sp_text_token(t, &q, &ts, &te))
+                    return sp_text_fail(t, err, SP_EFORMAT, "point %zu has too few values "
+                                        "(missing field '%s'; %zu values per point)", i, f->name,
+                                        h->n_values);
                 double d = 0;
                 long long v = 0;
                 int is_int = f->type != 'F';
                 if (is_int ? sp_tok_int(ts, te, &v) : sp_tok_double(ts, te, &d))
-                    return text_fail(t, err, SP_EFORMAT, "point %zu: field '%s' value " TOK_FMT
-                                     " is not %s", i, f->name, TOK_ARG(ts, te),
-                                     is_int ? "an integer" : "a number");
+                    return sp_text_fail(t, err, SP_EFORMAT, "point %zu: field '%s' value "
+                                        SP_TOK_FMT " is not %s", i, f->name, SP_TOK_ARG(ts, te),
+                                        is_int ? "an integer" : "a number");
                 if (fi == h->ix || fi == h->iy || fi == h->iz) {
                     if (!coordinate_ok(d))
-                        return text_fail(t, err, SP_EFORMAT, "point %zu: coordinate " TOK_FMT
-                                         " is not a finite float", i, TOK_ARG(ts, te));
+                        return sp_text_fail(t, err, SP_EFORMAT, "point %zu: coordinate " SP_TOK_FMT
+                                            " is not a finite float", i, SP_TOK_ARG(ts, te));
                     out->xyz[3 * i + (size_t)(fi == h->ix ? 0 : fi == h->iy ? 1 : 2)] =
                         (float)d;
                 } else if (fi == h->irgb) {
@@ -658,19 +564,19 @@ static int pcd_ascii(text *t, const pcd_header *h, sp_cloud_file *out, sp_error 
                     unpack_rgb(u, out->rgb + 3 * i);
                 } else if (fi == h->ilabel) {
                     if (!label_ok((double)v))
-                        return text_fail(t, err, SP_EFORMAT, "point %zu: label %lld out of "
-                                         "range", i, v);
+                        return sp_text_fail(t, err, SP_EFORMAT, "point %zu: label %lld out of "
+                                            "range", i, v);
                     out->label[i] = v < 0 ? SP_LABEL_NONE : (int32_t)v;
                 }
             }
         }
-        if (!rest_blank(t, q))
-            return text_fail(t, err, SP_EFORMAT, "point %zu has more than its %zu values", i,
-                             h->n_values);
+        if (!sp_text_rest_blank(t, q))
+            return sp_text_fail(t, err, SP_EFORMAT, "point %zu has more than its %zu values", i,
+                                h->n_values);
     }
-    if (next_content(t))
-        return text_fail(t, err, SP_EFORMAT, "extra data after %zu points (POINTS does not "
-                         "match the data)", n);
+    if (sp_text_next_content(t))
+        return sp_text_fail(t, err, SP_EFORMAT, "extra data after %zu points (POINTS does not "
+                            "match the data)", n);
     return 0;
 }
 
@@ -724,7 +630,7 @@ static int read_pcd(const char *path, const sp_bytes *mem, const sp_points_optio
         opt = &default_options;
     memset(out, 0, sizeof *out);
     size_t len;
-    char *buf = load(path, mem, &len, err);
+    char *buf = sp_text_load(path, mem, SP_POINTIO_MAX_FILE_BYTES, &len, err);
     if (!buf)
         return err->code;
     uint8_t *raw = NULL;
@@ -734,7 +640,8 @@ static int read_pcd(const char *path, const sp_bytes *mem, const sp_points_optio
         rc = sp_fail(err, SP_ENOMEM, "%s: no memory for the header", path);
         goto done;
     }
-    text t = {.path = path, .buf = buf, .len = len};
+    sp_text t;
+    sp_text_init(&t, path, buf, len, '#');
     /* The header is text; only the part before DATA is looked at as lines. */
     if ((rc = pcd_header_read(&t, h, err)))
         goto done;
@@ -754,7 +661,7 @@ static int read_pcd(const char *path, const sp_bytes *mem, const sp_points_optio
                          avail);
             goto done;
         }
-        if ((rc = check_text(path, buf, off, len, err)) || (rc = pcd_alloc(path, h, out, err)) ||
+        if ((rc = sp_text_check(path, buf, off, len, err)) || (rc = pcd_alloc(path, h, out, err)) ||
             (rc = pcd_ascii(&t, h, out, err)))
             goto done;
     } else if (h->data == SP_PCD_BINARY) {
