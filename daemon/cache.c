@@ -114,8 +114,7 @@ sp_cache_hit *sp_cache_find(sp_cache *c, const void *peer, size_t peer_len,
 }
 
 int sp_cache_put(sp_cache *c, const void *peer, size_t peer_len, const char *job,
-                 uint64_t digest, const sp_proto_msg *reply, int sent_fd, unsigned sent_gen,
-                 double now)
+                 uint64_t digest, const sp_proto_msg *reply, double now)
 {
     sp_cache_prune(c, now);
     size_t bytes = sizeof(entry) + sp_proto_msg_bytes(reply);
@@ -144,8 +143,6 @@ int sp_cache_put(sp_cache *c, const void *peer, size_t peer_len, const char *job
     memcpy(e->peer, peer, peer_len);
     strcpy(e->job, job);
     e->hit.digest = digest;
-    e->hit.sent_fd = sent_fd;
-    e->hit.sent_gen = sent_gen;
     size_t b = h & (c->n_buckets - 1);
     e->chain = c->buckets[b];
     c->buckets[b] = e;

@@ -590,9 +590,9 @@ static void complete(server *s, sp_job *j)
     double ms = 1e3 * (mono_s() - j->t_received);
     int code = j->out.code;
     if (code == SP_PROTO_OK) {
-        int sent = deliver(s, &env, &j->out.reply, job) == 0;
+        deliver(s, &env, &j->out.reply, job);
         sp_cache_put(s->cache, j->owner, j->owner_len, job, j->digest, &j->out.reply,
-                     sent ? j->conn_fd : -1, j->conn_gen, mono_s());
+                     mono_s());
         s->stats.done++;
         sp_stats_latency(&s->stats, ms);
         sp_log(SP_LOG_INFO, job, "%s %s: %zu points, done in %.1f ms (models generation %lu)",
@@ -611,14 +611,12 @@ static void complete(server *s, sp_job *j)
          * daemon's own (no memory) is not, so that a retry may succeed. */
         sp_proto_msg m = {0};
         sp_proto_error perr;
-        int sent = 0;
         if (sp_proto_encode_error(job, j->req.type, code, j->out.message, -1, &m, &perr))
             sp_log(SP_LOG_ERROR, job, "cannot encode an error reply: %s", perr.msg);
         else
-            sent = deliver(s, &env, &m, job) == 0;
+            deliver(s, &env, &m, job);
         if (code != SP_PROTO_INTERNAL && m.n)
-            sp_cache_put(s->cache, j->owner, j->owner_len, job, j->digest, &m,
-                         sent ? j->conn_fd : -1, j->conn_gen, mono_s());
+            sp_cache_put(s->cache, j->owner, j->owner_len, job, j->digest, &m, mono_s());
         sp_proto_msg_clear(&m);
         s->stats.failed++;
         sp_log(SP_LOG_WARN, job, "%s failed after %.1f ms: %s: %s",
@@ -775,8 +773,6 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
              * a copy of a job they no longer wait for). A retry that comes while the job
              * is still running is bound to it instead (below), so a stalled daemon does
              * not answer twice. */
-            hit->sent_fd = env->conn_fd;
-            hit->sent_gen = env->conn_gen;
             s->stats.cached++;
             sp_log(SP_LOG_INFO, job, "answered from the reply cache (a retry)");
         }
