@@ -298,3 +298,56 @@ size_t sp_boxes_sample_surface(const sp_box *boxes, size_t n, size_t k, unsigned
     }
     return out;
 }
+
+/* --- 4x4 transforms ------------------------------------------------------------------ */
+
+void sp_mat4_apply(const float m[16], const float p[3], float out[3])
+{
+    float q[3];
+    for (int r = 0; r < 3; r++)
+        q[r] = m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3];
+    out[0] = q[0];
+    out[1] = q[1];
+    out[2] = q[2];
+}
+
+void sp_mat4_mul(const float a[16], const float b[16], float out[16])
+{
+    float c[16];
+    for (int r = 0; r < 4; r++)
+        for (int k = 0; k < 4; k++)
+            c[4 * r + k] = a[4 * r] * b[k] + a[4 * r + 1] * b[4 + k] + a[4 * r + 2] * b[8 + k] +
+                           a[4 * r + 3] * b[12 + k];
+    for (int i = 0; i < 16; i++)
+        out[i] = c[i];
+}
+
+int sp_mat4_invert_affine(const float m[16], float out[16])
+{
+    double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6], g = m[8], h = m[9],
+           k = m[10];
+    double det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g);
+    double s = fabs(a) + fabs(b) + fabs(c) + fabs(d) + fabs(e) + fabs(f) + fabs(g) + fabs(h) +
+               fabs(k);
+    /* Relative to the size, so a uniformly scaled rotation of any scale inverts, while a
+     * matrix that flattens space does not. */
+    if (!isfinite(det) || !isfinite(s) || s == 0 || fabs(det) <= 1e-9 * s * s * s)
+        return -1;
+    double r[9] = {(e * k - f * h) / det, (c * h - b * k) / det, (b * f - c * e) / det,
+                   (f * g - d * k) / det, (a * k - c * g) / det, (c * d - a * f) / det,
+                   (d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det};
+    double t[3];
+    for (int row = 0; row < 3; row++) {
+        t[row] = 0;
+        for (int col = 0; col < 3; col++)
+            t[row] -= r[3 * row + col] * m[4 * col + 3];
+    }
+    for (int row = 0; row < 3; row++) {
+        for (int col = 0; col < 3; col++)
+            out[4 * row + col] = (float)r[3 * row + col];
+        out[4 * row + 3] = (float)t[row];
+    }
+    out[12] = out[13] = out[14] = 0;
+    out[15] = 1;
+    return 0;
+}

@@ -53,11 +53,29 @@ sp_bounds sp_bounds_of_boxes(const sp_box *boxes, size_t n);
 double sp_boxes_union_volume(const sp_box *boxes, size_t n);
 double sp_boxes_iou(const sp_box *a, size_t na, const sp_box *b, size_t nb);
 
-#endif
-
 /* Samples up to k points uniformly (by area) on the exposed surface of a union of boxes:
  * points on one box's faces that lie strictly inside another box are dropped, so the
  * count may come out below k. Deterministic from seed. Writes xyz triples; returns the
  * count written. Used to make synthetic scans of instantiated templates. */
 size_t sp_boxes_sample_surface(const sp_box *boxes, size_t n, size_t k, unsigned long long seed,
                                float *xyz);
+
+/* --- 4x4 transforms ------------------------------------------------------------------ */
+
+/* Transforms are row-major 4x4 matrices of affine maps (last row 0 0 0 1): the point p
+ * goes to m[4r] p0 + m[4r+1] p1 + m[4r+2] p2 + m[4r+3] for rows r = 0, 1, 2. Poses
+ * (scan -> canonical), to_caller (canonical -> scan) and the renderer's views are such
+ * matrices. */
+
+/* out = m p; out may be p. */
+void sp_mat4_apply(const float m[16], const float p[3], float out[3]);
+
+/* out = a b: the map that applies b first, then a; out may be a or b. */
+void sp_mat4_mul(const float a[16], const float b[16], float out[16]);
+
+/* out = the inverse of the affine map m (rotation, scale, shear and translation), worked
+ * in double. Returns -1, leaving out alone, when m's 3x3 part is singular relative to its
+ * size (|det| <= 1e-9 s^3, s the sum of its nine magnitudes) or not finite; out may be m. */
+int sp_mat4_invert_affine(const float m[16], float out[16]);
+
+#endif

@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "geometry.h"
 #include "lebuf.h"
 #include "pointio.h"
 
@@ -20,29 +21,6 @@ enum {
     GL_ELEMENT_ARRAY_BUFFER = 34963,
     GL_TRIANGLES = 4
 };
-
-int sp_gltf_affine_inverse(const float m[16], float out[16])
-{
-    double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6], g = m[8], h = m[9],
-           k = m[10];
-    double det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g);
-    if (!(fabs(det) > 1e-12))
-        return -1;
-    double inv[9] = {(e * k - f * h) / det, (c * h - b * k) / det, (b * f - c * e) / det,
-                     (f * g - d * k) / det, (a * k - c * g) / det, (c * d - a * f) / det,
-                     (d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det};
-    for (int r = 0; r < 3; r++) {
-        double t = 0;
-        for (int j = 0; j < 3; j++) {
-            out[4 * r + j] = (float)inv[3 * r + j];
-            t -= inv[3 * r + j] * m[4 * j + 3];
-        }
-        out[4 * r + 3] = (float)t;
-    }
-    out[12] = out[13] = out[14] = 0;
-    out[15] = 1;
-    return 0;
-}
 
 static double srgb_to_linear(uint8_t v)
 {
@@ -89,7 +67,7 @@ int sp_gltf_write(const char *path, const sp_mesh *m, const float *to_caller, sp
     if (!m || m->n_faces == 0)
         return sp_fail(err, SP_EINVAL, "%s: a mesh without faces has nothing to write", path);
     float to_file[16];
-    if (to_caller && sp_gltf_affine_inverse(to_caller, to_file))
+    if (to_caller && sp_mat4_invert_affine(to_caller, to_file))
         return sp_fail(err, SP_EINVAL, "%s: the canonical-to-caller transform is singular",
                        path);
     int n_parts = m->n_labels + 1; /* the last one: faces without a label */
@@ -107,10 +85,10 @@ int sp_gltf_write(const char *path, const sp_mesh *m, const float *to_caller, sp
     }
     for (size_t v = 0; v < m->n_vertices; v++) {
         const float *p = m->v + 3 * v;
-        for (int r = 0; r < 3; r++)
-            pos[3 * v + r] = to_caller ? to_file[4 * r] * p[0] + to_file[4 * r + 1] * p[1] +
-                                             to_file[4 * r + 2] * p[2] + to_file[4 * r + 3]
-                                       : p[r];
+        if (to_caller)
+            sp_mat4_apply(to_file, p, pos + 3 * v);
+        else
+            memcpy(pos + 3 * v, p, 3 * sizeof *p);
         if (!isfinite(pos[3 * v]) || !isfinite(pos[3 * v + 1]) || !isfinite(pos[3 * v + 2])) {
             rc = sp_fail(err, SP_EINVAL, "%s: vertex %zu is not finite", path, v);
             goto done;

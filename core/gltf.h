@@ -30,7 +30,4 @@
  * coordinates that are not finite, is refused (SP_EINVAL). */
 int sp_gltf_write(const char *path, const sp_mesh *m, const float *to_caller, sp_error *err);
 
-/* The inverse of a row-major affine 4x4 (last row 0 0 0 1); -1 when singular. */
-int sp_gltf_affine_inverse(const float m[16], float out[16]);
-
 #endif

@@ -10,7 +10,7 @@
 #include <sys/stat.h>
 
 #include "fileio.h"
-#include "gltf.h"
+#include "geometry.h"
 #include "meshio.h"
 #include "pointio.h"
 
@@ -75,12 +75,6 @@ static int label_index(sp_render_scene *s, const char *name, sp_error *err)
         return sp_fail(err, SP_ELIMIT, "more than %d part labels", SP_MESH_MAX_LABELS), -1;
     snprintf(s->labels[s->n_labels], SP_LABEL_NAME_MAX, "%s", name);
     return s->n_labels++;
-}
-
-static void apply(const float m[16], const float p[3], float out[3])
-{
-    for (int r = 0; r < 3; r++)
-        out[r] = m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3];
 }
 
 static int read_vec(const cJSON *o, const char *key, float *out, int n)
@@ -191,7 +185,7 @@ static int load_json(const char *path, sp_render_scene *s, float to_canonical[16
     float to_caller[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     if (m && (read_vec(cJSON_IsObject(t) ? t : root,
                        cJSON_IsObject(t) ? "to_caller" : "canonical_to_caller", to_caller, 16) ||
-              sp_gltf_affine_inverse(to_caller, to_canonical))) {
+              sp_mat4_invert_affine(to_caller, to_canonical))) {
         rc = sp_fail(err, SP_EFORMAT, "%s: the canonical-to-scan transform is not 16 numbers "
                      "of an invertible affine map", path);
         goto done;
@@ -266,7 +260,7 @@ int sp_render_scene_set_mesh(sp_render_scene *s, const sp_mesh *m, const float *
     for (size_t v = 0; v < m->n_vertices && !rc; v++) {
         float q[3];
         uint32_t idx;
-        apply(to_canonical, m->v + 3 * v, q);
+        sp_mat4_apply(to_canonical, m->v + 3 * v, q);
         rc = sp_mesh_add_vertex(&s->mesh, q[0], q[1], q[2], &idx, err);
     }
     for (size_t f = 0; f < m->n_faces && !rc; f++) {
@@ -351,8 +345,8 @@ static int load_scene_folder(const char *dir, sp_render_scene *s, sp_error *err)
                 float p[3], w[3];
                 for (int ax = 0; ax < 3; ax++)
                     p[ax] = c[ax] + (((q >> ax) & 1) ? 0.5f : -0.5f) * sz[ax];
-                apply(m, p, w);
-                apply(to_view, w, s->box[s->n_boxes][q]);
+                sp_mat4_apply(m, p, w);
+                sp_mat4_apply(to_view, w, s->box[s->n_boxes][q]);
             }
             s->box_label[s->n_boxes++] = label;
         }
@@ -368,7 +362,7 @@ static int load_scene_folder(const char *dir, sp_render_scene *s, sp_error *err)
         if (!s->xyz || !s->point_label)
             rc = sp_fail(err, SP_ENOMEM, "%s: no memory for %zu points", path, cf.n);
         for (size_t i = 0; !rc && i < cf.n; i++) {
-            apply(to_view, cf.xyz + 3 * i, s->xyz + 3 * i);
+            sp_mat4_apply(to_view, cf.xyz + 3 * i, s->xyz + 3 * i);
             s->point_label[i] = -1;
         }
         s->n_points = cf.n;
@@ -432,7 +426,7 @@ int sp_render_scene_load(const char *dir, const char *stem, sp_render_scene *s, 
         if (!rc && (!s->xyz || !s->point_label))
             rc = sp_fail(err, SP_ENOMEM, "%s: no memory for %zu points", path, cf.n);
         for (size_t i = 0; !rc && i < cf.n; i++) {
-            apply(to_canonical, cf.xyz + 3 * i, s->xyz + 3 * i);
+            sp_mat4_apply(to_canonical, cf.xyz + 3 * i, s->xyz + 3 * i);
             int32_t v = cf.label ? cf.label[i] : -1;
             s->point_label[i] = v >= 0 && v < SP_MESH_MAX_LABELS ? map[v] : -1;
         }

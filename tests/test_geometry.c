@@ -1,4 +1,6 @@
-/* Geometry: distances, volumes, bounds, exact union IoU and the surface sampler. */
+/* Geometry: distances, volumes, bounds, exact union IoU, the surface sampler and the 4x4
+ * transforms. */
+#include <math.h>
 #include <stdlib.h>
 
 #include "geometry.h"
@@ -121,4 +123,81 @@ TEST(surface_samples_lie_on_exposed_faces_only)
     CHECK(same);
     free(xyz);
     free(again);
+}
+
+/* A rotation about y by 30 degrees, scaled by 2.5, then moved by (1, -2, 3). */
+static void rigid_scale(float m[16])
+{
+    const float c = 2.5f * cosf(0.5235988f), s = 2.5f * sinf(0.5235988f);
+    const float v[16] = {c, 0, s, 1, 0, 2.5f, 0, -2, -s, 0, c, 3, 0, 0, 0, 1};
+    for (int i = 0; i < 16; i++)
+        m[i] = v[i];
+}
+
+TEST(mat4_apply_and_mul_compose_in_order)
+{
+    float m[16], t[16] = {1, 0, 0, 10, 0, 1, 0, 20, 0, 0, 1, 30, 0, 0, 0, 1};
+    rigid_scale(m);
+    const float p[3] = {0.5f, -1.0f, 2.0f};
+    float q[3];
+    sp_mat4_apply(m, p, q);
+    const float c = 2.5f * cosf(0.5235988f), s = 2.5f * sinf(0.5235988f);
+    CHECK_NEAR(q[0], c * 0.5f + s * 2.0f + 1, 1e-5);
+    CHECK_NEAR(q[1], -2.5f - 2, 1e-5);
+    CHECK_NEAR(q[2], -s * 0.5f + c * 2.0f + 3, 1e-5);
+    /* t m applies m first, then t's translation; in place into out = a works */
+    float tm[16], r[3];
+    sp_mat4_mul(t, m, tm);
+    sp_mat4_apply(tm, p, r);
+    CHECK_NEAR(r[0], q[0] + 10, 1e-5);
+    CHECK_NEAR(r[1], q[1] + 20, 1e-5);
+    CHECK_NEAR(r[2], q[2] + 30, 1e-5);
+    sp_mat4_mul(t, m, t);
+    for (int i = 0; i < 16; i++)
+        CHECK_NEAR(t[i], tm[i], 0);
+    CHECK_NEAR(tm[12] + tm[13] + tm[14], 0, 0);
+    CHECK_NEAR(tm[15], 1, 0);
+    /* out may be p */
+    float pp[3] = {p[0], p[1], p[2]};
+    sp_mat4_apply(m, pp, pp);
+    for (int k = 0; k < 3; k++)
+        CHECK_NEAR(pp[k], q[k], 0);
+}
+
+TEST(mat4_invert_affine_undoes_a_scaled_rotation_and_refuses_a_flat_map)
+{
+    float m[16], inv[16], id[16];
+    rigid_scale(m);
+    CHECK_INT(sp_mat4_invert_affine(m, inv), 0);
+    sp_mat4_mul(inv, m, id);
+    for (int i = 0; i < 16; i++)
+        CHECK_NEAR(id[i], (i % 5) == 0 ? 1.0f : 0.0f, 1e-6);
+    const float p[3] = {3, 4, 5};
+    float q[3], back[3];
+    sp_mat4_apply(m, p, q);
+    sp_mat4_apply(inv, q, back);
+    for (int k = 0; k < 3; k++)
+        CHECK_NEAR(back[k], p[k], 1e-5);
+    /* a tiny scale is no reason to refuse: singular is relative to the size */
+    float tiny[16] = {1e-4f, 0, 0, 0, 0, 1e-4f, 0, 0, 0, 0, 1e-4f, 0, 0, 0, 0, 1};
+    CHECK_INT(sp_mat4_invert_affine(tiny, inv), 0);
+    CHECK_NEAR(inv[0], 1e4f, 1);
+    /* a map that flattens y, one with NaN, and all zeros are refused, out left alone */
+    const float flat[16] = {1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    float nan_m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, NAN, 0, 0, 0, 0, 1}, zero[16] = {0};
+    float keep[16];
+    for (int i = 0; i < 16; i++)
+        keep[i] = inv[i] = (float)i;
+    CHECK_INT(sp_mat4_invert_affine(flat, inv), -1);
+    CHECK_INT(sp_mat4_invert_affine(nan_m, inv), -1);
+    CHECK_INT(sp_mat4_invert_affine(zero, inv), -1);
+    for (int i = 0; i < 16; i++)
+        CHECK_NEAR(inv[i], keep[i], 0);
+    /* in place */
+    float m2[16];
+    rigid_scale(m2);
+    CHECK_INT(sp_mat4_invert_affine(m2, m2), 0);
+    sp_mat4_invert_affine(m, inv);
+    for (int i = 0; i < 16; i++)
+        CHECK_NEAR(m2[i], inv[i], 0);
 }

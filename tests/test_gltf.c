@@ -12,6 +12,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "geometry.h"
 #include "gltf.h"
 #include "mesh.h"
 
@@ -188,9 +189,7 @@ TEST(gltf_glb_reads_back_with_one_node_primitive_and_material_per_part)
             CHECK(le32(idx + 4 * i) < (uint32_t)nv);
         /* back to the caller's frame through the stored transform: the original vertex */
         float q[3] = {f32(pos), f32(pos + 4), f32(pos + 8)}, back[3];
-        for (int r = 0; r < 3; r++)
-            back[r] = to_caller[4 * r] * q[0] + to_caller[4 * r + 1] * q[1] +
-                      to_caller[4 * r + 2] * q[2] + to_caller[4 * r + 3];
+        sp_mat4_apply(to_caller, q, back);
         for (int r = 0; r < 3; r++)
             CHECK_NEAR(back[r], m.v[3 * first[p] + r], 1e-5);
         /* normals are unit length */

@@ -14,6 +14,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "geometry.h"
 #include "image.h"
 #include "meshio.h"
 #include "pointio.h"
@@ -24,12 +25,6 @@ static const float to_caller[16] = {0, 0, 1, 2, 0, 1, 0, -1, -1, 0, 0, 0.5f, 0, 
 static const float centre[2][3] = {{-0.6f, 0, 0}, {0.6f, 0.1f, 0}};
 static const float size[2][3] = {{0.5f, 0.5f, 0.5f}, {0.4f, 0.7f, 0.4f}};
 static const char *const names[2] = {"seat", "leg"};
-
-static void apply(const float m[16], const float p[3], float out[3])
-{
-    for (int r = 0; r < 3; r++)
-        out[r] = m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3];
-}
 
 static void corner(int b, int k, float p[3])
 {
@@ -70,7 +65,7 @@ static int write_scene(const char *dir, size_t *n_points)
                     int a1 = (ax + 1) % 3, a2 = (ax + 2) % 3;
                     p[a1] = centre[b][a1] + ((i + 0.5f) / G - 0.5f) * size[b][a1];
                     p[a2] = centre[b][a2] + ((j + 0.5f) / G - 0.5f) * size[b][a2];
-                    apply(to_caller, p, xyz + 3 * n);
+                    sp_mat4_apply(to_caller, p, xyz + 3 * n);
                     lab[n++] = b;
                 }
     snprintf(path, sizeof path, "%s/points.ply", dir);
@@ -92,7 +87,7 @@ static int write_scene(const char *dir, size_t *n_points)
         for (int k = 0; k < 8; k++) {
             float p[3], q[3];
             corner(b, k, p);
-            apply(to_caller, p, q);
+            sp_mat4_apply(to_caller, p, q);
             sp_mesh_add_vertex(&m, q[0], q[1], q[2], &idx, &err);
         }
         for (int q = 0; q < 6; q++) {

@@ -34,6 +34,7 @@
 #include "bvh.h"
 #include "clusterdb.h"
 #include "dataset.h"
+#include "geometry.h"
 #include "label.h"
 #include "meshio.h"
 #include "pipeline.h"
@@ -350,9 +351,7 @@ static int eval_scene(const sp_models *m, const sp_cdb *db, scene *s, sp_rng *r,
         for (size_t k = 0; pix[i] && k < npix[i]; k++) {
             const float *p = s->frame + 3 * pix[i][k];
             float q[3];
-            for (int a = 0; a < 3; a++)
-                q[a] = pose[4 * a] * p[0] + pose[4 * a + 1] * p[1] + pose[4 * a + 2] * p[2] +
-                       pose[4 * a + 3];
+            sp_mat4_apply(pose, p, q);
             if (fabsf(q[0]) <= 0.5f * bs[0] + 0.01f && fabsf(q[2]) <= 0.5f * bs[2] + 0.01f &&
                 q[1] >= -0.01f && q[1] <= bs[1] + 0.01f)
                 pix[i][kept++] = pix[i][k];
