@@ -7,8 +7,7 @@
 #include <time.h>
 
 #include "field.h"
-#include "fit.h"
-#include "label.h"
+#include "fitscan.h"
 #include "pipeline.h"
 #include "resultreply.h"
 #include "scene.h"
@@ -25,18 +24,6 @@ void sp_job_scratch_clear(sp_job_scratch *s)
     free(s->ints);
     s->ints = NULL;
     s->cap_ints = 0;
-}
-
-static int *scratch_ints(sp_job_scratch *s, size_t n)
-{
-    if (n > s->cap_ints) {
-        int *grown = realloc(s->ints, n * sizeof *grown);
-        if (!grown)
-            return NULL;
-        s->ints = grown;
-        s->cap_ints = n;
-    }
-    return s->ints;
 }
 
 void sp_job_cancel(sp_job *j)
@@ -127,12 +114,13 @@ static int code_of(int sp_code, int input_stage)
     }
 }
 
-/* fit: one named template by CMA-ES, then every input point labelled by its nearest box. */
+/* fit: one named template by CMA-ES, every input point labelled by its nearest box
+ * (core/fitscan.h), its result as the reply. */
 static void run_fit(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
 {
+    (void)scratch;
     const sp_proto_request *req = in->req;
     const sp_template *t = in->tmpl;
-    double t0 = now_ms();
     sp_fit_options opt;
     sp_fit_options_default(&opt);
     opt.seed = req->fit.seed;
@@ -144,78 +132,54 @@ static void run_fit(const sp_job_input *in, sp_job_scratch *scratch, sp_job_outp
     opt.cancel = in->cancel;
 
     sp_error err = {0};
-    sp_cloud cloud;
-    int rc = sp_cloud_prepare(req->xyz, req->n_points, opt.max_points, opt.seed, &cloud, &err);
-    if (rc) {
-        fail(out, code_of(rc, 1), err.msg);
-        return;
-    }
-    sp_fit_result *res = malloc(sizeof *res);
+    sp_fit_scan_result *res = malloc(sizeof *res);
     sp_proto_fit_reply *r = calloc(1, sizeof *r);
-    int32_t *labels = malloc(4 * req->n_points + 4), *boxes = malloc(4 * req->n_points + 4);
-    int *nearest = scratch_ints(scratch, req->n_points);
-    if (!res || !r || !labels || !boxes || !nearest) {
+    if (!res || !r) {
         fail(out, SP_PROTO_INTERNAL, "no memory for the fit of a job");
         goto done;
     }
-    rc = sp_fit_cloud(t, &cloud, &opt, res, &err);
+    int rc = sp_fit_scan(t, req->xyz, req->n_points, &opt, res, &err);
     if (rc) {
-        fail(out, code_of(rc, 0), err.msg);
+        fail(out, code_of(rc, res->points_refused), err.msg);
         goto done;
     }
-    double t1 = now_ms();
-
-    /* Part labels: the distinct node labels in node order; each box's index among them. */
-    int box_label[SP_TEMPLATE_MAX_NODES], box_index[SP_TEMPLATE_MAX_NODES];
-    for (int i = 0; i < t->n_nodes; i++) {
-        int k = 0;
-        while (k < r->n_labels && strcmp(r->labels[k], t->nodes[i].label) != 0)
-            k++;
-        if (k == r->n_labels)
-            snprintf(r->labels[r->n_labels++], sizeof r->labels[0], "%s", t->nodes[i].label);
-        box_label[i] = k;
-        box_index[i] = i;
-    }
-    sp_label_by_boxes(res->boxes, box_index, t->n_nodes, req->xyz, req->n_points, nearest);
-    for (size_t p = 0; p < req->n_points; p++) {
-        boxes[p] = nearest[p];
-        labels[p] = nearest[p] >= 0 ? box_label[nearest[p]] : -1;
-    }
-    double t2 = now_ms();
-
+    const sp_fit_result *fit = &res->fit;
     r->n_points = req->n_points;
     snprintf(r->template_name, sizeof r->template_name, "%s", t->name);
     r->n_families = t->n_families < SP_PROTO_MAX_FAMILIES ? t->n_families : SP_PROTO_MAX_FAMILIES;
     for (int i = 0; i < r->n_families; i++)
         snprintf(r->families[i], sizeof r->families[i], "%s", t->families[i]);
-    r->n_params = res->n_params;
-    for (int i = 0; i < res->n_params; i++) {
+    r->n_labels = res->n_labels;
+    for (int i = 0; i < res->n_labels; i++)
+        snprintf(r->labels[i], sizeof r->labels[i], "%s", res->labels[i]);
+    r->n_params = fit->n_params;
+    for (int i = 0; i < fit->n_params; i++) {
         snprintf(r->param_names[i], sizeof r->param_names[i], "%s", t->params[i].name);
-        r->params[i] = res->params[i];
+        r->params[i] = fit->params[i];
     }
     r->n_boxes = t->n_nodes;
     for (int i = 0; i < t->n_nodes; i++) {
         snprintf(r->boxes[i].node, sizeof r->boxes[i].node, "%s", t->nodes[i].name);
         snprintf(r->boxes[i].label, sizeof r->boxes[i].label, "%s", t->nodes[i].label);
-        memcpy(r->boxes[i].centre, res->boxes[i].c, sizeof r->boxes[i].centre);
-        memcpy(r->boxes[i].size, res->boxes[i].s, sizeof r->boxes[i].size);
+        memcpy(r->boxes[i].centre, fit->boxes[i].c, sizeof r->boxes[i].centre);
+        memcpy(r->boxes[i].size, fit->boxes[i].s, sizeof r->boxes[i].size);
     }
-    r->energy = (sp_proto_energy){res->terms.proj, res->terms.bbox, res->terms.min,
-                                  res->terms.disent, res->terms.total};
-    r->support = res->support;
-    r->score = res->score;
-    r->evaluations = res->evaluations;
-    r->best_start = res->best_start;
-    memcpy(r->frame_centre, res->frame.centre, sizeof r->frame_centre);
-    r->frame_scale = res->frame.scale;
+    r->energy = (sp_proto_energy){fit->terms.proj, fit->terms.bbox, fit->terms.min,
+                                  fit->terms.disent, fit->terms.total};
+    r->support = fit->support;
+    r->score = fit->score;
+    r->evaluations = fit->evaluations;
+    r->best_start = fit->best_start;
+    memcpy(r->frame_centre, fit->frame.centre, sizeof r->frame_centre);
+    r->frame_scale = fit->frame.scale;
     snprintf(r->models.version, sizeof r->models.version, "%s", in->models->version);
     r->models.generation = in->models->generation;
     r->queue_ms = in->queue_ms;
-    r->fit_ms = t1 - t0;
-    r->label_ms = t2 - t1;
-    r->total_ms = in->queue_ms + (t2 - t0);
-    r->point_labels = labels;
-    r->point_boxes = boxes;
+    r->fit_ms = 1e3 * res->fit_s;
+    r->label_ms = 1e3 * res->label_s;
+    r->total_ms = in->queue_ms + r->fit_ms + r->label_ms;
+    r->point_labels = res->point_labels;   /* borrowed until the reply is encoded */
+    r->point_boxes = res->point_boxes;
     sp_proto_error perr;
     if (sp_proto_encode_fit_reply(req->job, r, &out->reply, &perr)) {
         fail(out, SP_PROTO_INTERNAL, perr.msg);
@@ -223,11 +187,10 @@ static void run_fit(const sp_job_input *in, sp_job_scratch *scratch, sp_job_outp
     }
     out->code = SP_PROTO_OK;
 done:
-    sp_cloud_clear(&cloud);
+    if (res)
+        sp_fit_scan_result_clear(res);
     free(res);
     free(r);
-    free(labels);
-    free(boxes);
 }
 
 /* parse: the recovery call (core/pipeline.h) on the worker, its result as the reply. */
@@ -279,11 +242,7 @@ static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
     sp_parse_result_init(res);
     int rc = sp_parse(models, &scan, &po, res, &err);
     if (rc) {
-        fail(out, rc == SP_ECANCELED ? SP_PROTO_CANCELED
-                  : rc == SP_ENOMEM  ? SP_PROTO_INTERNAL
-                  : rc == SP_EINVAL  ? SP_PROTO_BAD_POINTS
-                                     : SP_PROTO_FIT_FAILED,
-             err.msg);
+        fail(out, code_of(rc, 1), err.msg);
         goto done;
     }
     const sp_template *t = sp_catalogue_template(sp_models_catalogue(models), res->template_name);

@@ -6,10 +6,10 @@
  * only its input and writes only its output (it never sees the socket, the cache or the
  * counters); the loop sends the reply and frees the job.
  *
- * The job function is where each request type's library call goes: `fit` prepares the
- * cloud (sp_cloud_prepare) and fits one template with sp_fit_cloud (core/fit.h), then
- * labels the points itself; `parse` is the one recovery call sp_parse (core/pipeline.h),
- * `scene` the one call sp_scene_parse (core/scene.h). A model set without
+ * The job function is where each request type's library call goes, its result mapped to
+ * the reply and its error code through one mapping (job.c code_of): `fit` is the one call
+ * sp_fit_scan (core/fitscan.h: the fit of the named template and every point's label),
+ * `parse` sp_parse (core/pipeline.h), `scene` sp_scene_parse (core/scene.h). A model set without
  * recovery models (a bare template folder) has parse answered `unavailable` at admission. */
 #ifndef SP_DAEMON_JOB_H
 #define SP_DAEMON_JOB_H
