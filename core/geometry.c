@@ -2,6 +2,7 @@
 
 #include <math.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "rng.h"
 
@@ -301,7 +302,7 @@ size_t sp_boxes_sample_surface(const sp_box *boxes, size_t n, size_t k, unsigned
 
 /* --- 4x4 transforms ------------------------------------------------------------------ */
 
-void sp_mat4_apply(const float m[16], const float p[3], float out[3])
+void sp_affine_apply(const float m[16], const float p[3], float out[3])
 {
     float q[3];
     for (int r = 0; r < 3; r++)
@@ -311,7 +312,13 @@ void sp_mat4_apply(const float m[16], const float p[3], float out[3])
     out[2] = q[2];
 }
 
-void sp_mat4_mul(const float a[16], const float b[16], float out[16])
+void sp_affine_apply_points(const float m[16], const float *xyz, size_t n, float *out)
+{
+    for (size_t i = 0; i < n; i++)
+        sp_affine_apply(m, xyz + 3 * i, out + 3 * i);
+}
+
+void sp_affine_mul(const float a[16], const float b[16], float out[16])
 {
     float c[16];
     for (int r = 0; r < 4; r++)
@@ -322,7 +329,7 @@ void sp_mat4_mul(const float a[16], const float b[16], float out[16])
         out[i] = c[i];
 }
 
-int sp_mat4_invert_affine(const float m[16], float out[16])
+int sp_affine_invert(const float m[16], float out[16])
 {
     double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6], g = m[8], h = m[9],
            k = m[10];

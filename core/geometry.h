@@ -68,14 +68,17 @@ size_t sp_boxes_sample_surface(const sp_box *boxes, size_t n, size_t k, unsigned
  * matrices. */
 
 /* out = m p; out may be p. */
-void sp_mat4_apply(const float m[16], const float p[3], float out[3]);
+void sp_affine_apply(const float m[16], const float p[3], float out[3]);
+
+/* n points of xyz (triples) through m into out; out may be xyz. */
+void sp_affine_apply_points(const float m[16], const float *xyz, size_t n, float *out);
 
 /* out = a b: the map that applies b first, then a; out may be a or b. */
-void sp_mat4_mul(const float a[16], const float b[16], float out[16]);
+void sp_affine_mul(const float a[16], const float b[16], float out[16]);
 
 /* out = the inverse of the affine map m (rotation, scale, shear and translation), worked
  * in double. Returns -1, leaving out alone, when m's 3x3 part is singular relative to its
  * size (|det| <= 1e-9 s^3, s the sum of its nine magnitudes) or not finite; out may be m. */
-int sp_mat4_invert_affine(const float m[16], float out[16]);
+int sp_affine_invert(const float m[16], float out[16]);
 
 #endif

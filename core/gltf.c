@@ -67,7 +67,7 @@ int sp_gltf_write(const char *path, const sp_mesh *m, const float *to_caller, sp
     if (!m || m->n_faces == 0)
         return sp_fail(err, SP_EINVAL, "%s: a mesh without faces has nothing to write", path);
     float to_file[16];
-    if (to_caller && sp_mat4_invert_affine(to_caller, to_file))
+    if (to_caller && sp_affine_invert(to_caller, to_file))
         return sp_fail(err, SP_EINVAL, "%s: the canonical-to-caller transform is singular",
                        path);
     int n_parts = m->n_labels + 1; /* the last one: faces without a label */
@@ -86,7 +86,7 @@ int sp_gltf_write(const char *path, const sp_mesh *m, const float *to_caller, sp
     for (size_t v = 0; v < m->n_vertices; v++) {
         const float *p = m->v + 3 * v;
         if (to_caller)
-            sp_mat4_apply(to_file, p, pos + 3 * v);
+            sp_affine_apply(to_file, p, pos + 3 * v);
         else
             memcpy(pos + 3 * v, p, 3 * sizeof *p);
         if (!isfinite(pos[3 * v]) || !isfinite(pos[3 * v + 1]) || !isfinite(pos[3 * v + 2])) {

@@ -185,7 +185,7 @@ static int load_json(const char *path, sp_render_scene *s, float to_canonical[16
     float to_caller[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     if (m && (read_vec(cJSON_IsObject(t) ? t : root,
                        cJSON_IsObject(t) ? "to_caller" : "canonical_to_caller", to_caller, 16) ||
-              sp_mat4_invert_affine(to_caller, to_canonical))) {
+              sp_affine_invert(to_caller, to_canonical))) {
         rc = sp_fail(err, SP_EFORMAT, "%s: the canonical-to-scan transform is not 16 numbers "
                      "of an invertible affine map", path);
         goto done;
@@ -260,7 +260,7 @@ int sp_render_scene_set_mesh(sp_render_scene *s, const sp_mesh *m, const float *
     for (size_t v = 0; v < m->n_vertices && !rc; v++) {
         float q[3];
         uint32_t idx;
-        sp_mat4_apply(to_canonical, m->v + 3 * v, q);
+        sp_affine_apply(to_canonical, m->v + 3 * v, q);
         rc = sp_mesh_add_vertex(&s->mesh, q[0], q[1], q[2], &idx, err);
     }
     for (size_t f = 0; f < m->n_faces && !rc; f++) {
@@ -345,8 +345,8 @@ static int load_scene_folder(const char *dir, sp_render_scene *s, sp_error *err)
                 float p[3], w[3];
                 for (int ax = 0; ax < 3; ax++)
                     p[ax] = c[ax] + (((q >> ax) & 1) ? 0.5f : -0.5f) * sz[ax];
-                sp_mat4_apply(m, p, w);
-                sp_mat4_apply(to_view, w, s->box[s->n_boxes][q]);
+                sp_affine_apply(m, p, w);
+                sp_affine_apply(to_view, w, s->box[s->n_boxes][q]);
             }
             s->box_label[s->n_boxes++] = label;
         }
@@ -362,7 +362,7 @@ static int load_scene_folder(const char *dir, sp_render_scene *s, sp_error *err)
         if (!s->xyz || !s->point_label)
             rc = sp_fail(err, SP_ENOMEM, "%s: no memory for %zu points", path, cf.n);
         for (size_t i = 0; !rc && i < cf.n; i++) {
-            sp_mat4_apply(to_view, cf.xyz + 3 * i, s->xyz + 3 * i);
+            sp_affine_apply(to_view, cf.xyz + 3 * i, s->xyz + 3 * i);
             s->point_label[i] = -1;
         }
         s->n_points = cf.n;
@@ -426,7 +426,7 @@ int sp_render_scene_load(const char *dir, const char *stem, sp_render_scene *s, 
         if (!rc && (!s->xyz || !s->point_label))
             rc = sp_fail(err, SP_ENOMEM, "%s: no memory for %zu points", path, cf.n);
         for (size_t i = 0; !rc && i < cf.n; i++) {
-            sp_mat4_apply(to_canonical, cf.xyz + 3 * i, s->xyz + 3 * i);
+            sp_affine_apply(to_canonical, cf.xyz + 3 * i, s->xyz + 3 * i);
             int32_t v = cf.label ? cf.label[i] : -1;
             s->point_label[i] = v >= 0 && v < SP_MESH_MAX_LABELS ? map[v] : -1;
         }

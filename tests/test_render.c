@@ -65,7 +65,7 @@ static int write_scene(const char *dir, size_t *n_points)
                     int a1 = (ax + 1) % 3, a2 = (ax + 2) % 3;
                     p[a1] = centre[b][a1] + ((i + 0.5f) / G - 0.5f) * size[b][a1];
                     p[a2] = centre[b][a2] + ((j + 0.5f) / G - 0.5f) * size[b][a2];
-                    sp_mat4_apply(to_caller, p, xyz + 3 * n);
+                    sp_affine_apply(to_caller, p, xyz + 3 * n);
                     lab[n++] = b;
                 }
     snprintf(path, sizeof path, "%s/points.ply", dir);
@@ -87,7 +87,7 @@ static int write_scene(const char *dir, size_t *n_points)
         for (int k = 0; k < 8; k++) {
             float p[3], q[3];
             corner(b, k, p);
-            sp_mat4_apply(to_caller, p, q);
+            sp_affine_apply(to_caller, p, q);
             sp_mesh_add_vertex(&m, q[0], q[1], q[2], &idx, &err);
         }
         for (int q = 0; q < 6; q++) {
