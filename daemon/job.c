@@ -19,13 +19,6 @@ static double now_ms(void)
     return 1e3 * (double)ts.tv_sec + 1e-6 * (double)ts.tv_nsec;
 }
 
-void sp_job_scratch_clear(sp_job_scratch *s)
-{
-    free(s->ints);
-    s->ints = NULL;
-    s->cap_ints = 0;
-}
-
 void sp_job_cancel(sp_job *j)
 {
     atomic_store_explicit(&j->cancel, 1, memory_order_relaxed);
@@ -116,9 +109,8 @@ static int code_of(int sp_code, int input_stage)
 
 /* fit: one named template by CMA-ES, every input point labelled by its nearest box
  * (core/fitscan.h), its result as the reply. */
-static void run_fit(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
+static void run_fit(const sp_job_input *in, sp_job_output *out)
 {
-    (void)scratch;
     const sp_proto_request *req = in->req;
     const sp_template *t = in->tmpl;
     sp_fit_options opt;
@@ -194,9 +186,8 @@ done:
 }
 
 /* parse: the recovery call (core/pipeline.h) on the worker, its result as the reply. */
-static void run_parse(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
+static void run_parse(const sp_job_input *in, sp_job_output *out)
 {
-    (void)scratch;
     const sp_proto_request *req = in->req;
     const sp_models *models = in->models->recovery;
     sp_scan_input scan = {.xyz = req->xyz, .n = req->n_points,
@@ -268,9 +259,8 @@ done:
 }
 
 /* scene: every box of a frame (core/scene.h), objects on this worker's OpenMP threads. */
-static void run_scene(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
+static void run_scene(const sp_job_input *in, sp_job_output *out)
 {
-    (void)scratch;
     const sp_proto_request *req = in->req;
     const sp_models *models = in->models->recovery;
     sp_scene_box *boxes = calloc((size_t)req->n_boxes + 1, sizeof *boxes);

@@ -22,14 +22,6 @@
 #include "proto.h"
 #include "template.h"
 
-/* Per-worker scratch, reused from job to job (grown on demand, freed with the worker). */
-typedef struct {
-    int *ints;
-    size_t cap_ints;
-} sp_job_scratch;
-
-void sp_job_scratch_clear(sp_job_scratch *s);
-
 typedef struct {
     const sp_proto_request *req;    /* decoded and validated */
     const sp_modelset *models;        /* the set the job was admitted under (read-only) */
@@ -44,7 +36,7 @@ typedef struct {
     sp_proto_msg reply;             /* the encoded reply when code is SP_PROTO_OK */
 } sp_job_output;
 
-typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out);
+typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_output *out);
 
 /* The function that runs a request type on a worker, or NULL when this build has none. */
 sp_job_fn sp_job_function(int type);

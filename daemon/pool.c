@@ -11,7 +11,6 @@
 typedef struct {
     sp_pool *pool;
     pthread_t thread;
-    sp_job_scratch scratch;
 } worker;
 
 struct sp_pool {
@@ -60,7 +59,7 @@ static void *worker_main(void *arg)
             .queue_ms = 1e3 * (j->t_started - j->t_received),
         };
         memset(&j->out, 0, sizeof j->out);
-        j->fn(&in, &w->scratch, &j->out);
+        j->fn(&in, &j->out);
 
         pthread_mutex_lock(&p->lock);
         j->state = SP_JOB_DONE;
@@ -127,10 +126,8 @@ void sp_pool_destroy(sp_pool **pp)
     p->stop = 1;
     pthread_cond_broadcast(&p->work);
     pthread_mutex_unlock(&p->lock);
-    for (int i = 0; i < p->n_workers; i++) {
+    for (int i = 0; i < p->n_workers; i++)
         pthread_join(p->workers[i].thread, NULL);
-        sp_job_scratch_clear(&p->workers[i].scratch);
-    }
     pthread_cond_destroy(&p->work);
     pthread_mutex_destroy(&p->lock);
     free(p->workers);

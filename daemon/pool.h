@@ -1,7 +1,7 @@
 /* pool.h - the worker pool: a bounded job queue served by pthreads.
  *
- * Owns: the worker threads, the queue of jobs waiting for them, the list of jobs done and
- * each worker's scratch. Promises: a submitted job is run exactly once (or taken back by
+ * Owns: the worker threads, the queue of jobs waiting for them and the list of jobs
+ * done. Promises: a submitted job is run exactly once (or taken back by
  * sp_pool_remove before it starts); when a job is done the pool calls wake(arg) from the
  * worker thread (the daemon passes an ev_async_send), and the job waits in the done list
  * until the loop takes it. Workers never touch anything but the job they run. Each worker

@@ -21,9 +21,8 @@
 /* What the job functions saw (this test's process only: each test runs in its own). */
 static atomic_int runs[N_JOBS], wakes, gate_open, signals_blocked, omp_seen;
 
-static void count_run(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
+static void count_run(const sp_job_input *in, sp_job_output *out)
 {
-    (void)scratch;
     int i = atoi(in->req->job);
     atomic_fetch_add(&runs[i], 1);
     sigset_t now;
@@ -35,11 +34,11 @@ static void count_run(const sp_job_input *in, sp_job_scratch *scratch, sp_job_ou
 }
 
 /* Runs until the test opens the gate: a job that is RUNNING for as long as the test needs. */
-static void wait_for_gate(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out)
+static void wait_for_gate(const sp_job_input *in, sp_job_output *out)
 {
     while (!atomic_load(&gate_open))
         harness_sleep_ms(1);
-    count_run(in, scratch, out);
+    count_run(in, out);
 }
 
 static void wake(void *arg)
