@@ -64,7 +64,7 @@ CLIENT_INC := -Iclient -Iproto -Irender -Icore $(CJSON_CFLAGS)
 BROKER_INC := -Ibroker -Idaemon -Iproto $(ZMQ_CFLAGS) $(SYSTEMD_CFLAGS) $(CJSON_CFLAGS)
 TLIB_INC   := -Itools/lib -Icore $(CJSON_CFLAGS)
 TOOLS_INC  := -Itools/lib -Irender -Iproto -Icore $(CJSON_CFLAGS)
-GEN_INC    := -Itools/gen -Itools/lib -Icore $(CJSON_CFLAGS)
+GEN_INC    := -Itools/gen -Itools/lib -Irender -Icore $(CJSON_CFLAGS)
 BENCH_INC  := -Iproto -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZMQ_CFLAGS)
 TESTS_INC  := -Itests -Idaemon -Iproto -Irender -Itools/lib -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) \
               $(ZMQ_CFLAGS)
@@ -95,8 +95,9 @@ LAYER_FORBIDDEN := CORE:proto.h CORE:client.h CORE:server.h CORE:job.h CORE:rend
 LAYER_ALLOWED   := CORE:geometry.h CORE:pipeline.h PROTO:proto.h PROTO:client.h RENDER:render.h \
                    RENDER:mesh.h DAEMON:server.h DAEMON:proto.h DAEMON:pipeline.h \
                    CLIENT:scenecmd.h CLIENT:client.h CLIENT:render.h CLIENT:pipeline.h \
-                   BROKER:log.h BROKER:proto.h TLIB:progress.h TOOLS:render.h TOOLS:proto.h GEN:progress.h \
-                   GEN:mesh.h BENCH:client.h BENCH:pipeline.h
+                   BROKER:log.h BROKER:proto.h TLIB:progress.h TOOLS:render.h TOOLS:proto.h \
+                   GEN:progress.h GEN:mesh.h GEN:image.h GEN:tile.h BENCH:client.h \
+                   BENCH:pipeline.h
 
 # --- sources and objects ------------------------------------------------------------------
 CORE_SRC   := $(sort $(wildcard core/*.c))
@@ -220,8 +221,8 @@ $(CLIENT_SO): $(PIC_OBJ)
 $(BUILD)/tools/contactsheet: $(BUILD)/tools/contactsheet.o $(RENDER_LIB) $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(RENDER_LIB) $(TLIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
 
-$(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(TLIB) $(LIB)
-	$(CC) $(LDFLAGS) $(GEN_OBJ) $(TLIB) $(LIB) $(LDLIBS) -o $@
+$(BUILD)/tools/scanparse-gen: $(GEN_OBJ) $(TLIB) $(RENDER_LIB) $(LIB)
+	$(CC) $(LDFLAGS) $(GEN_OBJ) $(TLIB) $(RENDER_LIB) $(LIB) $(LDLIBS) $(RENDER_LIBS) -o $@
 
 # --- collection, models and evaluation -----------------------------------------------------
 # The default collection is procedural: regenerated from the seed whenever it is needed

@@ -7,6 +7,7 @@
 #include "test.h"
 
 #include <limits.h>
+#include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -19,6 +20,7 @@
 #include "meshio.h"
 #include "pointio.h"
 #include "render.h"
+#include "tile.h"
 
 /* canonical -> caller: a turn of 90 degrees about +Y and a shift */
 static const float to_caller[16] = {0, 0, 1, 2, 0, 1, 0, -1, -1, 0, 0, 0.5f, 0, 0, 0, 1};
@@ -319,4 +321,53 @@ TEST(render_client_command_writes_the_png_and_refuses_bad_options)
     snprintf(cmd, sizeof cmd, "%s render /nonexistent 2>/dev/null", exe);
     CHECK(WEXITSTATUS(system(cmd)) == 3);
     remove_scene(dir);
+}
+
+/* The contact sheets' mesh tile (render/tile.h): both boxes in their label's colour inside
+ * the tile, nothing outside it, the picture's depth buffer left alone. */
+TEST(render_tile_draws_a_mesh_in_its_label_colours_inside_the_tile_only)
+{
+    static const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
+                                    {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+    static const uint8_t colour[2][3] = {{220, 30, 30}, {30, 30, 220}};
+    sp_error err = {0};
+    sp_mesh m;
+    sp_mesh_init(&m);
+    for (int b = 0; b < 2; b++) {
+        int label = sp_mesh_label(&m, names[b], &err);
+        uint32_t v0 = (uint32_t)m.n_vertices, idx;
+        for (int k = 0; k < 8; k++) {
+            float p[3];
+            corner(b, k, p);
+            sp_mesh_add_vertex(&m, p[0], p[1], p[2], &idx, &err);
+        }
+        for (int q = 0; q < 6; q++) {
+            sp_mesh_add_face(&m, v0 + quads[q][0], v0 + quads[q][1], v0 + quads[q][2], label, &err);
+            sp_mesh_add_face(&m, v0 + quads[q][0], v0 + quads[q][2], v0 + quads[q][3], label, &err);
+        }
+    }
+    REQUIRE(err.code == 0);
+    sp_image im;
+    REQUIRE(sp_image_init(&im, 100, 80, NULL, &err) == 0);
+    const int x0 = 20, y0 = 10, tw = 60, th = 50;
+    CHECK_INT(sp_tile_mesh(&im, x0, y0, tw, th, &m, colour, 2, &err), 0);
+    int reds = 0, blues = 0, outside = 0;
+    for (int y = 0; y < im.h; y++)
+        for (int x = 0; x < im.w; x++) {
+            const uint8_t *p = im.rgb + 3 * ((size_t)y * im.w + x);
+            int white = p[0] == 255 && p[1] == 255 && p[2] == 255;
+            if (x < x0 || x >= x0 + tw || y < y0 || y >= y0 + th) {
+                outside += !white;
+                continue;
+            }
+            reds += p[0] > 2 * p[1] && p[0] > 2 * p[2];
+            blues += p[2] > 2 * p[0] && p[2] > 2 * p[1];
+            CHECK(isinf(im.depth[(size_t)y * im.w + x]));
+        }
+    CHECK_INT(outside, 0);
+    CHECK(reds > 50);
+    CHECK(blues > 50);
+    CHECK(sp_tile_mesh(&im, 0, 0, 0, 10, &m, colour, 2, &err) == SP_EINVAL);
+    sp_image_clear(&im);
+    sp_mesh_clear(&m);
 }

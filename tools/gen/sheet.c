@@ -4,8 +4,8 @@
 #include <string.h>
 
 #include "gen.h"
-#include "png.h"
-#include "render.h"
+#include "image.h"
+#include "tile.h"
 
 #define HEADER_W 64 /* the column with the family's name and label legend */
 
@@ -33,10 +33,10 @@ int sp_gen_sheet_write(const char *path, const int *families, int n_families, in
         int fam = families[r];
         const char *const *labels;
         int n_labels = sp_gen_family_labels(fam, &labels);
-        sp_image_text(&im, 4, r * tile + 4, sp_gen_family_name(fam), text, ink);
+        sp_image_text(&im, 4, r * tile + 4, text, sp_gen_family_name(fam), ink);
         for (int k = 0; k < n_labels; k++)
-            sp_image_text(&im, 4, r * tile + 4 + (k + 2) * 9 * text, labels[k], text,
-                          palette[k % 8]);
+            sp_image_text(&im, 4, r * tile + 4 + (k + 2) * SP_IMAGE_TEXT_HEIGHT * text, text,
+                          labels[k], palette[k % 8]);
         for (int c = 0; c < columns && rc == 0; c++) {
             sp_mesh m;
             sp_gen_info info;
@@ -44,17 +44,17 @@ int sp_gen_sheet_write(const char *path, const int *families, int n_families, in
             if (rc)
                 break;
             int x0 = HEADER_W + c * tile, y0 = r * tile;
-            rc = sp_render_mesh(&im, x0, y0, tile, tile - 9 * text, &m, palette, 8, err);
+            int th = tile - SP_IMAGE_TEXT_HEIGHT * text;
+            rc = sp_tile_mesh(&im, x0, y0, tile, th, &m, palette, 8, err);
             sp_mesh_clear(&m);
             char name[SP_GEN_NAME_MAX]; /* clipped to the tile */
             snprintf(name, sizeof name, "%.*s", (tile - 2) / (6 * text), info.style);
-            sp_image_text(&im, x0 + 2, y0 + tile - 9 * text, name, text, faint);
+            sp_image_text(&im, x0 + 2, y0 + th, text, name, faint);
         }
-        for (int x = 0; x < w; x++) /* a rule between rows */
-            memcpy(im.rgb + 3 * ((size_t)(r * tile + tile - 1) * w + x), rule, 3);
+        sp_image_rect(&im, 0, r * tile + tile - 1, w, 1, rule); /* a rule between rows */
     }
     if (rc == 0)
-        rc = sp_png_write(path, im.rgb, im.w, im.h, err);
+        rc = sp_image_write_png(&im, path, err);
     sp_image_clear(&im);
     return rc;
 }

@@ -1,33 +1,11 @@
-#include "render.h"
+/* tile.c - a mesh drawn into a tile of a picture (tile.h). */
+#include "tile.h"
 
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
 #define SS 2 /* supersampling factor per axis */
-
-int sp_image_init(sp_image *im, int w, int h, const uint8_t background[3], sp_error *err)
-{
-    im->w = im->h = 0;
-    im->rgb = NULL;
-    if (w <= 0 || h <= 0 || w > 65536 || h > 65536)
-        return sp_fail(err, SP_EINVAL, "image: size %d x %d is outside 1..65536", w, h);
-    im->rgb = malloc((size_t)3 * w * h);
-    if (!im->rgb)
-        return sp_fail(err, SP_ENOMEM, "image: no memory for %d x %d pixels", w, h);
-    im->w = w;
-    im->h = h;
-    for (size_t i = 0; i < (size_t)w * h; i++)
-        memcpy(im->rgb + 3 * i, background, 3);
-    return 0;
-}
-
-void sp_image_clear(sp_image *im)
-{
-    free(im->rgb);
-    im->rgb = NULL;
-    im->w = im->h = 0;
-}
 
 /* The view: the camera looks at the object from the front right (+X, +Z) and above. */
 static void view_basis(double right[3], double up[3], double toward[3])
@@ -48,11 +26,11 @@ static void view_basis(double right[3], double up[3], double toward[3])
     up[2] = toward[0] * right[1] - toward[1] * right[0];
 }
 
-int sp_render_mesh(sp_image *im, int x0, int y0, int tw, int th, const sp_mesh *m,
-                   const uint8_t (*colour)[3], int n_colours, sp_error *err)
+int sp_tile_mesh(sp_image *im, int x0, int y0, int tw, int th, const sp_mesh *m,
+                 const uint8_t (*colour)[3], int n_colours, sp_error *err)
 {
     if (tw <= 0 || th <= 0)
-        return sp_fail(err, SP_EINVAL, "render: tile size %d x %d", tw, th);
+        return sp_fail(err, SP_EINVAL, "tile: size %d x %d", tw, th);
     if (m->n_vertices == 0 || m->n_faces == 0)
         return 0;
     int W = tw * SS, H = th * SS;
@@ -65,7 +43,7 @@ int sp_render_mesh(sp_image *im, int x0, int y0, int tw, int th, const sp_mesh *
         free(depth);
         free(px);
         free(hit);
-        return sp_fail(err, SP_ENOMEM, "render: no memory for a %d x %d tile", tw, th);
+        return sp_fail(err, SP_ENOMEM, "tile: no memory for a %d x %d tile", tw, th);
     }
     double r[3], u[3], v[3];
     view_basis(r, u, v);
@@ -179,60 +157,4 @@ int sp_render_mesh(sp_image *im, int x0, int y0, int tw, int th, const sp_mesh *
     free(px);
     free(hit);
     return 0;
-}
-
-/* 5 x 7 glyphs, one byte per row, bit 4 the leftmost column. */
-static const uint8_t glyph_az[26][7] = {
-    {0x0E, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11}, {0x1E, 0x11, 0x11, 0x1E, 0x11, 0x11, 0x1E},
-    {0x0E, 0x11, 0x10, 0x10, 0x10, 0x11, 0x0E}, {0x1C, 0x12, 0x11, 0x11, 0x11, 0x12, 0x1C},
-    {0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x1F}, {0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x10},
-    {0x0E, 0x11, 0x10, 0x17, 0x11, 0x11, 0x0F}, {0x11, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11},
-    {0x0E, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E}, {0x07, 0x02, 0x02, 0x02, 0x02, 0x12, 0x0C},
-    {0x11, 0x12, 0x14, 0x18, 0x14, 0x12, 0x11}, {0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1F},
-    {0x11, 0x1B, 0x15, 0x15, 0x11, 0x11, 0x11}, {0x11, 0x11, 0x19, 0x15, 0x13, 0x11, 0x11},
-    {0x0E, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E}, {0x1E, 0x11, 0x11, 0x1E, 0x10, 0x10, 0x10},
-    {0x0E, 0x11, 0x11, 0x11, 0x15, 0x12, 0x0D}, {0x1E, 0x11, 0x11, 0x1E, 0x14, 0x12, 0x11},
-    {0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E}, {0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04},
-    {0x11, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E}, {0x11, 0x11, 0x11, 0x11, 0x11, 0x0A, 0x04},
-    {0x11, 0x11, 0x11, 0x15, 0x15, 0x15, 0x0A}, {0x11, 0x11, 0x0A, 0x04, 0x0A, 0x11, 0x11},
-    {0x11, 0x11, 0x0A, 0x04, 0x04, 0x04, 0x04}, {0x1F, 0x01, 0x02, 0x04, 0x08, 0x10, 0x1F},
-};
-static const uint8_t glyph_09[10][7] = {
-    {0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E}, {0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E},
-    {0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F}, {0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E},
-    {0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02}, {0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E},
-    {0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E}, {0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08},
-    {0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E}, {0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C},
-};
-
-void sp_image_text(sp_image *im, int x, int y, const char *text, int scale, const uint8_t colour[3])
-{
-    static const uint8_t under[7] = {0, 0, 0, 0, 0, 0, 0x1F}, dash[7] = {0, 0, 0, 0x1F};
-    for (; *text; text++, x += 6 * scale) {
-        int ch = (unsigned char)*text;
-        const uint8_t *g = NULL;
-        if (ch >= 'a' && ch <= 'z')
-            g = glyph_az[ch - 'a'];
-        else if (ch >= 'A' && ch <= 'Z')
-            g = glyph_az[ch - 'A'];
-        else if (ch >= '0' && ch <= '9')
-            g = glyph_09[ch - '0'];
-        else if (ch == '_')
-            g = under;
-        else if (ch == '-')
-            g = dash;
-        if (!g)
-            continue;
-        for (int row = 0; row < 7; row++)
-            for (int col = 0; col < 5; col++) {
-                if (!(g[row] & (0x10 >> col)))
-                    continue;
-                for (int j = 0; j < scale; j++)
-                    for (int i = 0; i < scale; i++) {
-                        int px = x + col * scale + i, py = y + row * scale + j;
-                        if (px >= 0 && px < im->w && py >= 0 && py < im->h)
-                            memcpy(im->rgb + 3 * ((size_t)py * im->w + px), colour, 3);
-                    }
-            }
-    }
 }
