@@ -39,37 +39,9 @@
 #include "scene.h"
 #include "scenefile.h"
 #include "pointio.h"
+#include "numbers.h"
 #include "resultdir.h"
 #include "resultreply.h"
-
-/* n finite numbers separated by commas, nothing else. */
-static int parse_doubles(const char *s, double *out, int n)
-{
-    for (int i = 0; i < n; i++) {
-        char *end;
-        errno = 0;
-        out[i] = strtod(s, &end);
-        if (errno || end == s || !isfinite(out[i]))
-            return -1;
-        s = end;
-        if (i + 1 < n) {
-            if (*s != ',')
-                return -1;
-            s++;
-        }
-    }
-    return *s ? -1 : 0;
-}
-
-static int parse_floats(const char *s, float *out, int n)
-{
-    double d[16];
-    if (n > 16 || parse_doubles(s, d, n))
-        return -1;
-    for (int i = 0; i < n; i++)
-        out[i] = (float)d[i];
-    return 0;
-}
 
 /* An integer flag: the whole text, lo .. hi; prints why not. */
 static int parse_int(const char *flag, const char *s, long long lo, long long hi, long long *out)
@@ -121,7 +93,7 @@ static void usage(FILE *f)
                "  --pose-box B      the object's box in the file's frame, +Y up: centre and size\n"
                "                    in metres, yaw in RADIANS about +Y (-6.2832 .. 6.2832;\n"
                "                    90 degrees is 1.5708). Also spelt --box.\n"
-               "                    Default: the points are in the canonical frame\n"
+               "                    Default: the frame is found (see --frame)\n"
                "  --pose-matrix M   16 numbers, row-major, a rigid object-to-file transform\n"
                "  --sensor-origin P the sensor's position x,y,z, for signed distance fields\n"
                "                    (also spelt --sensor)\n"
@@ -133,8 +105,8 @@ static void usage(FILE *f)
                "  --up U            the scan's up: +y, +z (ROS), camera (optical frame: +Y down),\n"
                "                    -y, -z, +x, -x or x,y,z (default: found from the data)\n"
                "  --units U         m, cm, mm or auto (default auto: chosen by the scan's size)\n"
-               "  --frame F         auto (without a pose the frame is estimated; implied by --up)\n"
-               "                    or canonical (default: the points are +Y up, front +Z)\n"
+               "  --frame F         auto (default: without a pose the up, yaw and unit are\n"
+               "                    estimated) or canonical (the points are +Y up, front +Z)\n"
                "  --pose M          the pose as 12 numbers, the top three rows of the 4x4 that\n"
                "                    maps the file's frame to the canonical one (row-major)\n"
                "  --help            this text\n"
@@ -273,7 +245,7 @@ static int run_scene(int argc, char **argv)
                 return 2;
             so.threads = (int)n;
         } else if (!strcmp(a, "--up")) {
-            if (parse_floats(v, up, 3)) {
+            if (sp_numbers_parse_float(v, up, 3)) {
                 fprintf(stderr, "scanparse-local: --up wants x,y,z\n");
                 return 2;
             }
@@ -447,7 +419,7 @@ static int parse_one(const char *file, const char *out, const sp_models *m,
                r.frame.yaw * 180 / 3.14159265358979, r.frame.units, r.frame.units_source,
                r.frame.scale);
         if (r.frame.estimated)
-            printf(", margins up %.2f yaw %.2f scale %.2f, %d turns of %d ups classified, %d fitted",
+            printf(", margins up %.2f yaw %.2f scale %.2f, %d turns of %d ups screened, %d fitted",
                    r.frame.up_margin, r.frame.yaw_margin, r.frame.scale_margin,
                    r.frame.n_hypotheses, r.frame.n_ups, r.frame.n_fitted);
         printf("\npoints per label:");
@@ -537,7 +509,7 @@ int main(int argc, char **argv)
                 goto usage_fail;
             req->parse.max_points = (int)n;
         } else if (!strcmp(a, "--pose-box") || !strcmp(a, "--box")) {
-            if (parse_doubles(v, d, 7)) {
+            if (sp_numbers_parse(v, d, 7)) {
                 fprintf(stderr, "scanparse-local: %s wants cx,cy,cz,sx,sy,sz,yaw (yaw in "
                         "radians)\n", a);
                 goto usage_fail;
@@ -549,7 +521,7 @@ int main(int argc, char **argv)
             }
             req->pose.yaw = (float)d[6];
         } else if (!strcmp(a, "--pose-matrix")) {
-            if (parse_doubles(v, d, 16)) {
+            if (sp_numbers_parse(v, d, 16)) {
                 fprintf(stderr, "scanparse-local: --pose-matrix wants 16 numbers separated "
                         "by commas\n");
                 goto usage_fail;
@@ -569,7 +541,7 @@ int main(int argc, char **argv)
             size_t cap = a[2] == 'u' ? sizeof req->parse.units : sizeof req->parse.frame;
             snprintf(dst, cap, "%s", v);
         } else if (!strcmp(a, "--sensor-origin") || !strcmp(a, "--sensor")) {
-            if (parse_floats(v, req->sensor_origin, 3)) {
+            if (sp_numbers_parse_float(v, req->sensor_origin, 3)) {
                 fprintf(stderr, "scanparse-local: %s wants x,y,z\n", a);
                 goto usage_fail;
             }
