@@ -6,10 +6,10 @@
  * only its input and writes only its output (it never sees the socket, the cache or the
  * counters); the loop sends the reply and frees the job.
  *
- * The job function is where each request type's library call goes: `fit` prepares the
- * cloud (sp_cloud_prepare) and fits one template with sp_fit_cloud (core/fit.h), then
- * labels the points itself; `parse` is the one recovery call sp_parse (core/pipeline.h),
- * `scene` the one call sp_scene_parse (core/scene.h). A model set without
+ * The job function is where each request type's library call goes, its result mapped to
+ * the reply and its error code through one mapping (job.c code_of): `fit` is the one call
+ * sp_fit_scan (core/fitscan.h: the fit of the named template and every point's label),
+ * `parse` sp_parse (core/pipeline.h), `scene` sp_scene_parse (core/scene.h). A model set without
  * recovery models (a bare template folder) has parse answered `unavailable` at admission. */
 #ifndef SP_DAEMON_JOB_H
 #define SP_DAEMON_JOB_H
@@ -21,14 +21,6 @@
 #include "modelset.h"
 #include "proto.h"
 #include "template.h"
-
-/* Per-worker scratch, reused from job to job (grown on demand, freed with the worker). */
-typedef struct {
-    int *ints;
-    size_t cap_ints;
-} sp_job_scratch;
-
-void sp_job_scratch_clear(sp_job_scratch *s);
 
 typedef struct {
     const sp_proto_request *req;    /* decoded and validated */
@@ -44,7 +36,7 @@ typedef struct {
     sp_proto_msg reply;             /* the encoded reply when code is SP_PROTO_OK */
 } sp_job_output;
 
-typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_scratch *scratch, sp_job_output *out);
+typedef void (*sp_job_fn)(const sp_job_input *in, sp_job_output *out);
 
 /* The function that runs a request type on a worker, or NULL when this build has none. */
 sp_job_fn sp_job_function(int type);
