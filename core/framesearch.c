@@ -18,13 +18,16 @@
  *    the budget); a half turn takes the view of the same axis.
  * 3. Close look: the CLOSE_TURNS best by the turn score (sp_frame_turn_score: fit energy,
  *    up prior, distance from the collection's shapes, classifier belief) are classified
- *    themselves and fitted again as a quick fit of the chosen frame would be (QUICK_POINTS,
- *    two starts, the whole budget).
+ *    themselves and fitted again more closely (QUICK_POINTS, CLOSE_STARTS start, the whole
+ *    budget).
  * 4. The unit is chosen on the best of them, and the best frame_fits distinct turns go to
  *    sp_parse's full fit, which decides between them by the same score.
  * The classifier was trained on upright scans and is as sure of many a lying turn, and a
  * box-like object fits a box template on any side: the fits, the collection and the
- * classifier together tell the upright turn. */
+ * classifier together tell the upright turn. The step sizes and the score's weights were
+ * chosen on evalposefree's calibration half (--half 0), never on the half it reports:
+ * views of one turn per up lost 10 points of family accuracy there; the prior weight 3
+ * and the classifier's 0.4 gained 5 points of up accuracy over 1 and 0.2. */
 #define FRAME_FIELD_POINTS 20000
 #define FRAME_MAX_HYP (SP_FRAME_MAX_UPS * SP_FRAME_YAWS + 8)
 #define SCREEN_POINTS 250
@@ -33,9 +36,9 @@
 #define CLOSE_TURNS 3
 #define CLOSE_STARTS 1
 #define QUICK_POINTS 500
-#define PRIOR_WEIGHT 1.0
+#define PRIOR_WEIGHT 3.0
 #define DIST_WEIGHT 0.5
-#define TOP_WEIGHT 0.2
+#define TOP_WEIGHT 0.4
 #define PI_F 3.14159265358979f
 
 void sp_frame_of_pose(const float to_caller[16], sp_parse_frame *f)
