@@ -408,12 +408,15 @@ static int read_ply(const char *path, const sp_bytes *mem, sp_mesh *out, sp_erro
         values[at] = l;
         n_values++;
     }
+    /* two values may carry one name (`comment label 1 leg`, `comment label 6 leg`): the
+     * mesh has one label of that name, and both values map to it */
+    int32_t index_of[SP_MESH_MAX_LABELS];
     for (int i = 0; i < n_values; i++) {
         char digits[16];
         const char *name = values[i] < p.n_names && p.names[values[i]][0]
                                ? p.names[values[i]] : digits;
         snprintf(digits, sizeof digits, "%d", (int)values[i]);
-        if (sp_mesh_label(out, name, err) < 0) {
+        if ((index_of[i] = sp_mesh_label(out, name, err)) < 0) {
             rc = err->code;
             sp_error_prefix(err, "%s: ", path);
             goto fail;
@@ -443,7 +446,7 @@ static int read_ply(const char *path, const sp_bytes *mem, sp_mesh *out, sp_erro
                         hi = mid;
                 }
                 last = l;
-                last_index = lo;
+                last_index = index_of[lo];
             }
             p.face_label[i] = l == SP_LABEL_NONE ? SP_LABEL_NONE : last_index;
         }

@@ -14,6 +14,7 @@
 #include "harness.h"
 #include "pointio.h"
 #include "template.h"
+#include "meshio.h"
 #include "test.h"
 
 #define REGRESS "tests/fuzz-regress/"
@@ -147,4 +148,23 @@ TEST(fuzz_clusterdb_indices_of_2_to_the_31_and_above_are_out_of_range)
     CHECK_INT(sp_cdb_read(REGRESS "clusterdb_cluster_2e31.db", &db, &e), SP_EFORMAT);
     CHECK(strstr(e.msg, "byte 628: cluster 2147483648 out of range") != NULL);
     CHECK(db.shapes == NULL);
+}
+
+/* A PLY naming two label values alike (`comment label 1 leg`, `comment label 6 leg`): the
+ * mesh got one label "leg" but a face label index per value, past the mesh's labels. If it
+ * reads, every face label must be one of the mesh's (fuzz-ci, ply). */
+TEST(fuzz_ply_label_values_of_one_name_give_valid_face_labels)
+{
+    sp_mesh m;
+    sp_error e = {0};
+    if (sp_mesh_read(REGRESS "ply_two_label_values_one_name.ply", &m, &e) != 0) {
+        printf("    refused: %s\n", e.msg);
+        return;
+    }
+    for (size_t i = 0; i < 3 * m.n_faces; i++)
+        CHECK(m.f[i] < m.n_vertices);
+    for (size_t i = 0; i < m.n_faces; i++)
+        CHECK(m.face_label[i] == SP_LABEL_NONE ||
+              (m.face_label[i] >= 0 && m.face_label[i] < m.n_labels));
+    sp_mesh_clear(&m);
 }

@@ -336,6 +336,36 @@ TEST(meshio_ply_names_labels_from_comments_and_digits)
     remove(path);
 }
 
+/* Found by fuzz-ci: two values with one name made two face label indices for one mesh
+ * label, and the second pointed past the mesh's labels. */
+TEST(meshio_ply_two_label_values_of_one_name_are_one_label)
+{
+    char path[256];
+    const char *src = "ply\nformat ascii 1.0\ncomment label 1 leg\ncomment label 6 leg\n"
+                      "comment label 7 seat\n"
+                      "element vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+                      "element face 3\nproperty list uchar uint vertex_indices\n"
+                      "property int label\nend_header\n"
+                      "0 0 0\n1 0 0\n0 1 0\n0 0 1\n"
+                      "3 0 1 2 6\n3 0 1 3 1\n3 0 2 3 7\n";
+    scratch(path, sizeof path, "samename.ply");
+    put_file(path, src, strlen(src));
+    sp_mesh m;
+    sp_error err = {0};
+    int rc = sp_mesh_read(path, &m, &err);
+    if (rc)
+        printf("    %s\n", err.msg);
+    REQUIRE(rc == 0);
+    CHECK_INT(m.n_labels, 2);
+    CHECK(strcmp(m.label_names[0], "leg") == 0);
+    CHECK(strcmp(m.label_names[1], "seat") == 0);
+    const int32_t want[3] = {0, 0, 1};
+    for (int i = 0; i < 3; i++)
+        CHECK_INT(m.face_label[i], want[i]);
+    sp_mesh_clear(&m);
+    remove(path);
+}
+
 TEST(meshio_ply_face_takes_majority_of_vertex_labels)
 {
     char path[256];
