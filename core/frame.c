@@ -322,10 +322,13 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
             out->prior[i] = 1.0f;
         else if (has_dir) {
             /* the sensor's elevation over this up's horizon: 5 to 60 degrees is how
-             * sensors look at objects; from the side or steeply above less often */
+             * sensors look at objects; from the side or steeply above less often. The
+             * three ups frames come with (mesh files +Y, ROS +Z, optical -Y) weigh alike:
+             * with the sensor known, its elevation tells them apart, and an optical
+             * frame's -Y weighed as a lying turn lost a quarter of its scans */
             float e = asinf(fmaxf(-1.0f, fminf(1.0f, dot3(u, d)))) * 180 / PI_F;
             out->prior[i] = e >= 5 && e <= 60 ? 1.0f : e > 60 ? 0.6f : 0.3f;
-            out->prior[i] *= u[1] == 1 ? 1.0f : u[2] == 1 ? 0.95f : 0.8f;
+            out->prior[i] *= u[1] == 1 || u[2] == 1 || u[1] == -1 ? 1.0f : 0.8f;
         } else
             out->prior[i] = u[1] == 1 ? 1.0f : u[2] == 1 ? 0.95f : 0.6f;
         float level[9];

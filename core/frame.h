@@ -27,10 +27,10 @@
  * upside-down or lying turn as of the upright one, so each candidate carries a prior, by
  * which its classifier probability is multiplied: the caller's +Y (mesh files, PCN,
  * ShapeNet) 1, +Z (ROS) 0.95, any other 0.6 (a given up: 1). With a sensor origin the
- * prior is the sensor's times a milder one of the frame (1, 0.95, else 0.8): 1 where the
- * sensor sees the object from 5 to 60 degrees above the up's horizon, 0.6 from higher,
- * 0.3 from lower. Optical frames (-Y up) need `up: camera`
- * or a sensor origin to win over +Y reliably.
+ * prior is the sensor's times a milder one of the frame (1 for +Y, +Z and the optical
+ * frame's -Y, else 0.8): 1 where the sensor sees the object from 5 to 60 degrees above
+ * the up's horizon, 0.6 from higher, 0.3 from lower. Optical frames (-Y up) need
+ * `up: camera` or a sensor origin to win over +Y reliably.
  *
  * Yaw. About each up, the level frame (sp_frame_level) and the yaw of the smallest
  * rectangle around the points seen from above (mod 90 degrees: man-made objects stand

@@ -127,6 +127,34 @@ TEST(frame_sensor_below_rules_out_ups)
     free(p);
 }
 
+/* An optical frame (+Y down) with the sensor above the object: its up, -Y, weighs as much
+ * as +Y and +Z do in their frames, and more than an up lying on its side. */
+TEST(frame_sensor_above_an_optical_frame_weighs_minus_y_as_a_frame_convention)
+{
+    size_t n;
+    float *p = box_scan(0.2f, 0, 1.0f, &n);
+    REQUIRE(p);
+    for (size_t i = 0; i < n; i++) /* 180 degrees about X: +Y -> -Y, +Z -> -Z */
+        p[3 * i + 1] = -p[3 * i + 1], p[3 * i + 2] = -p[3 * i + 2];
+    float sensor[3] = {0.5f, -1.5f, -2.5f}; /* above (along -Y) and in front */
+    sp_frame_candidates fc;
+    sp_error e = {0};
+    REQUIRE(sp_frame_candidates_find(p, n, NULL, sensor, &fc, &e) == 0);
+    float up[3] = {0, -1, 0};
+    int found = -1;
+    float best_other = 0;
+    for (int i = 0; i < fc.n; i++) {
+        if (sp_frame_angle_deg(fc.up[i], up) < 1)
+            found = i;
+        else if (fc.prior[i] > best_other)
+            best_other = fc.prior[i];
+    }
+    REQUIRE(found >= 0);
+    CHECK(fabsf(fc.prior[found] - 1.0f) < 1e-6f);
+    CHECK(best_other < fc.prior[found]);
+    free(p);
+}
+
 TEST(frame_pose_turns_scales_and_rests_the_points_on_the_floor)
 {
     size_t n;

@@ -15,6 +15,7 @@
  * calibration's), the first N of each family in database order. --unknown DIR holds
  * scanparse-gen --families unknown output (DIR/unknown/unknown_NNNN.ply). */
 #include <cJSON.h>
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -106,10 +107,20 @@ static void print_row(const char *cond, const char *fam, const acc *a)
            a->seconds / n);
 }
 
+/* One scan's outcome as a CSV row (--scans): what a person sorts to see which scans fail. */
+static void write_row(FILE *f, const char *condition, const char *shape, const char *family,
+                      const sp_pf_outcome *o)
+{
+    fprintf(f, "%s,%s,%s,%s,%d,%.2f,%.2f,%.2f,%.4f,%.2f,%.4f,%d\n", condition, shape, family,
+            o->ok ? o->family : "", o->family_right, o->up_error_deg, o->yaw_error_deg,
+            o->yaw_error_strict_deg, o->scale_error, 100 * o->part_iou, o->confidence,
+            o->match_none);
+}
+
 int main(int argc, char **argv)
 {
     const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
-               *out = "reports/posefree.json";
+               *out = "reports/posefree.json", *scans_csv = NULL;
     const char *only_family = NULL, *only_condition = NULL;
     int per_family = 3, n_unknown = 16, half = 1;
     uint64_t seed = 1313;
@@ -123,7 +134,9 @@ int main(int argc, char **argv)
                    "  --half H          the held-out half measured: 1 (default) or 0, the\n"
                    "                    calibration's half (for tuning the frame search)\n"
                    "  --condition NAME  only that condition (a_canonical, b_yaw, ...), and\n"
-                   "                    neither the canonical reading nor unknown objects\n");
+                   "                    neither the canonical reading nor unknown objects\n"
+                   "  --scans FILE      also write one CSV row per scan (condition, shape,\n"
+                   "                    family given and found, errors, confidence, none)\n");
             return 0;
         }
         if (!v) {
@@ -152,6 +165,7 @@ int main(int argc, char **argv)
             only_condition = v;
         }
         else if (!strcmp(a, "--out")) out = v;
+        else if (!strcmp(a, "--scans")) scans_csv = v;
         else if (!strcmp(a, "--per-family")) {
             if (sp_arg_int("evalposefree", a, v, 0, 100000, &per_family))
                 return 2;
@@ -200,6 +214,14 @@ int main(int argc, char **argv)
     sp_progress_start(&pr, "posefree", n_pick * (only_condition ? 1 : PF_CONDITIONS + 1) +
                                            (unknown && !only_condition ? n_unknown : 0), 0);
     int done = 0, rc = 0;
+    FILE *rows = scans_csv ? fopen(scans_csv, "w") : NULL;
+    if (scans_csv && !rows) {
+        fprintf(stderr, "evalposefree: cannot write %s: %s\n", scans_csv, strerror(errno));
+        return 1;
+    }
+    if (rows)
+        fprintf(rows, "condition,shape,family,found,family_right,up_error_deg,yaw_error_deg,"
+                      "yaw_error_structure_deg,scale_error,part_iou,confidence,none\n");
     for (int k = 0; k < n_pick && !rc; k++) {
         const sp_cdb_shape *s = &db.shapes[pick[k]];
         const sp_family *fam = sp_catalogue_family(cat, s->family);
@@ -225,6 +247,9 @@ int main(int argc, char **argv)
                 break;
             add(&tables[c].all, &o);
             add(&tables[c].fam[fi], &o);
+            if (rows)
+                write_row(rows, c < PF_CONDITIONS ? sp_pf_condition_names[c] : "a_frame_canonical",
+                          s->id, s->family, &o);
             if (c < PF_CONDITIONS && calibrated) {
                 int b = (int)(o.confidence * BINS);
                 b = b < 0 ? 0 : b >= BINS ? BINS - 1 : b;
@@ -253,6 +278,11 @@ int main(int argc, char **argv)
         rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 7u * (uint64_t)u, &o, &err);
         if (!rc)
             add(&unk, &o);
+        if (!rc && rows) {
+            char id[32];
+            snprintf(id, sizeof id, "unknown_%04d", u);
+            write_row(rows, u % 2 ? "unknown_b_yaw" : "unknown_a_canonical", id, "", &o);
+        }
         sp_mesh_clear(&mesh);
         sp_progress_update(&pr, ++done);
     }
@@ -261,6 +291,10 @@ int main(int argc, char **argv)
         return 1;
     }
     sp_progress_finish(&pr);
+    if (rows && fclose(rows)) {
+        fprintf(stderr, "evalposefree: cannot write %s\n", scans_csv);
+        return 1;
+    }
     printf("%-22s %-9s %4s %6s %6s %8s %6s %6s %6s %5s %6s\n", "condition", "family", "n",
            "family", "iou", "chamfer", "up5", "yaw20", "sc10", "none", "s/scan");
     for (int c = 0; c <= PF_CONDITIONS; c++) {
