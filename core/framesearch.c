@@ -39,6 +39,11 @@
 #define PRIOR_WEIGHT 3.0
 #define DIST_WEIGHT 0.5
 #define TOP_WEIGHT 0.4
+/* An up whose prior is below this share of the best up's is not screened: its prior alone
+ * costs it PRIOR_WEIGHT * log(1 / share) (3.2) in the turn score, more than the fits of
+ * distinct turns differ by on the calibration half, so its fits were time spent for nothing
+ * (in practice the ups that put the sensor below the object's horizon). */
+#define PRIOR_SCREEN_SHARE 0.35
 #define PI_F 3.14159265358979f
 
 void sp_frame_of_pose(const float to_caller[16], sp_parse_frame *f)
@@ -224,7 +229,7 @@ static void scratch_free(search_scratch *w)
 /* Step 1 and the turns of step 2: the views of every up, then its square turns (and the
  * two best ups' turns between) borrowing them. Returns the number of turns. */
 static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
-                         const sp_scan_input *scan, double log_unit, search_scratch *w,
+                         const sp_scan_input *scan, search_scratch *w,
                          size_t n_sub, int *n_turns, sp_error *err)
 {
     int k = sp_net_n_outputs(m->net), nh = 0, list[2 * SP_FRAME_MAX_UPS];
@@ -266,7 +271,6 @@ static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
             hyp[nh++] = (hypothesis){.up = bu, .yaw = wrap_yaw(fc->yaw0[bu] + PI_F / 4 + q * PI_F / 2),
                                      .view = v, .top_raw = hyp[v].top_raw};
     }
-    (void)log_unit;
     *n_turns = nh;
     return 0;
 }
@@ -311,10 +315,18 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     /* until the unit is chosen (after the turn), size is evidence only when given */
     double log_unit = o->unscaled || o->units == SP_UNITS_AUTO ? NAN : log(sp_units_scale(o->units));
     int nh = 0, turn[FRAME_MAX_HYP];
-    if ((rc = propose_turns(m, &fc, scan, log_unit, &w, n_sub, &nh, err)))
+    if ((rc = propose_turns(m, &fc, scan, &w, n_sub, &nh, err)))
         goto done;
+    float best_prior = 0;
+    for (int u = 0; u < fc.n; u++)
+        best_prior = fmaxf(best_prior, fc.prior[u]);
     for (int h = 0; h < nh; h++) {
         double e, d;
+        turn[h] = h;
+        if (fc.prior[hyp[h].up] < PRIOR_SCREEN_SHARE * best_prior) {
+            hyp[h].score = INFINITY;
+            continue;
+        }
         if (o->cancel && atomic_load_explicit(o->cancel, memory_order_relaxed)) {
             rc = sp_fail(err, SP_ECANCELED, "canceled in the frame search");
             goto done;
@@ -323,7 +335,6 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
                             w.sub, n_sub, w.work, SCREEN_POINTS, 1, SCREEN_EVAL_SHARE, &e, &d, err)))
             goto done;
         hyp[h].score = sp_frame_turn_score(e, d, fc.prior[hyp[h].up], hyp[h].top_raw);
-        turn[h] = h;
     }
     sort_by_score(turn, nh, hyp);
     /* step 3: the best few classified themselves and fitted closely */
