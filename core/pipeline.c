@@ -407,15 +407,6 @@ static void to_caller(sp_parse_result *out)
         sp_affine_apply(out->to_caller, out->boxes[i].c, out->box_centre_caller[i]);
 }
 
-
-
-
-
-
-
-
-
-
 /* How far (log) the scan's size lies outside the sizes of a family's collection shapes:
  * 0 inside, and 0 when the size is unknown. A partial scan is somewhat smaller than its
  * object, so a little under the smallest is common; a carton scanned as a dresser is a

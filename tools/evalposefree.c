@@ -13,7 +13,10 @@
  *
  * Shapes: the classifier's held-out shapes in posefree.h's measurement half (never the
  * calibration's), the first N of each family in database order. --unknown DIR holds
- * scanparse-gen --families unknown output (DIR/unknown/unknown_NNNN.ply). */
+ * scanparse-gen --families unknown output (DIR/unknown/unknown_NNNN.ply).
+ * --unknown-family F takes the collection's shapes of family F as the objects of no family
+ * instead: for models built without F (make models COLLECTION=... MODELS=...), where
+ * none of them was seen and the right answer for each is "none". */
 #include <cJSON.h>
 #include <errno.h>
 #include <math.h>
@@ -24,6 +27,7 @@
 #include "args.h"
 #include "clusterdb.h"
 #include "dataset.h"
+#include "fileio.h"
 #include "meshio.h"
 #include "pipeline.h"
 #include "posefree.h"
@@ -107,6 +111,40 @@ static void print_row(const char *cond, const char *fam, const acc *a)
            a->seconds / n);
 }
 
+/* The mesh files (relative to the collection) of the first max shapes of family in
+ * collection/collection.json, into files (max entries of 300 bytes), their count in *n. */
+static int family_files(const char *collection, const char *family, int max, char (*files)[300],
+                        int *n, sp_error *err)
+{
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/collection.json", collection);
+    char *text = sp_read_file(path, (size_t)1 << 28, NULL, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_Parse(text);
+    free(text);
+    const cJSON *shapes = cJSON_GetObjectItemCaseSensitive(root, "shapes");
+    int rc = 0, i = 0;
+    *n = 0;
+    if (!cJSON_IsArray(shapes))
+        rc = sp_fail(err, SP_EFORMAT, "%s: no \"shapes\" array", path);
+    for (const cJSON *sh = rc ? NULL : shapes->child; sh && *n < max; sh = sh->next, i++) {
+        const cJSON *f = cJSON_GetObjectItemCaseSensitive(sh, "family"),
+                    *file = cJSON_GetObjectItemCaseSensitive(sh, "file");
+        if (!cJSON_IsString(f) || !cJSON_IsString(file) || strlen(file->valuestring) >= 300) {
+            rc = sp_fail(err, SP_EFORMAT, "%s: shape %d: needs a family and a file (under 300 bytes)",
+                         path, i);
+            break;
+        }
+        if (!strcmp(f->valuestring, family))
+            snprintf(files[(*n)++], 300, "%s", file->valuestring);
+    }
+    if (!rc && *n == 0)
+        rc = sp_fail(err, SP_EINVAL, "%s: no shapes of family %s", path, family);
+    cJSON_Delete(root);
+    return rc;
+}
+
 /* One scan's outcome as a CSV row (--scans): what a person sorts to see which scans fail. */
 static void write_row(FILE *f, const char *condition, const char *shape, const char *family,
                       const sp_pf_outcome *o)
@@ -121,7 +159,7 @@ int main(int argc, char **argv)
 {
     const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
                *out = "reports/posefree.json", *scans_csv = NULL;
-    const char *only_family = NULL, *only_condition = NULL;
+    const char *only_family = NULL, *only_condition = NULL, *unknown_family = NULL;
     int per_family = 3, n_unknown = 16, half = 1;
     uint64_t seed = 1313;
     for (int i = 1; i < argc; i++) {
@@ -135,6 +173,8 @@ int main(int argc, char **argv)
                    "                    calibration's half (for tuning the frame search)\n"
                    "  --condition NAME  only that condition (a_canonical, b_yaw, ...), and\n"
                    "                    neither the canonical reading nor unknown objects\n"
+                   "  --unknown-family F  the collection's shapes of family F are the objects\n"
+                   "                    of no family (for models built without F)\n"
                    "  --scans FILE      also write one CSV row per scan (condition, shape,\n"
                    "                    family given and found, errors, confidence, none)\n");
             return 0;
@@ -147,6 +187,7 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--unknown")) unknown = v;
+        else if (!strcmp(a, "--unknown-family")) unknown_family = v;
         else if (!strcmp(a, "--family")) only_family = v;
         else if (!strcmp(a, "--half")) {
             if (sp_arg_int("evalposefree", a, v, 0, 1, &half))
@@ -193,6 +234,18 @@ int main(int argc, char **argv)
         return 1;
     }
     const sp_catalogue *cat = sp_models_catalogue(m);
+    char (*unknown_files)[300] = NULL;
+    if (unknown_family) {
+        int got = 0;
+        unknown_files = malloc((size_t)(n_unknown + 1) * sizeof *unknown_files);
+        if (!unknown_files || family_files(collection, unknown_family, n_unknown, unknown_files,
+                                           &got, &err)) {
+            fprintf(stderr, "evalposefree: %s\n", unknown_files ? err.msg : "no memory");
+            return 1;
+        }
+        n_unknown = got;
+        unknown = collection;
+    }
     int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
     table *tables = calloc(PF_CONDITIONS + 1, sizeof *tables); /* + today's canonical */
     if (!pick || !tables)
@@ -266,7 +319,10 @@ int main(int argc, char **argv)
     acc unk = {0};
     for (int u = 0; unknown && !only_condition && u < n_unknown && !rc; u++) {
         sp_mesh mesh;
-        snprintf(path, sizeof path, "%.1000s/unknown/unknown_%04d.ply", unknown, u);
+        if (unknown_files)
+            snprintf(path, sizeof path, "%.1000s/%.299s", collection, unknown_files[u]);
+        else
+            snprintf(path, sizeof path, "%.1000s/unknown/unknown_%04d.ply", unknown, u);
         if ((rc = sp_mesh_read(path, &mesh, &err)))
             break;
         sp_pf_transform t;
@@ -279,8 +335,10 @@ int main(int argc, char **argv)
         if (!rc)
             add(&unk, &o);
         if (!rc && rows) {
-            char id[32];
-            snprintf(id, sizeof id, "unknown_%04d", u);
+            char id[320];
+            snprintf(id, sizeof id, "%s", unknown_files ? unknown_files[u] : "");
+            if (!unknown_files)
+                snprintf(id, sizeof id, "unknown_%04d", u);
             write_row(rows, u % 2 ? "unknown_b_yaw" : "unknown_a_canonical", id, "", &o);
         }
         sp_mesh_clear(&mesh);
@@ -340,7 +398,8 @@ int main(int argc, char **argv)
         kn += tables[c].all.n, kf += tables[c].all.flagged;
     cJSON_AddNumberToObject(ooc, "known_scans", kn);
     cJSON_AddNumberToObject(ooc, "known_flagged_none", kn ? (double)kf / kn : 0);
-    cJSON_AddStringToObject(ooc, "models_without_a_family", "not measured (needs a model rebuild)");
+    if (unknown_family)
+        cJSON_AddStringToObject(ooc, "unknown_family", unknown_family);
     cJSON *cal = cJSON_AddObjectToObject(root, "calibration");
     cJSON_AddBoolToObject(cal, "calibrated", calibrated);
     cJSON *bins = cJSON_AddArrayToObject(cal, "bins");
@@ -378,6 +437,7 @@ int main(int argc, char **argv)
     cJSON_Delete(root);
     free(pick);
     free(tables);
+    free(unknown_files);
     sp_cdb_clear(&db);
     sp_models_destroy(&m);
     return rc ? 1 : 0;
