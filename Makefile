@@ -310,6 +310,32 @@ calibration: $(BUILD)/tools/calibrate $(UNKNOWN_DIR)/collection.json \
 	    --per-family 8 --conditions-per-shape 3 --unknown-count 60 --seed $(SEED) \
 	    --out models/calibration.json
 
+# Objects outside the catalogue, measured with models built without one family (issue 13):
+# the collection without WITHOUT (the same meshes: each family is generated from its own
+# seed), models built and calibrated on it, then evalposefree with WITHOUT's shapes as the
+# objects of no family (reports/posefree_without_WITHOUT.json). About as long as make models.
+WITHOUT      ?= lamp
+ALL_FAMILIES := chair sofa bench table desk dresser monitor mug lamp airplane
+WITHOUT_DIR  := $(BUILD)/without-$(WITHOUT)
+comma := ,
+empty :=
+space := $(empty) $(empty)
+.PHONY: eval-without
+eval-without: $(BUILD)/tools/scanparse-gen $(BUILD)/tools/calibrate $(BUILD)/tools/evalposefree \
+              $(UNKNOWN_DIR)/collection.json $(GEN_DIR)/collection.json
+	$(BUILD)/tools/scanparse-gen --out $(WITHOUT_DIR)/collection --per-family $(PER_FAMILY) \
+	    --seed $(SEED) --format ply \
+	    --families $(subst $(space),$(comma),$(filter-out $(WITHOUT),$(ALL_FAMILIES)))
+	$(MAKE) models COLLECTION=$(WITHOUT_DIR)/collection MODELS=$(WITHOUT_DIR)/models
+	$(BUILD)/tools/calibrate --models $(WITHOUT_DIR)/models --collection $(WITHOUT_DIR)/collection \
+	    --sizes $(WITHOUT_DIR)/models/sizes.json
+	$(BUILD)/tools/calibrate --models $(WITHOUT_DIR)/models --collection $(WITHOUT_DIR)/collection \
+	    --unknown $(UNKNOWN_DIR) --per-family 8 --conditions-per-shape 3 --unknown-count 60 \
+	    --seed $(SEED) --out $(WITHOUT_DIR)/models/calibration.json
+	$(BUILD)/tools/evalposefree --models $(WITHOUT_DIR)/models --collection $(GEN_DIR) \
+	    --unknown-family $(WITHOUT) --out reports/posefree_without_$(WITHOUT).json \
+	    --per-family 4 --unknown-count 20
+
 # --- tests: the runner, the sanitizer runs, the layer check ---------------------------------
 # The runner links the client library (proto/client.c, libzmq) to talk to the real daemon;
 # its daemon, generator and models-path tests run the programs of its own build folder, so
