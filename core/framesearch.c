@@ -20,6 +20,8 @@
  *    up prior, distance from the collection's shapes, classifier belief) are classified
  *    themselves and fitted again more closely (QUICK_POINTS, CLOSE_STARTS start, the whole
  *    budget).
+ *    The best of them is then tried REFINE_DEG either way about its up (a round object's
+ *    turns are 45 degrees apart, a footprint's yaw can be a little off).
  * 4. The unit is chosen on the best of them, and the best frame_fits distinct turns go to
  *    sp_parse's full fit, which decides between them by the same score.
  * The classifier was trained on upright scans and is as sure of many a lying turn, and a
@@ -44,6 +46,7 @@
  * distinct turns differ by on the calibration half, so its fits were time spent for nothing
  * (in practice the ups that put the sensor below the object's horizon). */
 #define PRIOR_SCREEN_SHARE 0.35
+#define REFINE_DEG 15.0f       /* the best turn is tried this far either way */
 #define PI_F 3.14159265358979f
 
 void sp_frame_of_pose(const float to_caller[16], sp_parse_frame *f)
@@ -356,6 +359,26 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
         h->score = sp_frame_turn_score(e, d, fc.prior[h->up], h->top_raw);
     }
     sort_by_score(turn, n_close, hyp);
+    /* step 3b: the best turn refined. Its yaw came from the footprint or, for round
+     * objects, a step of 45 degrees: a handle or a screen half a step off is fitted
+     * crooked, so the turns REFINE_DEG either way are fitted as closely */
+    const int refined = turn[0];
+    for (int side = -1; side <= 1; side += 2) {
+        const hypothesis *b = &hyp[refined];
+        hypothesis *h = &hyp[nh];
+        *h = (hypothesis){.up = b->up, .yaw = wrap_yaw(b->yaw + side * REFINE_DEG * PI_F / 180),
+                          .view = nh, .top_raw = b->top_raw};
+        memcpy(w.prob + (size_t)nh * k, w.prob + (size_t)refined * k, (size_t)k * sizeof *w.prob);
+        double e, d;
+        if ((rc = quick_fit(m, &fc, h, w.prob + (size_t)nh * k, log_unit, scan, o, w.sub, n_sub,
+                            w.work, QUICK_POINTS, CLOSE_STARTS, 1.0, &e, &d, err)))
+            goto done;
+        h->score = sp_frame_turn_score(e, d, fc.prior[h->up], h->top_raw);
+        memmove(turn + 1, turn, (size_t)nh * sizeof *turn); /* into the close list's head */
+        turn[0] = nh++;
+        n_close++;
+        sort_by_score(turn, n_close, hyp);
+    }
     int want = o->frame_fits < 1 ? 1 : o->frame_fits > SP_FRAME_MAX_CHOICES ? SP_FRAME_MAX_CHOICES
                                                                              : o->frame_fits;
     /* the scale: the unit under which the chosen turn's plausible mass is largest */
