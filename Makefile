@@ -268,6 +268,8 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 	    --seed $(SEED) --report $(MODELS_REPORT) --collection $(COLLECTION)
 	@echo "models: $(MODELS) (scanparsed --models $(MODELS) --collection $(COLLECTION))"
 
+UNKNOWN_DIR := $(BUILD)/unknown
+
 # From the committed models, never rebuilding them (the held-out scans are regenerated
 # from the seed): about 10 minutes on 2 cores.
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
@@ -293,8 +295,8 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 4 --unknown-count 20
 
 # Objects of no family (tools/gen/unknown.c): never part of the collection or the models,
-# generated on their own for the out-of-catalogue figures and the calibration.
-UNKNOWN_DIR := $(BUILD)/unknown
+# generated on their own for the out-of-catalogue figures and the calibration (the folder
+# is defined above eval, whose prerequisites name it).
 $(UNKNOWN_DIR)/collection.json: $(BUILD)/tools/scanparse-gen
 	$(BUILD)/tools/scanparse-gen --out $(UNKNOWN_DIR) --families unknown --per-family 80 \
 	    --seed $(SEED) --format ply

@@ -157,8 +157,8 @@ static int load_calibration(sp_models *m, const char *dir, sp_error *err)
     int rc = 0;
     if (!cJSON_IsObject(root))
         rc = sp_fail(err, SP_EFORMAT, "%s: not a JSON object", path);
-    else if (!cJSON_IsNumber(v) || v->valuedouble != 2)
-        rc = sp_fail(err, SP_EFORMAT, "%s: version must be 2 (this one is from an older "
+    else if (!cJSON_IsNumber(v) || v->valuedouble != 3)
+        rc = sp_fail(err, SP_EFORMAT, "%s: version must be 3 (this one is from an older "
                      "tools/calibrate: run make calibration)", path);
     else if (!cJSON_IsNumber(t) || !(t->valuedouble >= 0 && t->valuedouble <= 1))
         rc = sp_fail(err, SP_EFORMAT, "%s: none_threshold must be a number in [0, 1]", path);

@@ -52,12 +52,12 @@ int sp_models_has_calibration(const sp_models *m);
 
 /* ---- core's own: the set's contents and the queries parse and the frame search share -- */
 
-/* The calibration (models/calibration.json, version 2, written by tools/calibrate): two
+/* The calibration (models/calibration.json, version 3, written by tools/calibrate): two
  * logistic maps over the answer's features (sp_parse_result.features). The confidence map
  * gives P(family right) for objects of the catalogue; the catalogue map gives P(the object
  * is of a family the models know); an answer whose two values multiply to less than
  * none_threshold is "none": likely wrong, or likely of no family. */
-#define CAL_FEATURES 6
+#define CAL_FEATURES 7
 typedef struct {
     double weights[CAL_FEATURES], bias;
 } sp_logistic_map;

@@ -407,6 +407,13 @@ static void to_caller(sp_parse_result *out)
         sp_affine_apply(out->to_caller, out->boxes[i].c, out->box_centre_caller[i]);
 }
 
+/* The up margin feature: clipped at UP_MARGIN_CAP, and UP_MARGIN_NOT_SEARCHED where no up
+ * was searched (given, or the pose or canonical frame): the value that says nothing, the mean
+ * of the calibration half's scans with known and unknown objects weighed alike (1.19 and
+ * 0.70 at the models of this calibration), as a given up says nothing of the object. */
+#define UP_MARGIN_CAP 3.0
+#define UP_MARGIN_NOT_SEARCHED 0.95
+
 /* How far (log) the scan's size lies outside the sizes of a family's collection shapes:
  * 0 inside, and 0 when the size is unknown. A partial scan is somewhat smaller than its
  * object, so a little under the smallest is common; a carton scanned as a dresser is a
@@ -444,6 +451,12 @@ static void judge(const sp_models *m, const float *prob, const sp_fit_result *be
     out->features[3] = best->support;
     out->features[4] = isfinite(shape_distance) ? shape_distance : 2.0;
     out->features[5] = size_outside(m, out->family, log_scale);
+    /* an object of no family (a box, a bottle) fits lying as well as standing: a clear up
+     * is evidence of a known shape (on the calibration half's samples its AUC between known
+     * and unknown objects is 0.76, the family margin's 0.84) */
+    double um = out->frame.up_margin;
+    out->features[6] = !isfinite(um) ? UP_MARGIN_NOT_SEARCHED
+                       : um < 0 ? 0 : um > UP_MARGIN_CAP ? UP_MARGIN_CAP : um;
     if (m->cal.loaded) {
         out->confidence = sp_models_logistic(&m->cal.confidence, out->features);
         out->match_none = out->confidence *

@@ -162,8 +162,9 @@ typedef struct {
        them): the classifier's top cluster probability, the answered family's probability
        less the next family's, log10 of the fit's energy, the fit's unsupported share, the
        retrieved shape's distance in parameter space (core/retrieve.h), and how far (log)
-       the scan's size lies outside the answered family's collection sizes */
-    double features[6];
+       the scan's size lies outside the answered family's collection sizes, and the frame
+       search's up margin (clipped to 0..3; 0.95, neutral, where no up was searched) */
+    double features[7];
 } sp_parse_result;
 
 void sp_parse_result_init(sp_parse_result *r);

@@ -17,6 +17,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <cJSON.h>
+
 #include "clusterdb.h"
 #include "fileio.h"
 #include "labelmap.h"
@@ -637,6 +639,23 @@ static int chair_collection(const char *dir, float scale, int z_up)
     return 0;
 }
 
+/* "a chair measures LO .. HI m" from models/sizes.json, as buildmodels words it. */
+static int chair_size_range(char *out, size_t cap)
+{
+    char *text = sp_read_file("models/sizes.json", 1 << 20, NULL, NULL);
+    cJSON *root = text ? cJSON_Parse(text) : NULL;
+    free(text);
+    const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
+    const cJSON *chair = cJSON_GetObjectItemCaseSensitive(fams, "chair");
+    const cJSON *lo = cJSON_GetObjectItemCaseSensitive(chair, "min_m"),
+                *hi = cJSON_GetObjectItemCaseSensitive(chair, "max_m");
+    int rc = cJSON_IsNumber(lo) && cJSON_IsNumber(hi) ? 0 : -1;
+    if (!rc)
+        snprintf(out, cap, "a chair measures %.2f .. %.2f m", lo->valuedouble, hi->valuedouble);
+    cJSON_Delete(root);
+    return rc;
+}
+
 TEST(entry_buildmodels_warns_of_a_collection_in_millimetres_or_z_up_and_convert_fixes_it)
 {
     char dir[64], metres[128], mm[128], zup[128], out[16384], fixed[128], file[192];
@@ -654,12 +673,15 @@ TEST(entry_buildmodels_warns_of_a_collection_in_millimetres_or_z_up_and_convert_
     }
     CHECK_INT(rc, 0);
     CHECK(strstr(out, "2 shapes checked; nothing fitted (--check)") && !strstr(out, "warning"));
-    /* millimetres: the folder, the family, a file, what was measured and expected, the fix */
+    /* millimetres: the folder, the family, a file, what was measured and expected (the
+     * chair's range as the shipped models/sizes.json has it), the fix */
+    char chair_range[96];
+    REQUIRE(chair_size_range(chair_range, sizeof chair_range) == 0);
     CHECK_INT(check_collection(mm, out, sizeof out), 0);
     snprintf(file, sizeof file, "e.g. %s/chair/c1.obj", mm);
     CHECK(strstr(out, "warning: ") && strstr(out, mm) && strstr(out, "(family chair, 2 shapes") &&
           strstr(out, file) && strstr(out, "median bounding-box diagonal is 109") &&
-          strstr(out, "2 of 2 outside") && strstr(out, "a chair measures 0.64 .. 1.49 m") &&
+          strstr(out, "2 of 2 outside") && strstr(out, chair_range) &&
           strstr(out, "sizes.json") && strstr(out, "they look like millimetres") &&
           strstr(out, "--units mm"));
     CHECK(strstr(out, "Z-up") == NULL);

@@ -82,35 +82,36 @@ static void load_fails_saying(const char *calibration, const char *words)
     sp_models_destroy(&m);
 }
 
-#define MAP "{\"weights\": [1, 2, 3, 4, 5, 6], \"bias\": -1}"
+#define MAP "{\"weights\": [1, 2, 3, 4, 5, 6, 7], \"bias\": -1}"
 
 TEST(models_calibration_file_is_checked_and_a_bad_one_named)
 {
     if (!have_models())
         return;
-    /* an older file (one map, four features) */
+    /* older files (one map, four features; two maps over six) */
+    load_fails_saying("{\"version\": 2, \"none_threshold\": 0.1}", "version must be 3");
     load_fails_saying("{\"version\": 1, \"weights\": [1, 2, 3, 4], \"bias\": 0, "
-                      "\"none_threshold\": 0.1}", "version must be 2");
+                      "\"none_threshold\": 0.1}", "version must be 3");
     load_fails_saying("[1, 2]", "not a JSON object");
-    load_fails_saying("{\"version\": 2, \"none_threshold\": 0.1, \"confidence\": " MAP "}",
+    load_fails_saying("{\"version\": 3, \"none_threshold\": 0.1, \"confidence\": " MAP "}",
                       "in_catalogue");
-    load_fails_saying("{\"version\": 2, \"none_threshold\": 0.1, \"in_catalogue\": " MAP ", "
+    load_fails_saying("{\"version\": 3, \"none_threshold\": 0.1, \"in_catalogue\": " MAP ", "
                       "\"confidence\": {\"weights\": [1, 2, 3], \"bias\": 0}}",
-                      "confidence needs weights (6 numbers)");
-    load_fails_saying("{\"version\": 2, \"none_threshold\": 1.5, \"confidence\": " MAP
+                      "confidence needs weights (7 numbers)");
+    load_fails_saying("{\"version\": 3, \"none_threshold\": 1.5, \"confidence\": " MAP
                       ", \"in_catalogue\": " MAP "}", "none_threshold");
-    load_fails_saying("{\"version\": 2, \"none_threshold\": 0.1, \"confidence\": " MAP
-                      ", \"in_catalogue\": {\"weights\": [1, 2, 3, 4, 5, \"x\"], \"bias\": 0}}",
-                      "in_catalogue.weights[5]");
+    load_fails_saying("{\"version\": 3, \"none_threshold\": 0.1, \"confidence\": " MAP
+                      ", \"in_catalogue\": {\"weights\": [1, 2, 3, 4, 5, 6, \"x\"], \"bias\": 0}}",
+                      "in_catalogue.weights[6]");
     /* a good one loads, and its maps are the logistic of the features */
     char dir[PATH_MAX];
-    REQUIRE(model_dir_with("{\"version\": 2, \"none_threshold\": 0.25, \"confidence\": " MAP
+    REQUIRE(model_dir_with("{\"version\": 3, \"none_threshold\": 0.25, \"confidence\": " MAP
                            ", \"in_catalogue\": " MAP "}", dir, sizeof dir) == 0);
     sp_error e = {0};
     sp_models *m = sp_models_load(dir, NULL, &e);
     REQUIRE(m);
     CHECK_INT(sp_models_has_calibration(m), 1);
-    double x[CAL_FEATURES] = {0.5, 0, 0, 0, 0, 0};
+    double x[CAL_FEATURES] = {0.5, 0, 0, 0, 0, 0, 0};
     CHECK_NEAR(sp_models_logistic(&m->cal.confidence, x), 1 / (1 + exp(-(-1 + 0.5))), 1e-12);
     CHECK_NEAR(m->cal.none_threshold, 0.25, 1e-12);
     sp_models_destroy(&m);

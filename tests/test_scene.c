@@ -193,7 +193,11 @@ TEST(scene_parses_a_table_in_place_and_labels_its_points)
     REQUIRE(r.objects[0].code == 0);
     printf("    table: %s (%s), %zu points, %zu inferred\n", r.objects[0].result.template_name,
            r.objects[0].result.family, r.objects[0].n_points, r.n_inferred);
-    CHECK(strcmp(r.objects[0].result.family, "table") == 0);
+    /* a top on four legs: table_four_legs, which the table and desk families share (a
+     * four-legged desk is the same boxes), so either family is the structure found */
+    CHECK(strcmp(r.objects[0].result.template_name, "table_four_legs") == 0);
+    CHECK(strcmp(r.objects[0].result.family, "table") == 0 ||
+          strcmp(r.objects[0].result.family, "desk") == 0);
     CHECK(r.objects[0].n_points > 2000);
     /* the floor stays background; the table's points are object 0 with a part label */
     size_t obj = 0, bg = 0, labelled = 0;

@@ -9,9 +9,10 @@
  * largest bounding-box diagonal (metres) of its collection shapes as the cluster database
  * records them; what `units: auto` compares a scan's extent with.
  *
- * --out FILE (models/calibration.json, version 2): two logistic maps from an answer's
+ * --out FILE (models/calibration.json, version 3): two logistic maps from an answer's
  * features (sp_parse_result.features: top cluster probability, family margin, log10 fit
- * energy, unsupported share, retrieved shape distance, size outside the family's range),
+ * energy, unsupported share, retrieved shape distance, size outside the family's range,
+ * the frame search's up margin),
  * fitted by Newton's method (L2 0.05) on held-out scans of the calibration half
  * (tools/lib/posefree.h: never the half evalposefree measures), each handed over in one
  * of the six conditions in turn and parsed without a pose, beside objects of no family
@@ -35,7 +36,7 @@
 #include "posefree.h"
 #include "progress.h"
 
-#define NF 6
+#define NF 7
 #define L2 0.05
 #define KNOWN_FLAG_SHARE 0.04
 #define UNKNOWN_FIRST 20 /* evalposefree measures unknown objects 0 to 19 */
@@ -156,13 +157,19 @@ static int write_json(const char *path, cJSON *root)
     return ok ? 0 : -1;
 }
 
+/* sp_parse_result.features, in order: the names calibration.json lists */
+static const char *const feature_names[NF] = {"top_probability", "family_margin",
+                                              "log10_energy", "unsupported", "shape_distance",
+                                              "size_outside", "up_margin"};
+
 static int write_samples(const char *path, const sample *s, int n)
 {
     FILE *f = fopen(path, "w");
     if (!f)
         return -1;
-    fprintf(f, "top_probability,family_margin,log10_energy,unsupported,shape_distance,"
-               "size_outside,right,unknown\n");
+    for (int k = 0; k < NF; k++)
+        fprintf(f, "%s,", feature_names[k]);
+    fprintf(f, "right,unknown\n");
     for (int i = 0; i < n; i++) {
         for (int k = 0; k < NF; k++)
             fprintf(f, "%.6g,", s[i].x[k]);
@@ -268,17 +275,28 @@ int main(int argc, char **argv)
         return 1;
     }
     const sp_catalogue *cat = sp_models_catalogue(m);
-    int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
-    sample *smp = calloc((size_t)db.n_shapes * (size_t)per_shape + (size_t)n_unknown + 1,
+    sp_cdb held;
+    const sp_cdb *src;
+    int exclude;
+    char warning[512];
+    if (sp_pf_held_out(models_dir, &db, path, &held, &src, &exclude, warning, sizeof warning,
+                       &err)) {
+        fprintf(stderr, "calibrate: %s\n", err.msg);
+        return 1;
+    }
+    if (warning[0])
+        fprintf(stderr, "calibrate: warning: %s\n", warning);
+    int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
+    sample *smp = calloc((size_t)src->n_shapes * (size_t)per_shape + (size_t)n_unknown + 1,
                          sizeof *smp);
     if (!pick || !smp)
         return 1;
-    for (int i = 0; i < db.n_shapes; i++) {
-        if (!sp_dataset_split_of(db.shapes[i].id) || sp_pf_half(db.shapes[i].id) != 0)
+    for (int i = 0; i < src->n_shapes; i++) {
+        if (!sp_dataset_split_of(src->shapes[i].id) || sp_pf_half(src->shapes[i].id) != 0)
             continue;
         int same = 0;
         for (int k = 0; k < n_pick; k++)
-            same += !strcmp(db.shapes[pick[k]].family, db.shapes[i].family);
+            same += !strcmp(src->shapes[pick[k]].family, src->shapes[i].family);
         if (same < per_family)
             pick[n_pick++] = i;
     }
@@ -288,7 +306,7 @@ int main(int argc, char **argv)
     for (int k = 0; k < n_pick * per_shape && !rc; k++) {
         /* shape k % n_pick, under conditions spread over the six as k grows */
         int shape = pick[k % n_pick], cond = (k % n_pick + 2 * (k / n_pick)) % PF_CONDITIONS;
-        const sp_cdb_shape *s = &db.shapes[shape];
+        const sp_cdb_shape *s = &src->shapes[shape];
         sp_mesh mesh;
         snprintf(path, sizeof path, "%.1000s/%.300s", collection, s->source);
         if ((rc = sp_mesh_read(path, &mesh, &err)))
@@ -298,12 +316,12 @@ int main(int argc, char **argv)
         sp_pf_condition(cond, sd, &t);
         sp_parse_options po;
         sp_parse_options_default(&po);
-        po.exclude_shape = shape;
+        po.exclude_shape = exclude ? shape : -1;
         po.frame = SP_FRAME_AUTO;
         po.want_mesh = 0;
         sp_pf_outcome o;
         rc = sp_pf_run(m, &mesh, sp_catalogue_family(cat, s->family), s->family,
-                       sp_pf_shape_fold(cat, &db, s), sp_pf_yaw_fold(s->type), &t, &po, sd, &o,
+                       sp_pf_shape_fold(cat, src, s), sp_pf_yaw_fold(s->type), &t, &po, sd, &o,
                        &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
@@ -367,10 +385,8 @@ int main(int argc, char **argv)
     }
     free(ck);
     cJSON *root = cJSON_CreateObject();
-    cJSON_AddNumberToObject(root, "version", 2);
-    const char *names[NF] = {"top_probability", "family_margin", "log10_energy", "unsupported",
-                             "shape_distance", "size_outside"};
-    cJSON_AddItemToObject(root, "features", cJSON_CreateStringArray(names, NF));
+    cJSON_AddNumberToObject(root, "version", 3);
+    cJSON_AddItemToObject(root, "features", cJSON_CreateStringArray(feature_names, NF));
     cJSON *conf = cJSON_AddObjectToObject(root, "confidence");
     cJSON_AddStringToObject(conf, "means", "P(family right), objects of the catalogue");
     cJSON_AddItemToObject(conf, "weights", cJSON_CreateDoubleArray(w, NF));
@@ -402,6 +418,7 @@ int main(int argc, char **argv)
     free(pick);
     free(smp);
     sp_models_destroy(&m);
+    sp_cdb_clear(&held);
     sp_cdb_clear(&db);
     return 0;
 }

@@ -18,6 +18,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include "args.h"
 #include "clusterdb.h"
@@ -173,16 +174,22 @@ done:
     return rc;
 }
 
-static const char *truth_source(const sp_cdb *db, const char *id)
+/* The mesh of shape id: in the cluster database, or (a clean split) among the held-out
+ * shapes of heldout.db beside it, which is where evalrecovery's shapes come from. */
+static const char *truth_source(const sp_cdb *db, const sp_cdb *held, const char *id)
 {
     for (int i = 0; i < db->n_shapes; i++)
         if (!strcmp(db->shapes[i].id, id))
             return db->shapes[i].source;
+    for (int i = 0; i < held->n_shapes; i++)
+        if (!strcmp(held->shapes[i].id, id))
+            return held->shapes[i].source;
     return NULL;
 }
 
 static int family_sheet(const char *results, const char *family, const char *collection,
-                        const sp_cdb *db, const char *out_dir, int size, sp_error *err)
+                        const sp_cdb *db, const sp_cdb *held, const char *out_dir, int size,
+                        sp_error *err)
 {
     char dir[4096];
     snprintf(dir, sizeof dir, "%s/%s", results, family);
@@ -216,9 +223,10 @@ static int family_sheet(const char *results, const char *family, const char *col
     for (int k = 0; k < 3 && !rc; k++) {
         char d[4200], truth[4400];
         snprintf(d, sizeof d, "%s/%s", dir, es[pick[k]].shape);
-        const char *src = truth_source(db, es[pick[k]].shape);
+        const char *src = truth_source(db, held, es[pick[k]].shape);
         if (!src) {
-            rc = sp_fail(err, SP_EINVAL, "%s: not in the cluster database", es[pick[k]].shape);
+            rc = sp_fail(err, SP_EINVAL, "%s: not in the cluster database nor heldout.db beside it",
+                         es[pick[k]].shape);
             break;
         }
         snprintf(truth, sizeof truth, "%s/%s", collection, src);
@@ -301,13 +309,24 @@ int main(int argc, char **argv)
         return 2;
     }
     sp_error err = {0};
-    sp_cdb db;
+    sp_cdb db, held;
+    sp_cdb_init(&held);
     if (sp_cdb_read(db_path, &db, &err)) {
         fprintf(stderr, "contactsheet: %s\n", err.msg);
         return 1;
     }
+    char held_path[1200];
+    const char *slash = strrchr(db_path, '/');
+    snprintf(held_path, sizeof held_path, "%.*sheldout.db",
+             slash ? (int)(slash - db_path + 1) : 0, db_path);
+    if (access(held_path, F_OK) == 0 && sp_cdb_read(held_path, &held, &err)) {
+        fprintf(stderr, "contactsheet: %s\n", err.msg);
+        sp_cdb_clear(&db);
+        return 1;
+    }
     if (mkdir(out, 0755) && errno != EEXIST) {
         fprintf(stderr, "contactsheet: %s: %s\n", out, strerror(errno));
+        sp_cdb_clear(&held);
         sp_cdb_clear(&db);
         return 1;
     }
@@ -319,13 +338,14 @@ int main(int argc, char **argv)
         rc = 1;
     }
     for (int i = 0; i < n; i++) {
-        if (!rc && family_sheet(results, fams[i], collection, &db, out, size, &err)) {
+        if (!rc && family_sheet(results, fams[i], collection, &db, &held, out, size, &err)) {
             fprintf(stderr, "contactsheet: %s: %s\n", fams[i], err.msg);
             rc = 1;
         }
         free(fams[i]);
     }
     free(fams);
+    sp_cdb_clear(&held);
     sp_cdb_clear(&db);
     return rc;
 }

@@ -246,17 +246,28 @@ int main(int argc, char **argv)
         n_unknown = got;
         unknown = collection;
     }
-    int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
+    sp_cdb held;
+    const sp_cdb *src;
+    int exclude;
+    char warning[512];
+    if (sp_pf_held_out(models_dir, &db, path, &held, &src, &exclude, warning, sizeof warning,
+                       &err)) {
+        fprintf(stderr, "evalposefree: %s\n", err.msg);
+        return 1;
+    }
+    if (warning[0])
+        fprintf(stderr, "evalposefree: warning: %s\n", warning);
+    int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
     table *tables = calloc(PF_CONDITIONS + 1, sizeof *tables); /* + today's canonical */
     if (!pick || !tables)
         return 1;
-    for (int i = 0; i < db.n_shapes; i++) {
-        if (!sp_dataset_split_of(db.shapes[i].id) || sp_pf_half(db.shapes[i].id) != half ||
-            (only_family && strcmp(only_family, db.shapes[i].family)))
+    for (int i = 0; i < src->n_shapes; i++) {
+        if (!sp_dataset_split_of(src->shapes[i].id) || sp_pf_half(src->shapes[i].id) != half ||
+            (only_family && strcmp(only_family, src->shapes[i].family)))
             continue;
         int same = 0;
         for (int k = 0; k < n_pick; k++)
-            same += !strcmp(db.shapes[pick[k]].family, db.shapes[i].family);
+            same += !strcmp(src->shapes[pick[k]].family, src->shapes[i].family);
         if (same < per_family)
             pick[n_pick++] = i;
     }
@@ -276,7 +287,7 @@ int main(int argc, char **argv)
         fprintf(rows, "condition,shape,family,found,family_right,up_error_deg,yaw_error_deg,"
                       "yaw_error_structure_deg,scale_error,part_iou,confidence,none\n");
     for (int k = 0; k < n_pick && !rc; k++) {
-        const sp_cdb_shape *s = &db.shapes[pick[k]];
+        const sp_cdb_shape *s = &src->shapes[pick[k]];
         const sp_family *fam = sp_catalogue_family(cat, s->family);
         int fi = (int)(fam - cat->families);
         sp_mesh mesh;
@@ -291,10 +302,10 @@ int main(int argc, char **argv)
             sp_pf_condition(c == PF_CONDITIONS ? PF_CANONICAL : c, sd + (uint64_t)c, &t);
             sp_parse_options po;
             sp_parse_options_default(&po);
-            po.exclude_shape = pick[k];
+            po.exclude_shape = exclude ? pick[k] : -1;
             po.frame = c == PF_CONDITIONS ? SP_FRAME_CANONICAL : SP_FRAME_AUTO;
             sp_pf_outcome o;
-            if ((rc = sp_pf_run(m, &mesh, fam, s->family, sp_pf_shape_fold(cat, &db, s),
+            if ((rc = sp_pf_run(m, &mesh, fam, s->family, sp_pf_shape_fold(cat, src, s),
                                 sp_pf_yaw_fold(s->type), &t, &po, sd,
                                 &o, &err)))
                 break;
@@ -422,6 +433,9 @@ int main(int argc, char **argv)
     cJSON_AddNumberToObject(cal, "expected_calibration_error", ece);
     printf("ECE %.4f; unknown flagged none %d/%d; known flagged none %d/%d\n", ece, unk.flagged,
            unk.n, kf, kn);
+    cJSON_AddStringToObject(root, "held_out_from",
+                            exclude ? "clusters.db (models older than the split: contaminated)"
+                                    : "heldout.db (a clean split)");
     cJSON_AddNumberToObject(root, "shapes", n_pick);
     cJSON_AddNumberToObject(root, "per_family", per_family);
     cJSON_AddNumberToObject(root, "seed", (double)seed);
@@ -438,6 +452,7 @@ int main(int argc, char **argv)
     free(pick);
     free(tables);
     free(unknown_files);
+    sp_cdb_clear(&held);
     sp_cdb_clear(&db);
     sp_models_destroy(&m);
     return rc ? 1 : 0;

@@ -38,6 +38,7 @@
 #include "label.h"
 #include "meshio.h"
 #include "pipeline.h"
+#include "posefree.h"
 #include "chamfer.h"
 #include "progress.h"
 #include "rng.h"
@@ -317,7 +318,9 @@ static cJSON *figures_json(const figures *f)
 }
 
 /* One scene under the three conditions. */
-static int eval_scene(const sp_models *m, const sp_cdb *db, scene *s, sp_rng *r,
+/* exclude: 1 when the shapes are the cluster database's own (models older than the split),
+ * so each is left out of retrieval by its index; 0 when they come from heldout.db. */
+static int eval_scene(const sp_models *m, const sp_cdb *db, int exclude, scene *s, sp_rng *r,
                       figures fig[N_COND][N_FLOOR + 1], double *up_err, double seconds[N_COND],
                       sp_error *err)
 {
@@ -366,7 +369,7 @@ static int eval_scene(const sp_models *m, const sp_cdb *db, scene *s, sp_rng *r,
         sp_scene_options_default(&so);
         int excl[MAX_OBJ];
         for (int i = 0; i < s->n; i++)
-            excl[i] = s->obj[i].shape;
+            excl[i] = exclude ? s->obj[i].shape : -1;
         so.exclude_shapes = excl;
         sp_scene_result res;
         if ((rc = sp_scene_parse(m, &in, &so, &res, err)))
@@ -413,7 +416,7 @@ static int eval_scene(const sp_models *m, const sp_cdb *db, scene *s, sp_rng *r,
         si.n = npix[i];
         sp_parse_options po;
         sp_parse_options_default(&po);
-        po.exclude_shape = s->obj[i].shape;
+        po.exclude_shape = exclude ? s->obj[i].shape : -1;
         sp_parse_result pr;
         sp_error perr = {0};
         double iou = 0, ch = 1.0;
@@ -480,27 +483,37 @@ int main(int argc, char **argv)
     sp_models *m = sp_models_load(models_dir, collection, &err);
     char db_path[1200];
     snprintf(db_path, sizeof db_path, "%.1000s/clusters.db", models_dir);
-    sp_cdb db;
+    sp_cdb db, held;
     if (!m || sp_cdb_read(db_path, &db, &err)) {
         fprintf(stderr, "evalscenes: %s\n", err.msg);
         return 1;
     }
+    const sp_cdb *src;
+    int exclude;
+    char warning[512];
+    if (sp_pf_held_out(models_dir, &db, db_path, &held, &src, &exclude, warning, sizeof warning,
+                       &err)) {
+        fprintf(stderr, "evalscenes: %s\n", err.msg);
+        return 1;
+    }
+    if (warning[0])
+        fprintf(stderr, "evalscenes: warning: %s\n", warning);
     /* held-out picks: per floor family for the scenes, per yaw family for yaw */
-    int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
-    int *ypick = malloc(((size_t)db.n_shapes + 1) * sizeof *ypick), n_ypick = 0;
+    int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
+    int *ypick = malloc(((size_t)src->n_shapes + 1) * sizeof *ypick), n_ypick = 0;
     int count[N_FLOOR] = {0}, ycount[N_YAW] = {0};
     for (int round = 0; round < per_family; round++) /* interleaved: scenes mix families */
         for (int f = 0; f < N_FLOOR; f++)
-            for (int i = 0, seen = 0; i < db.n_shapes; i++)
-                if (sp_dataset_split_of(db.shapes[i].id) && !strcmp(db.shapes[i].family, floor_families[f]) &&
+            for (int i = 0, seen = 0; i < src->n_shapes; i++)
+                if (sp_dataset_split_of(src->shapes[i].id) && !strcmp(src->shapes[i].family, floor_families[f]) &&
                     seen++ == count[f]) {
                     pick[n_pick++] = i;
                     count[f]++;
                     break;
                 }
     for (int f = 0; f < N_YAW; f++)
-        for (int i = db.n_shapes - 1; i >= 0 && ycount[f] < yaw_per_family; i--)
-            if (sp_dataset_split_of(db.shapes[i].id) && !strcmp(db.shapes[i].family, yaw_families[f])) {
+        for (int i = src->n_shapes - 1; i >= 0 && ycount[f] < yaw_per_family; i--)
+            if (sp_dataset_split_of(src->shapes[i].id) && !strcmp(src->shapes[i].family, yaw_families[f])) {
                 ypick[n_ypick++] = i;
                 ycount[f]++;
             }
@@ -514,10 +527,10 @@ int main(int argc, char **argv)
     for (int k = 0; k < n_scenes && rc == 0; k++) {
         scene s;
         int n = n_pick - k * PER_SCENE < PER_SCENE ? n_pick - k * PER_SCENE : PER_SCENE;
-        rc = build_scene(&db, collection, pick + k * PER_SCENE, n, &r, seed + 101u * (uint64_t)k,
+        rc = build_scene(src, collection, pick + k * PER_SCENE, n, &r, seed + 101u * (uint64_t)k,
                          &s, &err);
         if (rc == 0)
-            rc = eval_scene(m, &db, &s, &r, fig, &up_err, seconds, &err);
+            rc = eval_scene(m, src, exclude, &s, &r, fig, &up_err, seconds, &err);
         scene_clear(&s);
         sp_progress_update(&pr, k + 1);
     }
@@ -533,7 +546,7 @@ int main(int argc, char **argv)
     sp_progress_start(&pr, "yaw", n_ypick, 0);
     for (int k = 0; k < n_ypick && rc == 0; k++) {
         scene s;
-        if ((rc = build_scene(&db, collection, &ypick[k], 1, &r, seed + 7u * (uint64_t)k + 99991u, &s,
+        if ((rc = build_scene(src, collection, &ypick[k], 1, &r, seed + 7u * (uint64_t)k + 99991u, &s,
                               &err)))
             break;
         float level[9];
@@ -547,7 +560,8 @@ int main(int argc, char **argv)
         sp_scene_options_default(&so);
         so.parse.want_mesh = 0;
         so.yaw_unknown = 1;
-        so.exclude_shapes = &ypick[k];
+        int none = -1;
+        so.exclude_shapes = exclude ? &ypick[k] : &none;
         sp_scene_result res;
         if ((rc = sp_scene_parse(m, &in, &so, &res, &err)))
             break;
@@ -556,7 +570,7 @@ int main(int argc, char **argv)
             double e = angle_err(res.objects[0].yaw, truth.yaw, 2 * PI) * 180 / PI;
             double e180 = angle_err(res.objects[0].yaw, truth.yaw, PI) * 180 / PI;
             double e90 = angle_err(res.objects[0].yaw, truth.yaw, PI / 2) * 180 / PI;
-            const char *fam = db.shapes[ypick[k]].family;
+            const char *fam = src->shapes[ypick[k]].family;
             int sym = !strcmp(fam, "table") || !strcmp(fam, "bench");
             int f = 0;
             while (f < N_YAW && strcmp(yaw_families[f], fam))
@@ -656,6 +670,7 @@ int main(int argc, char **argv)
     cJSON_Delete(root);
     free(pick);
     free(ypick);
+    sp_cdb_clear(&held);
     sp_cdb_clear(&db);
     sp_models_destroy(&m);
     return rc ? 1 : 0;

@@ -13,6 +13,7 @@
 #include "rng.h"
 #include "sample.h"
 #include "scan.h"
+#include "split.h"
 
 #define PI 3.14159265358979
 #define CHAMFER_POINTS 2000
@@ -69,6 +70,31 @@ void sp_pf_condition(int c, uint64_t seed, sp_pf_transform *t)
         t->up[k] = t->rot[3 * k + 1];
         t->front[k] = t->rot[3 * k + 2];
     }
+}
+
+int sp_pf_held_out(const char *models_dir, const sp_cdb *db, const char *db_path, sp_cdb *held,
+                   const sp_cdb **src, int *exclude, char *warning, size_t cap, sp_error *err)
+{
+    sp_split_status split;
+    sp_split_check(db, db_path, &split);
+    sp_cdb_init(held);
+    warning[0] = 0;
+    *src = db;
+    *exclude = 1;
+    if (split.state == SP_SPLIT_BROKEN)
+        return sp_fail(err, SP_EINVAL, "refusing to evaluate: %s", split.message);
+    if (split.state == SP_SPLIT_UNKNOWN) {
+        snprintf(warning, cap, "%s", split.message);
+        return 0;
+    }
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/heldout.db", models_dir);
+    int rc = sp_cdb_read(path, held, err);
+    if (rc)
+        return rc;
+    *src = held;
+    *exclude = 0;
+    return 0;
 }
 
 int sp_pf_yaw_fold(const char *s)

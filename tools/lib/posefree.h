@@ -51,6 +51,15 @@ int sp_pf_yaw_fold(const char *structure);
  * frame search's mistake (the evaluation reports both). */
 int sp_pf_shape_fold(const sp_catalogue *cat, const sp_cdb *db, const sp_cdb_shape *s);
 
+/* The held-out shapes to draw from, for the models in models_dir whose cluster database db
+ * was read from db_path: with a clean split (tools/lib/split.h) they are not in db but in
+ * models_dir/heldout.db, read into held (initialised here; the caller clears it) and
+ * *src = held, *exclude = 0: no database shape is to be left out of retrieval. Models older
+ * than the split hold them in db itself: *src = db, *exclude = 1 (leave each one's own index
+ * out), and warning says so. A database built with its test shapes is refused. */
+int sp_pf_held_out(const char *models_dir, const sp_cdb *db, const char *db_path, sp_cdb *held,
+                   const sp_cdb **src, int *exclude, char *warning, size_t cap, sp_error *err);
+
 typedef struct {
     int ok;                 /* parsed */
     int family_right;
@@ -61,7 +70,7 @@ typedef struct {
     double seconds;
     double confidence;      /* NAN without calibration */
     int match_none;
-    double features[6];
+    double features[7];
     char family[SP_NAME_MAX];
 } sp_pf_outcome;
 
