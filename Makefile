@@ -466,8 +466,8 @@ FUZZ_LIB_SRC    := core/error.c core/fileio.c core/token.c core/textscan.c core/
                    core/meshio.c core/ply.c core/pointio.c core/geometry.c core/rng.c \
                    core/template.c core/lebuf.c core/clusterdb.c core/net.c core/netlayers.c \
                    core/nettrain.c core/netfile.c proto/proto.c proto/protojson.c \
-                   proto/request.c proto/reply.c proto/scenereply.c daemon/config.c \
-                   core/datadir.c daemon/log.c
+                   proto/request.c proto/reply.c proto/replydecode.c proto/scenereply.c \
+                   daemon/config.c core/datadir.c daemon/log.c
 FUZZ_LIB_OBJ    := $(FUZZ_LIB_SRC:%.c=$(FUZZ_BUILD)/obj/%.o)
 FUZZ_LIB        := $(FUZZ_BUILD)/libparsers.a
 FUZZ_BIN        := $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/fuzz_%)

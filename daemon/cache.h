@@ -1,7 +1,7 @@
 /* cache.h - the reply cache that makes retries safe (PROTOCOL.md section 6).
  *
  * Owns: copies of recent job replies keyed by (owner, job id), each with the digest of the
- * request it answers. The owner is the job's (server.c: a CURVE key, a client behind a
+ * request it answers. The owner is the job's (conn.c: a CURVE key, a client behind a
  * trusted broker, or a routing id). Entries live for ttl seconds; past max_entries or
  * max_bytes the oldest go first. Since every entry has the same lifetime, insertion order
  * is expiry order: one list serves both. Lookup is a hash table with chaining.

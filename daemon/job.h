@@ -56,7 +56,7 @@ typedef struct sp_job {
     unsigned char peer[256];        /* the client's routing id */
     size_t peer_len;
     int delimiter;                  /* the request came with an empty delimiter frame */
-    unsigned char owner[SP_JOB_OWNER_MAX]; /* who the job belongs to (server.c: the CURVE
+    unsigned char owner[SP_JOB_OWNER_MAX]; /* who the job belongs to (conn.c: the CURVE
                                        key, or the routing id without CURVE) */
     size_t owner_len;
     int conn_fd;                    /* the connection the reply goes back on, and its */

@@ -7,6 +7,11 @@
  * the cache, the counters and the job list; workers get a job and give it back through an
  * ev_async. Every request is answered once: with its result, or with an error code.
  *
+ * The loop is five files sharing serverimpl.h: server.c (this entry point, the socket and
+ * its setup, the watchers below, stopping), conn.c (owners, connections, sending),
+ * inflight.c (jobs in flight, deadlines, completion), requests.c (reading, answering and
+ * admitting requests) and reload.c (SIGHUP).
+ *
  * The loop follows the libzmq ZMQ_FD contract: the fd is edge-triggered and any
  * zmq_send/zmq_recv may change the socket's state without a new edge, so a prepare watcher
  * reads ZMQ_EVENTS before each blocking wait and either starts an idle watcher (a message

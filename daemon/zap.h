@@ -4,7 +4,7 @@
  * context, and the allow-list of client public keys (keys.h's file format). libzmq asks
  * the handler about every CURVE handshake; a client whose public key is on the list is
  * let in (200) with its key's Z85 text as the connection's User-Id (the owner of its jobs,
- * server.c), anyone else is refused (400) and never reaches the ROUTER socket.
+ * conn.c), anyone else is refused (400) and never reaches the ROUTER socket.
  * Promises: the list is replaced whole under a mutex (SIGHUP re-reads the file; a bad file
  * keeps the old list); refusals are logged with the peer's address and an 8-hex-digit
  * fingerprint of its public key, never the key itself; the thread starts with every

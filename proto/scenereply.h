@@ -1,5 +1,5 @@
 /* scenereply.h - internal to the codec: the scene reply's decoder and its clear, called
- * from reply.c (sp_proto_decode_reply, sp_proto_reply_clear). */
+ * from replydecode.c (sp_proto_decode_reply, sp_proto_reply_clear). */
 #ifndef SP_PROTO_SCENEREPLY_H
 #define SP_PROTO_SCENEREPLY_H
 

@@ -39,15 +39,12 @@
  * FILE.partial, and a run that finds it (same seed, templates, collection, shard and
  * settings) continues from there, so an interrupted build resumes where it stopped. */
 #include <cJSON.h>
-#include <dirent.h>
-#include <errno.h>
 #include <limits.h>
 #include <math.h>
 #include <omp.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <strings.h>
 #include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
@@ -63,138 +60,8 @@
 #include "dataset.h"
 #include "progress.h"
 #include "sample.h"
+#include "shapelist.h"
 
-typedef struct {
-    char id[SP_CDB_ID_MAX];
-    char source[SP_CDB_SOURCE_MAX]; /* relative to the collection folder */
-    char family[SP_NAME_MAX];
-    char type[SP_NAME_MAX];
-    char style[SP_NAME_MAX];
-} entry;
-
-typedef struct {
-    entry *e;
-    int n, cap;
-} entry_list;
-
-static int add_entry(entry_list *l, const entry *e)
-{
-    if (l->n == l->cap) {
-        int c = l->cap ? 2 * l->cap : 256;
-        entry *q = realloc(l->e, (size_t)c * sizeof *q);
-        if (!q)
-            return -1;
-        l->e = q;
-        l->cap = c;
-    }
-    l->e[l->n++] = *e;
-    return 0;
-}
-
-static void copy_field(char *dst, size_t n, const cJSON *obj, const char *a, const char *b)
-{
-    const cJSON *v = cJSON_GetObjectItemCaseSensitive(obj, a);
-    if (!cJSON_IsString(v) && b)
-        v = cJSON_GetObjectItemCaseSensitive(obj, b);
-    dst[0] = '\0';
-    if (cJSON_IsString(v))
-        snprintf(dst, n, "%s", v->valuestring);
-}
-
-/* collection.json: {"shapes": [{id, family, type, style, file}, ...]} (or a bare array). */
-static int read_manifest(const char *dir, entry_list *out, sp_error *err)
-{
-    char path[1024];
-    snprintf(path, sizeof path, "%.1000s/collection.json", dir);
-    char *text = sp_read_file(path, (size_t)1 << 28, NULL, err);
-    if (!text)
-        return err->code;
-    cJSON *root = cJSON_Parse(text);
-    free(text);
-    const cJSON *shapes = cJSON_IsArray(root) ? root : cJSON_GetObjectItemCaseSensitive(root, "shapes");
-    if (!cJSON_IsArray(shapes)) {
-        cJSON_Delete(root);
-        return sp_fail(err, SP_EFORMAT, "%s: expected an array of shapes (or {\"shapes\": [...]})",
-                       path);
-    }
-    int i = 0;
-    for (const cJSON *s = shapes->child; s; s = s->next, i++) {
-        entry e;
-        copy_field(e.id, sizeof e.id, s, "id", NULL);
-        copy_field(e.source, sizeof e.source, s, "file", "path");
-        copy_field(e.family, sizeof e.family, s, "family", NULL);
-        copy_field(e.type, sizeof e.type, s, "type", "structural_type");
-        copy_field(e.style, sizeof e.style, s, "style", NULL);
-        if (!e.id[0] || !e.source[0] || !e.family[0]) {
-            cJSON_Delete(root);
-            return sp_fail(err, SP_EFORMAT, "%s: shape %d: needs id, file and family", path, i);
-        }
-        if (add_entry(out, &e)) {
-            cJSON_Delete(root);
-            return sp_fail(err, SP_ENOMEM, "no memory for %d shapes", i);
-        }
-    }
-    cJSON_Delete(root);
-    return 0;
-}
-
-static int mesh_extension(const char *name)
-{
-    const char *dot = strrchr(name, '.');
-    return dot && (!strcasecmp(dot, ".obj") || !strcasecmp(dot, ".off") || !strcasecmp(dot, ".ply"));
-}
-
-static int cmp_entry(const void *a, const void *b)
-{
-    const entry *x = a, *y = b;
-    int c = strcmp(x->family, y->family);
-    return c ? c : strcmp(x->source, y->source);
-}
-
-/* A user's folder: DIR/<family>/<shape>.{obj,off,ply}; the family is the folder's name. */
-static int scan_folders(const char *dir, entry_list *out, sp_error *err)
-{
-    DIR *d = opendir(dir);
-    if (!d)
-        return sp_fail(err, SP_EIO, "%s: %s", dir, strerror(errno));
-    struct dirent *fe;
-    while ((fe = readdir(d))) {
-        if (fe->d_name[0] == '.')
-            continue;
-        char sub[1024];
-        snprintf(sub, sizeof sub, "%.700s/%.200s", dir, fe->d_name);
-        DIR *s = opendir(sub);
-        if (!s)
-            continue;
-        struct dirent *me;
-        while ((me = readdir(s))) {
-            if (!mesh_extension(me->d_name))
-                continue;
-            entry e = {0};
-            snprintf(e.family, sizeof e.family, "%.47s", fe->d_name);
-            snprintf(e.source, sizeof e.source, "%.47s/%.200s", fe->d_name, me->d_name);
-            snprintf(e.id, sizeof e.id, "%.20s/%.40s", fe->d_name, me->d_name);
-            if (add_entry(out, &e)) {
-                closedir(s);
-                closedir(d);
-                return sp_fail(err, SP_ENOMEM, "no memory for shapes");
-            }
-        }
-        closedir(s);
-    }
-    closedir(d);
-    qsort(out->e, (size_t)out->n, sizeof *out->e, cmp_entry);
-    if (out->n == 0)
-        return sp_fail(err, SP_EINVAL, "%s: no collection.json and no <family>/<mesh> files", dir);
-    return 0;
-}
-
-static int list_collection(const char *dir, entry_list *out, sp_error *err)
-{
-    char path[1024];
-    snprintf(path, sizeof path, "%.1000s/collection.json", dir);
-    return access(path, R_OK) == 0 ? read_manifest(dir, out, err) : scan_folders(dir, out, err);
-}
 
 typedef struct {
     const char *collection, *templates, *out, *held_out;
@@ -344,7 +211,7 @@ static int parse_args(int argc, char **argv, options *o)
 }
 
 /* Keeps at most `limit` shapes per family, in listing order. */
-static void apply_limit(entry_list *l, int limit)
+static void apply_limit(sp_shape_list *l, int limit)
 {
     if (limit <= 0)
         return;
@@ -413,7 +280,7 @@ static int read_sizes(const options *o, const sp_catalogue *c, double *lo, doubl
  * sp_collection_judge), naming the collection, the family, an example file, what was
  * measured, what was expected and the command that converts them. Never fails the build:
  * a family of unusual objects may be right where the measure is not. */
-static int warn_frame(const options *o, const sp_catalogue *c, const entry_list *l,
+static int warn_frame(const options *o, const sp_catalogue *c, const sp_shape_list *l,
                       const float *extents, sp_error *err)
 {
     double lo[SP_CATALOGUE_MAX_FAMILIES], hi[SP_CATALOGUE_MAX_FAMILIES];
@@ -499,7 +366,7 @@ static int warn_frame(const options *o, const sp_catalogue *c, const entry_list 
  * collection whose OBJ groups say "Back_LP" is refused at once, naming the file and the
  * group, rather than served with labels outside the family's. The same pass measures
  * every mesh for warn_frame. */
-static int check_collection(const options *o, const sp_catalogue *c, const entry_list *l,
+static int check_collection(const options *o, const sp_catalogue *c, const sp_shape_list *l,
                             sp_error *err)
 {
     sp_labelmap *map = malloc(sizeof *map); /* owner: this function (28 KB) */
@@ -550,7 +417,7 @@ static int check_collection(const options *o, const sp_catalogue *c, const entry
 
 /* One shape: read, sample, fit. The seeds come from the shape's listing position, so they
  * are the same in any run, shard or batch. */
-static int fit_one(const options *o, const sp_catalogue *c, const entry *e, int index,
+static int fit_one(const options *o, const sp_catalogue *c, const sp_shape_entry *e, int index,
                    const double *const *means, const sp_cdb *db, sp_cdb_shape *out,
                    sp_error *err)
 {
@@ -607,7 +474,7 @@ static uint64_t fnv(uint64_t h, const char *s)
     return (h ^ 0xffu) * 1099511628211ull; /* a separator, so "ab","c" differs from "a","bc" */
 }
 
-static int make_plan(const options *o, const entry_list *l, plan *p, sp_error *err)
+static int make_plan(const options *o, const sp_shape_list *l, plan *p, sp_error *err)
 {
     memset(p, 0, sizeof *p);
     p->n = l->n;
@@ -697,7 +564,7 @@ static char *metadata(const options *o, const plan *p, const char *kind, int i, 
 /* A partial run is reused when its metadata (seed, settings, collection, shard) is this
  * run's and its shapes are the first ones of this run's work order. */
 static int load_partial(const char *path, const sp_cdb *fresh, const char *meta,
-                        const entry_list *l, const int *work, int n_work, sp_cdb *db)
+                        const sp_shape_list *l, const int *work, int n_work, sp_cdb *db)
 {
     sp_error err = {0};
     if (sp_cdb_read(path, db, &err) != 0)
@@ -716,7 +583,7 @@ static int load_partial(const char *path, const sp_cdb *fresh, const char *meta,
 
 /* Fits work shapes [start, end) into db->shapes[start, end). Shapes at or past n_boot get
  * the family means of the bootstrap shapes db->shapes[0, n_boot) as their extra start. */
-static int fit_batch(const options *o, const sp_catalogue *c, const entry_list *l,
+static int fit_batch(const options *o, const sp_catalogue *c, const sp_shape_list *l,
                      const int *work, int n_boot, sp_cdb *db, int start, int end, sp_error *err)
 {
     double (*store)[SP_CDB_MAX_FITS][SP_TEMPLATE_MAX_PARAMS] =
@@ -730,7 +597,7 @@ static int fit_batch(const options *o, const sp_catalogue *c, const entry_list *
     }
 #pragma omp parallel for schedule(dynamic, 1)
     for (int i = start; i < end; i++) {
-        const entry *e = &l->e[work[i]];
+        const sp_shape_entry *e = &l->e[work[i]];
         const sp_family *fam = sp_catalogue_family(c, e->family);
         const double *means[SP_CDB_MAX_FITS] = {0};
         for (int k = 0; i >= n_boot && fam && k < fam->n_templates && k < SP_CDB_MAX_FITS; k++) {
@@ -753,7 +620,7 @@ done:
 }
 
 /* Fits the work list (resuming from OUT.partial) into *db, shapes in work order. */
-static int fit_work(const options *o, const sp_catalogue *c, const entry_list *l,
+static int fit_work(const options *o, const sp_catalogue *c, const sp_shape_list *l,
                     const int *work, int n_work, int n_boot, const char *meta, sp_cdb *db,
                     sp_error *err)
 {
@@ -816,7 +683,7 @@ static int same_fit(const sp_cdb *a, const sp_cdb_shape *x, const sp_cdb_shape *
 
 /* From the fitted work (the shards, in shard order; a single run is shard 0 of 1): the
  * database of the training shapes in listing order, clustered, and the held-out file. */
-static int assemble(const options *o, const sp_catalogue *c, const entry_list *l,
+static int assemble(const options *o, const sp_catalogue *c, const sp_shape_list *l,
                     const plan *p, sp_cdb *shards, int n_shards, sp_error *err)
 {
     sp_cdb train, held;
@@ -887,7 +754,7 @@ done:
 }
 
 /* --merge: reads the shard files, puts them in shard order, checks they belong together. */
-static int merge(const options *o, const sp_catalogue *c, const entry_list *l, const plan *p,
+static int merge(const options *o, const sp_catalogue *c, const sp_shape_list *l, const plan *p,
                  sp_error *err)
 {
     int n = o->n_merge, rc = 0;
@@ -941,7 +808,7 @@ int main(int argc, char **argv)
         return 2;
     sp_error err = {0};
     sp_catalogue c;
-    entry_list l = {0};
+    sp_shape_list l = {0};
     plan p = {0};
     sp_cdb db;
     sp_cdb_init(&db);
@@ -951,7 +818,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "buildmodels: %s\n", err.msg);
         return 1;
     }
-    if (check_out(o.out, &err) || list_collection(o.collection, &l, &err))
+    if (check_out(o.out, &err) || sp_shape_list_read(o.collection, &l, &err))
         goto fail;
     apply_limit(&l, o.limit);
     if (check_collection(&o, &c, &l, &err))
@@ -995,7 +862,7 @@ int main(int argc, char **argv)
 fail:
     if (rc)
         fprintf(stderr, "buildmodels: %s\n", err.msg);
-    free(l.e);
+    sp_shape_list_clear(&l);
     free(work);
     free(meta);
     plan_clear(&p);
