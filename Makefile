@@ -187,9 +187,11 @@ $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
 
 # The local tool checks its options with the protocol's decoder (proto/, cJSON only), so
-# it refuses what the daemon refuses, and writes its results through the daemon's mapping
-# of a result to a reply and the client's result folder writer (one result format).
-LOCAL_SHARED := $(BUILD)/daemon/resultreply.o $(BUILD)/client/resultdir.o $(BUILD)/client/numbers.o
+# it refuses what the daemon refuses, runs a request through the daemon's mapping of a
+# request to core's inputs, and writes its results through the daemon's mapping of a
+# result to a reply and the client's result folder writer (one result format).
+LOCAL_SHARED := $(BUILD)/daemon/requestmap.o $(BUILD)/daemon/resultreply.o \
+                $(BUILD)/client/resultdir.o $(BUILD)/client/numbers.o
 $(BUILD)/tools/scanparse-local.o: LAYER_INC = $(TOOLS_INC) -Idaemon -Iclient
 $(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(LOCAL_SHARED) $(PROTO_LIB) \
                                 $(TLIB) $(LIB)

@@ -9,8 +9,10 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
+#include "collection.h"
 #include "field.h"
 #include "fileio.h"
 #include "label.h"
@@ -69,6 +71,41 @@ static int majority_families(sp_models *m, sp_error *err)
     return 0;
 }
 
+/* dir/name, an optional file of the model folder: its path into path (cap bytes). *present
+ * is 0 when it is not there (ENOENT: the folder goes without it), 1 when it is; what
+ * cannot be told (a folder that cannot be searched) is an error naming the file, and so
+ * is, in read_optional_json, a file that is there but cannot be read (EACCES, a
+ * directory): never taken for an absent one. */
+static int optional_file(const char *dir, const char *name, char *path, size_t cap,
+                         int *present, sp_error *err)
+{
+    snprintf(path, cap, "%.1000s/%s", dir, name);
+    struct stat st;
+    *present = stat(path, &st) == 0;
+    if (!*present && errno != ENOENT)
+        return sp_fail(err, SP_EIO, "%s: %s", path, strerror(errno));
+    return 0;
+}
+
+/* The optional JSON file dir/name, read and parsed: *root (owned by the caller, NULL when
+ * the file is absent or its text is not JSON: the caller's checks then say what it
+ * expected, naming path) and *present as optional_file says. */
+static int read_optional_json(const char *dir, const char *name, char *path, size_t cap,
+                              int *present, cJSON **root, sp_error *err)
+{
+    *root = NULL;
+    int rc = optional_file(dir, name, path, cap, present, err);
+    if (rc || !*present)
+        return rc;
+    size_t len = 0;
+    char *text = sp_read_file(path, (size_t)1 << 20, &len, err);
+    if (!text)
+        return err->code;
+    *root = cJSON_ParseWithLength(text, len);
+    free(text);
+    return 0;
+}
+
 /* Family size ranges: dir/sizes.json when present (tools/calibrate --sizes), else the
  * collection's own sizes as the cluster database records them (the same measure). */
 static int load_sizes(sp_models *m, const char *dir, sp_error *err)
@@ -84,36 +121,19 @@ static int load_sizes(sp_models *m, const char *dir, sp_error *err)
         }
     }
     char path[1200];
-    snprintf(path, sizeof path, "%.1000s/sizes.json", dir);
-    FILE *probe = fopen(path, "rb");
-    if (!probe)
-        return 0;
-    fclose(probe);
-    size_t len = 0;
-    char *text = sp_read_file(path, 1 << 20, &len, err);
-    if (!text)
-        return err->code;
-    cJSON *root = cJSON_ParseWithLength(text, len);
-    free(text);
-    const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
-    int rc = 0;
-    if (!cJSON_IsObject(fams))
-        rc = sp_fail(err, SP_EFORMAT, "%s: no \"families\" object", path);
-    for (const cJSON *it = fams ? fams->child : NULL; !rc && it; it = it->next) {
-        int f = family_index(&m->catalogue, it->string);
-        const cJSON *lo = cJSON_GetObjectItemCaseSensitive(it, "min_m"),
-                    *hi = cJSON_GetObjectItemCaseSensitive(it, "max_m");
-        if (f < 0)
-            continue; /* a family these templates do not serve */
-        if (!cJSON_IsNumber(lo) || !cJSON_IsNumber(hi) || !(lo->valuedouble > 0) ||
-            !(hi->valuedouble >= lo->valuedouble) || !isfinite(hi->valuedouble))
-            rc = sp_fail(err, SP_EFORMAT, "%s: %s: min_m and max_m must be numbers, 0 < min <= max",
-                         path, it->string);
-        else
-            m->family_size[f][0] = lo->valuedouble, m->family_size[f][1] = hi->valuedouble;
-    }
-    cJSON_Delete(root);
-    return rc;
+    int present;
+    int rc = optional_file(dir, "sizes.json", path, sizeof path, &present, err);
+    if (rc || !present)
+        return rc;
+    /* the one reader of sizes.json (core/collection.h); a family it does not list keeps
+     * the database's range */
+    double lo[SP_CATALOGUE_MAX_FAMILIES], hi[SP_CATALOGUE_MAX_FAMILIES];
+    if ((rc = sp_sizes_read(path, &m->catalogue, lo, hi, err)))
+        return rc;
+    for (int f = 0; f < m->catalogue.n_families; f++)
+        if (hi[f] > 0)
+            m->family_size[f][0] = lo[f], m->family_size[f][1] = hi[f];
+    return 0;
 }
 
 /* One logistic map, root.name = {"weights": [CAL_FEATURES numbers], "bias": number}. */
@@ -141,20 +161,13 @@ static int read_map(const cJSON *root, const char *name, const char *path, sp_lo
 static int load_calibration(sp_models *m, const char *dir, sp_error *err)
 {
     char path[1200];
-    snprintf(path, sizeof path, "%.1000s/calibration.json", dir);
-    FILE *probe = fopen(path, "rb");
-    if (!probe)
-        return 0; /* no calibration: confidence NAN, never "none" */
-    fclose(probe);
-    size_t len = 0;
-    char *text = sp_read_file(path, 1 << 20, &len, err);
-    if (!text)
-        return err->code;
-    cJSON *root = cJSON_ParseWithLength(text, len);
-    free(text);
+    int present;
+    cJSON *root;
+    int rc = read_optional_json(dir, "calibration.json", path, sizeof path, &present, &root, err);
+    if (rc || !present)
+        return rc; /* no calibration: confidence NAN, never "none" */
     const cJSON *v = cJSON_GetObjectItemCaseSensitive(root, "version"),
                 *t = cJSON_GetObjectItemCaseSensitive(root, "none_threshold");
-    int rc = 0;
     if (!cJSON_IsObject(root))
         rc = sp_fail(err, SP_EFORMAT, "%s: not a JSON object", path);
     else if (!cJSON_IsNumber(v) || v->valuedouble != 2)
@@ -187,17 +200,12 @@ static int load_label_sources(sp_models *m, const char *dir, sp_error *err)
     for (int f = 0; f < SP_CATALOGUE_MAX_FAMILIES; f++)
         m->label_source[f] = SP_LABELS_BOXES;
     char path[1200];
-    snprintf(path, sizeof path, "%.1000s/label_sources.json", dir);
-    FILE *probe = fopen(path, "rb");
-    if (!probe)
-        return 0;
-    fclose(probe);
-    char *text = sp_read_file(path, (size_t)1 << 20, NULL, err);
-    if (!text)
-        return err->code;
-    cJSON *root = cJSON_Parse(text);
-    free(text);
-    int rc = 0;
+    int present;
+    cJSON *root;
+    int rc = read_optional_json(dir, "label_sources.json", path, sizeof path, &present, &root,
+                                err);
+    if (rc || !present)
+        return rc;
     const cJSON *fams = cJSON_GetObjectItemCaseSensitive(root, "families");
     if (!cJSON_IsObject(root) || !cJSON_IsObject(fams)) {
         rc = sp_fail(err, SP_EFORMAT, "%s: expected {\"families\": {family: source}}", path);
@@ -245,14 +253,12 @@ static sp_models *load(const char *dir, const char *collection, int calibrated, 
     snprintf(path, sizeof path, "%.1000s/clusters.db", dir);
     if (sp_cdb_read(path, &m->db, err) || check_db_against_catalogue(m, path, err))
         goto fail;
-    snprintf(path, sizeof path, "%.1000s/net.weights", dir);
     /* Only a missing net.weights means "no classifier": one that is there and cannot be
      * read (not a regular file, no permission) fails the load. */
-    if (access(path, F_OK) != 0 && errno != ENOENT) {
-        sp_fail(err, SP_EIO, "%s: %s", path, strerror(errno));
+    int has_net;
+    if (optional_file(dir, "net.weights", path, sizeof path, &has_net, err))
         goto fail;
-    }
-    if (access(path, F_OK) == 0) {
+    if (has_net) {
         if (!(m->net = sp_net_load(path, err)))
             goto fail;
         if (sp_net_n_outputs(m->net) != m->db.n_clusters) {

@@ -322,6 +322,57 @@ static int put_text(const char *path, const char *text)
     return fclose(f) == 0 && ok ? 0 : -1;
 }
 
+/* An optional file of the model folder (sizes.json, calibration.json, label_sources.json,
+ * net.weights) that is there but cannot be read fails the load with a message naming it;
+ * only a missing one is skipped. The read errors: a directory in the file's place (one
+ * even root cannot read as a file), a link to itself (ELOOP, which the loaders' old
+ * fopen probe took for an absent file) and a file of mode 000 (EACCES; not checked when
+ * running as root, whose reads the mode does not stop). */
+TEST(models_load_refuses_an_optional_file_it_cannot_read_and_skips_a_missing_one)
+{
+    REQUIRE(build_models() == 0);
+    char dir[] = "/tmp/sp-optional-XXXXXX";
+    REQUIRE(mkdtemp(dir));
+    char cmd[3 * PATH_MAX];
+    snprintf(cmd, sizeof cmd, "for f in templates clusters.db; do ln -s '%s/'$f '%s/'$f || "
+             "exit 1; done", model_dir, dir);
+    REQUIRE(system(cmd) == 0);
+    sp_error err = {0};
+    sp_models *m = sp_models_load(dir, collection_dir, &err);
+    if (!m)
+        printf("    %s\n", err.msg);
+    CHECK(m != NULL); /* none of the optional files: each skipped */
+    sp_models_destroy(&m);
+    int root = geteuid() == 0;
+    if (root)
+        printf("    running as root: mode 000 does not stop root's reads, so a directory and "
+               "a link to itself are checked, not a file of mode 000\n");
+    static const char *const names[] = {"sizes.json", "calibration.json", "label_sources.json",
+                                        "net.weights"};
+    for (size_t k = 0; k < sizeof names / sizeof names[0]; k++) {
+        char path[PATH_MAX];
+        snprintf(path, sizeof path, "%s/%s", dir, names[k]);
+        static const char *const ways[][2] = {{"a directory", "a directory"},
+                                              {"a link to itself", "Too many levels"},
+                                              {"a file of mode 000", "Permission denied"}};
+        for (int way = 0; way < 3 - root; way++) {
+            int made = way == 0   ? mkdir(path, 0755)
+                       : way == 1 ? symlink(path, path)
+                                  : (put_text(path, "{}") || chmod(path, 0));
+            CHECK_INT(made, 0);
+            m = sp_models_load(dir, collection_dir, &err);
+            CHECK(m == NULL);
+            if (m || !strstr(err.msg, path) || !strstr(err.msg, ways[way][1]))
+                sp_test_failf(__FILE__, __LINE__, "%s as %s: '%s'", names[k], ways[way][0],
+                              m ? "loaded" : err.msg);
+            sp_models_destroy(&m);
+            CHECK_INT(way == 0 ? rmdir(path) : remove(path), 0);
+        }
+    }
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+    CHECK_INT(system(cmd), 0);
+}
+
 TEST(parse_takes_each_familys_labels_from_the_source_labels_json_names)
 {
     REQUIRE(build_models() == 0);

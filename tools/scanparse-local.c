@@ -41,6 +41,7 @@
 #include "pointio.h"
 #include "numbers.h"
 #include "resultdir.h"
+#include "requestmap.h"
 #include "resultreply.h"
 
 /* An integer flag: the whole text, lo .. hi; prints why not. */
@@ -568,37 +569,11 @@ int main(int argc, char **argv)
         fprintf(stderr, "scanparse-local: %s: %s\n", sp_proto_code_name(perr.code), perr.msg);
         goto usage_fail;
     }
-    sp_scan_input scan = {.family = req->family[0] ? req->family : NULL};
-    if (req->pose.kind == SP_PROTO_POSE_MATRIX) {
-        sp_pose_from_matrix(req->pose.matrix, scan.pose);
-        scan.has_pose = 1;
-    } else if (req->pose.kind == SP_PROTO_POSE_BOX) {
-        sp_pose_from_box(req->pose.centre, req->pose.size, req->pose.yaw, scan.pose);
-        scan.has_pose = 1;
-    }
-    if (req->has_sensor_origin) {
-        memcpy(scan.sensor, req->sensor_origin, sizeof scan.sensor);
-        scan.has_sensor = 1;
-    }
-    /* as the daemon's worker maps a request (daemon/job.c) */
+    /* as the daemon's worker maps a request (daemon/requestmap.h: the one mapping); the
+     * points come per file (parse_one) */
+    sp_scan_input scan;
     sp_parse_options po;
-    sp_parse_options_default(&po);
-    if (req->parse.top_k)
-        po.top_k = req->parse.top_k;
-    po.seed = req->parse.seed;
-    if (req->parse.max_points)
-        po.max_points = (size_t)req->parse.max_points;
-    po.want_mesh = req->parse.mesh;
-    po.unscaled = req->parse.unscaled;
-    if (req->has_up) { /* an up asks for the rest of the frame to be found */
-        memcpy(scan.up, req->up, sizeof scan.up);
-        scan.has_up = 1;
-        po.frame = SP_FRAME_AUTO;
-    }
-    if (req->parse.frame[0])
-        sp_frame_mode_parse(req->parse.frame, &po.frame, NULL); /* checked above */
-    if (req->parse.units[0])
-        sp_units_parse(req->parse.units, &po.units, NULL);
+    sp_request_parse_input(req, &scan, &po);
     sp_error err = {0};
     sp_models *m = sp_models_load(models_dir, collection, &err);
     if (!m) {
