@@ -178,8 +178,8 @@ int main(int argc, char **argv)
             return 1;
         }
         sp_config_print(&cfg, print_line, stdout);
-        printf("# models: %d templates, %d families, %d files, %s\n", m->catalogue.n_templates,
-               m->catalogue.n_families, m->n_files, m->version);
+        printf("# models: %d templates, %d families, %d files, %s\n", m->catalogue->n_templates,
+               m->catalogue->n_families, m->n_files, m->version);
         sp_modelset_unref(&m);
         return 0;
     }

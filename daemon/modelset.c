@@ -1,15 +1,11 @@
 #include "modelset.h"
 
-#include <dirent.h>
-#include <errno.h>
-#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <unistd.h>
 #include <time.h>
+#include <unistd.h>
 
-#include "fileio.h"
 #include "modelhash.h"
 
 /* A model folder has templates/ inside; a bare template folder has families.json. */
@@ -24,44 +20,45 @@ int sp_modelset_load(const char *root, const char *collection, unsigned long gen
                      sp_modelset **out, sp_error *err)
 {
     *out = NULL;
-    char tdir[1200];
     int full = is_model_folder(root);
-    snprintf(tdir, sizeof tdir, full ? "%.1000s/templates" : "%.1000s", root);
-    const char *dir = tdir;
     sp_modelset *m = calloc(1, sizeof *m);
     if (!m)
         return sp_fail(err, SP_ENOMEM, "no memory for a model set");
-    if (strlen(dir) >= sizeof m->dir) {
+    if (strlen(root) >= sizeof m->dir) {
         free(m);
         return sp_fail(err, SP_ELIMIT, "model folder path over %zu characters", sizeof m->dir);
     }
     strcpy(m->dir, root);
-    /* The content hash of every model file (core/modelhash.h) before and after loading:
-     * when they differ the files changed during the load, which fails, so a version always
-     * names what was loaded. A model folder hashes its templates, clusters.db and
-     * net.weights; a bare template folder its *.json. */
+    /* The content hash of every model file (core/modelhash.h) before loading, against the
+     * one taken after: when they differ the files changed during the load, which fails, so
+     * a version always names what was loaded. A model folder's is core's own (sp_models
+     * takes it after loading); a bare template folder's (its *.json) is taken here. */
     char before[SP_MODEL_VERSION_MAX];
     int rc;
-    if ((rc = sp_model_files_version(root, before, NULL, err))) {
+    if ((rc = sp_model_files_version(root, before, &m->n_files, err))) {
         free(m);
         return rc;
     }
-    if ((rc = sp_catalogue_load(dir, &m->catalogue, err))) {
-        free(m);
-        return rc;
+    if (full) {
+        if (!(m->recovery = sp_models_load(root, collection, err))) {
+            free(m);
+            return err->code;
+        }
+        m->catalogue = sp_models_catalogue(m->recovery);
+        snprintf(m->version, sizeof m->version, "%s", sp_models_version(m->recovery));
+    } else {
+        if ((rc = sp_catalogue_load(root, &m->bare, err))) {
+            free(m);
+            return rc;
+        }
+        m->catalogue = &m->bare;
+        rc = sp_model_files_version(root, m->version, NULL, err);
     }
-    if (full && !(m->recovery = sp_models_load(root, collection, err))) {
-        sp_catalogue_clear(&m->catalogue);
-        free(m);
-        return err->code;
-    }
-    if ((rc = sp_model_files_version(root, m->version, &m->n_files, err)) ||
-        strcmp(before, m->version) ||
-        (m->recovery && strcmp(sp_models_version(m->recovery), m->version))) {
+    if (rc || strcmp(before, m->version)) {
         if (!rc)
             rc = sp_fail(err, SP_EIO, "%s: model files changed while loading; try again", root);
         sp_models_destroy(&m->recovery);
-        sp_catalogue_clear(&m->catalogue);
+        sp_catalogue_clear(&m->bare);
         free(m);
         return rc;
     }
@@ -87,6 +84,6 @@ void sp_modelset_unref(sp_modelset **pm)
     if (--m->refs > 0)
         return;
     sp_models_destroy(&m->recovery);
-    sp_catalogue_clear(&m->catalogue);
+    sp_catalogue_clear(&m->bare);
     free(m);
 }

@@ -138,7 +138,7 @@ void srv_on_reload_done(struct ev_loop *loop, ev_async *w, int revents)
         s->last_reload.error[0] = '\0';
         sp_log(SP_LOG_INFO, NULL, "reloaded models from %s: generation %lu, %s, %d templates; "
                "%d job%s in flight finish on generation %lu", s->models->dir,
-               s->models->generation, s->models->version, s->models->catalogue.n_templates,
+               s->models->generation, s->models->version, s->models->catalogue->n_templates,
                holders, holders == 1 ? "" : "s", old->generation);
         sp_modelset_unref(&old);
         sd_notifyf(0, "READY=1\nSTATUS=serving, models generation %lu (%s)", s->models->generation,

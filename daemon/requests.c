@@ -80,8 +80,8 @@ static void answer_status(server *s, const envelope *env, const sp_proto_request
     snprintf(r->models_version, sizeof r->models_version, "%s", m->version);
     r->models_generation = m->generation;
     r->models_files = m->n_files;
-    r->models_templates = m->catalogue.n_templates;
-    r->models_families = m->catalogue.n_families;
+    r->models_templates = m->catalogue->n_templates;
+    r->models_families = m->catalogue->n_families;
     r->models_loaded_at = m->loaded_at;
     r->has_last_reload = s->has_last_reload;
     r->last_reload = s->last_reload;
@@ -187,26 +187,26 @@ static void admit(server *s, const envelope *env, sp_proto_request *req,
     }
     const sp_template *tmpl = NULL;
     if (req->type == SP_PROTO_T_FIT) {
-        tmpl = sp_catalogue_template(&s->models->catalogue, req->template_name);
+        tmpl = sp_catalogue_template(s->models->catalogue, req->template_name);
         if (!tmpl) {
             srv_refuse(s, env, job, req->type, SP_PROTO_UNKNOWN_TEMPLATE,
                        "template \"%s\" is not in the catalogue (%d templates, models "
-                       "generation %lu)", req->template_name, s->models->catalogue.n_templates, s->models->generation);
+                       "generation %lu)", req->template_name, s->models->catalogue->n_templates, s->models->generation);
             return;
         }
     }
     if (req->type == SP_PROTO_T_PARSE && req->family[0] &&
-        !sp_catalogue_family(&s->models->catalogue, req->family)) {
+        !sp_catalogue_family(s->models->catalogue, req->family)) {
         srv_refuse(s, env, job, req->type, SP_PROTO_UNKNOWN_FAMILY,
                    "family \"%s\" is not in the catalogue (%d families)", req->family,
-                   s->models->catalogue.n_families);
+                   s->models->catalogue->n_families);
         return;
     }
     for (int k = 0; req->type == SP_PROTO_T_SCENE && k < req->n_boxes; k++)
-        if (req->boxes[k].family[0] && !sp_catalogue_family(&s->models->catalogue, req->boxes[k].family)) {
+        if (req->boxes[k].family[0] && !sp_catalogue_family(s->models->catalogue, req->boxes[k].family)) {
             srv_refuse(s, env, job, req->type, SP_PROTO_UNKNOWN_FAMILY,
                        "boxes[%d].family \"%s\" is not in the catalogue (%d families)", k,
-                       req->boxes[k].family, s->models->catalogue.n_families);
+                       req->boxes[k].family, s->models->catalogue->n_families);
             return;
         }
     if ((req->type == SP_PROTO_T_PARSE || req->type == SP_PROTO_T_SCENE) && !s->models->recovery) {

@@ -442,7 +442,7 @@ int sp_server_run(const sp_config *cfg)
     sp_log(SP_LOG_INFO, NULL, "scanparsed %s: listening on %s; %d workers x %d OpenMP threads, "
            "queue %d; models %s generation 1, %s, %d templates; parse %s", SP_SCANPARSE_VERSION,
            eps, s->workers, s->omp_threads, cfg->queue_length, cfg->models, s->models->version,
-           s->models->catalogue.n_templates,
+           s->models->catalogue->n_templates,
            s->models->recovery ? "available" : "unavailable (a bare template folder)");
     sd_notifyf(0, "READY=1\nSTATUS=serving on %s, models generation 1 (%s)", eps,
                s->models->version);
