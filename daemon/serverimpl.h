@@ -60,8 +60,8 @@ typedef struct {
     sp_modelset *models;     /* the set new jobs get */
     sp_cache *cache;
     sp_zap *zap;             /* the CURVE allow-list's handler; NULL without CURVE */
-    /* Connections (see "owners and connections" below): the socket monitor's events keep
-     * a generation per descriptor, bumped at every connect and disconnect. */
+    /* Connections (see "owners and connections" in conn.c): the socket monitor's events
+     * keep a generation per descriptor, bumped at every connect and disconnect. */
     void *mon;               /* PAIR on the ROUTER's monitor */
     unsigned *conn_gen;      /* owned; conn_cap entries */
     unsigned char *conn_up;  /* owned; a connection is open on the fd */

@@ -136,7 +136,7 @@ TEST(daemon_tcp_fit_matches_the_library_call_and_retries_come_from_the_cache)
     if (EXPECT_OK(st, SP_PROTO_T_STATUS))
         before = (int)st->status.accepted;
     wire_reply_free(st);
-    REQUIRE(sp_client_reconnect(c, &e) == 0); /* as a Lazy Pirate retry does */
+    REQUIRE(wire_reconnect(c) == 0); /* as a Lazy Pirate retry does */
     sp_proto_msg again = {0};
     r = malloc(sizeof *r);
     CHECK_INT(sp_client_call(c, &sent, req.job, &o, r, &again, NULL, &e), 0);
@@ -495,7 +495,7 @@ TEST(daemon_reply_lost_on_a_dropped_connection_is_resent_from_the_cache)
             harness_sleep_ms(5);
     }
     CHECK(done);
-    CHECK(sp_client_reconnect(c, &e) == 0);
+    CHECK(wire_reconnect(c) == 0);
     sp_proto_reply *r = malloc(sizeof *r);
     sp_client_options o = {.timeout_ms = HARNESS_WAIT_MS, .retries = 1, .busy_retries = 0};
     CHECK_INT(sp_client_call(c, &m, req.job, &o, r, NULL, NULL, &e), 0);

@@ -57,6 +57,11 @@ static long long ms_now(void)
 
 typedef struct {
     void *ctx, *sock;
+    /* how it was opened, for raw_ask_until's reopening */
+    const char *endpoint, *id;
+    const sp_client_curve *keys;
+    int rcvhwm, rcvbuf;
+    int answered; /* a message came on this connection: the daemon reads it */
 } raw_t;
 
 /* A DEALER on endpoint with the given routing id (NULL: libzmq's), with CURVE when keys
@@ -74,6 +79,8 @@ static int raw_open(raw_t *r, const char *endpoint, const char *id, const sp_cli
 static int raw_open_hwm(raw_t *r, const char *endpoint, const char *id,
                         const sp_client_curve *keys, int rcvhwm, int rcvbuf)
 {
+    *r = (raw_t){.endpoint = endpoint, .id = id, .keys = keys, .rcvhwm = rcvhwm,
+                 .rcvbuf = rcvbuf};
     r->ctx = zmq_ctx_new();
     r->sock = zmq_socket(r->ctx, ZMQ_DEALER);
     int linger = 0, sndtimeo = 2000; /* a refused connection leaves nowhere to send */
@@ -121,6 +128,7 @@ static int raw_recv(raw_t *r, int ms, sp_proto_reply *out)
     sp_proto_reply_init(out);
     if (zmq_poll(&it, 1, ms) <= 0)
         return -1;
+    r->answered = 1;
     sp_proto_msg m = {0};
     int more = 1, first = 1;
     while (more) {
@@ -161,8 +169,14 @@ static int raw_count(raw_t *r, int ms, const char *job, int *of_job)
     return n;
 }
 
-/* A simple request on r until it is answered (the connection may be refused and retried
- * by libzmq while another one holds the routing id): its reply in *out. */
+/* A simple request on r until it is answered: its reply in *out. A connection that
+ * presents a routing id another connection holds, or held until so recently that the
+ * daemon's ROUTER has not let go of it (ROUTER_HANDOVER off), is parked by libzmq for
+ * good: nothing sent on it is read, and libzmq never tries it again. So while nothing has
+ * come on r, an attempt that goes unanswered opens r afresh (the same id and keys): a
+ * parked connection never holds the id, and one opened after the daemon let go of the
+ * old one is read. (This, and not a longer wait, is what makes a test that closes one
+ * connection and opens another with its routing id deterministic.) */
 static int raw_ask_until(raw_t *r, int type, const char *job, const char *target, int total_ms,
                          sp_proto_reply *out)
 {
@@ -181,6 +195,15 @@ static int raw_ask_until(raw_t *r, int type, const char *job, const char *target
             if (strcmp(out->job, job) == 0)
                 return 0;
             sp_proto_reply_clear(out);
+        }
+        if (!r->answered) {
+            printf("    %s: no answer on this connection: opening another\n", job);
+            raw_t again;
+            raw_close(r);
+            int bad = raw_open_hwm(&again, r->endpoint, r->id, r->keys, r->rcvhwm, r->rcvbuf);
+            *r = again;
+            if (bad)
+                return -1;
         }
     }
     return -1;
