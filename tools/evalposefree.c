@@ -13,8 +13,12 @@
  *
  * Shapes: the classifier's held-out shapes in posefree.h's measurement half (never the
  * calibration's), the first N of each family in database order. --unknown DIR holds
- * scanparse-gen --families unknown output (DIR/unknown/unknown_NNNN.ply). */
+ * scanparse-gen --families unknown output (DIR/unknown/unknown_NNNN.ply).
+ * --unknown-family F takes the collection's shapes of family F as the objects of no family
+ * instead: for models built without F (make models COLLECTION=... MODELS=...), where
+ * none of them was seen and the right answer for each is "none". */
 #include <cJSON.h>
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -23,6 +27,7 @@
 #include "args.h"
 #include "clusterdb.h"
 #include "dataset.h"
+#include "fileio.h"
 #include "meshio.h"
 #include "pipeline.h"
 #include "posefree.h"
@@ -106,11 +111,55 @@ static void print_row(const char *cond, const char *fam, const acc *a)
            a->seconds / n);
 }
 
+/* The mesh files (relative to the collection) of the first max shapes of family in
+ * collection/collection.json, into files (max entries of 300 bytes), their count in *n. */
+static int family_files(const char *collection, const char *family, int max, char (*files)[300],
+                        int *n, sp_error *err)
+{
+    char path[1200];
+    snprintf(path, sizeof path, "%.1000s/collection.json", collection);
+    char *text = sp_read_file(path, (size_t)1 << 28, NULL, err);
+    if (!text)
+        return err->code;
+    cJSON *root = cJSON_Parse(text);
+    free(text);
+    const cJSON *shapes = cJSON_GetObjectItemCaseSensitive(root, "shapes");
+    int rc = 0, i = 0;
+    *n = 0;
+    if (!cJSON_IsArray(shapes))
+        rc = sp_fail(err, SP_EFORMAT, "%s: no \"shapes\" array", path);
+    for (const cJSON *sh = rc ? NULL : shapes->child; sh && *n < max; sh = sh->next, i++) {
+        const cJSON *f = cJSON_GetObjectItemCaseSensitive(sh, "family"),
+                    *file = cJSON_GetObjectItemCaseSensitive(sh, "file");
+        if (!cJSON_IsString(f) || !cJSON_IsString(file) || strlen(file->valuestring) >= 300) {
+            rc = sp_fail(err, SP_EFORMAT, "%s: shape %d: needs a family and a file (under 300 bytes)",
+                         path, i);
+            break;
+        }
+        if (!strcmp(f->valuestring, family))
+            snprintf(files[(*n)++], 300, "%s", file->valuestring);
+    }
+    if (!rc && *n == 0)
+        rc = sp_fail(err, SP_EINVAL, "%s: no shapes of family %s", path, family);
+    cJSON_Delete(root);
+    return rc;
+}
+
+/* One scan's outcome as a CSV row (--scans): what a person sorts to see which scans fail. */
+static void write_row(FILE *f, const char *condition, const char *shape, const char *family,
+                      const sp_pf_outcome *o)
+{
+    fprintf(f, "%s,%s,%s,%s,%d,%.2f,%.2f,%.2f,%.4f,%.2f,%.4f,%d\n", condition, shape, family,
+            o->ok ? o->family : "", o->family_right, o->up_error_deg, o->yaw_error_deg,
+            o->yaw_error_strict_deg, o->scale_error, 100 * o->part_iou, o->confidence,
+            o->match_none);
+}
+
 int main(int argc, char **argv)
 {
     const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
-               *out = "reports/posefree.json";
-    const char *only_family = NULL, *only_condition = NULL;
+               *out = "reports/posefree.json", *scans_csv = NULL;
+    const char *only_family = NULL, *only_condition = NULL, *unknown_family = NULL;
     int per_family = 3, n_unknown = 16, half = 1;
     uint64_t seed = 1313;
     for (int i = 1; i < argc; i++) {
@@ -123,7 +172,11 @@ int main(int argc, char **argv)
                    "  --half H          the held-out half measured: 1 (default) or 0, the\n"
                    "                    calibration's half (for tuning the frame search)\n"
                    "  --condition NAME  only that condition (a_canonical, b_yaw, ...), and\n"
-                   "                    neither the canonical reading nor unknown objects\n");
+                   "                    neither the canonical reading nor unknown objects\n"
+                   "  --unknown-family F  the collection's shapes of family F are the objects\n"
+                   "                    of no family (for models built without F)\n"
+                   "  --scans FILE      also write one CSV row per scan (condition, shape,\n"
+                   "                    family given and found, errors, confidence, none)\n");
             return 0;
         }
         if (!v) {
@@ -134,6 +187,7 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--models")) models_dir = v;
         else if (!strcmp(a, "--collection")) collection = v;
         else if (!strcmp(a, "--unknown")) unknown = v;
+        else if (!strcmp(a, "--unknown-family")) unknown_family = v;
         else if (!strcmp(a, "--family")) only_family = v;
         else if (!strcmp(a, "--half")) {
             if (sp_arg_int("evalposefree", a, v, 0, 1, &half))
@@ -152,6 +206,7 @@ int main(int argc, char **argv)
             only_condition = v;
         }
         else if (!strcmp(a, "--out")) out = v;
+        else if (!strcmp(a, "--scans")) scans_csv = v;
         else if (!strcmp(a, "--per-family")) {
             if (sp_arg_int("evalposefree", a, v, 0, 100000, &per_family))
                 return 2;
@@ -179,6 +234,18 @@ int main(int argc, char **argv)
         return 1;
     }
     const sp_catalogue *cat = sp_models_catalogue(m);
+    char (*unknown_files)[300] = NULL;
+    if (unknown_family) {
+        int got = 0;
+        unknown_files = malloc((size_t)(n_unknown + 1) * sizeof *unknown_files);
+        if (!unknown_files || family_files(collection, unknown_family, n_unknown, unknown_files,
+                                           &got, &err)) {
+            fprintf(stderr, "evalposefree: %s\n", unknown_files ? err.msg : "no memory");
+            return 1;
+        }
+        n_unknown = got;
+        unknown = collection;
+    }
     int *pick = malloc(((size_t)db.n_shapes + 1) * sizeof *pick), n_pick = 0;
     table *tables = calloc(PF_CONDITIONS + 1, sizeof *tables); /* + today's canonical */
     if (!pick || !tables)
@@ -200,6 +267,14 @@ int main(int argc, char **argv)
     sp_progress_start(&pr, "posefree", n_pick * (only_condition ? 1 : PF_CONDITIONS + 1) +
                                            (unknown && !only_condition ? n_unknown : 0), 0);
     int done = 0, rc = 0;
+    FILE *rows = scans_csv ? fopen(scans_csv, "w") : NULL;
+    if (scans_csv && !rows) {
+        fprintf(stderr, "evalposefree: cannot write %s: %s\n", scans_csv, strerror(errno));
+        return 1;
+    }
+    if (rows)
+        fprintf(rows, "condition,shape,family,found,family_right,up_error_deg,yaw_error_deg,"
+                      "yaw_error_structure_deg,scale_error,part_iou,confidence,none\n");
     for (int k = 0; k < n_pick && !rc; k++) {
         const sp_cdb_shape *s = &db.shapes[pick[k]];
         const sp_family *fam = sp_catalogue_family(cat, s->family);
@@ -225,6 +300,9 @@ int main(int argc, char **argv)
                 break;
             add(&tables[c].all, &o);
             add(&tables[c].fam[fi], &o);
+            if (rows)
+                write_row(rows, c < PF_CONDITIONS ? sp_pf_condition_names[c] : "a_frame_canonical",
+                          s->id, s->family, &o);
             if (c < PF_CONDITIONS && calibrated) {
                 int b = (int)(o.confidence * BINS);
                 b = b < 0 ? 0 : b >= BINS ? BINS - 1 : b;
@@ -241,7 +319,10 @@ int main(int argc, char **argv)
     acc unk = {0};
     for (int u = 0; unknown && !only_condition && u < n_unknown && !rc; u++) {
         sp_mesh mesh;
-        snprintf(path, sizeof path, "%.1000s/unknown/unknown_%04d.ply", unknown, u);
+        if (unknown_files)
+            snprintf(path, sizeof path, "%.1000s/%.299s", collection, unknown_files[u]);
+        else
+            snprintf(path, sizeof path, "%.1000s/unknown/unknown_%04d.ply", unknown, u);
         if ((rc = sp_mesh_read(path, &mesh, &err)))
             break;
         sp_pf_transform t;
@@ -253,6 +334,13 @@ int main(int argc, char **argv)
         rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 7u * (uint64_t)u, &o, &err);
         if (!rc)
             add(&unk, &o);
+        if (!rc && rows) {
+            char id[320];
+            snprintf(id, sizeof id, "%s", unknown_files ? unknown_files[u] : "");
+            if (!unknown_files)
+                snprintf(id, sizeof id, "unknown_%04d", u);
+            write_row(rows, u % 2 ? "unknown_b_yaw" : "unknown_a_canonical", id, "", &o);
+        }
         sp_mesh_clear(&mesh);
         sp_progress_update(&pr, ++done);
     }
@@ -261,6 +349,10 @@ int main(int argc, char **argv)
         return 1;
     }
     sp_progress_finish(&pr);
+    if (rows && fclose(rows)) {
+        fprintf(stderr, "evalposefree: cannot write %s\n", scans_csv);
+        return 1;
+    }
     printf("%-22s %-9s %4s %6s %6s %8s %6s %6s %6s %5s %6s\n", "condition", "family", "n",
            "family", "iou", "chamfer", "up5", "yaw20", "sc10", "none", "s/scan");
     for (int c = 0; c <= PF_CONDITIONS; c++) {
@@ -306,7 +398,8 @@ int main(int argc, char **argv)
         kn += tables[c].all.n, kf += tables[c].all.flagged;
     cJSON_AddNumberToObject(ooc, "known_scans", kn);
     cJSON_AddNumberToObject(ooc, "known_flagged_none", kn ? (double)kf / kn : 0);
-    cJSON_AddStringToObject(ooc, "models_without_a_family", "not measured (needs a model rebuild)");
+    if (unknown_family)
+        cJSON_AddStringToObject(ooc, "unknown_family", unknown_family);
     cJSON *cal = cJSON_AddObjectToObject(root, "calibration");
     cJSON_AddBoolToObject(cal, "calibrated", calibrated);
     cJSON *bins = cJSON_AddArrayToObject(cal, "bins");
@@ -344,6 +437,7 @@ int main(int argc, char **argv)
     cJSON_Delete(root);
     free(pick);
     free(tables);
+    free(unknown_files);
     sp_cdb_clear(&db);
     sp_models_destroy(&m);
     return rc ? 1 : 0;
