@@ -102,4 +102,28 @@ int pj_read_int_frame(const sp_proto_frame *f, size_t n, const char *name, long 
 int pj_read_float_frame(const sp_proto_frame *f, size_t n, const char *name, float **out,
                         sp_proto_error *err);
 
+/* The reply decoders' integer members (replydecode.c, scenereply.c): an integer member
+ * into a C integer of any width, read with pj_integer (required). Both expect an
+ * sp_proto_error *err in scope and return its code from the enclosing function. */
+#define PJ_GET_INT(o, where, name, lo, hi, dst)                                     \
+    do {                                                                            \
+        double v_;                                                                  \
+        int rc_ = pj_integer((o), (where), (name), 1, (lo), (hi), &v_, NULL, err);  \
+        if (rc_)                                                                    \
+            return rc_;                                                             \
+        (dst) = v_;                                                                 \
+    } while (0)
+
+/* The same for a field an older daemon may leave out (dst keeps its value then). */
+#define PJ_GET_OPT_INT(o, where, name, lo, hi, dst)                                 \
+    do {                                                                            \
+        double v_ = 0;                                                              \
+        int has_ = 0;                                                               \
+        int rc_ = pj_integer((o), (where), (name), 0, (lo), (hi), &v_, &has_, err); \
+        if (rc_)                                                                    \
+            return rc_;                                                             \
+        if (has_)                                                                   \
+            (dst) = v_;                                                             \
+    } while (0)
+
 #endif

@@ -37,28 +37,6 @@ static int get_d(const cJSON *o, const char *where, const char *name, double lo,
     return pj_number(o, where, name, 1, lo, hi, out, NULL, err);
 }
 
-/* An integer member into a C integer of any width. */
-#define GET_INT(o, where, name, lo, hi, dst)                                        \
-    do {                                                                            \
-        double v_;                                                                  \
-        int rc_ = pj_integer((o), (where), (name), 1, (lo), (hi), &v_, NULL, err);  \
-        if (rc_)                                                                    \
-            return rc_;                                                             \
-        (dst) = v_;                                                                 \
-    } while (0)
-
-/* The same for a field an older daemon may leave out (dst keeps its value then). */
-#define GET_OPT_INT(o, where, name, lo, hi, dst)                                    \
-    do {                                                                            \
-        double v_ = 0;                                                              \
-        int has_ = 0;                                                               \
-        int rc_ = pj_integer((o), (where), (name), 0, (lo), (hi), &v_, &has_, err); \
-        if (rc_)                                                                    \
-            return rc_;                                                             \
-        if (has_)                                                                   \
-            (dst) = v_;                                                             \
-    } while (0)
-
 static int get_vec3f(const cJSON *o, const char *where, const char *name, float out[3],
                      sp_proto_error *err)
 {
@@ -95,7 +73,7 @@ static int decode_models(const cJSON *root, sp_proto_models_ref *m, sp_proto_err
     if ((rc = get_obj(root, "", "models", &o, err)) ||
         (rc = pj_string(o, "models", "version", 1, m->version, sizeof m->version, NULL, NULL, err)))
         return rc;
-    GET_INT(o, "models", "generation", 0, SP_PROTO_MAX_SEED, m->generation);
+    PJ_GET_INT(o, "models", "generation", 0, SP_PROTO_MAX_SEED, m->generation);
     return 0;
 }
 
@@ -140,7 +118,7 @@ static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int
                             sp_proto_fit_reply *r, sp_proto_error *err)
 {
     int rc;
-    GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
+    PJ_GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
     const cJSON *t, *f, *tm;
     if ((rc = get_obj(root, "", "template", &t, err)) ||
         (rc = pj_string(t, "template", "name", 1, r->template_name, sizeof r->template_name, NULL,
@@ -153,8 +131,8 @@ static int decode_fit_reply(const cJSON *root, const sp_proto_frame *frames, int
         (rc = pj_get_float(root, "", "support", &r->support, err)) ||
         (rc = get_d(root, "", "score", -BIG, BIG, &r->score, err)))
         return rc;
-    GET_INT(root, "", "evaluations", 0, SP_PROTO_MAX_SEED, r->evaluations);
-    GET_INT(root, "", "best_start", 0, SP_PROTO_MAX_FIT_STARTS, r->best_start);
+    PJ_GET_INT(root, "", "evaluations", 0, SP_PROTO_MAX_SEED, r->evaluations);
+    PJ_GET_INT(root, "", "best_start", 0, SP_PROTO_MAX_FIT_STARTS, r->best_start);
     if ((rc = get_obj(root, "", "frame", &f, err)) ||
         (rc = get_vec3f(f, "frame", "centre", r->frame_centre, err)) ||
         (rc = pj_get_float(f, "frame", "scale", &r->frame_scale, err)) ||
@@ -189,7 +167,7 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
                               sp_proto_parse_reply *r, sp_proto_error *err)
 {
     int rc;
-    GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
+    PJ_GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
     const cJSON *t, *rt, *tm, *cl, *m;
     if ((rc = get_obj(root, "", "template", &t, err)) ||
         (rc = pj_string(t, "template", "name", 1, r->template_name, sizeof r->template_name, NULL,
@@ -209,8 +187,8 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
         if (!cJSON_IsObject(c))
             return sp_proto_fail(err, SP_PROTO_BAD_FIELD, "%s: expected an object", where);
         sp_proto_cluster *k = &r->clusters[i];
-        GET_INT(c, where, "rank", 1, SP_PROTO_MAX_TOP_K, k->rank);
-        GET_INT(c, where, "id", 0, SP_PROTO_MAX_SEED, k->id);
+        PJ_GET_INT(c, where, "rank", 1, SP_PROTO_MAX_TOP_K, k->rank);
+        PJ_GET_INT(c, where, "id", 0, SP_PROTO_MAX_SEED, k->id);
         double p;
         if ((rc = pj_string(c, where, "template", 1, k->template_name, sizeof k->template_name,
                             NULL, NULL, err)) ||
@@ -253,8 +231,8 @@ static int decode_parse_reply(const cJSON *root, const sp_proto_frame *frames, i
         return rc;
     if (m) {
         r->has_mesh = 1;
-        GET_INT(m, "mesh", "vertices", 0, 4e9, r->n_vertices);
-        GET_INT(m, "mesh", "faces", 0, 4e9, r->n_faces);
+        PJ_GET_INT(m, "mesh", "vertices", 0, 4e9, r->n_vertices);
+        PJ_GET_INT(m, "mesh", "faces", 0, 4e9, r->n_faces);
     }
     if ((rc = pj_get_strings(root, "", "labels", SP_PROTO_MAX_LABELS, r->labels[0],
                           sizeof r->labels[0], &r->n_labels, err)) ||
@@ -389,34 +367,34 @@ static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_p
     if ((rc = pj_string(root, "", "server", 1, s->server, sizeof s->server, NULL, NULL, err)) ||
         (rc = pj_string(root, "", "version", 1, s->version, sizeof s->version, NULL, NULL, err)))
         return rc;
-    GET_INT(root, "", "protocol", 0, 1e9, s->protocol);
-    GET_INT(root, "", "pid", 0, 1e12, s->pid);
+    PJ_GET_INT(root, "", "protocol", 0, 1e9, s->protocol);
+    PJ_GET_INT(root, "", "pid", 0, 1e12, s->pid);
     if ((rc = get_d(root, "", "uptime_s", 0, BIG, &s->uptime_s, err)) ||
         (rc = pj_bool(root, "", "draining", 1, &s->draining, NULL, err)))
         return rc;
-    GET_INT(root, "", "workers", 0, 1e6, s->workers);
-    GET_INT(root, "", "omp_threads", 0, 1e6, s->omp_threads);
+    PJ_GET_INT(root, "", "workers", 0, 1e6, s->workers);
+    PJ_GET_INT(root, "", "omp_threads", 0, 1e6, s->omp_threads);
     if ((rc = get_obj(root, "", "queue", &q, err)))
         return rc;
-    GET_INT(q, "queue", "capacity", 0, 1e9, s->queue_capacity);
-    GET_INT(q, "queue", "queued", 0, 1e9, s->queued);
-    GET_INT(q, "queue", "running", 0, 1e9, s->running);
+    PJ_GET_INT(q, "queue", "capacity", 0, 1e9, s->queue_capacity);
+    PJ_GET_INT(q, "queue", "queued", 0, 1e9, s->queued);
+    PJ_GET_INT(q, "queue", "running", 0, 1e9, s->running);
     if ((rc = get_obj(root, "", "jobs", &j, err)))
         return rc;
-    GET_INT(j, "jobs", "received", 0, SP_PROTO_MAX_SEED, s->received);
-    GET_INT(j, "jobs", "accepted", 0, SP_PROTO_MAX_SEED, s->accepted);
-    GET_INT(j, "jobs", "done", 0, SP_PROTO_MAX_SEED, s->done);
-    GET_INT(j, "jobs", "failed", 0, SP_PROTO_MAX_SEED, s->failed);
-    GET_INT(j, "jobs", "rejected", 0, SP_PROTO_MAX_SEED, s->rejected);
-    GET_INT(j, "jobs", "busy", 0, SP_PROTO_MAX_SEED, s->busy);
-    GET_INT(j, "jobs", "cached", 0, SP_PROTO_MAX_SEED, s->cached);
-    GET_INT(j, "jobs", "canceled", 0, SP_PROTO_MAX_SEED, s->canceled);
-    GET_OPT_INT(j, "jobs", "timed_out", 0, SP_PROTO_MAX_SEED, s->timed_out);
-    GET_OPT_INT(j, "jobs", "replies_dropped", 0, SP_PROTO_MAX_SEED, s->replies_dropped);
-    GET_OPT_INT(j, "jobs", "pending_reply_bytes", 0, SP_PROTO_MAX_SEED, s->pending_reply_bytes);
+    PJ_GET_INT(j, "jobs", "received", 0, SP_PROTO_MAX_SEED, s->received);
+    PJ_GET_INT(j, "jobs", "accepted", 0, SP_PROTO_MAX_SEED, s->accepted);
+    PJ_GET_INT(j, "jobs", "done", 0, SP_PROTO_MAX_SEED, s->done);
+    PJ_GET_INT(j, "jobs", "failed", 0, SP_PROTO_MAX_SEED, s->failed);
+    PJ_GET_INT(j, "jobs", "rejected", 0, SP_PROTO_MAX_SEED, s->rejected);
+    PJ_GET_INT(j, "jobs", "busy", 0, SP_PROTO_MAX_SEED, s->busy);
+    PJ_GET_INT(j, "jobs", "cached", 0, SP_PROTO_MAX_SEED, s->cached);
+    PJ_GET_INT(j, "jobs", "canceled", 0, SP_PROTO_MAX_SEED, s->canceled);
+    PJ_GET_OPT_INT(j, "jobs", "timed_out", 0, SP_PROTO_MAX_SEED, s->timed_out);
+    PJ_GET_OPT_INT(j, "jobs", "replies_dropped", 0, SP_PROTO_MAX_SEED, s->replies_dropped);
+    PJ_GET_OPT_INT(j, "jobs", "pending_reply_bytes", 0, SP_PROTO_MAX_SEED, s->pending_reply_bytes);
     if ((rc = get_obj(root, "", "latency_ms", &l, err)))
         return rc;
-    GET_INT(l, "latency_ms", "count", 0, 1e9, s->latency_count);
+    PJ_GET_INT(l, "latency_ms", "count", 0, 1e9, s->latency_count);
     if ((rc = get_d(l, "latency_ms", "p50", 0, BIG, &s->p50_ms, err)) ||
         (rc = get_d(l, "latency_ms", "p90", 0, BIG, &s->p90_ms, err)) ||
         (rc = get_d(l, "latency_ms", "p99", 0, BIG, &s->p99_ms, err)) ||
@@ -427,10 +405,10 @@ static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_p
         (rc = pj_string(m, "models", "version", 1, s->models_version, sizeof s->models_version,
                         NULL, NULL, err)))
         return rc;
-    GET_INT(m, "models", "generation", 0, SP_PROTO_MAX_SEED, s->models_generation);
-    GET_INT(m, "models", "files", 0, 1e9, s->models_files);
-    GET_INT(m, "models", "templates", 0, 1e9, s->models_templates);
-    GET_INT(m, "models", "families", 0, 1e9, s->models_families);
+    PJ_GET_INT(m, "models", "generation", 0, SP_PROTO_MAX_SEED, s->models_generation);
+    PJ_GET_INT(m, "models", "files", 0, 1e9, s->models_files);
+    PJ_GET_INT(m, "models", "templates", 0, 1e9, s->models_templates);
+    PJ_GET_INT(m, "models", "families", 0, 1e9, s->models_families);
     if ((rc = get_d(m, "models", "loaded_at", 0, BIG, &s->models_loaded_at, err)))
         return rc;
     const cJSON *lr = cJSON_GetObjectItemCaseSensitive(m, "last_reload");
@@ -451,10 +429,10 @@ static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_p
     }
     if ((rc = get_obj(root, "", "limits", &lim, err)))
         return rc;
-    GET_INT(lim, "limits", "max_points", 0, SP_PROTO_MAX_SEED, s->max_points);
-    GET_INT(lim, "limits", "max_message_bytes", 0, SP_PROTO_MAX_SEED, s->max_message_bytes);
-    GET_INT(lim, "limits", "max_jobs_per_peer", 0, 1e9, s->max_jobs_per_peer);
-    GET_OPT_INT(lim, "limits", "max_job_memory", 0, SP_PROTO_MAX_SEED, s->max_job_memory);
+    PJ_GET_INT(lim, "limits", "max_points", 0, SP_PROTO_MAX_SEED, s->max_points);
+    PJ_GET_INT(lim, "limits", "max_message_bytes", 0, SP_PROTO_MAX_SEED, s->max_message_bytes);
+    PJ_GET_INT(lim, "limits", "max_jobs_per_peer", 0, 1e9, s->max_jobs_per_peer);
+    PJ_GET_OPT_INT(lim, "limits", "max_job_memory", 0, SP_PROTO_MAX_SEED, s->max_job_memory);
     if ((rc = get_d(lim, "limits", "reply_cache_s", 0, BIG, &s->reply_cache_s, err)) ||
         (rc = pj_number(lim, "limits", "job_deadline_s", 0, 0, BIG, &s->job_deadline_s, NULL,
                         err)) ||
@@ -462,8 +440,8 @@ static int decode_status_reply(const cJSON *root, sp_proto_status_reply *s, sp_p
                         err)) ||
         (rc = get_obj(root, "", "cache", &c, err)))
         return rc;
-    GET_INT(c, "cache", "entries", 0, SP_PROTO_MAX_SEED, s->cache_entries);
-    GET_INT(c, "cache", "bytes", 0, SP_PROTO_MAX_SEED, s->cache_bytes);
+    PJ_GET_INT(c, "cache", "entries", 0, SP_PROTO_MAX_SEED, s->cache_entries);
+    PJ_GET_INT(c, "cache", "bytes", 0, SP_PROTO_MAX_SEED, s->cache_bytes);
     int n_caps;
     if ((rc = pj_array(root, "", "capabilities", 1, 64, &caps, &n_caps, err)))
         return rc;

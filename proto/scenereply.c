@@ -172,15 +172,6 @@ int sp_proto_encode_scene_reply(const char *job, const sp_proto_scene_reply *r,
 
 /* ------------------------------------------------------------------ decoding */
 
-#define GET_INT(o, where, name, lo, hi, dst)                                        \
-    do {                                                                            \
-        double v_;                                                                  \
-        int rc_ = pj_integer((o), (where), (name), 1, (lo), (hi), &v_, NULL, err);  \
-        if (rc_)                                                                    \
-            return rc_;                                                             \
-        (dst) = v_;                                                                 \
-    } while (0)
-
 static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_proto_error *err)
 {
     char where[24], status[8];
@@ -191,8 +182,8 @@ static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_pro
     if (rc)
         return rc;
     o->ok = strcmp(status, "ok") == 0;
-    GET_INT(c, where, "points", 0, SP_PROTO_MAX_SEED, o->n_points);
-    GET_INT(c, where, "support_points", 0, SP_PROTO_MAX_SEED, o->n_support);
+    PJ_GET_INT(c, where, "points", 0, SP_PROTO_MAX_SEED, o->n_points);
+    PJ_GET_INT(c, where, "support_points", 0, SP_PROTO_MAX_SEED, o->n_support);
     if ((rc = pj_get_float(c, where, "yaw", &o->yaw, err)))
         return rc;
     if (!o->ok)
@@ -213,8 +204,8 @@ static int decode_object(const cJSON *c, int i, sp_proto_scene_object *o, sp_pro
     rt = cJSON_GetObjectItemCaseSensitive(c, "retrieved");
     if (cJSON_IsString(rt))
         snprintf(o->retrieved_shape, sizeof o->retrieved_shape, "%s", rt->valuestring);
-    GET_INT(f, "faces", "first", 0, 4e9, o->first_face);
-    GET_INT(f, "faces", "count", 0, 4e9, o->n_faces);
+    PJ_GET_INT(f, "faces", "first", 0, 4e9, o->first_face);
+    PJ_GET_INT(f, "faces", "count", 0, 4e9, o->n_faces);
     /* boxes: optional (daemons before issue 16 leave them out) */
     const cJSON *bs;
     if ((rc = pj_array(c, where, "boxes", 0, SP_PROTO_MAX_BOXES, &bs, &o->n_boxes, err)))
@@ -243,7 +234,7 @@ int sp_proto_scene_decode_reply(const cJSON *root, const sp_proto_frame *frames,
                                 sp_proto_scene_reply *r, sp_proto_error *err)
 {
     int rc;
-    GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
+    PJ_GET_INT(root, "", "points", 0, SP_PROTO_MAX_SEED, r->n_points);
     const cJSON *up, *objs, *m, *tm, *mo, *pl, *dis;
     if ((rc = pj_object(root, "", "up", 1, &up, err)))
         return rc;
@@ -261,7 +252,7 @@ int sp_proto_scene_decode_reply(const cJSON *root, const sp_proto_frame *frames,
             return rc;
         for (int k = 0; k < 3; k++)
             r->plane_normal[k] = (float)v[k];
-        GET_INT(pl, "up.plane", "inliers", 0, SP_PROTO_MAX_SEED, r->plane_inliers);
+        PJ_GET_INT(pl, "up.plane", "inliers", 0, SP_PROTO_MAX_SEED, r->plane_inliers);
     }
     dis = cJSON_GetObjectItemCaseSensitive(up, "disagreement_deg");
     if (cJSON_IsNumber(dis)) {
@@ -284,17 +275,17 @@ int sp_proto_scene_decode_reply(const cJSON *root, const sp_proto_frame *frames,
         return rc;
     if (m) {
         r->has_mesh = 1;
-        GET_INT(m, "mesh", "vertices", 0, 4e9, r->n_vertices);
-        GET_INT(m, "mesh", "faces", 0, 4e9, r->n_faces);
+        PJ_GET_INT(m, "mesh", "vertices", 0, 4e9, r->n_vertices);
+        PJ_GET_INT(m, "mesh", "faces", 0, 4e9, r->n_faces);
     }
-    GET_INT(root, "", "inferred", 0, 4e9, r->n_inferred);
+    PJ_GET_INT(root, "", "inferred", 0, 4e9, r->n_inferred);
     if ((rc = pj_get_strings(root, "", "mesh_labels", SP_PROTO_MAX_LABELS, r->mesh_labels[0],
                           sizeof r->mesh_labels[0], &r->n_mesh_labels, err)) ||
         (rc = pj_object(root, "", "models", 1, &mo, err)) ||
         (rc = pj_string(mo, "models", "version", 1, r->models.version, sizeof r->models.version,
                         NULL, NULL, err)))
         return rc;
-    GET_INT(mo, "models", "generation", 0, SP_PROTO_MAX_SEED, r->models.generation);
+    PJ_GET_INT(mo, "models", "generation", 0, SP_PROTO_MAX_SEED, r->models.generation);
     if ((rc = pj_object(root, "", "timings_ms", 1, &tm, err)) ||
         (rc = pj_number(tm, "timings_ms", "queue", 1, 0, BIG, &r->queue_ms, NULL, err)) ||
         (rc = pj_number(tm, "timings_ms", "total", 1, 0, BIG, &r->total_ms, NULL, err)))
