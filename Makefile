@@ -187,9 +187,11 @@ $(BUILD)/tools/%: $(BUILD)/tools/%.o $(TLIB) $(LIB)
 	$(CC) $(LDFLAGS) $< $(TLIB) $(LIB) $(LDLIBS) -o $@
 
 # The local tool checks its options with the protocol's decoder (proto/, cJSON only), so
-# it refuses what the daemon refuses, and writes its results through the daemon's mapping
-# of a result to a reply and the client's result folder writer (one result format).
-LOCAL_SHARED := $(BUILD)/daemon/resultreply.o $(BUILD)/client/resultdir.o $(BUILD)/client/numbers.o
+# it refuses what the daemon refuses, runs a request through the daemon's mapping of a
+# request to core's inputs, and writes its results through the daemon's mapping of a
+# result to a reply and the client's result folder writer (one result format).
+LOCAL_SHARED := $(BUILD)/daemon/requestmap.o $(BUILD)/daemon/resultreply.o \
+                $(BUILD)/client/resultdir.o $(BUILD)/client/numbers.o
 $(BUILD)/tools/scanparse-local.o: LAYER_INC = $(TOOLS_INC) -Idaemon -Iclient
 $(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(LOCAL_SHARED) $(PROTO_LIB) \
                                 $(TLIB) $(LIB)
@@ -494,8 +496,8 @@ FUZZ_LIB_SRC    := core/error.c core/fileio.c core/token.c core/textscan.c core/
                    core/meshio.c core/ply.c core/pointio.c core/geometry.c core/rng.c \
                    core/template.c core/lebuf.c core/clusterdb.c core/net.c core/netlayers.c \
                    core/nettrain.c core/netfile.c proto/proto.c proto/protojson.c \
-                   proto/request.c proto/reply.c proto/scenereply.c daemon/config.c \
-                   core/datadir.c daemon/log.c
+                   proto/request.c proto/reply.c proto/replydecode.c proto/scenereply.c \
+                   daemon/config.c core/datadir.c daemon/log.c
 FUZZ_LIB_OBJ    := $(FUZZ_LIB_SRC:%.c=$(FUZZ_BUILD)/obj/%.o)
 FUZZ_LIB        := $(FUZZ_BUILD)/libparsers.a
 FUZZ_BIN        := $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/fuzz_%)
