@@ -278,14 +278,8 @@ int main(int argc, char **argv)
     sp_cdb held;
     const sp_cdb *src;
     int exclude;
-    char warning[512];
-    if (sp_pf_held_out(models_dir, &db, path, &held, &src, &exclude, warning, sizeof warning,
-                       &err)) {
-        fprintf(stderr, "calibrate: %s\n", err.msg);
+    if (sp_pf_held_out("calibrate", models_dir, &db, path, &held, &src, &exclude))
         return 1;
-    }
-    if (warning[0])
-        fprintf(stderr, "calibrate: warning: %s\n", warning);
     int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
     sample *smp = calloc((size_t)src->n_shapes * (size_t)per_shape + (size_t)n_unknown + 1,
                          sizeof *smp);

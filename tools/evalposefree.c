@@ -32,6 +32,7 @@
 #include "pipeline.h"
 #include "posefree.h"
 #include "progress.h"
+#include "shapelist.h"
 
 #define BINS 10
 
@@ -111,37 +112,21 @@ static void print_row(const char *cond, const char *fam, const acc *a)
            a->seconds / n);
 }
 
-/* The mesh files (relative to the collection) of the first max shapes of family in
- * collection/collection.json, into files (max entries of 300 bytes), their count in *n. */
+/* The mesh files (relative to the collection) of the first max shapes of family in the
+ * collection (tools/lib/shapelist.h), into files (max entries of 300 bytes), their count in
+ * *n. */
 static int family_files(const char *collection, const char *family, int max, char (*files)[300],
                         int *n, sp_error *err)
 {
-    char path[1200];
-    snprintf(path, sizeof path, "%.1000s/collection.json", collection);
-    char *text = sp_read_file(path, (size_t)1 << 28, NULL, err);
-    if (!text)
-        return err->code;
-    cJSON *root = cJSON_Parse(text);
-    free(text);
-    const cJSON *shapes = cJSON_GetObjectItemCaseSensitive(root, "shapes");
-    int rc = 0, i = 0;
+    sp_shape_list list = {0};
+    int rc = sp_shape_list_read(collection, &list, err);
     *n = 0;
-    if (!cJSON_IsArray(shapes))
-        rc = sp_fail(err, SP_EFORMAT, "%s: no \"shapes\" array", path);
-    for (const cJSON *sh = rc ? NULL : shapes->child; sh && *n < max; sh = sh->next, i++) {
-        const cJSON *f = cJSON_GetObjectItemCaseSensitive(sh, "family"),
-                    *file = cJSON_GetObjectItemCaseSensitive(sh, "file");
-        if (!cJSON_IsString(f) || !cJSON_IsString(file) || strlen(file->valuestring) >= 300) {
-            rc = sp_fail(err, SP_EFORMAT, "%s: shape %d: needs a family and a file (under 300 bytes)",
-                         path, i);
-            break;
-        }
-        if (!strcmp(f->valuestring, family))
-            snprintf(files[(*n)++], 300, "%s", file->valuestring);
-    }
+    for (int i = 0; !rc && i < list.n && *n < max; i++)
+        if (!strcmp(list.e[i].family, family))
+            snprintf(files[(*n)++], 300, "%s", list.e[i].source);
     if (!rc && *n == 0)
-        rc = sp_fail(err, SP_EINVAL, "%s: no shapes of family %s", path, family);
-    cJSON_Delete(root);
+        rc = sp_fail(err, SP_EINVAL, "%s: no shapes of family %s", collection, family);
+    sp_shape_list_clear(&list);
     return rc;
 }
 
@@ -249,14 +234,8 @@ int main(int argc, char **argv)
     sp_cdb held;
     const sp_cdb *src;
     int exclude;
-    char warning[512];
-    if (sp_pf_held_out(models_dir, &db, path, &held, &src, &exclude, warning, sizeof warning,
-                       &err)) {
-        fprintf(stderr, "evalposefree: %s\n", err.msg);
+    if (sp_pf_held_out("evalposefree", models_dir, &db, path, &held, &src, &exclude))
         return 1;
-    }
-    if (warning[0])
-        fprintf(stderr, "evalposefree: warning: %s\n", warning);
     int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
     table *tables = calloc(PF_CONDITIONS + 1, sizeof *tables); /* + today's canonical */
     if (!pick || !tables)

@@ -490,14 +490,8 @@ int main(int argc, char **argv)
     }
     const sp_cdb *src;
     int exclude;
-    char warning[512];
-    if (sp_pf_held_out(models_dir, &db, db_path, &held, &src, &exclude, warning, sizeof warning,
-                       &err)) {
-        fprintf(stderr, "evalscenes: %s\n", err.msg);
+    if (sp_pf_held_out("evalscenes", models_dir, &db, db_path, &held, &src, &exclude))
         return 1;
-    }
-    if (warning[0])
-        fprintf(stderr, "evalscenes: warning: %s\n", warning);
     /* held-out picks: per floor family for the scenes, per yaw family for yaw */
     int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
     int *ypick = malloc(((size_t)src->n_shapes + 1) * sizeof *ypick), n_ypick = 0;

@@ -72,26 +72,29 @@ void sp_pf_condition(int c, uint64_t seed, sp_pf_transform *t)
     }
 }
 
-int sp_pf_held_out(const char *models_dir, const sp_cdb *db, const char *db_path, sp_cdb *held,
-                   const sp_cdb **src, int *exclude, char *warning, size_t cap, sp_error *err)
+int sp_pf_held_out(const char *tool, const char *models_dir, const sp_cdb *db,
+                   const char *db_path, sp_cdb *held, const sp_cdb **src, int *exclude)
 {
     sp_split_status split;
     sp_split_check(db, db_path, &split);
     sp_cdb_init(held);
-    warning[0] = 0;
     *src = db;
     *exclude = 1;
-    if (split.state == SP_SPLIT_BROKEN)
-        return sp_fail(err, SP_EINVAL, "refusing to evaluate: %s", split.message);
+    if (split.state == SP_SPLIT_BROKEN) {
+        fprintf(stderr, "%s: refusing to evaluate: %s\n", tool, split.message);
+        return -1;
+    }
     if (split.state == SP_SPLIT_UNKNOWN) {
-        snprintf(warning, cap, "%s", split.message);
+        fprintf(stderr, "%s: warning: %s\n", tool, split.message);
         return 0;
     }
     char path[1200];
     snprintf(path, sizeof path, "%.1000s/heldout.db", models_dir);
-    int rc = sp_cdb_read(path, held, err);
-    if (rc)
-        return rc;
+    sp_error err = {0};
+    if (sp_cdb_read(path, held, &err)) {
+        fprintf(stderr, "%s: %s (the held-out shapes of a clean split)\n", tool, err.msg);
+        return -1;
+    }
     *src = held;
     *exclude = 0;
     return 0;

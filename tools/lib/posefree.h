@@ -56,9 +56,10 @@ int sp_pf_shape_fold(const sp_catalogue *cat, const sp_cdb *db, const sp_cdb_sha
  * models_dir/heldout.db, read into held (initialised here; the caller clears it) and
  * *src = held, *exclude = 0: no database shape is to be left out of retrieval. Models older
  * than the split hold them in db itself: *src = db, *exclude = 1 (leave each one's own index
- * out), and warning says so. A database built with its test shapes is refused. */
-int sp_pf_held_out(const char *models_dir, const sp_cdb *db, const char *db_path, sp_cdb *held,
-                   const sp_cdb **src, int *exclude, char *warning, size_t cap, sp_error *err);
+ * out), with a warning on stderr under the tool's name. 0; -1 after saying on stderr why
+ * (a database built with its test shapes, an unreadable heldout.db). */
+int sp_pf_held_out(const char *tool, const char *models_dir, const sp_cdb *db,
+                   const char *db_path, sp_cdb *held, const sp_cdb **src, int *exclude);
 
 typedef struct {
     int ok;                 /* parsed */
