@@ -89,9 +89,11 @@ int sp_model_files_version(const char *dir, char out[SP_MODEL_VERSION_MAX], int 
     int full = access(path, F_OK) == 0, rc;
     if ((rc = list_json(dir, full ? "templates/" : "", &l, err)))
         goto done;
-    /* label_sources.json (where each family's labels come from) changes results like the rest */
-    static const char *const binaries[] = {"clusters.db", "net.weights", "label_sources.json"};
-    for (int i = 0; full && i < 3 && !rc; i++) {
+    /* label_sources.json (where each family's labels come from), sizes.json (units: auto)
+     * and calibration.json (confidence, match none) change results like the rest */
+    static const char *const binaries[] = {"clusters.db", "net.weights", "label_sources.json",
+                                           "sizes.json", "calibration.json"};
+    for (int i = 0; full && i < (int)(sizeof binaries / sizeof binaries[0]) && !rc; i++) {
         snprintf(path, sizeof path, "%.1000s/%s", dir, binaries[i]);
         if (access(path, F_OK) == 0)
             rc = names_add(&l, "", binaries[i], err);

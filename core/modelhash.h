@@ -16,7 +16,8 @@
 #define SP_MODEL_VERSION_MAX 40   /* "fnv1a64:" and 16 hex digits, NUL included, with room */
 
 /* dir is a model folder (templates/families.json inside: the files are templates/ *.json,
- * clusters.db, net.weights and label_sources.json when present) or a bare template folder (families.json
+ * clusters.db, net.weights, label_sources.json, sizes.json and calibration.json when
+ * present) or a bare template folder (families.json
  * inside: its *.json). The hash runs over (relative name, NUL, u64 size, bytes) of each
  * file, names sorted. out gets "fnv1a64:" and 16 hex digits; *n_files (may be NULL) the
  * number of files hashed. SP_EIO naming the file when one cannot be read. */

@@ -21,6 +21,7 @@
 
 #include "clusterdb.h"
 #include "fileio.h"
+#include "harness.h"
 #include "labelmap.h"
 #include "mesh.h"
 #include "meshio.h"
@@ -344,6 +345,19 @@ TEST(entry_model_version_changes_with_any_model_file_and_info_says_the_same)
     version_of(a, ta, sizeof ta);
     CHECK(ta[0] && strcmp(ta, va) != 0);
     snprintf(va, sizeof va, "%s", ta);
+    /* the confidence map and the size table change answers too: adding one changes it */
+    static const char *const results_files[] = {"calibration.json", "sizes.json"};
+    for (int i = 0; i < 2; i++) {
+        char from[PATH_MAX], to[PATH_MAX];
+        snprintf(from, sizeof from, "models/%s", results_files[i]);
+        snprintf(to, sizeof to, "%s/%s", a, results_files[i]);
+        if (access(from, R_OK))
+            continue;
+        REQUIRE(harness_copy_file(from, to) == 0);
+        version_of(a, ta, sizeof ta);
+        CHECK(ta[0] && strcmp(ta, va) != 0);
+        snprintf(va, sizeof va, "%s", ta);
+    }
     /* scanparse-models info prints the very same strings */
     info_version(a, ia, sizeof ia);
     info_version(b, ib, sizeof ib);
