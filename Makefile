@@ -56,19 +56,22 @@ RENDER_LIBS  := $(ZLIB_LIBS)
 #   tools  -> tools/lib, render, proto (the codec: scanparse-local checks requests with the
 #             daemon's decoder), core; tools/gen -> tools/lib, core
 #   bench  -> proto, core;  tests -> everything they test
-CORE_INC   := -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZLIB_CFLAGS)
+# core/ is one layer in sub-folders by the paper's sections (docs/ARCHITECTURE.md); its
+# headers are reached by name through one -I per sub-folder.
+CORE_I     := $(patsubst %/,-I%,$(sort $(dir $(wildcard core/*/*.h))))
+CORE_INC   := $(CORE_I) $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZLIB_CFLAGS)
 PROTO_INC  := -Iproto $(CJSON_CFLAGS) $(ZMQ_CFLAGS)
-RENDER_INC := -Irender -Icore $(CJSON_CFLAGS) $(ZLIB_CFLAGS)
-DAEMON_INC := -Idaemon -Iproto -Icore $(CJSON_CFLAGS) $(ZMQ_CFLAGS) $(EV_CFLAGS) $(SYSTEMD_CFLAGS)
-CLIENT_INC := -Iclient -Iproto -Irender -Icore $(CJSON_CFLAGS)
+RENDER_INC := -Irender $(CORE_I) $(CJSON_CFLAGS) $(ZLIB_CFLAGS)
+DAEMON_INC := -Idaemon -Iproto $(CORE_I) $(CJSON_CFLAGS) $(ZMQ_CFLAGS) $(EV_CFLAGS) $(SYSTEMD_CFLAGS)
+CLIENT_INC := -Iclient -Iproto -Irender $(CORE_I) $(CJSON_CFLAGS)
 BROKER_INC := -Ibroker -Idaemon -Iproto $(ZMQ_CFLAGS) $(SYSTEMD_CFLAGS) $(CJSON_CFLAGS)
-TLIB_INC   := -Itools/lib -Icore $(CJSON_CFLAGS)
-TOOLS_INC  := -Itools/lib -Irender -Iproto -Icore $(CJSON_CFLAGS)
-GEN_INC    := -Itools/gen -Itools/lib -Irender -Icore $(CJSON_CFLAGS)
-BENCH_INC  := -Iproto -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZMQ_CFLAGS)
-TESTS_INC  := -Itests -Idaemon -Iproto -Irender -Itools/lib -Icore $(CJSON_CFLAGS) $(BLAS_CFLAGS) \
+TLIB_INC   := -Itools/lib $(CORE_I) $(CJSON_CFLAGS)
+TOOLS_INC  := -Itools/lib -Irender -Iproto $(CORE_I) $(CJSON_CFLAGS)
+GEN_INC    := -Itools/gen -Itools/lib -Irender $(CORE_I) $(CJSON_CFLAGS)
+BENCH_INC  := -Iproto $(CORE_I) $(CJSON_CFLAGS) $(BLAS_CFLAGS) $(ZMQ_CFLAGS)
+TESTS_INC  := -Itests -Idaemon -Iproto -Irender -Itools/lib $(CORE_I) $(CJSON_CFLAGS) $(BLAS_CFLAGS) \
               $(ZMQ_CFLAGS)
-FUZZ_INC   := -Ifuzz -Idaemon -Iproto -Icore $(CJSON_CFLAGS)
+FUZZ_INC   := -Ifuzz -Idaemon -Iproto $(CORE_I) $(CJSON_CFLAGS)
 
 # The longer stem (tools/gen/, tests/reliability/) wins over the shorter (tools/, tests/).
 $(BUILD)/core/%.o:      LAYER_INC = $(CORE_INC)
@@ -100,7 +103,7 @@ LAYER_ALLOWED   := CORE:geometry.h CORE:pipeline.h PROTO:proto.h PROTO:client.h 
                    BENCH:pipeline.h
 
 # --- sources and objects ------------------------------------------------------------------
-CORE_SRC   := $(sort $(wildcard core/*.c))
+CORE_SRC   := $(sort $(wildcard core/*/*.c))
 PROTO_SRC  := $(sort $(wildcard proto/*.c))
 RENDER_SRC := $(sort $(wildcard render/*.c))
 DAEMON_SRC := $(sort $(wildcard daemon/*.c))
@@ -198,14 +201,14 @@ $(BUILD)/tools/scanparse-local: $(BUILD)/tools/scanparse-local.o $(LOCAL_SHARED)
 	$(CC) $(LDFLAGS) $< $(LOCAL_SHARED) $(PROTO_LIB) $(TLIB) $(LIB) $(LDLIBS) -o $@
 
 # Installed programs find installed models: the install prefix is compiled into
-# core/datadir.c (SCANPARSE_DATADIR overrides it at run time). A stamp holding the prefix
+# core/io/datadir.c (SCANPARSE_DATADIR overrides it at run time). A stamp holding the prefix
 # (rewritten when PREFIX changes, read when the Makefile is) rebuilds it then; a rule-made
 # stamp would not do, as .SECONDARY lets a missing prerequisite be.
 PREFIX_STAMP := $(BUILD)/.prefix
 $(shell mkdir -p $(BUILD) && [ "`cat $(PREFIX_STAMP) 2>/dev/null`" = "$(abspath $(PREFIX))" ] || \
     echo "$(abspath $(PREFIX))" > $(PREFIX_STAMP))
-$(BUILD)/core/datadir.o: CFLAGS += -DSP_DATADIR='"$(abspath $(PREFIX))/share/scanparse"'
-$(BUILD)/core/datadir.o: $(PREFIX_STAMP)
+$(BUILD)/core/io/datadir.o: CFLAGS += -DSP_DATADIR='"$(abspath $(PREFIX))/share/scanparse"'
+$(BUILD)/core/io/datadir.o: $(PREFIX_STAMP)
 
 # libscanparse-client: the protocol's codec and the ZeroMQ client (proto/) as a shared
 # library, with proto.h, client.h and keys.h and scanparse.pc, for programs of one's own
@@ -247,7 +250,7 @@ collection: $(GEN_DIR)/collection.json
 # MODELS=OUT writes the models there (the templates copied in) instead of models/; a
 # collection of one's own (COLLECTION=DIR) must name one, so the shipped models are never
 # overwritten by accident. DIR/labels.json maps the meshes' part names to the families'
-# (core/labelmap.h); buildmodels checks them, and the output folder, before any fitting.
+# (core/io/labelmap.h); buildmodels checks them, and the output folder, before any fitting.
 EPOCHS ?= 10
 MODELS ?= models
 OWN_MODELS := $(filter-out models models/ ./models,$(MODELS))
@@ -382,7 +385,7 @@ TSAN_TESTS ?= daemon_tcp daemon_ipc daemon_answers daemon_sighup daemon_sigterm 
 # TSan instruments ifunc resolvers too, and the energy kernel's target_clones resolvers run
 # before TSan is up (a crash at load): that one file is built uninstrumented there (pure
 # arithmetic on buffers its caller owns).
-build/tsan/core/energy.o: override SAN_FLAGS = -fno-omit-frame-pointer
+build/tsan/core/fitting/energy.o: override SAN_FLAGS = -fno-omit-frame-pointer
 test-tsan:
 	$(MAKE) BUILD=build/tsan OPT=-O1 SAN_FLAGS="-fsanitize=thread -fno-omit-frame-pointer" \
 	    build/tsan/tests/run_tests build/tsan/daemon/scanparsed build/tsan/client/scanparse \
@@ -492,12 +495,12 @@ FUZZ_CFLAGS     := -std=c11 -O1 -g $(WARN_FLAGS) -Wno-unknown-pragmas \
                    -D_POSIX_C_SOURCE=200809L $(FUZZ_INC) $(BLAS_CFLAGS) \
                    $(FUZZ_SAN) -fsanitize=fuzzer-no-link
 # The parsers and what they need (no OpenMP: the fitting code is not linked).
-FUZZ_LIB_SRC    := core/error.c core/fileio.c core/token.c core/textscan.c core/mesh.c \
-                   core/meshio.c core/ply.c core/pointio.c core/geometry.c core/rng.c \
-                   core/template.c core/lebuf.c core/clusterdb.c core/net.c core/netlayers.c \
-                   core/nettrain.c core/netfile.c proto/proto.c proto/protojson.c \
+FUZZ_LIB_SRC    := core/base/error.c core/io/fileio.c core/io/token.c core/io/textscan.c core/base/mesh.c \
+                   core/io/meshio.c core/io/ply.c core/io/pointio.c core/base/geometry.c core/base/rng.c \
+                   core/fitting/template.c core/io/lebuf.c core/collection/clusterdb.c core/classifier/net.c core/classifier/netlayers.c \
+                   core/classifier/nettrain.c core/classifier/netfile.c proto/proto.c proto/protojson.c \
                    proto/request.c proto/reply.c proto/replydecode.c proto/scenereply.c \
-                   daemon/config.c core/datadir.c daemon/log.c
+                   daemon/config.c core/io/datadir.c daemon/log.c
 FUZZ_LIB_OBJ    := $(FUZZ_LIB_SRC:%.c=$(FUZZ_BUILD)/obj/%.o)
 FUZZ_LIB        := $(FUZZ_BUILD)/libparsers.a
 FUZZ_BIN        := $(FUZZ_TARGETS:%=$(FUZZ_BUILD)/fuzz_%)
@@ -551,7 +554,7 @@ install: all $(GEN_DIR)/collection.json install-service
 	    $(DESTDIR)$(PREFIX)/share/man/man1 $(DESTDIR)$(PREFIX)/share/man/man8 \
 	    $(DESTDIR)$(PYTHON_SITE)/scanparse_client
 	install -m 644 $(LIB) $(DESTDIR)$(PREFIX)/lib/
-	install -m 644 core/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
+	install -m 644 core/*/*.h $(DESTDIR)$(PREFIX)/include/scanparse/
 	install -m 644 proto/proto.h proto/client.h proto/keys.h $(DESTDIR)$(PREFIX)/include/scanparse/
 	install -d $(DESTDIR)$(PREFIX)/lib/pkgconfig
 	install -m 755 $(CLIENT_SO) $(DESTDIR)$(PREFIX)/lib/
@@ -663,13 +666,13 @@ clean:
 # --- the energy kernel's flags, check-vector, the aarch64 cross build --------------------
 # The energy kernel is the hot loop: -O3 lets gcc vectorise it (-O2's cost model does
 # not); -fno-trapping-math lets it compute both sides of a select (no value changes, see
-# core/energy.c); -ffp-contract=off keeps every variant rounding as the scalar code does.
-$(BUILD)/core/energy.o: OPT = -O3
-$(BUILD)/core/energy.o: CFLAGS += -fno-trapping-math -ffp-contract=off
+# core/fitting/energy.c); -ffp-contract=off keeps every variant rounding as the scalar code does.
+$(BUILD)/core/fitting/energy.o: OPT = -O3
+$(BUILD)/core/fitting/energy.o: CFLAGS += -fno-trapping-math -ffp-contract=off
 # CMA-ES's eigensolver rotates contiguous rows: -O3 makes them vector code (no value
 # changes: no reassociation, and -std=c11 contracts no multiply-adds).
-$(BUILD)/core/cmaes.o: OPT = -O3
-# Core's CRC-32 is zlib's (core/clusterdb.c): everything that links core links zlib.
+$(BUILD)/core/fitting/cmaes.o: OPT = -O3
+# Core's CRC-32 is zlib's (core/collection/clusterdb.c): everything that links core links zlib.
 LDLIBS += $(ZLIB_LIBS)
 # bench_core times LAPACK's symmetric eigensolver (LAPACKE, liblapacke-dev) beside CMA-ES's.
 $(BUILD)/bench/bench_core: LDLIBS += -llapacke
@@ -683,7 +686,7 @@ CHECK_VECTOR_x86_64  := projection_baseline:xmm projection_avx2:ymm projection_a
 CHECK_VECTOR_aarch64 := projection_neon:neon
 CC_ARCH = $(firstword $(subst -, ,$(shell $(CC) -dumpmachine)))
 .PHONY: check-vector
-check-vector: $(BUILD)/core/energy.o
+check-vector: $(BUILD)/core/fitting/energy.o
 	tools/check-vector --objdump $(OBJDUMP) $< $(or $(CHECK_VECTOR_$(CC_ARCH)),none:none)
 
 # make test-aarch64: core and its tests cross-compiled for aarch64 with Debian's

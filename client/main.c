@@ -1,6 +1,6 @@
 /* scanparse - the command-line client of scanparsed: ping, status, fit and parse.
  *
- * Reads the point formats scanners write (core/pointio.h: PLY, PCD ascii / binary /
+ * Reads the point formats scanners write (core/io/pointio.h: PLY, PCD ascii / binary /
  * binary_compressed, XYZ, OBJ vertices), sends the job with the Lazy Pirate retries of
  * proto/client.h and writes what came back as files people open (the template as JSON,
  * labelled points as PLY, boxes and meshes as OBJ and PLY, the mesh also as glTF binary)
@@ -54,7 +54,7 @@ static void usage(FILE *f)
 "                            several files or a folder (its .ply .pcd .xyz .obj) each goes\n"
 "                            to OUT/<stem>/, then a summary table; exit status non-zero\n"
 "                            when any failed (the first failure's)\n"
-"  scene FILE --boxes B.json a whole sensor frame and its object boxes (core/scenefile.h):\n"
+"  scene FILE --boxes B.json a whole sensor frame and its object boxes (core/io/scenefile.h):\n"
 "                            writes scene.ply, scene.obj, objects.json [, completed.ply]\n"
 "                            options: --up x,y,z --yaw-unknown --complete --seed N --job ID\n"
 "  render DIR                draw a result folder (of parse, fit or scanparse-local) as PNG\n"

@@ -1,5 +1,5 @@
 /* scene.c - `scanparse scene FILE --boxes BOXES.json`: a whole sensor frame and its boxes
- * (core/scenefile.h) sent as one scene request; writes the merged scene as PLY and OBJ,
+ * (core/io/scenefile.h) sent as one scene request; writes the merged scene as PLY and OBJ,
  * the frame's points labelled by object, the completed scan (--complete) and one JSON
  * document with every object's result (the reply header). Exit codes as main.c's. */
 #include <errno.h>

@@ -52,7 +52,7 @@ void sp_job_cancel(sp_job *j)
  * parse and 7 MiB per object of a scene parsed beside others (each OpenMP thread's own
  * arena). */
 #define EST_PARSE_CLASSIFY ((size_t)4 << 20)
-/* A parse without a pose searches its frame first (core/framesearch.h): two dozen fields
+/* A parse without a pose searches its frame first (core/recovery/framesearch.h): two dozen fields
  * (6 MiB) and the classifier's activations for them a batch at a time; measured as above
  * (34 MiB peak for a 200,000-point parse, 18 MiB of it the search's). */
 #define EST_FRAME_SEARCH ((size_t)24 << 20)
@@ -114,7 +114,7 @@ static int code_of(int sp_code, int input_stage)
 }
 
 /* fit: one named template by CMA-ES, every input point labelled by its nearest box
- * (core/fitscan.h), its result as the reply. */
+ * (core/fitting/fitscan.h), its result as the reply. */
 static void run_fit(const sp_job_input *in, sp_job_output *out)
 {
     const sp_proto_request *req = in->req;
@@ -185,7 +185,7 @@ done:
     free(r);
 }
 
-/* parse: the recovery call (core/pipeline.h) on the worker, its result as the reply. */
+/* parse: the recovery call (core/recovery/pipeline.h) on the worker, its result as the reply. */
 static void run_parse(const sp_job_input *in, sp_job_output *out)
 {
     const sp_proto_request *req = in->req;
@@ -229,7 +229,7 @@ done:
     free(r);
 }
 
-/* scene: every box of a frame (core/scene.h), objects on this worker's OpenMP threads. */
+/* scene: every box of a frame (core/recovery/scene.h), objects on this worker's OpenMP threads. */
 static void run_scene(const sp_job_input *in, sp_job_output *out)
 {
     const sp_proto_request *req = in->req;

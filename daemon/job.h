@@ -8,8 +8,8 @@
  *
  * The job function is where each request type's library call goes, its result mapped to
  * the reply and its error code through one mapping (job.c code_of): `fit` is the one call
- * sp_fit_scan (core/fitscan.h: the fit of the named template and every point's label),
- * `parse` sp_parse (core/pipeline.h), `scene` sp_scene_parse (core/scene.h). A model set without
+ * sp_fit_scan (core/fitting/fitscan.h: the fit of the named template and every point's label),
+ * `parse` sp_parse (core/recovery/pipeline.h), `scene` sp_scene_parse (core/recovery/scene.h). A model set without
  * recovery models (a bare template folder) has parse answered `unavailable` at admission. */
 #ifndef SP_DAEMON_JOB_H
 #define SP_DAEMON_JOB_H
@@ -83,7 +83,7 @@ typedef struct sp_job {
 } sp_job;
 
 /* Tells a running job to stop: sets the atomic flag the optimiser polls once per
- * generation (core/cmaes.h). Called by the loop thread for a cancel request, the drain
+ * generation (core/fitting/cmaes.h). Called by the loop thread for a cancel request, the drain
  * deadline and the job's own deadline. */
 void sp_job_cancel(sp_job *j);
 

@@ -29,7 +29,7 @@ int sp_modelset_load(const char *root, const char *collection, unsigned long gen
         return sp_fail(err, SP_ELIMIT, "model folder path over %zu characters", sizeof m->dir);
     }
     strcpy(m->dir, root);
-    /* The content hash of every model file (core/modelhash.h) before loading, against the
+    /* The content hash of every model file (core/io/modelhash.h) before loading, against the
      * one taken after: when they differ the files changed during the load, which fails, so
      * a version always names what was loaded. A model folder's is core's own (sp_models
      * takes it after loading); a bare template folder's (its *.json) is taken here. */

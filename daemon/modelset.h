@@ -2,7 +2,7 @@
  * with its generation and reference count.
  *
  * A model folder as `make models` builds it (templates/, clusters.db, net.weights) is
- * core's model set (core/models.h: it loads the files, holds the catalogue and names the
+ * core's model set (core/recovery/models.h: it loads the files, holds the catalogue and names the
  * content in one version string); a bare template folder (families.json inside) gives a
  * catalogue alone, which serves fit requests, and parse then answers `unavailable`.
  * Owns: sp_modelset and its reference count, core's set (recovery) or the bare
@@ -22,7 +22,7 @@ typedef struct {
     unsigned long generation;  /* 1 for the set loaded at start, +1 per successful reload */
     char dir[1024];
     char version[40];          /* "fnv1a64:" and 16 hex digits over every model file's
-                                  content (core/modelhash.h) */
+                                  content (core/io/modelhash.h) */
     int n_files;
     double loaded_at;          /* Unix time */
     const sp_catalogue *catalogue; /* the templates: recovery's own, or bare */

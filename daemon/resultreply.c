@@ -6,7 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* What the parse found of the scan's frame (core/frame.h) and how sure it is. */
+/* What the parse found of the scan's frame (core/recovery/frame.h) and how sure it is. */
 static void copy_frame_and_confidence(const sp_parse_result *res, sp_proto_parse_reply *r)
 {
     r->has_frame = 1;

@@ -1,4 +1,4 @@
-/* fuzz_clusterdb - the cluster database loader (core/clusterdb.c, the SPCDB format of
+/* fuzz_clusterdb - the cluster database loader (core/collection/clusterdb.c, the SPCDB format of
  * models/README.md) on arbitrary bytes. The file ends in a CRC-32 of what precedes it, so
  * almost every mutation would stop at the checksum: the harness rewrites the last four
  * bytes to the right checksum before reading, which sends the fuzzer into the decoder

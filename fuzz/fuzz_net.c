@@ -1,4 +1,4 @@
-/* fuzz_net - the network weights loader (core/netfile.c, the SPNET format of models/README.md)
+/* fuzz_net - the network weights loader (core/classifier/netfile.c, the SPNET format of models/README.md)
  * on arbitrary bytes. The checksum is checked last (a mismatch only adds a note to an
  * earlier error), so mutations reach every check before it without help. A net that loads
  * must answer its shape queries; any sanitizer report aborts. */

@@ -1,5 +1,5 @@
-/* fuzz_obj - the OBJ mesh reader (core/meshio.c) on arbitrary bytes, through the in-memory entry point (the same code as
- * a file read), and the OBJ point reader (core/pointio.c: its `v` lines). A mesh that reads must be valid: every face index below the vertex
+/* fuzz_obj - the OBJ mesh reader (core/io/meshio.c) on arbitrary bytes, through the in-memory entry point (the same code as
+ * a file read), and the OBJ point reader (core/io/pointio.c: its `v` lines). A mesh that reads must be valid: every face index below the vertex
  * count, every face label a label of the mesh or none; anything else aborts, as does any
  * sanitizer report. */
 #include <stdint.h>

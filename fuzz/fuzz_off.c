@@ -1,4 +1,4 @@
-/* fuzz_off - the OFF mesh reader (core/meshio.c: OFF, COFF, NOFF, CNOFF) on arbitrary bytes, through the in-memory entry point (the same code as
+/* fuzz_off - the OFF mesh reader (core/io/meshio.c: OFF, COFF, NOFF, CNOFF) on arbitrary bytes, through the in-memory entry point (the same code as
  * a file read). A mesh that reads must be valid: every face index below the vertex
  * count, every face label a label of the mesh or none; anything else aborts, as does any
  * sanitizer report. */

@@ -1,4 +1,4 @@
-/* fuzz_pcd - the PCD point reader (core/pointio.c: ascii, binary, binary_compressed) on arbitrary bytes, through the in-memory entry point
+/* fuzz_pcd - the PCD point reader (core/io/pointio.c: ascii, binary, binary_compressed) on arbitrary bytes, through the in-memory entry point
  * (the same code as a file read). A read that succeeds must give a consistent cloud:
  * n <= n_file, finite coordinates; anything else aborts, as does any sanitizer report. */
 #include <math.h>

@@ -1,4 +1,4 @@
-/* fuzz_ply - the one PLY codec (core/meshio.c: ascii, binary little and big endian) on
+/* fuzz_ply - the one PLY codec (core/io/meshio.c: ascii, binary little and big endian) on
  * arbitrary bytes, through both of its users' in-memory entry points: the point reader
  * (pointio, NaN allowed) and the mesh reader (faces, labels). A mesh that reads must be
  * valid: every face index below the vertex count, every face label a label of the mesh or

@@ -1,4 +1,4 @@
-/* fuzz_template - the template loader (core/template.c: JSON text, then every rule of
+/* fuzz_template - the template loader (core/fitting/template.c: JSON text, then every rule of
  * models/templates/README.md) on arbitrary bytes. A template that loads is promised valid
  * (template.h): its start vector, lowest and highest parameter vectors must instantiate to
  * finite boxes, and normalising the start must not fail; anything else aborts, as does

@@ -1,4 +1,4 @@
-/* fuzz_xyz - the XYZ text point reader (core/pointio.c) on arbitrary bytes, through the in-memory entry point
+/* fuzz_xyz - the XYZ text point reader (core/io/pointio.c) on arbitrary bytes, through the in-memory entry point
  * (the same code as a file read). A read that succeeds must give a consistent cloud:
  * n <= n_file, finite coordinates; anything else aborts, as does any sanitizer report. */
 #include <math.h>

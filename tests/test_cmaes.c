@@ -1,5 +1,5 @@
-/* test_cmaes.c - acceptance tests of the CMA-ES optimiser (core/cmaes) and the seeded
- * generator it samples with (core/rng).
+/* test_cmaes.c - acceptance tests of the CMA-ES optimiser (core/fitting/cmaes) and the seeded
+ * generator it samples with (core/base/rng).
  *
  * The evaluation-count tests compare against the reference of DESIGN.md section 4:
  * median evaluations to reach f < 1e-8 over 11 seeds, default population, sigma0 = 0.5,

@@ -1,4 +1,4 @@
-/* sp_fit_scan: the fit request as one library call (core/fitscan.h): the same fit as
+/* sp_fit_scan: the fit request as one library call (core/fitting/fitscan.h): the same fit as
  * sp_fit, every point labelled by its nearest box, and whose fault a failure is. */
 #include <stdlib.h>
 #include <string.h>

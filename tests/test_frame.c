@@ -1,4 +1,4 @@
-/* Frames without a pose (core/frame.h, issue 13): names of ups and units, up candidates
+/* Frames without a pose (core/recovery/frame.h, issue 13): names of ups and units, up candidates
  * and footprint yaw of synthetic scans with a known up, yaw and scale, poses, the
  * protocol's new fields, and the shipped PCN scans in other frames. */
 #include <math.h>

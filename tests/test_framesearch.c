@@ -1,4 +1,4 @@
-/* The frame search (core/framesearch.h) and the model set's calibration (core/models.h):
+/* The frame search (core/recovery/framesearch.h) and the model set's calibration (core/recovery/models.h):
  * the turn score's directions, the calibration file's validation, loading without it, a
  * frame search that gives the same frame twice, and the evaluation's symmetry of a shape. */
 #include <limits.h>

@@ -3,7 +3,7 @@
  * build folder of this runner, or $SP_GEN_BIN; skipped when it is not built) into a
  * scratch folder and check what it wrote: collection.json against
  * models/templates (families, labels, template names), every mesh read back with
- * core/meshio (closed, labelled, on the floor, centred, of a realistic size), determinism,
+ * core/io/meshio (closed, labelled, on the floor, centred, of a realistic size), determinism,
  * the contact sheet's PNG header, and the argument errors. */
 #include <cJSON.h>
 #include <limits.h>

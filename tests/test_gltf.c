@@ -1,4 +1,4 @@
-/* test_gltf.c - the glTF binary writer (core/gltf.h) read back by an independent reader
+/* test_gltf.c - the glTF binary writer (core/io/gltf.h) read back by an independent reader
  * here: the GLB header and chunks, the JSON (cJSON), and per part the node name, the
  * vertex and triangle counts, the positions (mapped back by the stored transform) and the
  * accessor bounds. Where Khronos' glTF validator is installed (`make gltf-validator` puts

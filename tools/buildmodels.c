@@ -16,7 +16,7 @@
  * by a hash of the id) never enter the cluster database: they are fitted into FILE of
  * --held-out (default heldout.db beside --out) with the same starts, so the evaluators know
  * their true structure, but they are no cluster's member, no start's mean and never
- * retrieved. Both files carry metadata (JSON, core/clusterdb.h) naming the rule, the ratio,
+ * retrieved. Both files carry metadata (JSON, core/collection/clusterdb.h) naming the rule, the ratio,
  * the held-out count and a digest of the held-out ids, so `make eval` can refuse a
  * database that holds its test shapes. --no-split puts every shape in the database (the
  * metadata then says so, and the evaluators call such models contaminated).

@@ -9,11 +9,11 @@
  *                [--results DIR] [--choose-labels FILE]
  *
  * Labels from the retrieved mesh: every scan's points are scored with the labels of each
- * source (boxes, mesh, fused; core/label.h), split by sp_dataset_eval_half into a validation
+ * source (boxes, mesh, fused; core/recovery/label.h), split by sp_dataset_eval_half into a validation
  * half and a test half of the held-out shapes; "label_sources" in the report has the part
  * IoU of each source per family on each half and the source that wins each family on the
  * validation half (ties to the simpler: boxes, then mesh, then fused). --choose-labels FILE
- * writes that choice as models/label_sources.json (core/pipeline.h) with the validation figures.
+ * writes that choice as models/label_sources.json (core/recovery/pipeline.h) with the validation figures.
  *
  * --results DIR keeps the main method's result of every scan as a result folder
  * (tools/lib/results.h) in DIR/<family>/<shape>/, with eval.json beside it (chamfer, part

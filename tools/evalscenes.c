@@ -7,14 +7,14 @@
  * Scenes. Held-out shapes (tools/lib/dataset.h's split) of the floor families (chair, sofa,
  * bench, table, desk, dresser, lamp), three per scene, each turned by a random yaw and set
  * in a row on a floor (a 12 x 12 m quad), are scanned from one viewpoint by the virtual
- * Kinect (core/scan.h, 640 x 480, its default noise and artefacts) into an organised frame
+ * Kinect (core/base/scan.h, 640 x 480, its default noise and artefacts) into an organised frame
  * in the camera's coordinates (x right, y down, z forward; NaN where a ray saw nothing).
- * The scene call (core/scene.h) gets the frame, no up (it is estimated) and, in turn, the
+ * The scene call (core/recovery/scene.h) gets the frame, no up (it is estimated) and, in turn, the
  * true boxes (each shape's bounding box in its own frame, placed and turned as the shape)
  * and the boxes jittered by 10% in each size and 10 degrees in yaw (random signs). Beside
  * them, each object parsed one by one (sp_parse) on exactly its own scan points with its
  * true pose: what the scene's box selection, up estimate and overlaps cost. Per object:
- * family accuracy (the result's family), part IoU of its points (core/label.h) and Chamfer
+ * family accuracy (the result's family), part IoU of its points (core/recovery/label.h) and Chamfer
  * of its recovered mesh to the true one (mean squared distance both ways over the true
  * diagonal squared, as evalrecovery). Retrieval leaves the scanned shape out.
  *

@@ -19,7 +19,7 @@
  *                   [--collection DIR] [--up x,y,z] [--yaw-unknown] [--complete]
  *                   [--seed S] [--threads N]
  *
- * A whole sensor frame (core/scene.h) with the boxes of core/scenefile.h, checked as the
+ * A whole sensor frame (core/recovery/scene.h) with the boxes of core/io/scenefile.h, checked as the
  * daemon checks a scene request: writes DIR/scene.ply and scene.obj (the merged scene),
  * objects.json (per object), frame.ply (the frame's points coloured by object) and, with
  * --complete, completed.ply. */
@@ -114,7 +114,7 @@ static void usage(FILE *f)
                "Writes DIR/template.json, points.ply, mesh.obj, mesh.ply and mesh.glb;\n"
                "`scanparse render DIR` draws them. Exit status: 0 done, 1 failed, 2 bad usage.\n"
                "\n"
-               "scene: a whole sensor frame and its object boxes (core/scene.h, core/scenefile.h:\n"
+               "scene: a whole sensor frame and its object boxes (core/recovery/scene.h, core/io/scenefile.h:\n"
                "\"yaw\" in radians or \"yaw_deg\" in degrees); writes DIR/objects.json, scene.ply,\n"
                "scene.obj, frame.ply [, completed.ply]. --threads N: objects at once, 0 (OpenMP's\n"
                "default) .. 1024.\n", SP_PROTO_MAX_TOP_K, SP_PROTO_MAX_FIT_POINTS);

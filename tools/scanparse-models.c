@@ -4,7 +4,7 @@
  *   scanparse-models info DIR [--json]
  *   scanparse-models convert SRC OUT [--units m|cm|mm|in] [--up AXIS] [--front AXIS]
  *
- * Prints the folder's version (core/modelhash.h: the very string a daemon serving DIR
+ * Prints the folder's version (core/io/modelhash.h: the very string a daemon serving DIR
  * reports in status and in every reply's models.version), its families and their part
  * labels, its templates with the families they serve, their parameter and cluster counts
  * and the shapes each fits best (clusters.db), the database's seed and the collection

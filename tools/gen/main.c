@@ -5,7 +5,7 @@
  *                 [--sheet-tile PX] [--list-styles]
  *
  * writes DIR/<family>/<family>_<index>.<ext> (part labels as OBJ groups or PLY face
- * labels, core/meshio) and DIR/collection.json, one entry per shape. A shape depends only
+ * labels, core/io/meshio) and DIR/collection.json, one entry per shape. A shape depends only
  * on (family, index, seed): the same whatever --per-family or --families say. Shapes are
  * built and written in parallel (OpenMP); collection.json lists them in family, then index
  * order. */

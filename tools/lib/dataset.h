@@ -7,7 +7,7 @@
  *   8 bytes magic "SPDS\r\n\032\n", u32 version (1), u32 R (grid side), u32 N (samples),
  *   u32 K (classes), u64 seed; then N records: u32 shape, u32 scan, u32 class, u8 split
  *   (0 train, 1 test), then R^3 int8: round(127 * channel 0 of sp_field_build), whose sign
- *   carries channel 1 (known where >= 0, unknown where < 0; see core/field.h).
+ *   carries channel 1 (known where >= 0, unknown where < 0; see core/classifier/field.h).
  *
  * Owns: sp_dataset and its buffers. */
 #ifndef SP_DATASET_H
@@ -38,7 +38,7 @@ int sp_dataset_alloc(sp_dataset *d, int resolution, int n, int n_classes, uint64
 int sp_dataset_write(const sp_dataset *d, const char *path, sp_error *err);
 int sp_dataset_read(const char *path, sp_dataset *d, sp_error *err);
 
-/* Quantises a 2-channel field (core/field.h layout) into sample i. */
+/* Quantises a 2-channel field (core/classifier/field.h layout) into sample i. */
 void sp_dataset_put_field(sp_dataset *d, int i, const float *field);
 
 /* Expands sample i into the network's 2-channel input (2 * R^3 floats). */

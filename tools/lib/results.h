@@ -2,7 +2,7 @@
  * candidates, retrieved shape, timings), points.ply (the scan with a part label, a part
  * instance (`part`: the template node, named in `comment part` lines) and a colour per
  * point), mesh.obj and mesh.ply (the deformed retrieved mesh, parts as groups / face
- * labels) and mesh.glb (the same as glTF binary in the object's frame, core/gltf.h).
+ * labels) and mesh.glb (the same as glTF binary in the object's frame, core/io/gltf.h).
  * Written by scanparse-local and the evaluators; `scanparse render DIR` draws them.
  *
  * Owns: nothing. */

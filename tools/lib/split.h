@@ -1,7 +1,7 @@
 /* split.h - whether a model set keeps its evaluation shapes out: what the evaluators check
  * before they measure anything (DESIGN.md 9, issue 15).
  *
- * A cluster database written by tools/buildmodels carries metadata (core/clusterdb.h) with
+ * A cluster database written by tools/buildmodels carries metadata (core/collection/clusterdb.h) with
  * the split: the rule (tools/lib/dataset.c sp_dataset_split_of), the ratio, the held-out
  * count and a digest of the held-out ids; its shapes are the training side only, and the
  * held-out ones are in a file beside it (heldout.db). Older databases (version 1, the

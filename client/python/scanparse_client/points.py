@@ -1,4 +1,4 @@
-"""Point files with numpy alone, read as the C tools read them (core/pointio.c):
+"""Point files with numpy alone, read as the C tools read them (core/io/pointio.c):
 
 - PLY: ascii, binary_little_endian and binary_big_endian; the vertex element's x, y, z
   (any numeric type), other elements and properties skipped (lists included);
@@ -321,7 +321,7 @@ def _read_pcd(path, data):
 
 def write_ply(path, xyz, labels=None, names=(), rgb=None, faces=None, face_labels=None,
               parts=None, part_names=()):
-    """Binary little-endian PLY as core/meshio.c writes it: x y z float, red green blue
+    """Binary little-endian PLY as core/io/meshio.c writes it: x y z float, red green blue
     uchar and label int per vertex (a `comment label I NAME` line per name), then, when
     parts are given, a part int per vertex (a `comment part I NODE` line per part name: the
     part instance, an index into the template's boxes), and faces (vertex_indices, label)
@@ -368,7 +368,7 @@ def write_ply(path, xyz, labels=None, names=(), rgb=None, faces=None, face_label
 
 
 def write_pcd(path, xyz, labels=None):
-    """Binary PCD 0.7 as core/pointio.c writes it: x y z float, rgb packed in a float
+    """Binary PCD 0.7 as core/io/pointio.c writes it: x y z float, rgb packed in a float
     (the part colours of the labels)."""
     xyz = np.asarray(xyz, dtype="<f4").reshape(-1, 3)
     n = xyz.shape[0]
@@ -402,7 +402,7 @@ def label_colours(labels):
 
 
 def write_obj(path, vertices, faces, face_labels=None, names=()):
-    """OBJ as core/meshio.c writes it: v lines, then faces grouped by label (g NAME)."""
+    """OBJ as core/io/meshio.c writes it: v lines, then faces grouped by label (g NAME)."""
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     fl = np.full(len(f), -1) if face_labels is None else np.asarray(face_labels)

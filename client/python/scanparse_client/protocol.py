@@ -255,7 +255,7 @@ SCENE_OPTIONS = {"yaw_unknown": bool, "yaw_hypotheses": (1, 12), "complete": boo
 
 def scene_request(job, points, boxes, up=None, width=None, height=None, **options):
     """A whole frame (NaN rows kept: no depth) and its boxes: dicts {centre, size, yaw
-    (radians) or yaw_deg, family} (what core/scenefile.h reads) or 7-number rows."""
+    (radians) or yaw_deg, family} (what core/io/scenefile.h reads) or 7-number rows."""
     n, frame = points_frame(points, keep_nan=True)
     if isinstance(boxes, dict) and "boxes" in boxes:  # a whole boxes.json document
         up = boxes.get("up", up) if up is None else up

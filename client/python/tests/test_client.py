@@ -367,7 +367,7 @@ class ParseDaemonTest(unittest.TestCase):
 
 
 class ReadersMatchTheCReaderTest(unittest.TestCase):
-    """The Python readers (numpy alone) against the C reader (core/pointio.c): the C
+    """The Python readers (numpy alone) against the C reader (core/io/pointio.c): the C
     client reads the file and sends it; the points of its labels.ply are what it read."""
 
     @classmethod

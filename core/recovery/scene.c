@@ -281,7 +281,7 @@ static int select_points(const sp_scene_input *in, const sp_scene_result *sr,
 }
 
 /* The yaw (mod 90 degrees) of the smallest-area rectangle around the points seen from
- * above: core/frame.h's, the same as a pose-free parse uses. */
+ * above: core/recovery/frame.h's, the same as a pose-free parse uses. */
 static float footprint_yaw(const float level[9], const float *xyz, size_t n)
 {
     return sp_frame_footprint_yaw(level, xyz, n);

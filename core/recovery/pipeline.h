@@ -3,7 +3,7 @@
  * retrieved from the collection and deformed onto the fit.
  *
  * Owns: sp_parse_result (everything a parse returns, owned by the result); the model set
- * it reads is core/models.h's.
+ * it reads is core/recovery/models.h's.
  * Promises: sp_parse reads the models and the scan, writes only the result and the error;
  * results are given in the caller's frame; no printing, no static state. */
 #ifndef SP_PIPELINE_H
@@ -27,7 +27,7 @@
 /* A scan. pose (when has_pose) maps the caller's frame into the canonical object frame
  * (+Y up, front +Z, resting on y = 0): p_canonical = pose * p (4x4, row-major, affine).
  * sp_pose_from_box builds it from an oriented box (centre, size, yaw about +Y). Without a
- * pose the frame is estimated (core/frame.h; sp_parse_options.frame), about the caller's
+ * pose the frame is estimated (core/recovery/frame.h; sp_parse_options.frame), about the caller's
  * up when has_up. */
 typedef struct {
     const float *xyz;
@@ -161,7 +161,7 @@ typedef struct {
     /* what the confidence and match are computed from (tools/calibrate fits its maps on
        them): the classifier's top cluster probability, the answered family's probability
        less the next family's, log10 of the fit's energy, the fit's unsupported share, the
-       retrieved shape's distance in parameter space (core/retrieve.h), and how far (log)
+       retrieved shape's distance in parameter space (core/recovery/retrieve.h), and how far (log)
        the scan's size lies outside the answered family's collection sizes, and the frame
        search's up margin (clipped to 0..3; 0.95, neutral, where no up was searched) */
     double features[7];

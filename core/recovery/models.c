@@ -125,7 +125,7 @@ static int load_sizes(sp_models *m, const char *dir, sp_error *err)
     int rc = optional_file(dir, "sizes.json", path, sizeof path, &present, err);
     if (rc || !present)
         return rc;
-    /* the one reader of sizes.json (core/collection.h); a family it does not list keeps
+    /* the one reader of sizes.json (core/collection/collection.h); a family it does not list keeps
      * the database's range */
     double lo[SP_CATALOGUE_MAX_FAMILIES], hi[SP_CATALOGUE_MAX_FAMILIES];
     if ((rc = sp_sizes_read(path, &m->catalogue, lo, hi, err)))

@@ -5,14 +5,14 @@
  * of a scan (sp_frame_candidates) and the poses built from an (up, yaw, scale) hypothesis.
  * Promises: pure functions of their arguments; no allocation beyond scratch freed before
  * return, no static mutable state, no I/O. Choosing among the hypotheses needs the
- * classifier and the fitter and is sp_parse's (core/pipeline.c): this module proposes,
+ * classifier and the fitter and is sp_parse's (core/recovery/pipeline.c): this module proposes,
  * the method decides.
  *
  * Up candidates. A given up (a vector, or a name: `+y`, `+z` for ROS REP-103 frames,
  * `camera` for an optical frame, +Y down and +Z forward, that is up = -Y) is the only
  * candidate. Otherwise the six signed axes of the caller's frame, then the scan's own axes
  * where they differ from those by more than 10 degrees: the normal of its dominant plane (RANSAC,
- * core/updir, any orientation: a seat, a top, a side, a floor), then, in the plane at
+ * core/recovery/updir, any orientation: a seat, a top, a side, a floor), then, in the plane at
  * right angles to it, the sides of the smallest rectangle around the points seen along
  * that normal; these three axes, both ways, are six candidates. The principal axes of the
  * points' covariance add theirs where they differ from those by more than 15 degrees (a

@@ -6,11 +6,11 @@
  * side by side (the daemon's workers, a scene's boxes). Promises: a model set that loaded
  * is consistent (every cluster's template is in the catalogue with its parameter count;
  * the classifier has one output per cluster); the version string is the content hash of
- * the folder's files as stored (core/modelhash.h), so two daemons report the same version
+ * the folder's files as stored (core/io/modelhash.h), so two daemons report the same version
  * exactly when they serve the same bytes.
  *
  * The first part is the public interface. The second, the struct and the model queries,
- * is core's own: sp_parse (core/pipeline.c) and the frame search (core/framesearch.c)
+ * is core's own: sp_parse (core/recovery/pipeline.c) and the frame search (core/recovery/framesearch.c)
  * read them; other layers use the functions of the first part only. */
 #ifndef SP_MODELS_H
 #define SP_MODELS_H
@@ -37,7 +37,7 @@ sp_models *sp_models_load(const char *dir, const char *collection, sp_error *err
 sp_models *sp_models_load_uncalibrated(const char *dir, const char *collection, sp_error *err);
 void sp_models_destroy(sp_models **m);
 
-/* The folder's content hash, "fnv1a64:" and 16 hex digits (core/modelhash.h): what a
+/* The folder's content hash, "fnv1a64:" and 16 hex digits (core/io/modelhash.h): what a
  * daemon reports as its models' version. */
 const char *sp_models_version(const sp_models *m);
 const sp_catalogue *sp_models_catalogue(const sp_models *m);

@@ -641,7 +641,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
             goto done;
         /* between turns of the same points the frame search's turn score decides, on the
          * full fit (the selection score's support term favours whichever turn hides more
-         * of the template; core/scene.h) */
+         * of the template; core/recovery/scene.h) */
         double weighed = 0;
         if (n_choices > 1) {
             const sp_template *ct = &m->catalogue.templates[cands[best_cand].template_index];

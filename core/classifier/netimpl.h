@@ -2,7 +2,7 @@
  * else: the layer table and the sp_net and sp_net_train structs, the layer kernels
  * (netlayers.c) that inference (net.c) and training (nettrain.c) both run, and what the
  * weights file (netfile.c) needs of the architecture (net.c). net.h is the public face;
- * nothing outside core/net*.c includes this header.
+ * nothing outside core/classifier/net*.c includes this header.
  *
  * Owns: the definitions of struct sp_net and struct sp_net_train (whose memory each file's
  * constructor documents) and the internal layout [C][batch][voxels] of activations. */

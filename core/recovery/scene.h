@@ -13,7 +13,7 @@
  * Frames. The scene frame is the sensor's: points as the sensor gave them (organised or
  * not, NaN for missing depth), the sensor at `sensor` (default the origin). up is a
  * direction in that frame; given, or estimated from the dominant horizontal support plane
- * (core/updir.h) and reported. The level frame has y = up, x = the scene's +X made level
+ * (core/recovery/updir.h) and reported. The level frame has y = up, x = the scene's +X made level
  * (its +Z when +X is nearly vertical), z = x cross y: for a camera frame (x right, y down,
  * z forward) with up = -Y that is x right, y up, z towards the camera, and for a frame
  * whose up is +Y already it is the scene frame itself.

@@ -1,11 +1,11 @@
 /* framesearch.h - the frame of a scan that came without a pose (DESIGN.md 7b): which
- * of the up candidates (core/frame.h) is up, where the front faces about it, and the unit,
+ * of the up candidates (core/recovery/frame.h) is up, where the front faces about it, and the unit,
  * chosen with what the method has: the classifier over the turned field and quick fits of
  * the templates.
  *
  * Owns: nothing beyond its scratch (freed before return). Promises: a pure function of the
  * models, the scan and the options (the fits are seeded from the options), so two runs give
- * the same frame; reads the models only, shares nothing between calls. core/frame.c
+ * the same frame; reads the models only, shares nothing between calls. core/recovery/frame.c
  * proposes the hypotheses; this module chooses among them; sp_parse fits the best few. */
 #ifndef SP_FRAMESEARCH_H
 #define SP_FRAMESEARCH_H
@@ -18,7 +18,7 @@
 typedef struct {
     float pose[16];         /* caller -> canonical (scaled to metres), row-major */
     double log_scale;       /* log of the turned points' diagonal in metres (NAN unscaled) */
-    float prior;            /* of its up (core/frame.h); 1 for a given pose */
+    float prior;            /* of its up (core/recovery/frame.h); 1 for a given pose */
     float top;              /* the classifier's best plausible cluster probability there */
 } sp_frame_choice;
 
@@ -32,7 +32,7 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
 
 /* How well a turn explains the scan, lower is better: from a fit's energy there, the
  * distance of the fitted parameters from the nearest collection shape's fit of the same
- * template (core/retrieve.h), the up's prior and the classifier's top probability. The
+ * template (core/recovery/retrieve.h), the up's prior and the classifier's top probability. The
  * frame search ranks its quick fits with it and sp_parse its full fits. */
 double sp_frame_turn_score(double energy, double dist, float prior, float top);
 
