@@ -36,7 +36,7 @@
 #include "posefree.h"
 #include "progress.h"
 
-#define NF 7
+#define NF CAL_FEATURES /* sp_parse_result.features */
 #define L2 0.05
 #define KNOWN_FLAG_SHARE 0.04
 #define UNKNOWN_FIRST 20 /* evalposefree measures unknown objects 0 to 19 */

@@ -164,7 +164,7 @@ typedef struct {
        retrieved shape's distance in parameter space (core/recovery/retrieve.h), and how far (log)
        the scan's size lies outside the answered family's collection sizes, and the frame
        search's up margin (clipped to 0..3; 0.95, neutral, where no up was searched) */
-    double features[7];
+    double features[CAL_FEATURES];
 } sp_parse_result;
 
 void sp_parse_result_init(sp_parse_result *r);

@@ -71,7 +71,7 @@ typedef struct {
     double seconds;
     double confidence;      /* NAN without calibration */
     int match_none;
-    double features[7];
+    double features[CAL_FEATURES];
     char family[SP_NAME_MAX];
 } sp_pf_outcome;
 
