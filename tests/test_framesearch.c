@@ -89,23 +89,33 @@ TEST(models_calibration_file_is_checked_and_a_bad_one_named)
     if (!have_models())
         return;
     /* older files (one map, four features; two maps over six) */
-    load_fails_saying("{\"version\": 2, \"none_threshold\": 0.1}", "version must be 3");
+    load_fails_saying("{\"version\": 2, \"none_threshold\": 0.1}", "version must be 4");
     load_fails_saying("{\"version\": 1, \"weights\": [1, 2, 3, 4], \"bias\": 0, "
-                      "\"none_threshold\": 0.1}", "version must be 3");
+                      "\"none_threshold\": 0.1}", "version must be 4");
     load_fails_saying("[1, 2]", "not a JSON object");
-    load_fails_saying("{\"version\": 3, \"none_threshold\": 0.1, \"confidence\": " MAP "}",
-                      "in_catalogue");
-    load_fails_saying("{\"version\": 3, \"none_threshold\": 0.1, \"in_catalogue\": " MAP ", "
+    load_fails_saying("{\"version\": 4, \"none_threshold\": 0.1, \"up_margin_not_searched\": 1, "
+                      "\"confidence\": " MAP "}", "in_catalogue");
+    load_fails_saying("{\"version\": 4, \"none_threshold\": 0.1, \"up_margin_not_searched\": 1, "
+                      "\"in_catalogue\": " MAP ", "
                       "\"confidence\": {\"weights\": [1, 2, 3], \"bias\": 0}}",
                       "confidence needs weights (7 numbers)");
-    load_fails_saying("{\"version\": 3, \"none_threshold\": 1.5, \"confidence\": " MAP
-                      ", \"in_catalogue\": " MAP "}", "none_threshold");
-    load_fails_saying("{\"version\": 3, \"none_threshold\": 0.1, \"confidence\": " MAP
-                      ", \"in_catalogue\": {\"weights\": [1, 2, 3, 4, 5, 6, \"x\"], \"bias\": 0}}",
+    load_fails_saying("{\"version\": 4, \"none_threshold\": 1.5, \"up_margin_not_searched\": 1, "
+                      "\"confidence\": " MAP ", \"in_catalogue\": " MAP "}", "none_threshold");
+    load_fails_saying("{\"version\": 4, \"none_threshold\": 0.1, \"up_margin_not_searched\": 1, "
+                      "\"confidence\": " MAP ", \"in_catalogue\": "
+                      "{\"weights\": [1, 2, 3, 4, 5, 6, \"x\"], \"bias\": 0}}",
                       "in_catalogue.weights[6]");
+    /* the version 3 file had no neutral up margin (a constant in the code then) */
+    load_fails_saying("{\"version\": 3, \"none_threshold\": 0.1, \"confidence\": " MAP
+                      ", \"in_catalogue\": " MAP "}", "version must be 4");
+    load_fails_saying("{\"version\": 4, \"none_threshold\": 0.1, \"confidence\": " MAP
+                      ", \"in_catalogue\": " MAP "}", "up_margin_not_searched");
+    load_fails_saying("{\"version\": 4, \"none_threshold\": 0.1, \"up_margin_not_searched\": -1, "
+                      "\"confidence\": " MAP ", \"in_catalogue\": " MAP "}", "[0, 3]");
     /* a good one loads, and its maps are the logistic of the features */
     char dir[PATH_MAX];
-    REQUIRE(model_dir_with("{\"version\": 3, \"none_threshold\": 0.25, \"confidence\": " MAP
+    REQUIRE(model_dir_with("{\"version\": 4, \"none_threshold\": 0.25, "
+                           "\"up_margin_not_searched\": 0.8, \"confidence\": " MAP
                            ", \"in_catalogue\": " MAP "}", dir, sizeof dir) == 0);
     sp_error e = {0};
     sp_models *m = sp_models_load(dir, NULL, &e);
@@ -114,6 +124,7 @@ TEST(models_calibration_file_is_checked_and_a_bad_one_named)
     double x[CAL_FEATURES] = {0.5, 0, 0, 0, 0, 0, 0};
     CHECK_NEAR(sp_models_logistic(&m->cal.confidence, x), 1 / (1 + exp(-(-1 + 0.5))), 1e-12);
     CHECK_NEAR(m->cal.none_threshold, 0.25, 1e-12);
+    CHECK_NEAR(m->cal.up_margin_not_searched, 0.8, 1e-12);
     sp_models_destroy(&m);
 }
 

@@ -9,7 +9,7 @@
  * largest bounding-box diagonal (metres) of its collection shapes as the cluster database
  * records them; what `units: auto` compares a scan's extent with.
  *
- * --out FILE (models/calibration.json, version 3): two logistic maps from an answer's
+ * --out FILE (models/calibration.json, version 4): two logistic maps from an answer's
  * features (sp_parse_result.features: top cluster probability, family margin, log10 fit
  * energy, unsupported share, retrieved shape distance, size outside the family's range,
  * the frame search's up margin),
@@ -20,7 +20,9 @@
  * "confidence", P(family right) over the known scans; "in_catalogue", P(known) over all,
  * the two kinds weighed alike; and none_threshold, the value of their product under which
  * at most 4% of the known scans fall (so that "none" is said of few known objects),
- * reported with the share of unknown objects it flags. The models' own calibration.json is not read
+ * reported with the share of unknown objects it flags; and up_margin_not_searched, the up
+ * margin feature's neutral value for answers whose up was not searched (the mean of the
+ * searched ones, known and unknown weighed alike). The models' own calibration.json is not read
  * (sp_models_load_uncalibrated): what it would say plays no part in the features. */
 #include <cJSON.h>
 #include <math.h>
@@ -37,6 +39,7 @@
 #include "progress.h"
 
 #define NF CAL_FEATURES /* sp_parse_result.features */
+#define UP_MARGIN 6      /* its index of the frame search's up margin */
 #define L2 0.05
 #define KNOWN_FLAG_SHARE 0.04
 #define UNKNOWN_FIRST 20 /* evalposefree measures unknown objects 0 to 19 */
@@ -44,6 +47,7 @@
 typedef struct {
     double x[NF];
     int right, unknown;
+    char shape[SP_CDB_ID_MAX], found[SP_NAME_MAX]; /* the scanned shape, the family answered */
 } sample;
 
 static double sigmoid(double z)
@@ -162,6 +166,28 @@ static const char *const feature_names[NF] = {"top_probability", "family_margin"
                                               "log10_energy", "unsupported", "shape_distance",
                                               "size_outside", "up_margin"};
 
+/* The up margin (feature UP_MARGIN) that says nothing, for answers whose up was not
+ * searched (given by the caller, or a pose): the mean over the scans whose up was searched,
+ * known and unknown objects weighed alike, so that it leans neither way in the in-catalogue
+ * map. The scans without a searched up (NAN: a single up candidate) take it too. */
+static double fill_unsearched_up_margin(sample *s, int n)
+{
+    double sum[2] = {0, 0};
+    int count[2] = {0, 0};
+    for (int i = 0; i < n; i++)
+        if (isfinite(s[i].x[UP_MARGIN])) {
+            sum[s[i].unknown] += s[i].x[UP_MARGIN];
+            count[s[i].unknown]++;
+        }
+    double known = count[0] ? sum[0] / count[0] : NAN, unknown = count[1] ? sum[1] / count[1] : NAN;
+    double neutral = isfinite(known) && isfinite(unknown) ? 0.5 * (known + unknown)
+                     : isfinite(known) ? known : isfinite(unknown) ? unknown : 1.0;
+    for (int i = 0; i < n; i++)
+        if (!isfinite(s[i].x[UP_MARGIN]))
+            s[i].x[UP_MARGIN] = neutral;
+    return neutral;
+}
+
 static int write_samples(const char *path, const sample *s, int n)
 {
     FILE *f = fopen(path, "w");
@@ -169,11 +195,11 @@ static int write_samples(const char *path, const sample *s, int n)
         return -1;
     for (int k = 0; k < NF; k++)
         fprintf(f, "%s,", feature_names[k]);
-    fprintf(f, "right,unknown\n");
+    fprintf(f, "right,unknown,shape,found\n");
     for (int i = 0; i < n; i++) {
         for (int k = 0; k < NF; k++)
             fprintf(f, "%.6g,", s[i].x[k]);
-        fprintf(f, "%d,%d\n", s[i].right, s[i].unknown);
+        fprintf(f, "%d,%d,%s,%s\n", s[i].right, s[i].unknown, s[i].shape, s[i].found);
     }
     return fclose(f) ? -1 : 0;
 }
@@ -319,6 +345,8 @@ int main(int argc, char **argv)
                        &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
+            snprintf(smp[ns].shape, sizeof smp[ns].shape, "%s", s->id);
+            snprintf(smp[ns].found, sizeof smp[ns].found, "%s", o.family);
             smp[ns++].right = o.family_right;
         }
         sp_mesh_clear(&mesh);
@@ -339,6 +367,8 @@ int main(int argc, char **argv)
         rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 17u * (uint64_t)u, &o, &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
+            snprintf(smp[ns].shape, sizeof smp[ns].shape, "unknown_%04d", UNKNOWN_FIRST + u);
+            snprintf(smp[ns].found, sizeof smp[ns].found, "%s", o.family);
             smp[ns++].unknown = 1;
         }
         sp_mesh_clear(&mesh);
@@ -353,6 +383,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "calibrate: cannot write %s\n", samples_out);
         return 1;
     }
+    double neutral_up = fill_unsearched_up_margin(smp, ns);
     double w[NF + 1], wc[NF + 1];
     fit_logistic(smp, ns, 0, w);
     fit_logistic(smp, ns, 1, wc);
@@ -379,7 +410,7 @@ int main(int argc, char **argv)
     }
     free(ck);
     cJSON *root = cJSON_CreateObject();
-    cJSON_AddNumberToObject(root, "version", 3);
+    cJSON_AddNumberToObject(root, "version", 4);
     cJSON_AddItemToObject(root, "features", cJSON_CreateStringArray(feature_names, NF));
     cJSON *conf = cJSON_AddObjectToObject(root, "confidence");
     cJSON_AddStringToObject(conf, "means", "P(family right), objects of the catalogue");
@@ -391,6 +422,7 @@ int main(int argc, char **argv)
     cJSON_AddItemToObject(inc, "weights", cJSON_CreateDoubleArray(wc, NF));
     cJSON_AddNumberToObject(inc, "bias", wc[NF]);
     cJSON_AddNumberToObject(root, "none_threshold", thr);
+    cJSON_AddNumberToObject(root, "up_margin_not_searched", neutral_up);
     cJSON *fit = cJSON_AddObjectToObject(root, "fitted_on");
     cJSON_AddStringToObject(fit, "tool", "tools/calibrate (make calibration)");
     cJSON_AddNumberToObject(fit, "seed", (double)seed);

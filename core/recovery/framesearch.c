@@ -70,7 +70,7 @@ typedef struct {
     int view;               /* the classified turn whose probabilities it uses (itself once
                                classified) */
     double log_diag;        /* log of the turned points' bounding-box diagonal (caller units) */
-    float top_raw;          /* the view's best allowed, plausible cluster probability */
+    float top_raw;          /* the view's belief in it (hypothesis_top) */
     double score;           /* sp_frame_turn_score of its latest fit */
 } hypothesis;
 
@@ -82,19 +82,33 @@ static void make_level_pose(const sp_frame_candidates *fc, int up, float yaw, do
     sp_frame_pose(level, yaw, scale, xyz, n, pose);
 }
 
+/* The classifier's belief in a turn: the largest probability mass of one template's
+ * allowed clusters of a plausible size under log_scale (of any size when none is). By
+ * template, not by cluster: the net tells a template far better than a cluster within it
+ * (reports/classifier.json: template top-1 0.86, cluster 0.36), and an upright airplane's
+ * mass spread over its template's clusters lost to one cluster of a monitor seen in the
+ * airplane lying on its side. On evalposefree's calibration half (conditions b-d, 8 shapes
+ * per family) up within 5 degrees rose from 0.90 to 0.94 and yaw within 20 from 0.76 to
+ * 0.80; family accuracy fell 0.904 to 0.891 (tables and desks share a template). */
 static float hypothesis_top(const sp_models *m, const float *prob, const sp_scan_input *s,
                             double log_scale)
 {
-    int k = sp_net_n_outputs(m->net);
-    float top = 0, any = 0;
+    int k = sp_net_n_outputs(m->net), n_t = m->db.n_templates;
+    float plausible[SP_CATALOGUE_MAX_TEMPLATES] = {0}, any[SP_CATALOGUE_MAX_TEMPLATES] = {0};
+    float top = 0, top_any = 0;
     for (int c = 0; c < k; c++) {
-        if (!sp_models_cluster_serves(m, c, s->family))
+        int t = m->db.clusters[c].template_index;
+        if (t < 0 || t >= SP_CATALOGUE_MAX_TEMPLATES || !sp_models_cluster_serves(m, c, s->family))
             continue;
-        any = fmaxf(any, prob[c]);
+        any[t] += prob[c];
         if (sp_models_size_plausible(m, c, log_scale))
-            top = fmaxf(top, prob[c]);
+            plausible[t] += prob[c];
     }
-    return top > 0 ? top : any;
+    for (int t = 0; t < n_t && t < SP_CATALOGUE_MAX_TEMPLATES; t++) {
+        top = fmaxf(top, plausible[t]);
+        top_any = fmaxf(top_any, any[t]);
+    }
+    return top > 0 ? top : top_any;
 }
 
 static double plausible_mass(const sp_models *m, const float *prob, const sp_scan_input *s,

@@ -19,7 +19,7 @@ typedef struct {
     float pose[16];         /* caller -> canonical (scaled to metres), row-major */
     double log_scale;       /* log of the turned points' diagonal in metres (NAN unscaled) */
     float prior;            /* of its up (core/recovery/frame.h); 1 for a given pose */
-    float top;              /* the classifier's best plausible cluster probability there */
+    float top;              /* the classifier's belief there: its likeliest template's mass */
 } sp_frame_choice;
 
 /* The best distinct turns of the scan (choices, best first, at most o->frame_fits and
@@ -32,7 +32,7 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
 
 /* How well a turn explains the scan, lower is better: from a fit's energy there, the
  * distance of the fitted parameters from the nearest collection shape's fit of the same
- * template (core/recovery/retrieve.h), the up's prior and the classifier's top probability. The
+ * template (core/recovery/retrieve.h), the up's prior and the classifier's belief (top). The
  * frame search ranks its quick fits with it and sp_parse its full fits. */
 double sp_frame_turn_score(double energy, double dist, float prior, float top);
 

@@ -167,17 +167,22 @@ static int load_calibration(sp_models *m, const char *dir, sp_error *err)
     if (rc || !present)
         return rc; /* no calibration: confidence NAN, never "none" */
     const cJSON *v = cJSON_GetObjectItemCaseSensitive(root, "version"),
-                *t = cJSON_GetObjectItemCaseSensitive(root, "none_threshold");
+                *t = cJSON_GetObjectItemCaseSensitive(root, "none_threshold"),
+                *u = cJSON_GetObjectItemCaseSensitive(root, "up_margin_not_searched");
     if (!cJSON_IsObject(root))
         rc = sp_fail(err, SP_EFORMAT, "%s: not a JSON object", path);
-    else if (!cJSON_IsNumber(v) || v->valuedouble != 3)
-        rc = sp_fail(err, SP_EFORMAT, "%s: version must be 3 (this one is from an older "
+    else if (!cJSON_IsNumber(v) || v->valuedouble != 4)
+        rc = sp_fail(err, SP_EFORMAT, "%s: version must be 4 (this one is from an older "
                      "tools/calibrate: run make calibration)", path);
     else if (!cJSON_IsNumber(t) || !(t->valuedouble >= 0 && t->valuedouble <= 1))
         rc = sp_fail(err, SP_EFORMAT, "%s: none_threshold must be a number in [0, 1]", path);
+    else if (!cJSON_IsNumber(u) || !(u->valuedouble >= 0 && u->valuedouble <= 3))
+        rc = sp_fail(err, SP_EFORMAT, "%s: up_margin_not_searched must be a number in [0, 3] "
+                     "(the up margin feature's range)", path);
     if (!rc && !(rc = read_map(root, "confidence", path, &m->cal.confidence, err)) &&
         !(rc = read_map(root, "in_catalogue", path, &m->cal.in_catalogue, err))) {
         m->cal.none_threshold = t->valuedouble;
+        m->cal.up_margin_not_searched = u->valuedouble;
         m->cal.loaded = 1;
     }
     cJSON_Delete(root);

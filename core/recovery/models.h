@@ -52,7 +52,7 @@ int sp_models_has_calibration(const sp_models *m);
 
 /* ---- core's own: the set's contents and the queries parse and the frame search share -- */
 
-/* The calibration (models/calibration.json, version 3, written by tools/calibrate): two
+/* The calibration (models/calibration.json, version 4, written by tools/calibrate): two
  * logistic maps over the answer's features (sp_parse_result.features). The confidence map
  * gives P(family right) for objects of the catalogue; the catalogue map gives P(the object
  * is of a family the models know); an answer whose two values multiply to less than
@@ -66,6 +66,7 @@ typedef struct {
     int loaded;
     sp_logistic_map confidence, in_catalogue;
     double none_threshold;
+    double up_margin_not_searched; /* the up margin feature where no up was searched */
 } sp_calibration;
 
 struct sp_models {

@@ -407,12 +407,12 @@ static void to_caller(sp_parse_result *out)
         sp_affine_apply(out->to_caller, out->boxes[i].c, out->box_centre_caller[i]);
 }
 
-/* The up margin feature: clipped at UP_MARGIN_CAP, and UP_MARGIN_NOT_SEARCHED where no up
- * was searched (given, or the pose or canonical frame): the value that says nothing, the mean
- * of the calibration half's scans with known and unknown objects weighed alike (1.19 and
- * 0.70 at the models of this calibration), as a given up says nothing of the object. */
+/* The up margin feature, clipped at UP_MARGIN_CAP. Where no up was searched (given, or the
+ * pose or canonical frame) it is the value that says nothing, the calibration's
+ * up_margin_not_searched (tools/calibrate: the mean over its scans, known and unknown
+ * objects weighed alike), as a given up says nothing of the object; NAN without a
+ * calibration, which tools/calibrate fills in the same way. */
 #define UP_MARGIN_CAP 3.0
-#define UP_MARGIN_NOT_SEARCHED 0.95
 
 /* How far (log) the scan's size lies outside the sizes of a family's collection shapes:
  * 0 inside, and 0 when the size is unknown. A partial scan is somewhat smaller than its
@@ -455,7 +455,7 @@ static void judge(const sp_models *m, const float *prob, const sp_fit_result *be
      * is evidence of a known shape (on the calibration half's samples its AUC between known
      * and unknown objects is 0.76, the family margin's 0.84) */
     double um = out->frame.up_margin;
-    out->features[6] = !isfinite(um) ? UP_MARGIN_NOT_SEARCHED
+    out->features[6] = !isfinite(um) ? (m->cal.loaded ? m->cal.up_margin_not_searched : NAN)
                        : um < 0 ? 0 : um > UP_MARGIN_CAP ? UP_MARGIN_CAP : um;
     if (m->cal.loaded) {
         out->confidence = sp_models_logistic(&m->cal.confidence, out->features);

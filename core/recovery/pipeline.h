@@ -163,7 +163,8 @@ typedef struct {
        less the next family's, log10 of the fit's energy, the fit's unsupported share, the
        retrieved shape's distance in parameter space (core/recovery/retrieve.h), and how far (log)
        the scan's size lies outside the answered family's collection sizes, and the frame
-       search's up margin (clipped to 0..3; 0.95, neutral, where no up was searched) */
+       search's up margin (clipped to 0..3; where no up was searched the calibration's
+       neutral up_margin_not_searched, NAN without a calibration) */
     double features[CAL_FEATURES];
 } sp_parse_result;
 
