@@ -297,13 +297,13 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	$(BUILD)/tools/evalscenes --models models --collection $(COLLECTION) \
 	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
 	$(BUILD)/tools/evalposefree --models models --collection $(COLLECTION) \
-	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 4 --unknown-count 20
+	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 10 --unknown-count 60
 
 # Objects of no family (tools/gen/unknown.c): never part of the collection or the models,
 # generated on their own for the out-of-catalogue figures and the calibration (the folder
 # is defined above eval, whose prerequisites name it).
 $(UNKNOWN_DIR)/collection.json: $(BUILD)/tools/scanparse-gen
-	$(BUILD)/tools/scanparse-gen --out $(UNKNOWN_DIR) --families unknown --per-family 80 \
+	$(BUILD)/tools/scanparse-gen --out $(UNKNOWN_DIR) --families unknown --per-family 120 \
 	    --seed $(SEED) --format ply
 
 # The answer's confidence map and the families' size ranges (models/calibration.json,
@@ -705,7 +705,8 @@ AARCH64_FLAGS := BUILD=$(AARCH64_BUILD) CC=$(AARCH64_CC) OBJDUMP=aarch64-linux-g
 AARCH64_PKG   := PKG_CONFIG_LIBDIR=/usr/lib/aarch64-linux-gnu/pkgconfig:/usr/share/pkgconfig
 CORE_TEST_SRC := tests/main.c tests/test_energy.c tests/test_cmaes.c tests/test_fit.c \
                  tests/test_geometry.c tests/test_template.c tests/test_clusterdb.c \
-                 tests/test_field.c tests/test_label.c tests/test_deform.c tests/test_sample.c
+                 tests/test_field.c tests/test_label.c tests/test_deform.c tests/test_sample.c \
+                 tests/test_retrieve.c
 CORE_TEST_BIN := $(BUILD)/tests/run_core_tests
 $(CORE_TEST_BIN): $(CORE_TEST_SRC:%.c=$(BUILD)/%.o) $(LIB)
 	$(CC) $(LDFLAGS) $^ $(LDLIBS) -o $@

@@ -128,6 +128,27 @@ TEST(models_calibration_file_is_checked_and_a_bad_one_named)
     sp_models_destroy(&m);
 }
 
+TEST(models_measure_each_templates_spacing_at_load)
+{
+    if (!have_models())
+        return;
+    sp_error e = {0};
+    sp_models *m = sp_models_load_uncalibrated("models", NULL, &e);
+    REQUIRE(m);
+    /* every template of the database has one, and they differ as the collection does: the
+     * four-engined airplanes lie far apart in their space, the plain mugs close together */
+    for (int k = 0; k < m->db.n_templates; k++) {
+        double s = sp_models_template_spacing(m, m->db.template_names[k]);
+        CHECK(s > 0 && isfinite(s));
+    }
+    double airplane = sp_models_template_spacing(m, "airplane_engines");
+    double mug = sp_models_template_spacing(m, "mug_plain");
+    printf("    spacing airplane_engines %.3f, mug_plain %.3f\n", airplane, mug);
+    CHECK(airplane > 3 * mug);
+    CHECK_NEAR(sp_models_template_spacing(m, "no_such_template"), 1.0, 0);
+    sp_models_destroy(&m);
+}
+
 /* --- the search on a real scan ---------------------------------------------------------- */
 
 TEST_TIMEOUT(framesearch_gives_the_same_frame_twice, 300)

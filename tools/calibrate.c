@@ -11,12 +11,13 @@
  *
  * --out FILE (models/calibration.json, version 4): two logistic maps from an answer's
  * features (sp_parse_result.features: top cluster probability, family margin, log10 fit
- * energy, unsupported share, retrieved shape distance, size outside the family's range,
+ * energy, unsupported share, retrieved shape distance in its template's spacings, size
+ * outside the family's range,
  * the frame search's up margin),
  * fitted by Newton's method (L2 0.05) on held-out scans of the calibration half
  * (tools/lib/posefree.h: never the half evalposefree measures), each handed over in one
  * of the six conditions in turn and parsed without a pose, beside objects of no family
- * (scanparse-gen --families unknown, shapes 20 and on: evalposefree uses the first ones):
+ * (scanparse-gen --families unknown, shapes 60 and on: evalposefree measures the first 60):
  * "confidence", P(family right) over the known scans; "in_catalogue", P(known) over all,
  * the two kinds weighed alike; and none_threshold, the value of their product under which
  * at most 4% of the known scans fall (so that "none" is said of few known objects),
@@ -42,7 +43,7 @@
 #define UP_MARGIN 6      /* its index of the frame search's up margin */
 #define L2 0.05
 #define KNOWN_FLAG_SHARE 0.04
-#define UNKNOWN_FIRST 20 /* evalposefree measures unknown objects 0 to 19 */
+#define UNKNOWN_FIRST SP_PF_UNKNOWN_MEASURED /* evalposefree measures the ones before */
 
 typedef struct {
     double x[NF];
@@ -163,7 +164,7 @@ static int write_json(const char *path, cJSON *root)
 
 /* sp_parse_result.features, in order: the names calibration.json lists */
 static const char *const feature_names[NF] = {"top_probability", "family_margin",
-                                              "log10_energy", "unsupported", "shape_distance",
+                                              "log10_energy", "unsupported", "shape_spacings",
                                               "size_outside", "up_margin"};
 
 /* The up margin (feature UP_MARGIN) that says nothing, for answers whose up was not

@@ -13,7 +13,8 @@
  *
  * Shapes: the classifier's held-out shapes in posefree.h's measurement half (never the
  * calibration's), the first N of each family in database order. --unknown DIR holds
- * scanparse-gen --families unknown output (DIR/unknown/unknown_NNNN.ply).
+ * scanparse-gen --families unknown output (DIR/unknown/unknown_NNNN.ply), of which the first
+ * --unknown-count (at most SP_PF_UNKNOWN_MEASURED, 60: tools/calibrate's come after) are measured.
  * --unknown-family F takes the collection's shapes of family F as the objects of no family
  * instead: for models built without F (make models COLLECTION=... MODELS=...), where
  * none of them was seen and the right answer for each is "none". */
@@ -197,7 +198,8 @@ int main(int argc, char **argv)
                 return 2;
         }
         else if (!strcmp(a, "--unknown-count")) {
-            if (sp_arg_int("evalposefree", a, v, 0, 10000, &n_unknown))
+            /* the objects after these are tools/calibrate's: never measured */
+            if (sp_arg_int("evalposefree", a, v, 0, SP_PF_UNKNOWN_MEASURED, &n_unknown))
                 return 2;
         }
         else if (!strcmp(a, "--seed")) {

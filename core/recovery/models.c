@@ -17,6 +17,7 @@
 #include "fileio.h"
 #include "label.h"
 #include "modelhash.h"
+#include "retrieve.h"
 
 static int family_index(const sp_catalogue *c, const char *name)
 {
@@ -69,6 +70,31 @@ static int majority_families(sp_models *m, sp_error *err)
         m->cluster_log_scale[c] = cl->n_members ? sum / cl->n_members : 0;
     }
     return 0;
+}
+
+/* Each database template's spacing (core/recovery/retrieve.h), 1 where it has none (fewer
+ * than two shapes, a template the catalogue lacks): measured at load, a few milliseconds. */
+static int template_spacings(sp_models *m, sp_error *err)
+{
+    m->template_spacing = malloc(((size_t)m->db.n_templates + 1) * sizeof *m->template_spacing);
+    if (!m->template_spacing)
+        return sp_fail(err, SP_ENOMEM, "no memory for the templates' spacings");
+    for (int k = 0; k < m->db.n_templates; k++) {
+        const sp_template *t = sp_catalogue_template(&m->catalogue, m->db.template_names[k]);
+        double spacing = NAN;
+        if (t && sp_retrieve_spacing(&m->db, t, &spacing, err))
+            return err->code;
+        m->template_spacing[k] = isfinite(spacing) && spacing > 0 ? spacing : 1.0;
+    }
+    return 0;
+}
+
+double sp_models_template_spacing(const sp_models *m, const char *template_name)
+{
+    for (int k = 0; k < m->db.n_templates; k++)
+        if (strcmp(m->db.template_names[k], template_name) == 0)
+            return m->template_spacing[k];
+    return 1.0;
 }
 
 /* dir/name, an optional file of the model folder: its path into path (cap bytes). *present
@@ -272,7 +298,7 @@ static sp_models *load(const char *dir, const char *collection, int calibrated, 
             goto fail;
         }
     }
-    if (majority_families(m, err) || load_label_sources(m, dir, err) ||
+    if (majority_families(m, err) || template_spacings(m, err) || load_label_sources(m, dir, err) ||
         load_sizes(m, dir, err) || (calibrated && load_calibration(m, dir, err)))
         goto fail;
     /* over the bytes as stored (modelhash.h): what status, replies and scanparse-models
@@ -305,6 +331,7 @@ void sp_models_destroy(sp_models **mp)
     sp_net_destroy(&m->net);
     free(m->cluster_family);
     free(m->cluster_log_scale);
+    free(m->template_spacing);
     free(m);
     *mp = NULL;
 }

@@ -79,6 +79,7 @@ struct sp_models {
     int *cluster_family;    /* per cluster: index of its members' majority family */
     int label_source[SP_CATALOGUE_MAX_FAMILIES]; /* per catalogue family (label_sources.json) */
     double *cluster_log_scale; /* per cluster: mean log of its members' sizes (metres) */
+    double *template_spacing;  /* per database template: sp_retrieve_spacing, 1 where none */
     double family_size[SP_CATALOGUE_MAX_FAMILIES][2]; /* min, max diagonal (metres) */
     sp_calibration cal;
 };
@@ -95,6 +96,10 @@ struct sp_models {
  * largest's (sp_models_size_plausible). */
 #define SP_MODELS_PARTIAL_SHARE 0.3
 #define SP_MODELS_SIZE_SLACK 1.25
+
+/* The collection's spacing in a template's parameter space (sp_retrieve_spacing), 1 for a
+ * template the database has no spacing of: distances divided by it are in spacings. */
+double sp_models_template_spacing(const sp_models *m, const char *template_name);
 
 /* The catalogue index of a family, -1 when it has none of that name. */
 int sp_models_family_index(const sp_models *m, const char *name);

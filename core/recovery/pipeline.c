@@ -429,7 +429,8 @@ static double size_outside(const sp_models *m, const char *family, double log_sc
 
 /* Confidence and alternatives of the answer (out's family, template, candidates) from the
  * probabilities prob of the chosen turn (NULL without a classifier), the fit, the
- * retrieved shape's distance and the scan's log size (metres; NAN unscaled). */
+ * retrieved shape's distance (in the template's spacings) and the scan's log size (metres;
+ * NAN unscaled). */
 static void judge(const sp_models *m, const float *prob, const sp_fit_result *best,
                   double shape_distance, double log_scale, sp_parse_result *out)
 {
@@ -714,7 +715,12 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         snprintf(out->shape_id, sizeof out->shape_id, "%s", m->db.shapes[rv.shape].id);
         snprintf(out->shape_family, sizeof out->shape_family, "%s", m->db.shapes[rv.shape].family);
     }
-    judge(m, probs ? probs + (size_t)chosen * k_out : NULL, &best, rv.distance, log_scale, out);
+    /* the retrieved shape's distance in the template's spacings: a four-engined airplane's
+     * nearest collection shape lies about five times as far as a mug's, so the raw distance
+     * said as much of the template as of the fit (in spacings, on the calibration half, unknown
+     * objects flagged at 4% of the known rose from 22 to 33 of 60) */
+    double spacings = rv.distance / sp_models_template_spacing(m, tp->name);
+    judge(m, probs ? probs + (size_t)chosen * k_out : NULL, &best, spacings, log_scale, out);
     /* deformation: also when the mesh is not wanted but the family's labels come from it */
     if ((rc = stop_asked(opt, "deformation", err)))
         goto done;

@@ -161,7 +161,7 @@ typedef struct {
     /* what the confidence and match are computed from (tools/calibrate fits its maps on
        them): the classifier's top cluster probability, the answered family's probability
        less the next family's, log10 of the fit's energy, the fit's unsupported share, the
-       retrieved shape's distance in parameter space (core/recovery/retrieve.h), and how far (log)
+       retrieved shape's distance in the template's spacings (core/recovery/retrieve.h), how far (log)
        the scan's size lies outside the answered family's collection sizes, and the frame
        search's up margin (clipped to 0..3; where no up was searched the calibration's
        neutral up_margin_not_searched, NAN without a calibration) */

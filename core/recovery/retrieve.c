@@ -1,6 +1,7 @@
 #include "retrieve.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 static double scaled_distance(const sp_template *t, const double *a, const double *b)
@@ -37,14 +38,19 @@ static void consider(const sp_cdb *db, const sp_template *t, int ti, const doubl
     }
 }
 
+static int template_index_of(const sp_cdb *db, const sp_template *t)
+{
+    for (int k = 0; k < db->n_templates; k++)
+        if (strcmp(db->template_names[k], t->name) == 0)
+            return k;
+    return -1;
+}
+
 sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *params,
                          double log_scale, const int *clusters, int n_clusters, int exclude)
 {
     sp_retrieval best = {-1, -1, INFINITY};
-    int ti = -1;
-    for (int k = 0; k < db->n_templates; k++)
-        if (strcmp(db->template_names[k], t->name) == 0)
-            ti = k;
+    int ti = template_index_of(db, t);
     if (ti < 0)
         return best;
     if (n_clusters == 0) {
@@ -60,4 +66,47 @@ sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *p
             consider(db, t, ti, params, log_scale, cl->members[m], exclude, &best);
     }
     return best;
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+int sp_retrieve_spacing(const sp_cdb *db, const sp_template *t, double *spacing, sp_error *err)
+{
+    *spacing = NAN;
+    int ti = template_index_of(db, t), n = 0;
+    if (ti < 0)
+        return 0;
+    /* each shape's fit of t (at most one counts: the first) */
+    const double **fits = malloc(((size_t)db->n_shapes + 1) * sizeof *fits);
+    double *nearest = malloc(((size_t)db->n_shapes + 1) * sizeof *nearest);
+    if (!fits || !nearest) {
+        free(fits);
+        free(nearest);
+        return sp_fail(err, SP_ENOMEM, "no memory for the spacing of %s", t->name);
+    }
+    for (int i = 0; i < db->n_shapes; i++) {
+        const sp_cdb_shape *s = &db->shapes[i];
+        for (int f = 0; f < s->n_fits; f++)
+            if (s->fits[f].template_index == ti) {
+                fits[n++] = s->fits[f].params;
+                break;
+            }
+    }
+    for (int i = 0; i < n; i++) {
+        nearest[i] = INFINITY;
+        for (int j = 0; j < n; j++)
+            if (j != i)
+                nearest[i] = fmin(nearest[i], scaled_distance(t, fits[i], fits[j]));
+    }
+    if (n >= 2) {
+        qsort(nearest, (size_t)n, sizeof *nearest, cmp_double);
+        *spacing = n % 2 ? nearest[n / 2] : 0.5 * (nearest[n / 2 - 1] + nearest[n / 2]);
+    }
+    free(fits);
+    free(nearest);
+    return 0;
 }

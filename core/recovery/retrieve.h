@@ -5,11 +5,12 @@
  * bounding-box diagonals in metres) is added to the squared distance, so a 10 cm cup does
  * not retrieve a 1 m cabinet of the same proportions.
  *
- * Owns: nothing. Promises: pure function of the database; ties go to the lower index. */
+ * Owns: nothing. Promises: pure functions of the database; ties go to the lower index. */
 #ifndef SP_RETRIEVE_H
 #define SP_RETRIEVE_H
 
 #include "clusterdb.h"
+#include "error.h"
 #include "template.h"
 
 typedef struct {
@@ -24,5 +25,13 @@ typedef struct {
  * evaluation does for the scanned shape itself. */
 sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *params,
                          double log_scale, const int *clusters, int n_clusters, int exclude);
+
+/* The spacing of the collection in template t's parameter space: the median, over the
+ * shapes of db with a fit of t, of the distance (as sp_retrieve measures it, sizes ignored)
+ * to the nearest other shape's fit of t. Templates differ by several times here (in
+ * the shipped models 0.66 for airplane_engines, 0.14 for mug_handle, 0.05 for mug_plain), so a
+ * distance in spacings says how unusual a fit is for its template. *spacing is NAN when
+ * fewer than two shapes have a fit of t. 0; SP_ENOMEM. */
+int sp_retrieve_spacing(const sp_cdb *db, const sp_template *t, double *spacing, sp_error *err);
 
 #endif

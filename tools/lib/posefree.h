@@ -25,6 +25,11 @@
 enum { PF_CANONICAL, PF_YAW, PF_ZUP, PF_OPTICAL, PF_MM, PF_ZUP_MM, PF_CONDITIONS };
 extern const char *const sp_pf_condition_names[PF_CONDITIONS];
 
+/* Objects of no family (scanparse-gen --families unknown) are split by index as the known
+ * shapes are by half: evalposefree measures unknown_0000 to unknown_0059, tools/calibrate
+ * fits its maps on those from SP_PF_UNKNOWN_MEASURED on. */
+#define SP_PF_UNKNOWN_MEASURED 60
+
 /* The half (0 calibration, 1 measurement) of a held-out shape id. */
 int sp_pf_half(const char *shape_id);
 
