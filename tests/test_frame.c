@@ -398,14 +398,11 @@ TEST_TIMEOUT(frame_pcl_milk_carton_comes_out_none, 600)
         printf("    milk %s: %s (%s), confidence %.3f, match %s\n", hint ? "up camera" : "no hint",
                r.template_name, r.family, r.confidence, r.match_none ? "none" : "best");
         CHECK(isfinite(r.confidence) && r.confidence >= 0 && r.confidence <= 1);
-        /* with no hint it is "none"; with the camera's up given the models of 2026-12-17 take
-         * it for a mug with a handle at confidence 0.70 (the given up leaves the frame
-         * search no up margin to doubt): not "none", but well under the 0.95 and more that
-         * known objects get */
-        if (hint)
-            CHECK(r.match_none || r.confidence < 0.8);
-        else
-            CHECK_INT(r.match_none, 1);
+        /* "none" either way, as the issue asks. With the camera's up it was a mug_handle at
+         * confidence 0.70 under the models of 2026-12-17 until the frame search weighed
+         * templates and the answer's shape distance was measured in its template's
+         * spacings (then recalibrated): since, a dresser at 0.004, "none" */
+        CHECK_INT(r.match_none, 1);
         CHECK(r.family[0] != '\0'); /* the best guess is still attached */
         sp_parse_result_clear(&r);
     }
