@@ -276,7 +276,7 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 UNKNOWN_DIR := $(BUILD)/unknown
 
 # From the committed models, never rebuilding them (the held-out scans are regenerated
-# from the seed): about 10 minutes on 2 cores.
+# from the seed): about 13 minutes on 2 cores (evalposefree, 760 scans, about 4 of them).
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
       $(BUILD)/tools/train $(BUILD)/tools/evalrecovery $(BUILD)/tools/evalscenes \
       $(BUILD)/tools/contactsheet $(BUILD)/tools/evalposefree $(UNKNOWN_DIR)/collection.json \
