@@ -165,12 +165,125 @@ int sp_client_reconnect(sp_client *c, sp_proto_error *err)
     /* The daemon refuses a second connection with a routing id in use (it keeps
      * ROUTER_HANDOVER off, so that no socket can take another's replies): ending the
      * context closes the old connection now (linger 0), before the new one presents the
-     * same id, instead of whenever libzmq's I/O thread gets to it. */
+     * same id, instead of whenever libzmq's I/O thread gets to it. That narrows the race
+     * below; it does not close it. */
     zmq_ctx_term(c->ctx);
     c->ctx = zmq_ctx_new();
     if (!c->ctx)
         return sp_proto_fail(err, SP_PROTO_INTERNAL, "zmq_ctx_new: %s", zmq_strerror(zmq_errno()));
     return open_socket(c, err);
+}
+
+/* ------------------------------------------------------------------ a served reconnect
+ *
+ * Why a retry's new connection is probed with a ping before the request goes out on it.
+ *
+ * The daemon (and the broker's frontend) keep ROUTER_HANDOVER off. libzmq's ROUTER
+ * (router.cpp, identify_peer) then refuses a connection whose routing id is still in its
+ * table and puts its pipe among the anonymous ones, which nothing reads again: every
+ * message sent on that connection is lost, and libzmq never retries it. Closing our old
+ * connection first does not settle it: the daemon lets go of the old pipe in two passes
+ * of its loop's command processing with a round trip to libzmq's I/O thread between them,
+ * and under load the new connection's handshake wins that race. A retry sent blind on
+ * such a "parked" connection waits its whole timeout for nothing (last session's flaky
+ * daemon tests and the command-line client's `--retries 1` failures; notes s5/issue17).
+ *
+ * Options weighed:
+ * - A fresh routing id per retry. Without CURVE the routing id IS the owner of a job
+ *   (PROTOCOL.md section 1, daemon/conn.c "owners and connections"), and through a broker
+ *   the routing id at the broker is: a retry under a new id is another owner's request.
+ *   The reply cache, keyed by (owner, job id), would miss and the job would be computed
+ *   twice; a job still in flight would not answer job_running (and bind its reply to the
+ *   retry's connection) but be queued a second time, counted against another "peer"'s
+ *   max_jobs_per_peer; the first copy's reply would be lost with its closed connection.
+ *   Only under CURVE (owner = key) would it be harmless. Rejected.
+ * - ROUTER_HANDOVER on in the daemon: a new connection would take a live connection's id,
+ *   which the daemon's rule "a reply goes only to the connection its job came in on, never
+ *   to whoever holds the routing id by then" and the tenancy design exist to prevent.
+ *   Rejected (and it is the daemon's, not the client's).
+ * - Resending on the old connection without reconnecting: the daemon sends a job's reply
+ *   at most once per connection (PROTOCOL.md section 6), so a retry on a connection whose
+ *   reply went out and was lost on the way (max_pending_reply_bytes) gets nothing more.
+ *   The reconnect stays.
+ * - Chosen: after reconnecting, a ping on the new connection, and the request only once
+ *   the ping is answered. The daemon answers a ping at once on its loop's thread (no job,
+ *   no queue, not cached, no owner state), so an answer proves the connection is read;
+ *   one connection's messages are read in order, so the request sent after it is read
+ *   too. No answer within a short wait: close it and open another. A parked connection
+ *   never holds the id, so the first one opened after the daemon let go of the old one
+ *   is served: the wait is for an answer (a condition), starting at PROBE_FIRST_MS and
+ *   twice as long each time, all of it within the try's timeout (a daemon that answers no
+ *   ping within timeout_ms is a try without an answer, as a silent request was). The
+ *   owner, the job id and the bytes of the retry are unchanged, so the reply cache, the
+ *   job_running binding and the "computed once" promise hold exactly as before. */
+enum { PROBE_FIRST_MS = 100 };
+
+/* The reconnect of a retry: see above. progress (opt, may be NULL) hears
+ * SP_CLIENT_EV_UNSERVED for each connection given up on. */
+static int reconnect_served(sp_client *c, int wait_ms, const sp_client_options *opt,
+                            const char *job, int *connections, sp_proto_error *err)
+{
+    long long end = now_ms() + (wait_ms > 0 ? wait_ms : 0);
+    int opened = 0, rc = 0;
+    sp_proto_msg ping = {0}, got = {0};
+    for (long long wait = PROBE_FIRST_MS;; wait *= 2) {
+        if ((rc = sp_client_reconnect(c, err)))
+            goto out;
+        opened++;
+        char probe[SP_PROTO_JOB_MAX + 1];
+        sp_client_job_id(c, "probe", probe);
+        sp_proto_request q;
+        sp_proto_request_init(&q, SP_PROTO_T_PING, probe);
+        sp_proto_msg_clear(&ping);
+        sp_proto_error perr;
+        if (sp_proto_encode_request(&q, &ping, &perr)) {
+            sp_proto_fail(err, perr.code, "probe ping: %s", perr.msg);
+            rc = SP_CLIENT_ESOCKET;
+            goto out;
+        }
+        if ((rc = sp_client_send(c, ping.f, ping.n, 0, err)))
+            goto out;
+        long long until = now_ms() + wait;
+        if (until > end)
+            until = end;
+        for (;;) {
+            long long left = until - now_ms();
+            rc = sp_client_recv(c, left > 0 ? (int)left : 0, &got, err);
+            if (rc)
+                break;
+            char got_job[SP_PROTO_JOB_MAX + 1];
+            int type;
+            /* Any reply to the probe proves the connection is read (an error reply too);
+             * nothing else can come on a new connection before it. */
+            int ours = got.n >= 1 && !sp_proto_peek_reply(&got.f[0], got_job, &type) &&
+                       !strcmp(got_job, probe);
+            sp_proto_msg_clear(&got);
+            if (ours)
+                goto out;
+        }
+        if (rc != SP_CLIENT_ENOREPLY)
+            goto out;
+        if (now_ms() >= end) {
+            sp_proto_fail(err, SP_PROTO_INTERNAL, "no ping answered at %s on %d new "
+                          "connection%s within %d ms", c->endpoint, opened,
+                          opened == 1 ? "" : "s", wait_ms);
+            goto out;
+        }
+        if (opt && opt->progress)
+            opt->progress(opt->progress_arg, SP_CLIENT_EV_UNSERVED, job, opened);
+    }
+out:
+    sp_proto_msg_clear(&ping);
+    sp_proto_msg_clear(&got);
+    if (connections)
+        *connections = opened;
+    return rc;
+}
+
+int sp_client_reconnect_served(sp_client *c, int wait_ms, int *connections,
+                               sp_proto_error *err)
+{
+    return reconnect_served(c, wait_ms, NULL, NULL, connections, err);
 }
 
 void sp_client_job_id(sp_client *c, const char *prefix, char out[SP_PROTO_JOB_MAX + 1])
@@ -261,7 +374,7 @@ int sp_client_call(sp_client *c, const sp_proto_msg *req, const char *job,
     if (raw)
         sp_proto_msg_clear(raw);
     int sends = 0, busy_left = opt->busy_retries, rc;
-    int timeouts = 0;
+    int timeouts = 0, probes_failed = 0; /* probes: reconnects no ping answered in time */
     sp_proto_msg got = {0};
 resend:
     if ((rc = sp_client_send(c, req->f, req->n, 0, err)))
@@ -272,18 +385,27 @@ resend:
         long long left = deadline - now_ms();
         rc = sp_client_recv(c, left > 0 ? (int)left : 0, &got, err);
         if (rc == SP_CLIENT_ENOREPLY) {
-            if (timeouts++ < opt->retries) {
+            while (timeouts++ < opt->retries) {
                 if (opt->progress)
-                    opt->progress(opt->progress_arg, SP_CLIENT_EV_TIMEOUT, job, sends);
-                /* Lazy Pirate: the old socket may be wedged; a new one with the same routing
-                 * id takes over the daemon's side of the connection. */
-                if ((rc = sp_client_reconnect(c, err)))
+                    opt->progress(opt->progress_arg, SP_CLIENT_EV_TIMEOUT, job,
+                                  sends + probes_failed);
+                /* Lazy Pirate: a new connection under the same routing id (the owner of
+                 * the job: the reply cache and job_running find it), and the same bytes
+                 * again, but only on a connection the daemon has shown it reads ("a
+                 * served reconnect" above). A probe that no ping answered within the
+                 * timeout is a try without an answer. */
+                rc = reconnect_served(c, opt->timeout_ms, opt, job, NULL, err);
+                if (rc == 0)
+                    goto resend;
+                if (rc != SP_CLIENT_ENOREPLY)
                     goto out;
-                goto resend;
+                probes_failed++;
             }
             sp_proto_fail(err, SP_PROTO_INTERNAL, "no daemon answering at %s; is scanparsed "
                           "running? (no reply for job %s after %d tr%s of %d ms)", c->endpoint,
-                          job, sends, sends == 1 ? "y" : "ies", opt->timeout_ms);
+                          job, sends + probes_failed, sends + probes_failed == 1 ? "y" : "ies",
+                          opt->timeout_ms);
+            rc = SP_CLIENT_ENOREPLY;
             goto out;
         }
         if (rc)

@@ -254,40 +254,17 @@ int wire_ping_ok(sp_client *c)
 
 int wire_reconnect(sp_client *c)
 {
-    static unsigned long counter;
-    long long end = harness_now_ms() + HARNESS_WAIT_MS;
-    for (int wait_ms = 100, tries = 1; harness_now_ms() < end; wait_ms *= 2, tries++) {
-        sp_proto_error e = {0};
-        if (sp_client_reconnect(c, &e)) {
-            printf("    reconnect: %s\n", e.msg);
-            return -1;
-        }
-        sp_proto_request q;
-        char job[40];
-        snprintf(job, sizeof job, "reconnect-ping-%lu", ++counter);
-        sp_proto_request_init(&q, SP_PROTO_T_PING, job);
-        sp_proto_msg m = {0};
-        if (wire_encode(&q, &m))
-            return -1;
-        long long left = end - harness_now_ms();
-        sp_client_options o = {.timeout_ms = (int)(wait_ms < left ? wait_ms : left > 0 ? left : 1),
-                               .retries = 0, .busy_retries = 0};
-        sp_proto_reply r;
-        sp_proto_reply_init(&r);
-        int rc = sp_client_call(c, &m, job, &o, &r, NULL, NULL, &e);
-        int ok = rc == 0 && r.type == SP_PROTO_T_PING;
-        sp_proto_reply_clear(&r);
-        sp_proto_msg_clear(&m);
-        if (ok) {
-            if (tries > 1) /* what the old single reconnect lost: worth seeing in the log */
-                printf("    reconnect: answered on connection %d (the earlier ones were "
-                       "parked)\n", tries);
-            return 0;
-        }
+    sp_proto_error e = {0};
+    int connections = 0;
+    int rc = sp_client_reconnect_served(c, HARNESS_WAIT_MS, &connections, &e);
+    if (rc) {
+        printf("    reconnect: %s\n", e.msg);
+        return -1;
     }
-    printf("    reconnect: no ping answered on a new connection within %d ms\n",
-           HARNESS_WAIT_MS);
-    return -1;
+    if (connections > 1) /* what a single reconnect would have lost: worth seeing in the log */
+        printf("    reconnect: answered on connection %d (the earlier ones were parked)\n",
+               connections);
+    return 0;
 }
 
 /* Sends raw frames (n of them, frames[i] of sizes[i]); returns the reply. */

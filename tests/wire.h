@@ -66,14 +66,10 @@ int wire_wait_queue(sp_client *c, int queued, int running);
 sp_client *wire_connect(const harness_daemon *d);
 int wire_ping_ok(sp_client *c);
 /* A Lazy Pirate reconnect under the same routing id, done so that the daemon reads the
- * new connection: sp_client_reconnect, then a ping answered on it. The daemon's ROUTER
- * (ROUTER_HANDOVER off) parks, for good, a connection that presents a routing id whose
- * previous connection it has not yet let go of (the old pipe's end takes the loop's
- * thread two passes and a round trip to libzmq's I/O thread; under load the new
- * handshake wins): nothing sent on it is ever read. A parked connection never holds
- * the id, so one opened after the daemon let go is read: an unanswered ping opens
- * another, waiting 100 ms, then twice as long each time, up to HARNESS_WAIT_MS in all.
- * 0 once a ping was answered; -1 (with a failure message printed) when none was. */
+ * new connection: sp_client_reconnect_served (what sp_client_call's retries do: a ping
+ * answered on the new connection, another connection while none is), with
+ * HARNESS_WAIT_MS for it all. 0 once a ping was answered; -1 (with a failure message
+ * printed) when none was. Prints when it took more than one connection. */
 int wire_reconnect(sp_client *c);
 
 /* Both free r, and record a failure at line when it is not what was expected. */

@@ -386,9 +386,15 @@ static void *worker_main(void *arg)
                     w->t.lost++;
                     break;
                 }
-                sp_client_reconnect(c, &e);
-                sp_client_send(c, m.f, m.n, 0, &e);
+                /* as sp_client_call retries: the same bytes on a new connection, once a
+                 * ping shows the daemon reads it (proto/client.c, "a served reconnect");
+                 * a probe that got no answer within the timeout was this try */
                 tries++;
+                if (sp_client_reconnect_served(c, w->timeout_ms, NULL, &e)) {
+                    deadline = harness_now_ms();
+                    continue;
+                }
+                sp_client_send(c, m.f, m.n, 0, &e);
                 w->t.resends++;
                 deadline = harness_now_ms() + w->timeout_ms;
                 continue;

@@ -2,9 +2,14 @@
 retries of PROTOCOL.md section 6, exactly as the C client (proto/client.c) does them:
 
 - the routing id is made once ("sp-" and 16 random hex digits) and kept across
-  reconnects, so the daemon's reply cache and ROUTER_HANDOVER see one peer;
+  reconnects: without CURVE it is the owner of the client's jobs, whose reply cache
+  entries and running jobs a retry must find;
 - no reply within `timeout` seconds: close the socket, open a new one with the same
-  routing id and send the same bytes (same job id) again, at most `retries` times;
+  routing id, wait for a ping to be answered on it (the probe of PROTOCOL.md section 6:
+  the daemon never reads a new connection that came while it still held the old one;
+  unanswered in 0.1 s, then 0.2, 0.4, ... another connection, all within `timeout`) and
+  send the same bytes (same job id) again, at most `retries` times; a probe no ping
+  answered within `timeout` is a try without an answer;
 - `busy`: wait retry_after_ms and send again (at most `busy_retries` times);
 - `job_running`: the daemon has the job, keep waiting without resending (the timeouts
   start again: a job longer than `timeout` is waited for, a dead daemon is not);
@@ -24,6 +29,7 @@ from .protocol import ProtocolError, ScanparseError
 from .result import FitResult, ParseResult, SceneResult
 
 DEFAULT_ENDPOINT = "tcp://127.0.0.1:5557"
+PROBE_FIRST_S = 0.1  # the first wait for a probe's answer (proto/client.c PROBE_FIRST_MS)
 
 
 class NoReply(Exception):
@@ -60,10 +66,43 @@ class Client:
         self._socket = s
 
     def reconnect(self):
-        """Closes and reopens the socket with the same routing id (what a retry does)."""
+        """Closes and reopens the socket with the same routing id, and nothing more: the
+        daemon may never read the new connection (see reconnect_served)."""
         if self._socket is not None:
             self._socket.close(linger=0)
         self._open()
+
+    def reconnect_served(self, wait):
+        """What a retry does: reconnect, then a ping on the new connection; unanswered in
+        0.1 s (then 0.2, 0.4, ...) another connection, all within `wait` seconds. The
+        daemon keeps ROUTER_HANDOVER off and never reads a connection that presented the
+        routing id while it still held the old one; one that was refused never holds the
+        id, so the first one opened after the daemon let go is served. Returns how many
+        connections were opened once a ping was answered, 0 when none was in time."""
+        end = time.monotonic() + wait
+        step, opened = PROBE_FIRST_S, 0
+        while True:
+            self.reconnect()
+            opened += 1
+            probe = self.job_id("probe")
+            self._socket.send_multipart([b""] + protocol.ping_request(probe), copy=False)
+            poller = zmq.Poller()
+            poller.register(self._socket, zmq.POLLIN)
+            until = min(time.monotonic() + step, end)
+            while True:
+                left = until - time.monotonic()
+                events = dict(poller.poll(math.ceil(left * 1000))) if left > 0 else {}
+                if self._socket not in events:
+                    break
+                got = self._socket.recv_multipart()
+                if got and len(got[0]) == 0:
+                    got = got[1:]
+                # any reply to the probe (an error too) shows the daemon reads this connection
+                if got and protocol.peek_job(got[0]) == probe:
+                    return opened
+            if time.monotonic() >= end:
+                return 0
+            step *= 2
 
     def close(self):
         if self._socket is not None:
@@ -87,7 +126,7 @@ class Client:
         """Sends the request frames and returns (header, arrays) of the reply to `job`
         (error replies included: header['type'] == 'error'); raises NoReply or
         ProtocolError."""
-        sends, timeouts = 0, 0
+        sends, timeouts, probes_failed = 0, 0, 0
         busy_left = self.busy_retries
         self.still_running = False
         poller = None
@@ -104,15 +143,19 @@ class Client:
                 # rounded up: a poll cut short by the rounding must not count as a timeout
                 events = dict(poller.poll(math.ceil(left * 1000))) if left > 0 else {}
                 if self._socket not in events:
-                    if timeouts < self.retries:
+                    while timeouts < self.retries:
                         timeouts += 1
-                        self.reconnect()
-                        resend = True
+                        if self.reconnect_served(self.timeout):
+                            resend = True
+                            break
+                        probes_failed += 1
+                    if resend:
                         break
+                    tries = sends + probes_failed
                     raise NoReply(f"no daemon answering at {self.endpoint}; is scanparsed "
-                                  f"running? (no reply for job {job} after {sends} "
-                                  f"tr{'y' if sends == 1 else 'ies'} of {self.timeout:g} s)",
-                                  sends)
+                                  f"running? (no reply for job {job} after {tries} "
+                                  f"tr{'y' if tries == 1 else 'ies'} of {self.timeout:g} s)",
+                                  tries)
                 got = self._socket.recv_multipart()
                 if got and len(got[0]) == 0:
                     got = got[1:]  # the empty delimiter of the envelope

@@ -197,6 +197,38 @@ class FitDaemonTest(unittest.TestCase):
             c.fit(self.points, "table_four_legs", seed=4, starts=1, job="py-cache-1")
         self.assertEqual(e.exception.code, "job_id_reused")
 
+    def test_a_retry_after_a_timeout_is_answered_and_computed_once(self):
+        """The daemon is stopped (SIGSTOP) through the first try, which times out, and
+        through the probe of the retry's first connection, which gets no answer; it goes
+        on (SIGCONT) when the client gives that connection up and opens the next. The
+        retry must still be answered (the connections opened while the daemon still held
+        the old one may be refused for good: the probe is what gets past them) and the
+        job computed once. tests/test_daemon_retry.c does the same in C with the daemon's
+        loop thread alone stopped, which forces the refusal."""
+        c = self.client(timeout=2.0, retries=1)
+        c.ping()
+        before = c.status()["jobs"]["accepted"]
+        pid = self.daemon.proc.pid
+        opened = []
+        plain = c.reconnect
+
+        def reconnect():
+            opened.append(1)
+            if len(opened) == 2:  # the retry's first connection went unanswered
+                os.kill(pid, signal.SIGCONT)
+            plain()
+
+        c.reconnect = reconnect
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            r = c.fit(self.points, "table_four_legs", seed=5, starts=1, job="py-retry-1")
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        self.assertEqual(r.header["job"], "py-retry-1")
+        self.assertEqual(c.last_tries, 2)  # the first try and one retry
+        self.assertGreaterEqual(len(opened), 2)
+        self.assertEqual(c.status()["jobs"]["accepted"], before + 1)
+
     def test_error_replies_raise_with_the_protocol_code(self):
         c = self.client()
         with self.assertRaises(sp.ScanparseError) as e:
