@@ -53,6 +53,7 @@
 #include "results.h"
 #include "sample.h"
 #include "scan.h"
+#include "posefree.h"
 #include "split.h"
 
 #define CHAMFER_POINTS 2000
@@ -435,26 +436,16 @@ int main(int argc, char **argv)
     if (!sp_models_has_classifier(m))
         fprintf(stderr, "evalrecovery: no net.weights in %s: the main method fits every template "
                 "too\n", models_dir);
-    sp_split_status split;
-    sp_split_check(&db, db_path, &split);
-    if (split.state == SP_SPLIT_BROKEN) {
-        fprintf(stderr, "evalrecovery: refusing to evaluate: %s\n", split.message);
-        return 1;
-    }
+    /* the held-out shapes as calibrate and evalposefree draw them (tools/lib/posefree.h):
+     * heldout.db under a clean split, else the database's own (src == &db: each is left
+     * out of retrieval in evaluate_scan) */
     sp_cdb held;
-    sp_cdb_init(&held);
-    const sp_cdb *src = &db;
-    if (split.state == SP_SPLIT_UNKNOWN) {
-        fprintf(stderr, "evalrecovery: warning: %s\n", split.message);
-    } else {
-        char held_path[1200];
-        snprintf(held_path, sizeof held_path, "%.1000s/heldout.db", models_dir);
-        if (sp_cdb_read(held_path, &held, &err)) {
-            fprintf(stderr, "evalrecovery: %s (the held-out shapes of a clean split)\n", err.msg);
-            return 1;
-        }
-        src = &held;
-    }
+    const sp_cdb *src;
+    int exclude;
+    if (sp_pf_held_out("evalrecovery", models_dir, &db, db_path, &held, &src, &exclude))
+        return 1;
+    sp_split_status split; /* for the report's "split" (the helper checked the same) */
+    sp_split_check(&db, db_path, &split);
     /* the held-out shapes, at most per_family of each family, in database order */
     int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
     table *tables = calloc(N_METHODS, sizeof *tables);
