@@ -3,8 +3,9 @@
  * canonical: today's reading) and without a pose (frame auto: up candidates, yaw turns
  * ranked by the classifier and quick fits, units auto), on one thread, side by side in one
  * run. Needs the committed models and the collection (make collection).
- * Prints `name: value` lines: parse_auto_median_ms and parse_auto_vs_canonical (the ratio
- * of the medians). */
+ * Prints `name: value` lines: energy_isa (the energy kernel's variant that ran, as
+ * bench_parse prints it), parse_auto_median_ms and parse_auto_vs_canonical (the ratio of
+ * the medians). */
 #include <math.h>
 #include <omp.h>
 #include <stdio.h>
@@ -15,6 +16,7 @@
 
 #include "bvh.h"
 #include "clusterdb.h"
+#include "energy.h"
 #include "meshio.h"
 #include "pipeline.h"
 #include "scan.h"
@@ -78,6 +80,7 @@ int main(int argc, char **argv)
         return 1;
     }
     double canon[RUNS], autom[RUNS];
+    sp_energy_isa isa = SP_ENERGY_ISA_AUTO; /* what every parse here asks for (the default) */
     for (int r = 0; r < RUNS; r++) {
         int shape = (int)((long)r * db.n_shapes / RUNS) + 3;
         sp_scan sc;
@@ -93,6 +96,7 @@ int main(int argc, char **argv)
             sp_parse_options_default(&po);
             po.exclude_shape = shape;
             po.frame = k ? SP_FRAME_AUTO : SP_FRAME_CANONICAL;
+            po.energy_isa = isa;
             sp_parse_result res;
             if (sp_parse(m, &in, &po, &res, &err)) {
                 fprintf(stderr, "bench_posefree: %s\n", err.msg);
@@ -104,6 +108,8 @@ int main(int argc, char **argv)
         sp_scan_clear(&sc);
     }
     double a = pct(autom, RUNS, 0.5), c = pct(canon, RUNS, 0.5);
+    /* the kernel variant that ran, named as bench_parse names it (energy.h) */
+    printf("energy_isa: %s\n", sp_energy_isa_name(sp_energy_isa_resolve(isa)));
     printf("parse_auto_scans: %d\n", RUNS);
     printf("parse_canonical_median_ms: %.1f\n", c);
     printf("parse_auto_median_ms: %.1f\n", a);
