@@ -548,7 +548,8 @@ TEST(daemon_lazy_pirate_retries_of_a_long_job_wait_for_it_and_compute_it_once)
     /* About half a second of work (several seconds under ASan) against a 25 ms timeout:
      * the client gives up on its first try many times over, reconnects with the same
      * routing id and resends; the daemon answers job_running and, when the job is done,
-     * sends the one result to the newest connection (ROUTER_HANDOVER). */
+     * sends the one result to the connection the last retry came on (each retry on a new
+     * connection the daemon was shown to read: a ping answered first). */
     sp_proto_request req;
     wire_fit_request(&req, "pirate", &s, 0);
     req.fit.restarts = 5;
