@@ -371,6 +371,44 @@ TEST(frame_parse_reply_carries_frame_confidence_match_and_alternatives)
     free(p);
 }
 
+/* no_classifier (the evaluation's all-templates baseline) fits every template of the
+ * family, whatever the models' classifier would have said: it once picked clusters from
+ * the probabilities of a classification that never ran (uninitialised memory) */
+TEST_TIMEOUT(parse_without_the_classifier_fits_every_template_of_the_family, 300)
+{
+    if (!have_models())
+        return;
+    sp_error e = {0};
+    sp_models *m = sp_models_load_uncalibrated("models", "/nonexistent", &e);
+    REQUIRE(m);
+    sp_cloud_file cf;
+    REQUIRE(sp_points_read("tests/data/pcn-partial/chair.pcd", NULL, &cf, &e) == 0);
+    sp_scan_input in = {.xyz = cf.xyz, .n = cf.n, .family = "chair"};
+    sp_parse_options po;
+    sp_parse_options_default(&po);
+    po.no_classifier = 1;
+    po.unscaled = 1;
+    po.want_mesh = 0;
+    const sp_family *fam = sp_catalogue_family(sp_models_catalogue(m), "chair");
+    REQUIRE(fam);
+    sp_parse_result r;
+    REQUIRE(sp_parse(m, &in, &po, &r, &e) == 0);
+    for (int t = 0; t < fam->n_templates; t++) {
+        const char *name = sp_models_catalogue(m)->templates[fam->templates[t]].name;
+        int fitted = 0;
+        for (int c = 0; c < r.n_candidates; c++)
+            fitted |= strcmp(r.candidates[c].template_name, name) == 0 &&
+                      isfinite(r.candidates[c].energy);
+        printf("    %s %s\n", name, fitted ? "fitted" : "not fitted");
+        CHECK(fitted);
+    }
+    for (int c = 0; c < r.n_candidates; c++)
+        CHECK(r.candidates[c].probability == 0); /* nothing the classifier said */
+    sp_parse_result_clear(&r);
+    sp_models_destroy(&m);
+    sp_cloud_file_clear(&cf);
+}
+
 TEST_TIMEOUT(frame_pcl_milk_carton_comes_out_none, 600)
 {
     if (!have_models())

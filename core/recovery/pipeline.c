@@ -215,7 +215,7 @@ static void pick_clusters(const sp_models *m, const float *prob_in, const sp_sca
 /* Without a classifier: every template of the hinted family (or of every family), each
  * started from the means of its three clusters nearest the scan's size. */
 static void all_templates(const sp_models *m, const char *family, double log_scale,
-                          candidate *cands, int *n_cands)
+                          candidate *cands, int *n_cands, sp_parse_result *out)
 {
     int n = m->db.n_clusters, *order = malloc(((size_t)n + 1) * sizeof *order);
     if (!order)
@@ -240,6 +240,18 @@ static void all_templates(const sp_models *m, const char *family, double log_sca
                 already = cands[k].n_clusters;
         if (already < 3)
             add_cluster_candidate(m, c, 0.0f, cands, n_cands);
+        /* each template once in the answer's list (its nearest cluster by size), so that
+         * the alternatives are the other fitted templates, as with a classifier */
+        int listed = 0;
+        for (int j = 0; j < out->n_candidates; j++)
+            listed |= !strcmp(out->candidates[j].template_name, t->name);
+        if (!listed && out->n_candidates < SP_PARSE_MAX_TOPK * 4) {
+            sp_parse_candidate *pc = &out->candidates[out->n_candidates++];
+            pc->cluster = c;
+            pc->probability = 0;
+            pc->energy = pc->score = NAN;
+            snprintf(pc->template_name, sizeof pc->template_name, "%s", t->name);
+        }
     }
     free(order);
 }
@@ -553,17 +565,20 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
                            scan->up[1], scan->up[2]);
     }
     int top_k = opt->top_k < 1 ? 1 : opt->top_k > SP_PARSE_MAX_TOPK ? SP_PARSE_MAX_TOPK : opt->top_k;
-    int estimate = !scan->has_pose && opt->frame == SP_FRAME_AUTO && m->net && !opt->no_classifier;
     int k_out = m->net ? sp_net_n_outputs(m->net) : 0;
     float *xyz = malloc(3 * scan->n * sizeof *xyz);
     candidate *cands = calloc(SP_PARSE_MAX_TOPK, sizeof *cands);
     candidate *best_cands = calloc(SP_PARSE_MAX_TOPK, sizeof *best_cands);
-    float *probs = m->net ? malloc(SP_FRAME_MAX_CHOICES * (size_t)k_out * sizeof *probs) : NULL;
+    /* the classifier's probabilities of each frame choice; none asked of it without a
+     * classifier or with no_classifier (identification then fits every template) */
+    int classify = m->net && !opt->no_classifier;
+    int estimate = !scan->has_pose && opt->frame == SP_FRAME_AUTO && classify;
+    float *probs = classify ? malloc(SP_FRAME_MAX_CHOICES * (size_t)k_out * sizeof *probs) : NULL;
     sp_parse_candidate *best_list = malloc(sizeof out->candidates);
     sp_frame_choice choices[SP_FRAME_MAX_CHOICES];
     int n_choices = 1, n_cands = 0, best_n_cands = 0, best_n_list = 0, chosen = 0;
     sp_cloud cloud = {0};
-    if (!xyz || !cands || !best_cands || !best_list || (m->net && !probs)) {
+    if (!xyz || !cands || !best_cands || !best_list || (classify && !probs)) {
         rc = sp_fail(err, SP_ENOMEM, "no memory for %zu points", scan->n);
         goto done;
     }
@@ -592,7 +607,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
         sp_affine_apply_points(choices[0].pose, scan->xyz, scan->n, xyz);
         sp_bounds sb = sp_bounds_of_points(xyz, scan->n);
         choices[0].log_scale = opt->unscaled ? NAN : log(fmax(sp_bounds_diagonal(&sb), 1e-6));
-        if (m->net && !opt->no_classifier) {
+        if (classify) {
             float sensor[3];
             if (scan->has_sensor)
                 sp_affine_apply(choices[0].pose, scan->sensor, sensor);
@@ -626,7 +641,7 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
             pick_clusters(m, probs + (size_t)c * k_out, scan, choices[c].log_scale, top_k, cands,
                           &n_cands, out);
         else
-            all_templates(m, scan->family, choices[c].log_scale, cands, &n_cands);
+            all_templates(m, scan->family, choices[c].log_scale, cands, &n_cands, out);
         if (n_cands == 0) {
             rc = sp_fail(err, SP_EINVAL, "no cluster of the model set serves %s",
                          scan->family ? scan->family : "any family");
