@@ -721,7 +721,7 @@ AARCH64_TESTS ?= energy cmaes_sphere cmaes_ellipsoid cmaes_rosenbrock cmaes_ipop
                  rng_ fit_rejects fit_recovers fit_stops select_rejects box_ bounds_ union_ iou_ \
                  surface_ template_ instantiate_ mirror_ loader_ catalogue_loads catalogue_errors \
                  normalised_ cluster_database field_grid field_distance field_values field_carves \
-                 field_one_ray field_with field_refuses points_take part_iou deform_ sample_
+                 field_one_ray field_with field_refuses points_take part_iou deform_ sample_ retrieve_
 .PHONY: test-aarch64
 test-aarch64:
 	$(AARCH64_PKG) $(MAKE) $(AARCH64_FLAGS) $(AARCH64_BUILD)/tests/run_core_tests
