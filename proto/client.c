@@ -186,7 +186,7 @@ int sp_client_reconnect(sp_client *c, sp_proto_error *err)
  * of its loop's command processing with a round trip to libzmq's I/O thread between them,
  * and under load the new connection's handshake wins that race. A retry sent blind on
  * such a "parked" connection waits its whole timeout for nothing (last session's flaky
- * daemon tests and the command-line client's `--retries 1` failures; notes s5/issue17).
+ * daemon tests and the command-line client's `--retries 1` failures).
  *
  * Options weighed:
  * - A fresh routing id per retry. Without CURVE the routing id IS the owner of a job

@@ -91,10 +91,8 @@ static int template_spacings(sp_models *m, sp_error *err)
 
 double sp_models_template_spacing(const sp_models *m, const char *template_name)
 {
-    for (int k = 0; k < m->db.n_templates; k++)
-        if (strcmp(m->db.template_names[k], template_name) == 0)
-            return m->template_spacing[k];
-    return 1.0;
+    int k = sp_cdb_template_index(&m->db, template_name);
+    return k >= 0 ? m->template_spacing[k] : 1.0;
 }
 
 /* dir/name, an optional file of the model folder: its path into path (cap bytes). *present

@@ -2,7 +2,8 @@
 
 #include <math.h>
 #include <stdlib.h>
-#include <string.h>
+
+#include "collection.h"
 
 static double scaled_distance(const sp_template *t, const double *a, const double *b)
 {
@@ -38,19 +39,11 @@ static void consider(const sp_cdb *db, const sp_template *t, int ti, const doubl
     }
 }
 
-static int template_index_of(const sp_cdb *db, const sp_template *t)
-{
-    for (int k = 0; k < db->n_templates; k++)
-        if (strcmp(db->template_names[k], t->name) == 0)
-            return k;
-    return -1;
-}
-
 sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *params,
                          double log_scale, const int *clusters, int n_clusters, int exclude)
 {
     sp_retrieval best = {-1, -1, INFINITY};
-    int ti = template_index_of(db, t);
+    int ti = sp_cdb_template_index(db, t->name);
     if (ti < 0)
         return best;
     if (n_clusters == 0) {
@@ -77,7 +70,7 @@ static int cmp_double(const void *a, const void *b)
 int sp_retrieve_spacing(const sp_cdb *db, const sp_template *t, double *spacing, sp_error *err)
 {
     *spacing = NAN;
-    int ti = template_index_of(db, t), n = 0;
+    int ti = sp_cdb_template_index(db, t->name), n = 0;
     if (ti < 0)
         return 0;
     /* each shape's fit of t (at most one counts: the first) */
