@@ -496,7 +496,7 @@ FUZZ_CFLAGS     := -std=c11 -O1 -g $(WARN_FLAGS) -Wno-unknown-pragmas \
                    $(FUZZ_SAN) -fsanitize=fuzzer-no-link
 # The parsers and what they need (no OpenMP: the fitting code is not linked).
 FUZZ_LIB_SRC    := core/base/error.c core/io/fileio.c core/io/token.c core/io/textscan.c core/base/mesh.c \
-                   core/io/meshio.c core/io/ply.c core/io/pointio.c core/base/geometry.c core/base/rng.c \
+                   core/io/meshio.c core/io/ply.c core/io/pointio.c core/base/geometry.c core/base/orderstats.c core/base/rng.c \
                    core/fitting/template.c core/io/lebuf.c core/collection/clusterdb.c core/classifier/net.c core/classifier/netlayers.c \
                    core/classifier/nettrain.c core/classifier/netfile.c proto/proto.c proto/protojson.c \
                    proto/request.c proto/reply.c proto/replydecode.c proto/scenereply.c \
@@ -721,7 +721,8 @@ AARCH64_TESTS ?= energy cmaes_sphere cmaes_ellipsoid cmaes_rosenbrock cmaes_ipop
                  rng_ fit_rejects fit_recovers fit_stops select_rejects box_ bounds_ union_ iou_ \
                  surface_ template_ instantiate_ mirror_ loader_ catalogue_loads catalogue_errors \
                  normalised_ cluster_database field_grid field_distance field_values field_carves \
-                 field_one_ray field_with field_refuses points_take part_iou deform_ sample_ retrieve_
+                 field_one_ray field_with field_refuses points_take part_iou deform_ sample_ retrieve_ \
+                 stats_
 .PHONY: test-aarch64
 test-aarch64:
 	$(AARCH64_PKG) $(MAKE) $(AARCH64_FLAGS) $(AARCH64_BUILD)/tests/run_core_tests

@@ -1,9 +1,10 @@
 /* Geometry: distances, volumes, bounds, exact union IoU, the surface sampler and the 4x4
- * transforms. */
+ * transforms; and the order statistics (orderstats.h) they and the fitting sort with. */
 #include <math.h>
 #include <stdlib.h>
 
 #include "geometry.h"
+#include "orderstats.h"
 #include "test.h"
 
 static const sp_box unit2 = {.c = {0, 0, 0}, .s = {2, 2, 2}};
@@ -200,4 +201,19 @@ TEST(affine_invert_undoes_a_scaled_rotation_and_refuses_a_flat_map)
     sp_affine_invert(m, inv);
     for (int i = 0; i < 16; i++)
         CHECK_NEAR(m2[i], inv[i], 0);
+}
+
+TEST(stats_median_of_odd_even_and_empty_arrays_and_sorting)
+{
+    double odd[5] = {3, -1, 7, 2, 2};
+    CHECK_NEAR(sp_median_in_place(odd, 5), 2.0, 0.0);
+    CHECK(odd[0] == -1 && odd[4] == 7); /* sorted in place */
+    double even[4] = {10, 1, 4, 2};
+    CHECK_NEAR(sp_median_in_place(even, 4), 3.0, 0.0);
+    CHECK(isnan(sp_median_in_place(even, 0)));
+    float f[6] = {0.5f, -2, 9, 0.25f, -2, 1};
+    sp_sort_floats(f, 6);
+    for (int i = 1; i < 6; i++)
+        CHECK(f[i - 1] <= f[i]);
+    CHECK(f[0] == -2 && f[5] == 9);
 }

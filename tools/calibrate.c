@@ -35,6 +35,7 @@
 #include "clusterdb.h"
 #include "dataset.h"
 #include "meshio.h"
+#include "orderstats.h"
 #include "pipeline.h"
 #include "posefree.h"
 #include "progress.h"
@@ -143,12 +144,6 @@ static double map_value(const double *w, const double *x)
     for (int k = 0; k < NF; k++)
         z += w[k] * x[k];
     return sigmoid(z);
-}
-
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return x < y ? -1 : x > y;
 }
 
 static int write_json(const char *path, cJSON *root)
@@ -398,7 +393,7 @@ int main(int argc, char **argv)
             right += smp[i].right;
         } else
             nu++;
-    qsort(ck, (size_t)nk, sizeof *ck, cmp_double);
+    sp_sort_doubles(ck, (size_t)nk);
     int allowed = (int)floor(KNOWN_FLAG_SHARE * nk);
     double thr = nk ? (allowed > 0 ? 0.5 * (ck[allowed - 1] + ck[allowed]) : 0.5 * ck[0]) : 0;
     int kf = 0, uf = 0;

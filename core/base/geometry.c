@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "orderstats.h"
 #include "rng.h"
 
 static float half(const sp_box *b, int k) { return 0.5f * b->s[k]; }
@@ -140,12 +141,6 @@ sp_bounds sp_bounds_of_boxes(const sp_box *boxes, size_t n)
     return r;
 }
 
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
 /* Sorted, de-duplicated slab coordinates of all boxes along one axis; returns the count. */
 static size_t slab_edges(const sp_box *const *sets, const size_t *counts, int n_sets, int k,
                          double *edges)
@@ -159,7 +154,7 @@ static size_t slab_edges(const sp_box *const *sets, const size_t *counts, int n_
             edges[m++] = (double)b->c[k] - 0.5 * b->s[k];
             edges[m++] = (double)b->c[k] + 0.5 * b->s[k];
         }
-    qsort(edges, m, sizeof *edges, cmp_double);
+    sp_sort_doubles(edges, m);
     size_t u = 0;
     for (size_t i = 0; i < m; i++)
         if (u == 0 || edges[i] != edges[u - 1])

@@ -10,6 +10,7 @@
 
 #include "cluster.h"
 #include "fileio.h"
+#include "orderstats.h"
 
 int sp_cdb_template_index(const sp_cdb *db, const char *name)
 {
@@ -307,19 +308,6 @@ void sp_mesh_extent(const sp_mesh *m, float extent[3])
         extent[a] = m->n_faces ? hi[a] - lo[a] : 0;
 }
 
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-/* The median of x[0..n) (sorted in place). */
-static double median_of(double *x, int n)
-{
-    qsort(x, (size_t)n, sizeof *x, cmp_double);
-    return n % 2 ? x[n / 2] : 0.5 * (x[n / 2 - 1] + x[n / 2]);
-}
-
 /* A range is met with this much slack either way: it was measured on the generated
  * collection, and a user's chairs may be a little larger or smaller than any of those. */
 #define SIZE_SLACK 1.5
@@ -343,7 +331,7 @@ int sp_collection_judge(const sp_catalogue *c, const sp_family *f, double lo_m, 
         x[i] = sqrt((double)e[0] * e[0] + (double)e[1] * e[1] + (double)e[2] * e[2]);
         v->n_outside += lo_m > 0 && (x[i] < lo_m || x[i] > hi_m);
     }
-    v->diagonal = median_of(x, n);
+    v->diagonal = sp_median_in_place(x, (size_t)n);
     for (int a = 0; a < 3; a++) {
         int m = 0;
         for (int i = 0; i < n; i++) {
@@ -352,7 +340,7 @@ int sp_collection_judge(const sp_catalogue *c, const sp_family *f, double lo_m, 
             if (d > 0)
                 x[m++] = e[a] / d;
         }
-        v->proportions[a] = m ? median_of(x, m) : 0;
+        v->proportions[a] = m ? sp_median_in_place(x, (size_t)m) : 0;
     }
     free(x);
     if (lo_m > 0 && !(v->diagonal >= lo_m / SIZE_SLACK && v->diagonal <= hi_m * SIZE_SLACK)) {

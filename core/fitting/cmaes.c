@@ -9,6 +9,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "orderstats.h"
 #include "rng.h"
 
 /* Half-width of the quadratic zone of the boundary transformation, in box widths: the
@@ -760,18 +761,12 @@ static int tolfun_reached(const sp_cmaes *s)
     return range < s->tol_fun;
 }
 
-static int compare_doubles(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
 /* Median of the ring entries of generations first .. first + count - 1. */
 static double history_median(const sp_cmaes *s, const double *ring, long first, long count)
 {
     for (long k = 0; k < count; k++)
         s->hscratch[k] = history(ring, s->hcap, first + k);
-    qsort(s->hscratch, (size_t)count, sizeof *s->hscratch, compare_doubles);
+    sp_sort_doubles(s->hscratch, (size_t)count);
     return 0.5 * (s->hscratch[(count - 1) / 2] + s->hscratch[count / 2]);
 }
 

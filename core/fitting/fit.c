@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "cmaes.h"
+#include "orderstats.h"
 #include "rng.h"
 
 void sp_fit_options_default(sp_fit_options *o)
@@ -65,12 +66,6 @@ static size_t *choose_indices(size_t n, size_t k, uint64_t seed)
     return idx;
 }
 
-static int cmp_float(const void *a, const void *b)
-{
-    float x = *(const float *)a, y = *(const float *)b;
-    return (x > y) - (x < y);
-}
-
 /* Bounds that ignore the outermost SP_FIT_BOUNDS_TRIM of the points on each side of each
  * axis: sensor noise pushes the extreme points out by a few sigma, and the bounding-box
  * term would otherwise inflate every fit by that much. */
@@ -83,7 +78,7 @@ static int robust_bounds(sp_cloud *c, sp_error *err)
     const float *axes[3] = {c->x, c->y, c->z};
     for (int a = 0; a < 3; a++) {
         memcpy(tmp, axes[a], n * sizeof *tmp);
-        qsort(tmp, n, sizeof *tmp, cmp_float);
+        sp_sort_floats(tmp, n);
         c->bounds.lo[a] = tmp[cut];
         c->bounds.hi[a] = tmp[n - 1 - cut];
     }
@@ -110,7 +105,7 @@ static float point_spacing(const sp_cloud *c)
         }
         d[m++] = sqrtf(best);
     }
-    qsort(d, (size_t)m, sizeof d[0], cmp_float);
+    sp_sort_floats(d, (size_t)m);
     return m ? d[m / 2] : 0.0f;
 }
 

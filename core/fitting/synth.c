@@ -4,13 +4,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "orderstats.h"
 #include "rng.h"
-
-static int cmp_float(const void *a, const void *b)
-{
-    float x = *(const float *)a, y = *(const float *)b;
-    return (x > y) - (x < y);
-}
 
 /* Keeps the points whose projection on a random direction is below the (1 - frac)
  * quantile; returns the count kept, or 0 without memory. */
@@ -31,7 +26,7 @@ static size_t cut_by_plane(float *xyz, size_t m, double frac, sp_rng *r)
     for (size_t i = 0; i < m; i++)
         proj[i] = sorted[i] = (float)((xyz[3 * i] * d[0] + xyz[3 * i + 1] * d[1] +
                                         xyz[3 * i + 2] * d[2]) / len);
-    qsort(sorted, m, sizeof *sorted, cmp_float);
+    sp_sort_floats(sorted, m);
     float cut = sorted[(size_t)((1.0 - frac) * (double)(m - 1))];
     size_t kept = 0;
     for (size_t i = 0; i < m; i++)

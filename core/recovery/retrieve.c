@@ -4,6 +4,7 @@
 #include <stdlib.h>
 
 #include "collection.h"
+#include "orderstats.h"
 
 static double scaled_distance(const sp_template *t, const double *a, const double *b)
 {
@@ -61,12 +62,6 @@ sp_retrieval sp_retrieve(const sp_cdb *db, const sp_template *t, const double *p
     return best;
 }
 
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
 int sp_retrieve_spacing(const sp_cdb *db, const sp_template *t, double *spacing, sp_error *err)
 {
     *spacing = NAN;
@@ -95,10 +90,8 @@ int sp_retrieve_spacing(const sp_cdb *db, const sp_template *t, double *spacing,
             if (j != i)
                 nearest[i] = fmin(nearest[i], scaled_distance(t, fits[i], fits[j]));
     }
-    if (n >= 2) {
-        qsort(nearest, (size_t)n, sizeof *nearest, cmp_double);
-        *spacing = n % 2 ? nearest[n / 2] : 0.5 * (nearest[n / 2 - 1] + nearest[n / 2]);
-    }
+    if (n >= 2)
+        *spacing = sp_median_in_place(nearest, (size_t)n);
     free(fits);
     free(nearest);
     return 0;

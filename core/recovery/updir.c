@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "orderstats.h"
 #include "rng.h"
 
 void sp_updir_options_default(sp_updir_options *o)
@@ -17,12 +18,6 @@ void sp_updir_options_default(sp_updir_options *o)
     o->seed = 1;
     o->normal_step = 3;
     o->normal_max_deg = 30.0f;
-}
-
-static int float_cmp(const void *a, const void *b)
-{
-    float x = *(const float *)a, y = *(const float *)b;
-    return x < y ? -1 : x > y;
 }
 
 static int finite3p(const float *p)
@@ -293,7 +288,7 @@ int sp_updir_estimate(const float *xyz, size_t n, const sp_updir_options *opt, s
             ratio[nr++] = dist / r2;
     }
     if (nr >= SP_UPDIR_MIN_INLIERS) {
-        qsort(ratio, nr, sizeof *ratio, float_cmp);
+        sp_sort_floats(ratio, nr);
         size_t kth = nr / 2;
         out->noise_k = 1.4826f * ratio[kth];
     }
