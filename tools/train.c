@@ -29,6 +29,7 @@ typedef struct {
     const char *data, *db, *out, *checkpoint, *report;
     const char *collection; /* for the record only (the weights' metadata); NULL: unknown */
     int epochs, batch, eval_only;
+    int eval_split; /* the scans evaluated: 1 held-out shapes (default), 0 training shapes */
     float lr;
     uint64_t seed;
 } options;
@@ -45,16 +46,20 @@ static int parse(int argc, char **argv, options *o)
     *o = (options){.data = "build/scans/dataset.bin", .db = "models/clusters.db",
                    .out = "models/net.weights", .checkpoint = "build/scans/train.ckpt",
                    .report = "reports/classifier.json", .epochs = 12, .batch = 32, .lr = 1e-3f,
-                   .seed = 2018};
+                   .seed = 2018, .eval_split = 1};
     int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--help")) {
             printf("usage: train [--data FILE] [--db FILE] [--out FILE] [--epochs E] [--batch B]\n"
                    "             [--lr LR] [--seed S] [--checkpoint FILE] [--report FILE]\n"
-                   "             [--collection DIR] [--eval-only]\n"
+                   "             [--collection DIR] [--eval-only [--eval-on held-out|training]]\n"
                    "--collection DIR is recorded in the weights' metadata (scanparse-models info),\n"
-                   "with the split, the seed and the held-out accuracy.\n");
+                   "with the split, the seed and the held-out accuracy.\n"
+                   "--eval-on training evaluates the training shapes' scans instead of the\n"
+                   "held-out shapes': with data made from another --seed, new views of shapes\n"
+                   "the net has seen (the protocol of the paper's Table 2, which split scans,\n"
+                   "not shapes).\n");
             exit(0);
         }
         if (!strcmp(a, "--eval-only")) {
@@ -72,7 +77,13 @@ static int parse(int argc, char **argv, options *o)
         else if (!strcmp(a, "--checkpoint")) o->checkpoint = v;
         else if (!strcmp(a, "--report")) o->report = v;
         else if (!strcmp(a, "--collection")) o->collection = v;
-        else if (!strcmp(a, "--epochs"))
+        else if (!strcmp(a, "--eval-on")) {
+            if (strcmp(v, "held-out") && strcmp(v, "training")) {
+                fprintf(stderr, "train: --eval-on is held-out or training, not '%s'\n", v);
+                return -1;
+            }
+            o->eval_split = strcmp(v, "training") ? 1 : 0;
+        } else if (!strcmp(a, "--epochs"))
             bad |= sp_arg_int("train", a, v, 0, INT_MAX, &o->epochs);
         else if (!strcmp(a, "--batch"))
             bad |= sp_arg_int("train", a, v, 0, INT_MAX, &o->batch);
@@ -87,6 +98,11 @@ static int parse(int argc, char **argv, options *o)
     }
     if (bad)
         return -1;
+    if (o->eval_split != 1 && !o->eval_only) {
+        fprintf(stderr, "train: --eval-on training needs --eval-only (training reports the "
+                        "held-out shapes)\n");
+        return -1;
+    }
     if (o->epochs < 1 || o->batch < 1 || o->batch > 1024 || !(o->lr > 0)) {
         fprintf(stderr, "train: --epochs >= 1, --batch in 1..1024, --lr > 0\n");
         return -1;
@@ -167,8 +183,8 @@ static acc *family_acc(acc *a, int *n, const char *family)
 }
 
 /* Evaluates net on the held-out samples; fills per-family and overall counters. */
-static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, acc *fams,
-                    int *n_fams, acc *all, confusion *conf, sp_error *err)
+static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, int split,
+                    acc *fams, int *n_fams, acc *all, confusion *conf, sp_error *err)
 {
     int k = sp_net_n_outputs(net), in = sp_net_n_inputs(net), rc = 0;
     enum { B = 32 };
@@ -184,7 +200,7 @@ static int evaluate(const sp_net *net, const sp_dataset *ds, const sp_cdb *db, a
     for (int i = 0; i < ds->n;) {
         int b = 0;
         for (; i < ds->n && b < B; i++)
-            if (ds->split[i] == 1) {
+            if (ds->split[i] == split) {
                 sp_dataset_get_input(ds, i, x + (size_t)b * in);
                 idx[b++] = i;
             }
@@ -241,6 +257,8 @@ static int write_report(const options *o, const acc *fams, int n_fams, const acc
 {
     cJSON *root = cJSON_CreateObject(), *jf = cJSON_AddObjectToObject(root, "families");
     cJSON_AddItemToObject(root, "split", sp_split_json(split));
+    cJSON_AddStringToObject(root, "evaluated", o->eval_split ? "held-out shapes' scans"
+                                                             : "training shapes' scans");
     printf("%-10s %7s %7s %7s %7s %7s %7s   (paper, Table 2: top-1/2/3 73/83/92%%)\n",
            "family", "scans", "top1", "top2", "top3", "t_top1", "t_top3");
     for (int i = 0; i <= n_fams; i++) {
@@ -414,7 +432,7 @@ int main(int argc, char **argv)
     static confusion conf;
     int n_fams = 0;
     memset(fams, 0, sizeof fams);
-    if (evaluate(net, &ds, &db, fams, &n_fams, &all, &conf, &err))
+    if (evaluate(net, &ds, &db, o.eval_split, fams, &n_fams, &all, &conf, &err))
         goto fail;
     sp_split_status split;
     sp_split_check(&db, o.db, &split);
