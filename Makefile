@@ -251,7 +251,12 @@ collection: $(GEN_DIR)/collection.json
 # collection of one's own (COLLECTION=DIR) must name one, so the shipped models are never
 # overwritten by accident. DIR/labels.json maps the meshes' part names to the families'
 # (core/io/labelmap.h); buildmodels checks them, and the output folder, before any fitting.
-EPOCHS ?= 10
+# Views per shape and passes over them. The net learns the views it is shown by heart (a
+# 12-epoch run on 8 views per shape: 0.90 top-1 on those views, 0.46 on 2 new views of the
+# same shapes, `train --eval-on training`); three times the views in a third of the epochs
+# costs the same time and generalises better (models/README.md, "Training data").
+SCANS ?= 24
+EPOCHS ?= 4
 MODELS ?= models
 OWN_MODELS := $(filter-out models models/ ./models,$(MODELS))
 SCANS_DIR  := $(BUILD)/scans$(if $(OWN_MODELS),-$(notdir $(abspath $(MODELS))))
@@ -266,7 +271,7 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 	$(BUILD)/tools/buildmodels --collection $(COLLECTION) --templates $(MODELS)/templates \
 	    --out $(MODELS)/clusters.db --seed $(SEED)
 	$(BUILD)/tools/makescans --db $(MODELS)/clusters.db --collection $(COLLECTION) \
-	    --out $(SCANS_DIR)/dataset.bin --seed $(SEED)
+	    --out $(SCANS_DIR)/dataset.bin --seed $(SEED) --scans $(SCANS)
 	rm -f $(SCANS_DIR)/train.ckpt
 	$(BUILD)/tools/train --data $(SCANS_DIR)/dataset.bin --db $(MODELS)/clusters.db \
 	    --out $(MODELS)/net.weights --checkpoint $(SCANS_DIR)/train.ckpt --epochs $(EPOCHS) \
@@ -275,8 +280,10 @@ models: $(BUILD)/tools/buildmodels $(BUILD)/tools/makescans $(BUILD)/tools/train
 
 UNKNOWN_DIR := $(BUILD)/unknown
 
-# From the committed models, never rebuilding them (the held-out scans are regenerated
-# from the seed): about 13 minutes on 2 cores (evalposefree, 760 scans, about 4 of them).
+# From the committed models, never rebuilding them (the classifier's scans and the
+# held-out scans are regenerated from the seed, the former every time, so that they are
+# never those of an older SCANS or database): about 15 minutes on 2 cores (evalposefree,
+# 760 scans, about 4 of them; makescans 1.5).
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
       $(BUILD)/tools/train $(BUILD)/tools/evalrecovery $(BUILD)/tools/evalscenes \
       $(BUILD)/tools/contactsheet $(BUILD)/tools/evalposefree $(UNKNOWN_DIR)/collection.json \
@@ -285,8 +292,8 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	$(BUILD)/tools/evalcollection --db models/clusters.db --collection $(COLLECTION) \
 	    --out reports/collection.json
 	$(BUILD)/tools/fitcheck --cases 20 --json reports/fitting.json
-	test -f $(BUILD)/scans/dataset.bin || $(BUILD)/tools/makescans --db models/clusters.db \
-	    --collection $(COLLECTION) --out $(BUILD)/scans/dataset.bin --seed $(SEED)
+	$(BUILD)/tools/makescans --db models/clusters.db --collection $(COLLECTION) \
+	    --out $(BUILD)/scans/dataset.bin --seed $(SEED) --scans $(SCANS)
 	$(BUILD)/tools/train --eval-only --data $(BUILD)/scans/dataset.bin --db models/clusters.db \
 	    --out models/net.weights --report reports/classifier.json
 	rm -rf $(BUILD)/eval/results

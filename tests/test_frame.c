@@ -112,6 +112,54 @@ TEST(frame_candidates_hold_the_true_up_and_yaw_of_turned_box_scans)
     CHECK(sp_frame_candidates_find(one, 8, NULL, NULL, &fc, &e) == SP_EINVAL);
 }
 
+/* Points of an airplane's footprint seen from above (a fuselage 1.6 long and wings 1.2
+ * across: a cross), or, with corner set, a box's two visible faces seen from a corner (an
+ * L), turned by yaw about +Y as box_scan turns its box. */
+static float *footprint_scan(float yaw, int corner, size_t *n)
+{
+    size_t total = 3000;
+    float *p = malloc(3 * total * sizeof *p);
+    if (!p)
+        return NULL;
+    sp_rng rng;
+    sp_rng_seed(&rng, 9);
+    for (size_t i = 0; i < total; i++) {
+        float u = (float)sp_rng_uniform(&rng), v = (float)sp_rng_uniform(&rng), x, z;
+        if (corner)
+            x = i % 3 ? u * 1.0f : 0.0f, z = i % 3 ? 0.0f : v * 0.4f;
+        else if (i % 2)
+            x = (u - 0.5f) * 0.12f, z = (v - 0.5f) * 1.6f; /* fuselage */
+        else
+            x = (u - 0.5f) * 1.2f, z = (v - 0.5f) * 0.2f + 0.1f; /* wings */
+        float c = cosf(yaw), s = sinf(yaw);
+        p[3 * i] = c * x + s * z;
+        p[3 * i + 1] = 0.3f * v;
+        p[3 * i + 2] = -s * x + c * z;
+    }
+    *n = total;
+    return p;
+}
+
+TEST(frame_footprint_yaw_squares_a_cross_and_an_l_with_the_axes)
+{
+    float level[9];
+    float up[3] = {0, 1, 0};
+    sp_frame_level(up, level);
+    float yaws[4] = {0.0f, 0.3f, 0.79f, -1.2f};
+    for (int corner = 0; corner < 2; corner++)
+        for (int k = 0; k < 4; k++) {
+            size_t n;
+            float *p = footprint_scan(yaws[k], corner, &n);
+            REQUIRE(p);
+            float got = sp_frame_footprint_yaw(level, p, n);
+            printf("    %s turned %.0f deg: footprint yaw %.1f\n", corner ? "L" : "cross",
+                   yaws[k] * 180 / PI, got * 180 / PI);
+            /* the smallest-area rectangle, used before, put the cross at 45 degrees */
+            CHECK(sp_frame_yaw_error_deg(got, yaws[k], 4) < 2);
+            free(p);
+        }
+}
+
 TEST(frame_sensor_below_rules_out_ups)
 {
     size_t n;

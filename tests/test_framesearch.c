@@ -218,6 +218,10 @@ TEST(posefree_shape_fold_finds_the_symmetric_instances_and_no_others)
     CHECK(chairs > 0 && chair_folds == 0);
     CHECK(round > 0 && round_folds == 0);
     CHECK(dressers > 0 && dresser_2 * 2 > dressers); /* a box on four legs, front as back */
+    /* the lathed lamps, standing or hanging, have no front; a jointed arm has one */
+    CHECK_INT(sp_pf_yaw_fold("lamp_straight"), 0);
+    CHECK_INT(sp_pf_yaw_fold("lamp_pendant"), 0);
+    CHECK_INT(sp_pf_yaw_fold("lamp_arm"), 1);
     sp_cdb_clear(&db);
     sp_models_destroy(&m);
 }

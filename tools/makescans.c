@@ -303,7 +303,7 @@ done:
 int main(int argc, char **argv)
 {
     options o = {.db = "models/clusters.db", .collection = "build/collection",
-                 .out = "build/scans/dataset.bin", .scans = 8, .resolution = 32, .seed = 2018,
+                 .out = "build/scans/dataset.bin", .scans = 24, .resolution = 32, .seed = 2018,
                  .templates = "models/templates"};
     int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {

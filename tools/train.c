@@ -281,8 +281,11 @@ static int write_report(const options *o, const acc *fams, int n_fams, const acc
     cJSON_AddNumberToObject(paper, "top2", 0.83);
     cJSON_AddNumberToObject(paper, "top3", 0.92);
     cJSON_AddNumberToObject(root, "classes", ds->n_classes);
-    cJSON_AddNumberToObject(root, "epochs", epochs);
-    cJSON_AddNumberToObject(root, "training_seconds", seconds);
+    /* an evaluation alone knows the epochs from the weights, if they say, and no time */
+    if (epochs > 0)
+        cJSON_AddNumberToObject(root, "epochs", epochs);
+    if (seconds >= 0)
+        cJSON_AddNumberToObject(root, "training_seconds", seconds);
     cJSON_AddStringToObject(root, "weights", o->out);
     char *text = cJSON_Print(root);
     FILE *f = fopen(o->report, "w");
@@ -294,6 +297,17 @@ static int write_report(const options *o, const acc *fams, int n_fams, const acc
     if (!ok)
         fprintf(stderr, "train: cannot write %s\n", o->report);
     return ok ? 0 : -1;
+}
+
+/* The epochs the weights' metadata records (train writes "epochs: N"), 0 when it says
+ * none: an evaluation alone reports what trained the weights, not --epochs. */
+static int recorded_epochs(const sp_net *net)
+{
+    const char *meta = sp_net_meta(net), *at = meta ? strstr(meta, "\nepochs: ") : NULL;
+    int e = 0;
+    if (at && sscanf(at, "\nepochs: %d", &e) == 1 && e > 0)
+        return e;
+    return 0;
 }
 
 static void shuffle(int *a, int n, sp_rng *r)
@@ -469,7 +483,9 @@ int main(int argc, char **argv)
         if (sp_net_set_meta(net, meta, &err) || sp_net_save(net, o.out, &err))
             goto fail;
     }
-    rc = write_report(&o, fams, n_fams, &all, &conf, &ds, o.epochs, seconds, &split) ? 1 : 0;
+    rc = write_report(&o, fams, n_fams, &all, &conf, &ds,
+                      o.eval_only ? recorded_epochs(net) : o.epochs, o.eval_only ? -1 : seconds,
+                      &split) ? 1 : 0;
     goto out;
 fail:
     fprintf(stderr, "train: %s\n", err.msg);

@@ -127,27 +127,65 @@ void sp_frame_level(const float up[3], float level[9])
     memcpy(level + 6, z, 3 * sizeof *z);
 }
 
+/* Bins of the footprint's projections across the circle about the centroid that holds it:
+ * about 1.5 cm for a chair, fine enough that a fuselage's or a face's points fall in few. */
+#define FOOTPRINT_BINS 64
+#define FOOTPRINT_POINTS 4000
+
+/* The entropy of the points' projections on u and on v (level x and z turned by deg),
+ * each point split between its two nearest bins so that the sum changes smoothly with the
+ * angle. */
+static double footprint_entropy(const float *xz, size_t m, double r, float deg)
+{
+    double hu[FOOTPRINT_BINS + 2] = {0}, hv[FOOTPRINT_BINS + 2] = {0};
+    double c = cos(deg * PI_F / 180), s = sin(deg * PI_F / 180), w = 2 * r / FOOTPRINT_BINS;
+    for (size_t i = 0; i < m; i++) {
+        double x = xz[2 * i], z = xz[2 * i + 1];
+        double pu = (c * x - s * z + r) / w, pv = (s * x + c * z + r) / w;
+        int iu = (int)floor(pu), iv = (int)floor(pv);
+        iu = iu < 0 ? 0 : iu > FOOTPRINT_BINS ? FOOTPRINT_BINS : iu;
+        iv = iv < 0 ? 0 : iv > FOOTPRINT_BINS ? FOOTPRINT_BINS : iv;
+        double fu = fmin(fmax(pu - iu, 0), 1), fv = fmin(fmax(pv - iv, 0), 1);
+        hu[iu] += 1 - fu, hu[iu + 1] += fu;
+        hv[iv] += 1 - fv, hv[iv + 1] += fv;
+    }
+    double h = 0;
+    for (int b = 0; b < FOOTPRINT_BINS + 2; b++) {
+        h -= hu[b] > 0 ? hu[b] / (double)m * log(hu[b] / (double)m) : 0;
+        h -= hv[b] > 0 ? hv[b] / (double)m * log(hv[b] / (double)m) : 0;
+    }
+    return h;
+}
+
 float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n)
 {
-    size_t step = n > 4000 ? n / 4000 : 1;
-    float best_a = INFINITY, best = 0;
+    size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1, m = 0;
+    float xz[2 * (FOOTPRINT_POINTS + 1)];
+    double cx = 0, cz = 0, r = 0;
+    for (size_t i = 0; i < n && m <= FOOTPRINT_POINTS; i += step, m++) {
+        xz[2 * m] = dot3(level, xyz + 3 * i);
+        xz[2 * m + 1] = dot3(level + 6, xyz + 3 * i);
+        cx += xz[2 * m], cz += xz[2 * m + 1];
+    }
+    if (m == 0)
+        return 0;
+    cx /= (double)m, cz /= (double)m;
+    for (size_t i = 0; i < m; i++) {
+        xz[2 * i] -= (float)cx, xz[2 * i + 1] -= (float)cz;
+        r = fmax(r, hypot(xz[2 * i], xz[2 * i + 1]));
+    }
+    if (!(r > 0))
+        return 0;
+    r *= 1.001; /* the farthest point inside the last bin */
+    double best_h = INFINITY;
+    float best = 0;
     for (int pass = 0; pass < 2; pass++) {
         float lo = pass ? best - 1.0f : 0.0f, hi = pass ? best + 1.0f : 90.0f;
         float inc = pass ? 0.1f : 1.0f;
         for (float deg = lo; deg < hi; deg += inc) {
-            float c = cosf(deg * PI_F / 180), s = sinf(deg * PI_F / 180);
-            float ulo = INFINITY, uhi = -INFINITY, vlo = INFINITY, vhi = -INFINITY;
-            for (size_t i = 0; i < n; i += step) {
-                const float *p = xyz + 3 * i;
-                float x = dot3(level, p), z = dot3(level + 6, p);
-                float u = c * x - s * z, v = s * x + c * z;
-                /* comparisons, not fminf/fmaxf: library calls in this loop (geometry.c) */
-                ulo = u < ulo ? u : ulo, uhi = u > uhi ? u : uhi;
-                vlo = v < vlo ? v : vlo, vhi = v > vhi ? v : vhi;
-            }
-            float a = (uhi - ulo) * (vhi - vlo);
-            if (a < best_a) {
-                best_a = a;
+            double h = footprint_entropy(xz, m, r, deg);
+            if (h < best_h) {
+                best_h = h;
                 best = deg;
             }
         }

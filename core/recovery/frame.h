@@ -77,8 +77,12 @@ int sp_frame_parse_up(const char *s, float up[3], sp_error *err);
  * level (+Z where +X is nearly vertical); for up = +Y the identity. */
 void sp_frame_level(const float up[3], float level[9]);
 
-/* The yaw (radians, mod pi/2, in [0, pi/2)) of the smallest-area rectangle around the
- * points seen along up, in the level frame of up (at most 4000 points looked at). */
+/* The yaw (radians, mod pi/2, in [0, pi/2)) that squares the points seen along up with
+ * the axes of up's level frame (at most 4000 points looked at): the turn whose
+ * projections on the two level axes have the least entropy, i.e. where the points gather
+ * on the fewest lines across and along. A filled rectangle's edges, a box's visible faces
+ * seen from a corner (an L) and an airplane's fuselage and wings (a cross) all come out
+ * square; the smallest-area rectangle, used before, put a cross at 45 degrees. */
 float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n);
 
 typedef struct {

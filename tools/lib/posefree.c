@@ -102,7 +102,10 @@ int sp_pf_held_out(const char *tool, const char *models_dir, const sp_cdb *db,
 
 int sp_pf_yaw_fold(const char *s)
 {
-    if (!strcmp(s, "mug_plain") || !strcmp(s, "lamp_straight") || !strcmp(s, "table_pedestal"))
+    /* lamp_pendant is a straight lamp upside down: lathed shade, cord and canopy, all
+     * round (tools/gen/lamp.c); it joined the catalogue after this list was written */
+    if (!strcmp(s, "mug_plain") || !strcmp(s, "lamp_straight") || !strcmp(s, "lamp_pendant") ||
+        !strcmp(s, "table_pedestal"))
         return 0;
     if (!strcmp(s, "table_four_legs") || !strcmp(s, "table_trestle") || !strcmp(s, "bench_plain"))
         return 2;
