@@ -321,7 +321,7 @@ calibration: $(BUILD)/tools/calibrate $(UNKNOWN_DIR)/collection.json \
              $(if $(filter $(GEN_DIR),$(COLLECTION)),$(GEN_DIR)/collection.json)
 	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --sizes models/sizes.json
 	$(BUILD)/tools/calibrate --models models --collection $(COLLECTION) --unknown $(UNKNOWN_DIR) \
-	    --per-family 8 --conditions-per-shape 3 --unknown-count 60 --seed $(SEED) \
+	    --per-family 16 --conditions-per-shape 3 --unknown-count 60 --seed $(SEED) \
 	    --out models/calibration.json
 
 # Objects outside the catalogue, measured with models built without one family (issue 13):
