@@ -58,8 +58,8 @@ static int parse(int argc, char **argv, options *o)
                    "with the split, the seed and the held-out accuracy.\n"
                    "--eval-on training evaluates the training shapes' scans instead of the\n"
                    "held-out shapes': with data made from another --seed, new views of shapes\n"
-                   "the net has seen (the protocol of the paper's Table 2, which split scans,\n"
-                   "not shapes).\n");
+                   "the net has seen (most likely the protocol of the paper's Table 2, which\n"
+                   "split its fields 80/20 and says nothing of splitting by shape).\n");
             exit(0);
         }
         if (!strcmp(a, "--eval-only")) {
