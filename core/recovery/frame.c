@@ -134,7 +134,9 @@ void sp_frame_level(const float up[3], float level[9])
 
 /* The entropy of the points' projections on u and on v (level x and z turned by deg),
  * each point split between its two nearest bins so that the sum changes smoothly with the
- * angle. */
+ * angle. A cast and comparisons where floor and fmin/fmax would do: those are library
+ * calls on x86-64's baseline, and this loop runs 110 times over 4000 points per up (the
+ * same values: every projection lies in [0, FOOTPRINT_BINS] and none is NaN). */
 static double footprint_entropy(const float *xz, size_t m, double r, float deg)
 {
     double hu[FOOTPRINT_BINS + 2] = {0}, hv[FOOTPRINT_BINS + 2] = {0};
@@ -142,10 +144,12 @@ static double footprint_entropy(const float *xz, size_t m, double r, float deg)
     for (size_t i = 0; i < m; i++) {
         double x = xz[2 * i], z = xz[2 * i + 1];
         double pu = (c * x - s * z + r) / w, pv = (s * x + c * z + r) / w;
-        int iu = (int)floor(pu), iv = (int)floor(pv);
-        iu = iu < 0 ? 0 : iu > FOOTPRINT_BINS ? FOOTPRINT_BINS : iu;
-        iv = iv < 0 ? 0 : iv > FOOTPRINT_BINS ? FOOTPRINT_BINS : iv;
-        double fu = fmin(fmax(pu - iu, 0), 1), fv = fmin(fmax(pv - iv, 0), 1);
+        int iu = pu > 0 ? (int)pu : 0, iv = pv > 0 ? (int)pv : 0;
+        iu = iu > FOOTPRINT_BINS ? FOOTPRINT_BINS : iu;
+        iv = iv > FOOTPRINT_BINS ? FOOTPRINT_BINS : iv;
+        double fu = pu - iu, fv = pv - iv;
+        fu = fu < 0 ? 0 : fu > 1 ? 1 : fu;
+        fv = fv < 0 ? 0 : fv > 1 ? 1 : fv;
         hu[iu] += 1 - fu, hu[iu + 1] += fu;
         hv[iv] += 1 - fv, hv[iv + 1] += fv;
     }
