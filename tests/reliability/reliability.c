@@ -506,6 +506,7 @@ typedef struct {
     int daemon_exit;
     int reloads, reload_failures, reloads_refused_as_expected;
     char note[256];
+    char why[160]; /* when not ok: the checks that failed, for the summary's last lines */
     int ok;
 } campaign;
 
@@ -575,10 +576,36 @@ static int resources_back(const campaign *c, double share, long slack_kb)
            c->rss_after <= base + (long)(share * (double)base) + slack_kb;
 }
 
+/* Appends one failed check's name to c->why. */
+static void add_why(campaign *c, const char *what)
+{
+    size_t k = strlen(c->why);
+    snprintf(c->why + k, sizeof c->why - k, "%s%s", k ? ", " : "", what);
+}
+
+/* The checks every campaign shares, each failure named in c->why; 1 when all held. */
+static int common_checks(campaign *c, int extra_ok, int judge_rss)
+{
+    if (!extra_ok && !c->why[0]) /* a campaign may have named its own failed check */
+        add_why(c, "its own check (see its note)");
+    if (c->t.lost)
+        add_why(c, "jobs lost");
+    if (c->t.twice)
+        add_why(c, "jobs answered twice");
+    if (!c->ping_after)
+        add_why(c, "no ping after");
+    if (c->daemon_exit)
+        add_why(c, "daemon exit status not 0");
+    if (c->fds_after > c->fds_before)
+        add_why(c, "descriptors not back");
+    if (judge_rss && !resources_back(c, 0.10, 1024))
+        add_why(c, "memory not back within 10% + 1 MiB");
+    return c->why[0] == '\0';
+}
+
 static void finish(campaign *c, int extra_ok)
 {
-    c->ok = extra_ok && c->t.lost == 0 && c->t.twice == 0 && c->ping_after && c->daemon_exit == 0 &&
-            resources_back(c, 0.10, 1024);
+    c->ok = common_checks(c, extra_ok, 1);
     char mid[32] = "";
     if (c->rss_mid)
         snprintf(mid, sizeof mid, " -> %ld", c->rss_mid);
@@ -811,7 +838,8 @@ static void run_reloads(void)
 
 static void run_kill9(void)
 {
-    campaign *c = new_campaign("kill9", "kill -9 under load, restart; 6 clients retry the same job ids");
+    campaign *c = new_campaign("kill9", "kill -9 under load, restart; 6 clients retry the same "
+                               "job ids; a second round on the new process");
     daemon_t d;
     const char *extra[] = {"--workers", "2", "--queue-length", "16", "--busy-retry-ms", "10", NULL};
     if (daemon_new(&d, c->name, extra))
@@ -833,6 +861,13 @@ static void run_kill9(void)
     snprintf(c->note, sizeof c->note, "killed after %ld final replies, restarted: %s; %ld resends",
              done_before, restarted ? "yes" : "no", c->t.resends);
     if (restarted) {
+        /* The baseline was read as the new process came up, before its load's working set
+         * (connections, thread arenas) existed: memory is judged on a second, identical
+         * round against what the first left, as in the two-round campaigns. */
+        measure_after(c, &d);
+        c->rss_mid = c->rss_after;
+        crowd_start(&cr, d.endpoint, 6, g_quick ? 20 : 50, "kill9b", 1000, 60, 500, 1500);
+        crowd_join(&cr, &c->t);
         measure_after(c, &d);
         c->daemon_exit = daemon_stop(&d);
     }
@@ -1258,6 +1293,8 @@ static void run_bad_inputs(void)
     snprintf(c->note, sizeof c->note, "%d kinds of bad input, %d answered as expected", g_nbad, good);
     measure_after(c, &d);
     c->daemon_exit = daemon_stop(&d);
+    if (good != g_nbad)
+        add_why(c, "a bad input answered other than expected (UNEXPECTED below)");
     finish(c, good == g_nbad && g_nbad >= 30 && c->t.answered == 5);
 }
 
@@ -1297,8 +1334,14 @@ static void run_idle_fds(void)
     campaign *c = new_campaign("idle_fds", "1,100 idle tcp connections under a soft limit of "
                                "1,024: ping within 100 ms, jobs served, idle ones dropped");
     struct rlimit mine, low;
+    if (getrlimit(RLIMIT_NOFILE, &mine) == 0 && mine.rlim_max < 4096) {
+        struct rlimit raised = {.rlim_cur = mine.rlim_cur, .rlim_max = 4096};
+        if (setrlimit(RLIMIT_NOFILE, &raised) == 0) /* root may; CI runs as root */
+            mine = raised;
+    }
     if (getrlimit(RLIMIT_NOFILE, &mine) || mine.rlim_max < 4096) {
         snprintf(c->note, sizeof c->note, "not run: the hard limit on open files is too low");
+        add_why(c, "not run: the hard limit on open files is under 4096");
         return;
     }
     low = mine;
@@ -1344,6 +1387,12 @@ static void run_idle_fds(void)
              "connect included) answered, the slowest in %lld ms", opened, pings, worst);
     measure_after(c, &d);
     c->daemon_exit = daemon_stop(&d);
+    if (opened != IDLE)
+        add_why(c, "fewer idle connections opened than asked");
+    if (pings != 20)
+        add_why(c, "a ping went unanswered");
+    if (worst >= 100)
+        add_why(c, "the slowest ping took 100 ms or more");
     finish(c, opened == IDLE && pings == 20 && worst < 100 &&
                   c->t.answered + tally_refused(&c->t) == c->t.sent);
 }
@@ -1465,7 +1514,7 @@ static void run_totals(void)
     c->rss_after = proc_rss_kb(d.pid);
     c->daemon_exit = daemon_stop(&d);
     /* the replies held until the reader went are not a leak: judged by extra_ok above */
-    c->ok = good && c->ping_after && c->daemon_exit == 0 && c->fds_after <= c->fds_before;
+    c->ok = common_checks(c, good, 0);
     printf("  %-12s %s: %s\n", c->name, c->ok ? "ok" : "FAILED", c->note);
 }
 
@@ -1571,6 +1620,23 @@ static cJSON *tally_json(const tally *t)
     cJSON_AddNumberToObject(o, "resends", (double)t->resends);
     cJSON_AddNumberToObject(o, "vanished", (double)t->vanished);
     return o;
+}
+
+/* What failed, at the end of the output, where a CI log's tail shows it. */
+static void print_failures(long fuzz_crashes)
+{
+    int any = 0;
+    for (int i = 0; i < g_nc; i++)
+        if (!g_c[i].ok) {
+            printf("%sFAILED %s: %s\n", any++ ? "" : "\n", g_c[i].name,
+                   g_c[i].why[0] ? g_c[i].why : "did not finish (its daemon did not start? "
+                                                "see stderr above and build/reliability)");
+        }
+    if (g_nc != N_CAMPAIGNS)
+        printf("%sFAILED: %d of %d campaigns ran\n", any++ ? "" : "\n", g_nc, N_CAMPAIGNS);
+    if (fuzz_crashes)
+        printf("%sFAILED fuzzing: %ld crashes in build/fuzz/*.json\n", any++ ? "" : "\n",
+               fuzz_crashes);
 }
 
 static int write_report(const char *out_path)
@@ -1698,6 +1764,7 @@ static int write_report(const char *out_path)
     for (int i = 0; i < g_nbad; i++)
         printf("  %-8s %-46s -> %-18s %s\n", g_bad[i].layer, g_bad[i].kind, g_bad[i].answered,
                g_bad[i].ok ? "" : "(UNEXPECTED)");
+    print_failures(fuzz_crashes);
     printf("\nreliability: %s; wrote %s\n", all_ok ? "every check held" : "FAILED", out_path);
     cJSON_Delete(root);
     return rc ? -1 : all_ok ? 0 : 1;
