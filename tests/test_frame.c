@@ -160,6 +160,61 @@ TEST(frame_footprint_yaw_squares_a_cross_and_an_l_with_the_axes)
         }
 }
 
+/* A mug's points: the side of a round body (radius 0.2 at the rim, 0.2 or, tapered, 0.14
+ * at the foot, 0.4 tall) seen from +Z (the half facing it) or all round, and, with handle
+ * set, a handle reaching 0.1 past the body on +X; turned by yaw about +Y as
+ * footprint_scan turns its points. */
+static float *mug_scan(float yaw, int tapered, int handle, int all_round, size_t *n)
+{
+    size_t total = 3000;
+    float *p = malloc(3 * total * sizeof *p);
+    if (!p)
+        return NULL;
+    sp_rng rng;
+    sp_rng_seed(&rng, 5);
+    for (size_t i = 0; i < total; i++) {
+        float u = (float)sp_rng_uniform(&rng), v = (float)sp_rng_uniform(&rng), x, y, z;
+        if (handle && i % 10 == 0) { /* a tenth of the points: a loop's outer face */
+            x = 0.2f + 0.1f * u, y = 0.1f + 0.2f * v, z = 0.01f * (u - 0.5f);
+        } else {
+            float a = all_round ? 2 * (float)PI * u : (float)PI * u; /* z >= 0: the seen half */
+            float r = tapered ? 0.14f + 0.06f * v : 0.2f;
+            x = r * cosf(a), y = 0.4f * v, z = r * sinf(a);
+        }
+        float c = cosf(yaw), s = sinf(yaw);
+        p[3 * i] = c * x + s * z;
+        p[3 * i + 1] = y;
+        p[3 * i + 2] = -s * x + c * z;
+    }
+    *n = total;
+    return p;
+}
+
+TEST(frame_protrusion_yaw_puts_a_mugs_handle_on_an_axis_and_finds_none_on_a_plain_body)
+{
+    float level[9], up[3] = {0, 1, 0};
+    sp_frame_level(up, level);
+    float yaws[3] = {0.4f, -1.0f, 1.3f};
+    for (int tapered = 0; tapered < 2; tapered++)
+        for (int all_round = 0; all_round < 2; all_round++)
+            for (int k = 0; k < 3; k++) {
+                size_t n;
+                float got = -1, *p = mug_scan(yaws[k], tapered, 1, all_round, &n);
+                REQUIRE(p);
+                int found = sp_frame_protrusion_yaw(level, p, n, &got);
+                printf("    %s%s mug turned %.0f deg: %s %.1f\n", tapered ? "tapered " : "",
+                       all_round ? "all-round" : "half-seen", yaws[k] * 180 / PI,
+                       found ? "protrusion yaw" : "no protrusion", got * 180 / PI);
+                CHECK(found);
+                CHECK(sp_frame_yaw_error_deg(got, yaws[k], 4) < 3);
+                free(p);
+                p = mug_scan(yaws[k], tapered, 0, all_round, &n); /* no handle */
+                REQUIRE(p);
+                CHECK(!sp_frame_protrusion_yaw(level, p, n, &got));
+                free(p);
+            }
+}
+
 TEST(frame_sensor_below_rules_out_ups)
 {
     size_t n;

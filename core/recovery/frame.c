@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "cmaes.h"
+#include "orderstats.h"
 #include "updir.h"
 
 #define PI_F 3.14159265358979f
@@ -161,16 +162,25 @@ static double footprint_entropy(const float *xz, size_t m, double r, float deg)
     return h;
 }
 
-float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n)
+/* The points seen along up: level x and z of at most FOOTPRINT_POINTS + 1 of them, evenly
+ * spaced through the array, into xz; returns how many. */
+static size_t footprint_points(const float level[9], const float *xyz, size_t n, float *xz)
 {
     size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1, m = 0;
-    float xz[2 * (FOOTPRINT_POINTS + 1)];
-    double cx = 0, cz = 0, r = 0;
     for (size_t i = 0; i < n && m <= FOOTPRINT_POINTS; i += step, m++) {
         xz[2 * m] = dot3(level, xyz + 3 * i);
         xz[2 * m + 1] = dot3(level + 6, xyz + 3 * i);
-        cx += xz[2 * m], cz += xz[2 * m + 1];
     }
+    return m;
+}
+
+float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n)
+{
+    float xz[2 * (FOOTPRINT_POINTS + 1)];
+    size_t m = footprint_points(level, xyz, n, xz);
+    double cx = 0, cz = 0, r = 0;
+    for (size_t i = 0; i < m; i++)
+        cx += xz[2 * i], cz += xz[2 * i + 1];
     if (m == 0)
         return 0;
     cx /= (double)m, cz /= (double)m;
@@ -196,6 +206,124 @@ float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n)
     }
     best = fmodf(best + 90.0f, 90.0f);
     return best * PI_F / 180;
+}
+
+/* The circle through the points weighted by keep (NULL: all) in the least-squares sense of
+ * x^2 + z^2 + D x + E z + F = 0 (Kasa's fit: linear, and a half circle's arc, which is what
+ * a scan sees of a round body, gives its centre well); 0 with the centre and radius, -1 when
+ * the points are on a line or too few. */
+static int fit_circle(const float *xz, size_t m, const unsigned char *keep, double *cx,
+                      double *cz, double *radius)
+{
+    double a[3][4] = {{0}};
+    size_t used = 0;
+    for (size_t i = 0; i < m; i++) {
+        if (keep && !keep[i])
+            continue;
+        double x = xz[2 * i], z = xz[2 * i + 1], row[4] = {x, z, 1, -(x * x + z * z)};
+        for (int r = 0; r < 3; r++)
+            for (int c = 0; c < 4; c++)
+                a[r][c] += row[r] * row[c];
+        used++;
+    }
+    if (used < 8)
+        return -1;
+    for (int col = 0; col < 3; col++) { /* Gauss-Jordan with partial pivoting */
+        int piv = col;
+        for (int r = col + 1; r < 3; r++)
+            if (fabs(a[r][col]) > fabs(a[piv][col]))
+                piv = r;
+        if (fabs(a[piv][col]) < 1e-12 * (fabs(a[0][0]) + fabs(a[1][1]) + 1e-30))
+            return -1;
+        for (int c = 0; c < 4; c++) {
+            double t = a[col][c];
+            a[col][c] = a[piv][c];
+            a[piv][c] = t;
+        }
+        for (int r = 0; r < 3; r++) {
+            if (r == col)
+                continue;
+            double f = a[r][col] / a[col][col];
+            for (int c = col; c < 4; c++)
+                a[r][c] -= f * a[col][c];
+        }
+    }
+    double d = a[0][3] / a[0][0], e = a[1][3] / a[1][1], f = a[2][3] / a[2][2];
+    *cx = -d / 2, *cz = -e / 2;
+    double r2 = *cx * *cx + *cz * *cz - f;
+    if (!(r2 > 0))
+        return -1;
+    *radius = sqrt(r2);
+    return 0;
+}
+
+/* What sticks out of a round footprint: beyond this share of the circle's radius, in at
+ * least PROTRUSION_MIN_SHARE of the points, gathered on one side (the resultant of their
+ * directions at least PROTRUSION_MIN_RESULTANT). A mug's handle reaches 20 to 100% of its
+ * body's radius past it. */
+#define PROTRUSION_RADIUS 1.15
+#define PROTRUSION_MIN_SHARE 0.02
+#define PROTRUSION_MIN_RESULTANT 0.8
+#define PROTRUSION_SECTORS 36
+
+int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, float *yaw)
+{
+    float xz[2 * (FOOTPRINT_POINTS + 1)];
+    unsigned char keep[FOOTPRINT_POINTS + 1] = {0};
+    size_t m = footprint_points(level, xyz, n, xz);
+    double cx, cz, radius;
+    if (fit_circle(xz, m, NULL, &cx, &cz, &radius))
+        return 0;
+    /* The body's outline: the farthest point in each of PROTRUSION_SECTORS directions about
+     * the centre (a cup wider at its rim than at its foot fills a disc from above; its rim
+     * is the outline). The circle is fitted again to the outline's points no farther out
+     * than PROTRUSION_RADIUS times the sectors' median, which leaves the protrusion out. */
+    for (int pass = 0; pass < 2; pass++) {
+        double far_r[PROTRUSION_SECTORS], sorted[PROTRUSION_SECTORS];
+        size_t far_i[PROTRUSION_SECTORS];
+        int n_far = 0;
+        for (int b = 0; b < PROTRUSION_SECTORS; b++)
+            far_r[b] = -1;
+        for (size_t i = 0; i < m; i++) {
+            double dx = xz[2 * i] - cx, dz = xz[2 * i + 1] - cz, r = hypot(dx, dz);
+            int b = (int)((atan2(dz, dx) + 3.14159265358979) / (2 * 3.14159265358979) *
+                          PROTRUSION_SECTORS);
+            b = b < 0 ? 0 : b >= PROTRUSION_SECTORS ? PROTRUSION_SECTORS - 1 : b;
+            if (r > far_r[b])
+                far_r[b] = r, far_i[b] = i;
+        }
+        for (int b = 0; b < PROTRUSION_SECTORS; b++)
+            if (far_r[b] >= 0)
+                sorted[n_far++] = far_r[b];
+        if (n_far < 8)
+            return 0;
+        double median = sp_median_in_place(sorted, (size_t)n_far);
+        memset(keep, 0, m);
+        for (int b = 0; b < PROTRUSION_SECTORS; b++)
+            if (far_r[b] >= 0 && far_r[b] <= PROTRUSION_RADIUS * median)
+                keep[far_i[b]] = 1;
+        if (fit_circle(xz, m, keep, &cx, &cz, &radius))
+            return 0;
+    }
+    double sx = 0, sz = 0, w = 0;
+    size_t out = 0;
+    for (size_t i = 0; i < m; i++) {
+        double dx = xz[2 * i] - cx, dz = xz[2 * i + 1] - cz, r = hypot(dx, dz);
+        if (r <= PROTRUSION_RADIUS * radius)
+            continue;
+        double weight = r - radius; /* the farther out, the surer it is the protrusion */
+        sx += weight * dx / r, sz += weight * dz / r, w += weight;
+        out++;
+    }
+    if ((double)out < PROTRUSION_MIN_SHARE * (double)m || out < 8 ||
+        hypot(sx, sz) < PROTRUSION_MIN_RESULTANT * w)
+        return 0;
+    /* footprint_entropy's and sp_frame_pose's turn takes direction phi to phi + yaw: the
+     * protrusion lands on an axis at yaw = -phi (mod 90 degrees) */
+    double phi = atan2(sz, sx) * 180 / 3.14159265358979;
+    double deg = fmod(-phi, 90.0);
+    *yaw = (float)((deg < 0 ? deg + 90 : deg) * 3.14159265358979 / 180);
+    return 1;
 }
 
 float sp_frame_angle_deg(const float a[3], const float b[3])
@@ -376,6 +504,8 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
         float level[9];
         sp_frame_level(out->up[i], level);
         out->yaw0[i] = sp_frame_footprint_yaw(level, xyz, n);
+        out->has_protrusion[i] =
+            (unsigned char)sp_frame_protrusion_yaw(level, xyz, n, &out->yaw_protrusion[i]);
     }
     return 0;
 }

@@ -32,10 +32,12 @@
  * the up's horizon, 0.6 from higher, 0.3 from lower. Optical frames (-Y up) need
  * `up: camera` or a sensor origin to win over +Y reliably.
  *
- * Yaw. About each up, the level frame (sp_frame_level) and the yaw of the smallest
- * rectangle around the points seen from above (mod 90 degrees: man-made objects stand
- * square to their footprint) give yaw0; hypotheses are yaw0 + k 45 degrees, k = 0..7 (the
- * 45s serve round objects, which have no footprint direction). The pose of a hypothesis,
+ * Yaw. About each up, the level frame (sp_frame_level) and the yaw that squares the points
+ * seen from above with its axes (sp_frame_footprint_yaw, mod 90 degrees: man-made objects
+ * stand square to their footprint) give yaw0; hypotheses are yaw0 + k 45 degrees, k = 0..7 (the
+ * 45s serve round objects, which have no footprint direction). A round footprint with one
+ * protrusion (a mug's handle) gives yaw_protrusion, which the frame search tries instead
+ * of the 45s. The pose of a hypothesis,
  * sp_frame_pose, maps the caller's frame to the canonical object frame (+Y up, front +Z,
  * metres, resting on y = 0, centred in x and z) with the convention of sp_pose_from_box:
  * the object's front points along yaw about up from the level frame's +z. */
@@ -85,10 +87,18 @@ void sp_frame_level(const float up[3], float level[9]);
  * square; the smallest-area rectangle, used before, put a cross at 45 degrees. */
 float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n);
 
+/* The yaw (radians, mod pi/2, in [0, pi/2)) that puts what sticks out of a round footprint
+ * (a mug's handle, a kettle's spout) on an axis of up's level frame: 1 with *yaw set, 0
+ * when the points seen along up are not a circle with one protrusion. The footprint's
+ * entropy gives a round body no direction; its handle is the one there is. */
+int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, float *yaw);
+
 typedef struct {
     int n;
     float up[SP_FRAME_MAX_UPS][3];     /* unit, caller's frame */
     float yaw0[SP_FRAME_MAX_UPS];      /* footprint yaw about each (sp_frame_footprint_yaw) */
+    float yaw_protrusion[SP_FRAME_MAX_UPS]; /* sp_frame_protrusion_yaw's, where has_protrusion */
+    unsigned char has_protrusion[SP_FRAME_MAX_UPS];
     float prior[SP_FRAME_MAX_UPS];     /* how often scans come with this up, in (0, 1] */
     int from_plane;                    /* 1: the first axes came from a dominant plane */
 } sp_frame_candidates;

@@ -13,7 +13,9 @@
  * 1. Views: the classifier sees every up candidate at its footprint yaw and a quarter turn
  *    from it (on at most FRAME_FIELD_POINTS points): which clusters each up looks like.
  * 2. Screening: every up at its four yaws square to the footprint (and the two best ups at
- *    the four between, for round objects, which have no footprint direction) gets a short
+ *    the four between, for round objects, which have no footprint direction; or, where the
+ *    points seen along such an up are a circle with one thing sticking out, the four that
+ *    put it on an axis: sp_frame_protrusion_yaw) gets a short
  *    fit of its view's most probable template (SCREEN_POINTS points, one start, a share of
  *    the budget); a half turn takes the view of the same axis.
  * 3. Close look: the CLOSE_TURNS best by the turn score (sp_frame_turn_score: fit energy,
@@ -284,9 +286,19 @@ static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
                 bu = u;
         up_top[bu] = -1;
         int v = best_view[bu];
-        for (int q = 0; q < 4; q++)
+        /* a round body with one thing sticking out (a mug's handle) is turned with it on
+         * an axis instead of half a step from the footprint's yaw */
+        int prot = fc->has_protrusion[bu] &&
+                   sp_frame_yaw_error_deg(fc->yaw_protrusion[bu], fc->yaw0[bu], 4) > 7 &&
+                   sp_frame_yaw_error_deg(fc->yaw_protrusion[bu], fc->yaw0[bu] + PI_F / 4, 4) > 7;
+        for (int q = 0; !prot && q < 4; q++)
             hyp[nh++] = (hypothesis){.up = bu, .yaw = wrap_yaw(fc->yaw0[bu] + PI_F / 4 + q * PI_F / 2),
                                      .view = v, .top_raw = hyp[v].top_raw};
+        if (prot)
+            for (int q = 0; q < 4; q++)
+                hyp[nh++] = (hypothesis){.up = bu,
+                                         .yaw = wrap_yaw(fc->yaw_protrusion[bu] + q * PI_F / 2),
+                                         .view = v, .top_raw = hyp[v].top_raw};
     }
     *n_turns = nh;
     return 0;
