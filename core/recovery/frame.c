@@ -285,7 +285,7 @@ int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, fl
         for (int b = 0; b < PROTRUSION_SECTORS; b++)
             far_r[b] = -1;
         for (size_t i = 0; i < m; i++) {
-            double dx = xz[2 * i] - cx, dz = xz[2 * i + 1] - cz, r = hypot(dx, dz);
+            double dx = xz[2 * i] - cx, dz = xz[2 * i + 1] - cz, r = sqrt(dx * dx + dz * dz);
             int b = (int)((atan2(dz, dx) + 3.14159265358979) / (2 * 3.14159265358979) *
                           PROTRUSION_SECTORS);
             b = b < 0 ? 0 : b >= PROTRUSION_SECTORS ? PROTRUSION_SECTORS - 1 : b;
@@ -308,7 +308,7 @@ int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, fl
     double sx = 0, sz = 0, w = 0;
     size_t out = 0;
     for (size_t i = 0; i < m; i++) {
-        double dx = xz[2 * i] - cx, dz = xz[2 * i + 1] - cz, r = hypot(dx, dz);
+        double dx = xz[2 * i] - cx, dz = xz[2 * i + 1] - cz, r = sqrt(dx * dx + dz * dz);
         if (r <= PROTRUSION_RADIUS * radius)
             continue;
         double weight = r - radius; /* the farther out, the surer it is the protrusion */
@@ -501,6 +501,12 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
             out->prior[i] *= u[1] == 1 || u[2] == 1 || u[1] == -1 ? 1.0f : 0.8f;
         } else
             out->prior[i] = u[1] == 1 ? 1.0f : u[2] == 1 ? 0.95f : 0.6f;
+    }
+    for (int i = 0; i < out->n; i++) {
+        out->yaw0[i] = out->yaw_protrusion[i] = 0;
+        out->has_protrusion[i] = 0;
+        if (!sp_frame_up_considered(out, i))
+            continue;
         float level[9];
         sp_frame_level(out->up[i], level);
         out->yaw0[i] = sp_frame_footprint_yaw(level, xyz, n);
@@ -508,6 +514,14 @@ int sp_frame_candidates_find(const float *xyz, size_t n, const float *given_up,
             (unsigned char)sp_frame_protrusion_yaw(level, xyz, n, &out->yaw_protrusion[i]);
     }
     return 0;
+}
+
+int sp_frame_up_considered(const sp_frame_candidates *fc, int u)
+{
+    float best = 0;
+    for (int i = 0; i < fc->n; i++)
+        best = fmaxf(best, fc->prior[i]);
+    return fc->prior[u] >= SP_FRAME_CONSIDER_SHARE * best;
 }
 
 void sp_frame_pose(const float level[9], float yaw, double scale, const float *xyz, size_t n,

@@ -96,12 +96,23 @@ int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, fl
 typedef struct {
     int n;
     float up[SP_FRAME_MAX_UPS][3];     /* unit, caller's frame */
-    float yaw0[SP_FRAME_MAX_UPS];      /* footprint yaw about each (sp_frame_footprint_yaw) */
+    float yaw0[SP_FRAME_MAX_UPS];      /* footprint yaw about each considered up
+                                          (sp_frame_footprint_yaw; 0 for the others) */
     float yaw_protrusion[SP_FRAME_MAX_UPS]; /* sp_frame_protrusion_yaw's, where has_protrusion */
     unsigned char has_protrusion[SP_FRAME_MAX_UPS];
     float prior[SP_FRAME_MAX_UPS];     /* how often scans come with this up, in (0, 1] */
     int from_plane;                    /* 1: the first axes came from a dominant plane */
 } sp_frame_candidates;
+
+/* An up whose prior is below this share of the best up's is not considered further (its
+ * yaws are not computed, the frame search neither classifies nor fits it): its prior alone
+ * costs it 3 log(1 / share) (3.2) in the frame search's turn score, more than the fits of
+ * distinct turns differ by on evalposefree's calibration half, so its fits were time spent
+ * for nothing (in practice the ups that put the sensor below the object's horizon). */
+#define SP_FRAME_CONSIDER_SHARE 0.35f
+
+/* Whether candidate u of fc is considered (SP_FRAME_CONSIDER_SHARE). */
+int sp_frame_up_considered(const sp_frame_candidates *fc, int u);
 
 /* The up candidates of n points (see above); given_up (unit) or NULL, sensor (caller's
  * frame) or NULL. SP_EINVAL for fewer than 8 points or points all at one spot; SP_ENOMEM. */

@@ -10,7 +10,8 @@
 #include "retrieve.h"
 
 /* The search, in four steps; each step looks at fewer turns, and more closely.
- * 1. Views: the classifier sees every up candidate at its footprint yaw and a quarter turn
+ * 1. Views: the classifier sees every up candidate considered (sp_frame_up_considered: not
+ *    one whose prior is far below the best's) at its footprint yaw and a quarter turn
  *    from it (on at most FRAME_FIELD_POINTS points): which clusters each up looks like.
  * 2. Screening: every up at its four yaws square to the footprint (and the two best ups at
  *    the four between, for round objects, which have no footprint direction; or, where the
@@ -43,11 +44,6 @@
 #define PRIOR_WEIGHT 3.0
 #define DIST_WEIGHT 0.5
 #define TOP_WEIGHT 0.4
-/* An up whose prior is below this share of the best up's is not screened: its prior alone
- * costs it PRIOR_WEIGHT * log(1 / share) (3.2) in the turn score, more than the fits of
- * distinct turns differ by on the calibration half, so its fits were time spent for nothing
- * (in practice the ups that put the sensor below the object's horizon). */
-#define PRIOR_SCREEN_SHARE 0.35
 #define REFINE_DEG 15.0f       /* the best turn is tried this far either way */
 #define PI_F 3.14159265358979f
 
@@ -251,19 +247,27 @@ static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
                          const sp_scan_input *scan, search_scratch *w,
                          size_t n_sub, int *n_turns, sp_error *err)
 {
-    int k = sp_net_n_outputs(m->net), nh = 0, list[2 * SP_FRAME_MAX_UPS];
+    int k = sp_net_n_outputs(m->net), nh = 0, n_list = 0, list[2 * SP_FRAME_MAX_UPS];
     hypothesis *hyp = w->hyp;
+    /* an up not considered (frame.h) is neither looked at nor screened */
     for (int u = 0; u < fc->n; u++)
         for (int q = 0; q < 2; q++) {
-            list[nh] = nh;
-            hyp[nh++] = (hypothesis){.up = u, .yaw = wrap_yaw(fc->yaw0[u] + q * PI_F / 2)};
+            if (sp_frame_up_considered(fc, u))
+                list[n_list++] = nh;
+            else
+                memset(w->prob + (size_t)nh * k, 0, (size_t)k * sizeof *w->prob);
+            hyp[nh] = (hypothesis){.up = u, .yaw = wrap_yaw(fc->yaw0[u] + q * PI_F / 2), .view = nh};
+            nh++;
         }
-    int rc = classify_turns(m, fc, hyp, list, nh, w->sub, n_sub, scan->has_sensor ? scan->sensor : NULL,
-                            w->work, w->fields, w->prob, w->batch, err);
+    int rc = classify_turns(m, fc, hyp, list, n_list, w->sub, n_sub,
+                            scan->has_sensor ? scan->sensor : NULL, w->work, w->fields, w->prob,
+                            w->batch, err);
     if (rc)
         return rc;
     float up_top[SP_FRAME_MAX_UPS] = {0};
     int best_view[SP_FRAME_MAX_UPS];
+    for (int u = 0; u < fc->n; u++)
+        best_view[u] = 2 * u;
     for (int h = 0; h < nh; h++) {
         hyp[h].top_raw = hypothesis_top(m, w->prob + (size_t)h * k, scan, NAN);
         float t = fc->prior[hyp[h].up] * hyp[h].top_raw;
@@ -346,13 +350,10 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     int nh = 0, turn[FRAME_MAX_HYP];
     if ((rc = propose_turns(m, &fc, scan, &w, n_sub, &nh, err)))
         goto done;
-    float best_prior = 0;
-    for (int u = 0; u < fc.n; u++)
-        best_prior = fmaxf(best_prior, fc.prior[u]);
     for (int h = 0; h < nh; h++) {
         double e, d;
         turn[h] = h;
-        if (fc.prior[hyp[h].up] < PRIOR_SCREEN_SHARE * best_prior) {
+        if (!sp_frame_up_considered(&fc, hyp[h].up)) {
             hyp[h].score = INFINITY;
             continue;
         }
