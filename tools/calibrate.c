@@ -213,8 +213,9 @@ int main(int argc, char **argv)
                    "                 [--per-family N] [--unknown-count N] [--seed S]\n"
                    "                 [--out FILE] [--sizes FILE] [--samples FILE]\n"
                    "                 [--conditions-per-shape N]\n"
-                   "  --conditions-per-shape N  each known shape scanned N times (1 .. 6),\n"
-                   "                  each time in another condition and from another seed\n"
+                   "  --conditions-per-shape N  each shape (known or of no family) scanned\n"
+                   "                  N times (1 .. 6), each in another condition and from\n"
+                   "                  another seed\n"
                    "  --samples FILE  also write every scan's features, family and whether it\n"
                    "                  was right or of no family, as CSV (to study the maps)\n");
             return 0;
@@ -303,7 +304,7 @@ int main(int argc, char **argv)
     if (sp_pf_held_out("calibrate", models_dir, &db, path, &held, &src, &exclude))
         return 1;
     int *pick = malloc(((size_t)src->n_shapes + 1) * sizeof *pick), n_pick = 0;
-    sample *smp = calloc((size_t)src->n_shapes * (size_t)per_shape + (size_t)n_unknown + 1,
+    sample *smp = calloc(((size_t)src->n_shapes + (size_t)n_unknown) * (size_t)per_shape + 1,
                          sizeof *smp);
     if (!pick || !smp)
         return 1;
@@ -318,7 +319,7 @@ int main(int argc, char **argv)
     }
     int ns = 0, rc = 0;
     sp_progress pr;
-    sp_progress_start(&pr, "calibrate", n_pick * per_shape + (unknown ? n_unknown : 0), 0);
+    sp_progress_start(&pr, "calibrate", (n_pick + (unknown ? n_unknown : 0)) * per_shape, 0);
     for (int k = 0; k < n_pick * per_shape && !rc; k++) {
         /* shape k % n_pick, under conditions spread over the six as k grows */
         int shape = pick[k % n_pick], cond = (k % n_pick + 2 * (k / n_pick)) % PF_CONDITIONS;
@@ -348,19 +349,23 @@ int main(int argc, char **argv)
         sp_mesh_clear(&mesh);
         sp_progress_update(&pr, k + 1);
     }
-    for (int u = 0; unknown && u < n_unknown && !rc; u++) {
+    /* objects of no family as many times each as the known shapes, under conditions spread
+     * the same way: the in-catalogue map is fitted on both kinds alike */
+    for (int j = 0; unknown && j < n_unknown * per_shape && !rc; j++) {
+        int u = j % n_unknown, round = j / n_unknown;
         sp_mesh mesh;
         snprintf(path, sizeof path, "%.1000s/unknown/unknown_%04d.ply", unknown, UNKNOWN_FIRST + u);
         if ((rc = sp_mesh_read(path, &mesh, &err)))
             break;
         sp_pf_transform t;
-        sp_pf_condition(u % PF_CONDITIONS, seed + 17u * (uint64_t)u, &t);
+        uint64_t sd = seed + 17u * (uint64_t)u + 7919u * (uint64_t)round;
+        sp_pf_condition((u + 2 * round) % PF_CONDITIONS, sd, &t);
         sp_parse_options po;
         sp_parse_options_default(&po);
         po.frame = SP_FRAME_AUTO;
         po.want_mesh = 0;
         sp_pf_outcome o;
-        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 17u * (uint64_t)u, &o, &err);
+        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, sd, &o, &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
             snprintf(smp[ns].shape, sizeof smp[ns].shape, "unknown_%04d", UNKNOWN_FIRST + u);
@@ -368,7 +373,7 @@ int main(int argc, char **argv)
             smp[ns++].unknown = 1;
         }
         sp_mesh_clear(&mesh);
-        sp_progress_update(&pr, n_pick * per_shape + u + 1);
+        sp_progress_update(&pr, n_pick * per_shape + j + 1);
     }
     if (rc) {
         fprintf(stderr, "calibrate: %s\n", err.msg);
