@@ -48,6 +48,15 @@ TEST(frame_yaw_error_respects_symmetry)
     CHECK_NEAR(sp_frame_yaw_error_deg(0, (float)(PI / 2 + 0.05), 4), 0.05 * 180 / PI, 1e-2);
 }
 
+/* Writes point (x, y, z), turned by yaw about +Y, to out. */
+static void put_turned(float x, float y, float z, float yaw, float *out)
+{
+    float c = cosf(yaw), s = sinf(yaw);
+    out[0] = c * x + s * z;
+    out[1] = y;
+    out[2] = -s * x + c * z;
+}
+
 /* Points on the faces of a box (w x h x d, a dresser-like block) turned by yaw about +Y,
  * then the whole frame turned so that +Y goes to up (a rotation about +X by -90 degrees for
  * Z-up), scaled by scale. The top and the two faces towards +X, +Z are sampled. */
@@ -66,11 +75,12 @@ static float *box_scan(float yaw, int z_up, float scale, size_t *n)
             x = w / 2, y = v * h, z = (u - 0.5f) * d;
         else
             x = (u - 0.5f) * w, y = v * h, z = d / 2;
-        float c = cosf(yaw), s = sinf(yaw);
-        float xr = c * x + s * z, zr = -s * x + c * z;
-        float q[3] = {xr, y, zr};
-        if (z_up) /* +Y -> +Z, +Z -> -Y */
-            q[1] = -zr, q[2] = y;
+        float q[3];
+        put_turned(x, y, z, yaw, q);
+        if (z_up) { /* +Y -> +Z, +Z -> -Y */
+            float zr = q[2];
+            q[2] = q[1], q[1] = -zr;
+        }
         for (int k = 0; k < 3; k++)
             p[3 * i + k] = scale * q[k];
     }
@@ -114,7 +124,7 @@ TEST(frame_candidates_hold_the_true_up_and_yaw_of_turned_box_scans)
 
 /* Points of an airplane's footprint seen from above (a fuselage 1.6 long and wings 1.2
  * across: a cross), or, with corner set, a box's two visible faces seen from a corner (an
- * L), turned by yaw about +Y as box_scan turns its box. */
+ * L), turned by yaw about +Y (put_turned). */
 static float *footprint_scan(float yaw, int corner, size_t *n)
 {
     size_t total = 3000;
@@ -131,10 +141,7 @@ static float *footprint_scan(float yaw, int corner, size_t *n)
             x = (u - 0.5f) * 0.12f, z = (v - 0.5f) * 1.6f; /* fuselage */
         else
             x = (u - 0.5f) * 1.2f, z = (v - 0.5f) * 0.2f + 0.1f; /* wings */
-        float c = cosf(yaw), s = sinf(yaw);
-        p[3 * i] = c * x + s * z;
-        p[3 * i + 1] = 0.3f * v;
-        p[3 * i + 2] = -s * x + c * z;
+        put_turned(x, 0.3f * v, z, yaw, p + 3 * i);
     }
     *n = total;
     return p;
@@ -181,10 +188,7 @@ static float *mug_scan(float yaw, int tapered, int handle, int all_round, size_t
             float r = tapered ? 0.14f + 0.06f * v : 0.2f;
             x = r * cosf(a), y = 0.4f * v, z = r * sinf(a);
         }
-        float c = cosf(yaw), s = sinf(yaw);
-        p[3 * i] = c * x + s * z;
-        p[3 * i + 1] = y;
-        p[3 * i + 2] = -s * x + c * z;
+        put_turned(x, y, z, yaw, p + 3 * i);
     }
     *n = total;
     return p;

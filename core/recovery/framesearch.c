@@ -295,14 +295,10 @@ static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
         int prot = fc->has_protrusion[bu] &&
                    sp_frame_yaw_error_deg(fc->yaw_protrusion[bu], fc->yaw0[bu], 4) > 7 &&
                    sp_frame_yaw_error_deg(fc->yaw_protrusion[bu], fc->yaw0[bu] + PI_F / 4, 4) > 7;
-        for (int q = 0; !prot && q < 4; q++)
-            hyp[nh++] = (hypothesis){.up = bu, .yaw = wrap_yaw(fc->yaw0[bu] + PI_F / 4 + q * PI_F / 2),
-                                     .view = v, .top_raw = hyp[v].top_raw};
-        if (prot)
-            for (int q = 0; q < 4; q++)
-                hyp[nh++] = (hypothesis){.up = bu,
-                                         .yaw = wrap_yaw(fc->yaw_protrusion[bu] + q * PI_F / 2),
-                                         .view = v, .top_raw = hyp[v].top_raw};
+        float first = prot ? fc->yaw_protrusion[bu] : fc->yaw0[bu] + PI_F / 4;
+        for (int q = 0; q < 4; q++)
+            hyp[nh++] = (hypothesis){.up = bu, .yaw = wrap_yaw(first + q * PI_F / 2), .view = v,
+                                     .top_raw = hyp[v].top_raw};
     }
     *n_turns = nh;
     return 0;
