@@ -3,7 +3,8 @@
  * structures). Such a template must not break loading, and must not change what the shipped
  * models answer: parse's candidates come from the database's clusters, so a template
  * without clusters is never fitted. Checked against the committed models: the same scans
- * parsed with the full catalogue and with one cut down to the database's own templates. */
+ * parsed with the shipped catalogue and with one template more (a renamed copy of one the
+ * database has clusters for, so that it would fit as well if it were ever a candidate). */
 #include <cJSON.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -47,39 +48,9 @@ static int in_db(const sp_cdb *db, const char *name)
     return 0;
 }
 
-/* dir/templates: the database's templates only, and a families.json naming just those. */
-static int cut_catalogue(const sp_cdb *db, const char *dir)
+static int write_json(const char *path, cJSON *root)
 {
-    char path[512], to[512];
-    snprintf(path, sizeof path, "%s/templates", dir);
-    if (mkdir(path, 0755))
-        return -1;
-    for (int t = 0; t < db->n_templates; t++) {
-        snprintf(path, sizeof path, "models/templates/%s.json", db->template_names[t]);
-        snprintf(to, sizeof to, "%s/templates/%s.json", dir, db->template_names[t]);
-        if (copy_file(path, to))
-            return -1;
-    }
-    sp_error err = {0};
-    size_t len = 0;
-    char *text = sp_read_file("models/templates/families.json", 1 << 20, &len, &err);
-    cJSON *root = text ? cJSON_Parse(text) : NULL;
-    free(text);
-    if (!root)
-        return -1;
-    cJSON *fam;
-    cJSON_ArrayForEach(fam, cJSON_GetObjectItemCaseSensitive(root, "families"))
-    {
-        cJSON *list = cJSON_GetObjectItemCaseSensitive(fam, "templates");
-        for (int i = cJSON_GetArraySize(list) - 1; i >= 0; i--) {
-            const cJSON *name = cJSON_GetArrayItem(list, i);
-            if (!cJSON_IsString(name) || !in_db(db, name->valuestring))
-                cJSON_DeleteItemFromArray(list, i);
-        }
-    }
     char *out = cJSON_Print(root);
-    cJSON_Delete(root);
-    snprintf(path, sizeof path, "%s/templates/families.json", dir);
     FILE *f = fopen(path, "w");
     int rc = out && f && fputs(out, f) >= 0 ? 0 : -1;
     if (f && fclose(f))
@@ -88,7 +59,55 @@ static int cut_catalogue(const sp_cdb *db, const char *dir)
     return rc;
 }
 
-TEST_TIMEOUT(models_load_and_parse_alike_with_templates_that_have_no_clusters, 900)
+static cJSON *read_json(const char *path)
+{
+    sp_error err = {0};
+    size_t len = 0;
+    char *text = sp_read_file(path, 1 << 20, &len, &err);
+    cJSON *root = text ? cJSON_Parse(text) : NULL;
+    free(text);
+    return root;
+}
+
+/* dir/templates: the shipped catalogue (every template families.json names, and
+ * families.json) plus EXTRA_TEMPLATE, a copy of chair_four_legs under another name that
+ * families.json lists for chairs: a template the database has no clusters for. */
+#define EXTRA_TEMPLATE "chair_four_legs_unclustered"
+static int extended_catalogue(const sp_catalogue *cat, const char *dir)
+{
+    char path[512], to[512];
+    snprintf(path, sizeof path, "%s/templates", dir);
+    if (mkdir(path, 0755))
+        return -1;
+    for (int t = 0; t < cat->n_templates; t++) {
+        snprintf(path, sizeof path, "models/templates/%s.json", cat->templates[t].name);
+        snprintf(to, sizeof to, "%s/templates/%s.json", dir, cat->templates[t].name);
+        if (copy_file(path, to))
+            return -1;
+    }
+    cJSON *extra = read_json("models/templates/chair_four_legs.json");
+    if (!extra)
+        return -1;
+    cJSON_ReplaceItemInObjectCaseSensitive(extra, "name", cJSON_CreateString(EXTRA_TEMPLATE));
+    snprintf(path, sizeof path, "%s/templates/%s.json", dir, EXTRA_TEMPLATE);
+    int rc = write_json(path, extra);
+    cJSON_Delete(extra);
+    cJSON *root = read_json("models/templates/families.json");
+    cJSON *chair = cJSON_GetObjectItemCaseSensitive(
+        cJSON_GetObjectItemCaseSensitive(root, "families"), "chair");
+    cJSON *list = cJSON_GetObjectItemCaseSensitive(chair, "templates");
+    if (rc || !cJSON_IsArray(list)) {
+        cJSON_Delete(root);
+        return -1;
+    }
+    cJSON_AddItemToArray(list, cJSON_CreateString(EXTRA_TEMPLATE));
+    snprintf(path, sizeof path, "%s/templates/families.json", dir);
+    rc = write_json(path, root);
+    cJSON_Delete(root);
+    return rc;
+}
+
+TEST_TIMEOUT(models_load_and_parse_alike_with_a_template_that_has_no_clusters, 900)
 {
     if (!have_models())
         return;
@@ -100,10 +119,8 @@ TEST_TIMEOUT(models_load_and_parse_alike_with_templates_that_have_no_clusters, 9
     int extra = 0;
     for (int t = 0; t < cat.n_templates; t++)
         extra += !in_db(&db, cat.templates[t].name);
-    printf("    catalogue %d templates, database %d (%d without clusters)\n", cat.n_templates,
-           db.n_templates, extra);
-    if (extra == 0)
-        printf("    (every template has clusters: the cut catalogue equals the full one)\n");
+    printf("    shipped catalogue %d templates, database %d (%d without clusters); one more added\n",
+           cat.n_templates, db.n_templates, extra);
 
     char dir[] = "/tmp/sp-catalogue-XXXXXX";
     REQUIRE(mkdtemp(dir));
@@ -116,21 +133,21 @@ TEST_TIMEOUT(models_load_and_parse_alike_with_templates_that_have_no_clusters, 9
         if (access(from, R_OK) == 0)
             REQUIRE(copy_file(from, to) == 0);
     }
-    REQUIRE(cut_catalogue(&db, dir) == 0);
+    REQUIRE(extended_catalogue(&cat, dir) == 0);
 
     sp_models *full = sp_models_load("models", "/nonexistent", &err);
     if (!full)
         printf("    %s\n", err.msg);
     REQUIRE(full);
-    sp_models *cut = sp_models_load(dir, "/nonexistent", &err);
-    if (!cut)
+    sp_models *plus = sp_models_load(dir, "/nonexistent", &err);
+    if (!plus)
         printf("    %s\n", err.msg);
-    REQUIRE(cut);
+    REQUIRE(plus);
     CHECK_INT(sp_models_catalogue(full)->n_templates, cat.n_templates);
-    CHECK_INT(sp_models_catalogue(cut)->n_templates, db.n_templates);
-    /* the version names the content, so the extra files give another one */
-    if (extra)
-        CHECK(strcmp(sp_models_version(full), sp_models_version(cut)) != 0);
+    CHECK_INT(sp_models_catalogue(plus)->n_templates, cat.n_templates + 1);
+    CHECK(!in_db(&db, EXTRA_TEMPLATE));
+    /* the version names the content, so the extra file gives another one */
+    CHECK(strcmp(sp_models_version(full), sp_models_version(plus)) != 0);
 
     static const char *const scans[] = {"tests/data/pcn-partial/chair.pcd",
                                         "tests/data/pcn-partial/airplane.pcd"};
@@ -145,8 +162,8 @@ TEST_TIMEOUT(models_load_and_parse_alike_with_templates_that_have_no_clusters, 9
         po.want_mesh = 0;
         sp_parse_result a, b;
         REQUIRE(sp_parse(full, &in, &po, &a, &err) == 0);
-        REQUIRE(sp_parse(cut, &in, &po, &b, &err) == 0);
-        printf("    %s: %s (%s), energy %.6f; cut catalogue %s (%s), energy %.6f\n", scans[s],
+        REQUIRE(sp_parse(plus, &in, &po, &b, &err) == 0);
+        printf("    %s: %s (%s), energy %.6f; one template more %s (%s), energy %.6f\n", scans[s],
                a.template_name, a.family, a.terms.total, b.template_name, b.family,
                b.terms.total);
         CHECK(strcmp(a.template_name, b.template_name) == 0);
@@ -166,7 +183,7 @@ TEST_TIMEOUT(models_load_and_parse_alike_with_templates_that_have_no_clusters, 9
         sp_cloud_file_clear(&cf);
     }
     sp_models_destroy(&full);
-    sp_models_destroy(&cut);
+    sp_models_destroy(&plus);
     sp_catalogue_clear(&cat);
     sp_cdb_clear(&db);
     harness_rm_tree(dir);
