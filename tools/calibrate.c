@@ -338,8 +338,8 @@ int main(int argc, char **argv)
         po.want_mesh = 0;
         sp_pf_outcome o;
         rc = sp_pf_run(m, &mesh, sp_catalogue_family(cat, s->family), s->family,
-                       sp_pf_shape_fold(cat, src, s), sp_pf_yaw_fold(s->type), &t, &po, sd, &o,
-                       &err);
+                       sp_pf_shape_fold(cat, src, s), sp_pf_yaw_fold(s->type), &t, &po, sd, 0,
+                       &o, &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
             snprintf(smp[ns].shape, sizeof smp[ns].shape, "%s", s->id);
@@ -365,7 +365,7 @@ int main(int argc, char **argv)
         po.frame = SP_FRAME_AUTO;
         po.want_mesh = 0;
         sp_pf_outcome o;
-        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, sd, &o, &err);
+        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, sd, 0, &o, &err);
         if (!rc) {
             memcpy(smp[ns].x, o.features, sizeof smp[ns].x);
             snprintf(smp[ns].shape, sizeof smp[ns].shape, "unknown_%04d", UNKNOWN_FIRST + u);

@@ -146,7 +146,7 @@ int main(int argc, char **argv)
     const char *models_dir = "models", *collection = "build/collection", *unknown = NULL,
                *out = "reports/posefree.json", *scans_csv = NULL;
     const char *only_family = NULL, *only_condition = NULL, *unknown_family = NULL;
-    int per_family = 3, n_unknown = 16, half = 1;
+    int per_family = 3, n_unknown = 16, half = 1, full_resolution = 0;
     uint64_t seed = 1313;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -154,6 +154,7 @@ int main(int argc, char **argv)
             printf("usage: evalposefree [--models DIR] [--collection DIR] [--unknown DIR]\n"
                    "                    [--out FILE] [--per-family N] [--unknown-count N]\n"
                    "                    [--seed S] [--family F] [--condition NAME] [--half H]\n"
+                   "                    [--resolution training|full]\n"
                    "  --family F        only that family's shapes\n"
                    "  --half H          the held-out half measured: 1 (default) or 0, the\n"
                    "                    calibration's half (for tuning the frame search)\n"
@@ -162,7 +163,10 @@ int main(int argc, char **argv)
                    "  --unknown-family F  the collection's shapes of family F are the objects\n"
                    "                    of no family (for models built without F)\n"
                    "  --scans FILE      also write one CSV row per scan (condition, shape,\n"
-                   "                    family given and found, errors, confidence, none)\n");
+                   "                    family given and found, errors, confidence, none)\n"
+                   "  --resolution R    training (default): scans of 160 x 120 pixels, as the\n"
+                   "                    classifier's (a few thousand points); full: the\n"
+                   "                    sensor's 640 x 480, as a depth camera sends them\n");
             return 0;
         }
         if (!v) {
@@ -193,6 +197,13 @@ int main(int argc, char **argv)
         }
         else if (!strcmp(a, "--out")) out = v;
         else if (!strcmp(a, "--scans")) scans_csv = v;
+        else if (!strcmp(a, "--resolution")) {
+            if (strcmp(v, "training") && strcmp(v, "full")) {
+                fprintf(stderr, "evalposefree: --resolution %s: training or full\n", v);
+                return 2;
+            }
+            full_resolution = !strcmp(v, "full");
+        }
         else if (!strcmp(a, "--per-family")) {
             if (sp_arg_int("evalposefree", a, v, 0, 100000, &per_family))
                 return 2;
@@ -287,7 +298,7 @@ int main(int argc, char **argv)
             po.frame = c == PF_CONDITIONS ? SP_FRAME_CANONICAL : SP_FRAME_AUTO;
             sp_pf_outcome o;
             if ((rc = sp_pf_run(m, &mesh, fam, s->family, sp_pf_shape_fold(cat, src, s),
-                                sp_pf_yaw_fold(s->type), &t, &po, sd,
+                                sp_pf_yaw_fold(s->type), &t, &po, sd, full_resolution,
                                 &o, &err)))
                 break;
             add(&tables[c].all, &o);
@@ -323,7 +334,8 @@ int main(int argc, char **argv)
         sp_parse_options_default(&po);
         po.frame = SP_FRAME_AUTO;
         sp_pf_outcome o;
-        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 7u * (uint64_t)u, &o, &err);
+        rc = sp_pf_run(m, &mesh, NULL, NULL, 0, 0, &t, &po, seed + 7u * (uint64_t)u, full_resolution,
+                       &o, &err);
         if (!rc)
             add(&unk, &o);
         if (!rc && rows) {
@@ -420,6 +432,7 @@ int main(int argc, char **argv)
     cJSON_AddNumberToObject(root, "shapes", n_pick);
     cJSON_AddNumberToObject(root, "per_family", per_family);
     cJSON_AddNumberToObject(root, "seed", (double)seed);
+    cJSON_AddStringToObject(root, "scan_resolution", full_resolution ? "640x480" : "160x120");
     char *text = cJSON_Print(root);
     FILE *f = fopen(out, "w");
     if (!f || !text || fputs(text, f) < 0) {

@@ -33,7 +33,14 @@
  * chosen on evalposefree's calibration half (--half 0), never on the half it reports:
  * views of one turn per up lost 10 points of family accuracy there; the prior weight 3
  * and the classifier's 0.4 gained 5 points of up accuracy over 1 and 0.2. */
-#define FRAME_FIELD_POINTS 20000
+/* The search looks at every n-th point, at most this many: the density of the classifier's
+ * own scans (160 x 120 pixels: a few hundred to about 4,000 points) and of evalposefree's,
+ * on which every step and weight here was chosen. A depth camera's full 640 x 480 cloud
+ * (evalposefree --resolution full, calibration half b-d, 20 shapes per family) was found
+ * as well on 4,000 of its points as on 20,000: family 0.951 / 0.949, up within 5 degrees
+ * 0.970 / 0.970, yaw within 20 0.866 / 0.862, part IoU 77.6 / 77.0, for a sixth less time
+ * per search (bench_posefree: parse_auto_vs_canonical 2.9 against 3.3-3.5). */
+#define FRAME_FIELD_POINTS 4000
 #define FRAME_MAX_HYP (SP_FRAME_MAX_UPS * SP_FRAME_YAWS + 8)
 #define SCREEN_POINTS 250
 #define SCREEN_EVAL_SHARE 0.12

@@ -187,7 +187,7 @@ static int label_in(const sp_family *f, const char *name)
 
 int sp_pf_run(const sp_models *m, const sp_mesh *mesh, const sp_family *fam, const char *family,
               int fold, int strict_fold, const sp_pf_transform *t, const sp_parse_options *po, uint64_t seed,
-              sp_pf_outcome *out, sp_error *err)
+              int full_resolution, sp_pf_outcome *out, sp_error *err)
 {
     memset(out, 0, sizeof *out);
     out->yaw_error_deg = out->yaw_error_strict_deg = out->confidence = NAN;
@@ -204,6 +204,12 @@ int sp_pf_run(const sp_models *m, const sp_mesh *mesh, const sp_family *fam, con
     sp_scan_options so;
     sp_bounds object = sp_mesh_bounds(mesh);
     sp_dataset_scan_options(&object, &so);
+    if (full_resolution) {
+        sp_scan_options sensor;
+        sp_scan_options_default(&sensor);
+        so.width = sensor.width;
+        so.height = sensor.height;
+    }
     for (int attempt = 0; attempt < 8; attempt++)
         if ((rc = sp_scan_render(bvh, mesh, &so, seed + 7919u * (uint64_t)attempt, &sc, err)) ||
             sc.n >= 64)

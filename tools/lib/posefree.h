@@ -82,9 +82,11 @@ typedef struct {
 
 /* Scans mesh (its labels the family's) from seed, hands it over under t, parses with po
  * (frame auto unless po says otherwise) and measures. fam: the true family's label set,
- * NULL for objects of no family (then only the flags are meaningful); fold as above. */
+ * NULL for objects of no family (then only the flags are meaningful); fold as above.
+ * full_resolution: the sensor's own 640 x 480 pixels (a depth camera's cloud, about 16
+ * times the points) instead of the training scans' 160 x 120 (scan.h). */
 int sp_pf_run(const sp_models *m, const sp_mesh *mesh, const sp_family *fam, const char *family,
               int fold, int strict_fold, const sp_pf_transform *t, const sp_parse_options *po, uint64_t seed,
-              sp_pf_outcome *out, sp_error *err);
+              int full_resolution, sp_pf_outcome *out, sp_error *err);
 
 #endif
