@@ -219,6 +219,55 @@ TEST(frame_protrusion_yaw_puts_a_mugs_handle_on_an_axis_and_finds_none_on_a_plai
             }
 }
 
+/* A teacup on its saucer: mug_scan's cup (and handle) lifted onto a disc of radius 0.36,
+ * wider than the cup and its handle, which reach 0.3 from the axis. */
+static float *teacup_scan(float yaw, int handle, size_t *n)
+{
+    size_t cup = 0, disc = 1500;
+    float *c = mug_scan(yaw, 0, handle, 1, &cup);
+    float *p = c ? realloc(c, 3 * (cup + disc) * sizeof *p) : NULL;
+    if (!p) {
+        free(c);
+        return NULL;
+    }
+    sp_rng rng;
+    sp_rng_seed(&rng, 9);
+    for (size_t i = 0; i < cup; i++)
+        p[3 * i + 1] += 0.04f;
+    for (size_t i = 0; i < disc; i++) {
+        float a = 2 * (float)PI * (float)sp_rng_uniform(&rng);
+        float r = 0.36f * sqrtf((float)sp_rng_uniform(&rng));
+        put_turned(r * cosf(a), 0.04f * (float)sp_rng_uniform(&rng), r * sinf(a), yaw,
+                   p + 3 * (cup + i));
+    }
+    *n = cup + disc;
+    return p;
+}
+
+/* Its handle lies inside the saucer's circle, so the footprint of all the points is round;
+ * the points above the foot are a cup with a handle. */
+TEST(frame_protrusion_yaw_finds_a_teacups_handle_inside_its_saucers_circle)
+{
+    float level[9], up[3] = {0, 1, 0};
+    sp_frame_level(up, level);
+    float yaws[3] = {0.4f, -1.0f, 1.3f};
+    for (int k = 0; k < 3; k++) {
+        size_t n;
+        float got = -1, *p = teacup_scan(yaws[k], 1, &n);
+        REQUIRE(p);
+        int found = sp_frame_protrusion_yaw(level, p, n, &got);
+        printf("    teacup turned %.0f deg: %s %.1f\n", yaws[k] * 180 / PI,
+               found ? "protrusion yaw" : "no protrusion", got * 180 / PI);
+        CHECK(found);
+        CHECK(sp_frame_yaw_error_deg(got, yaws[k], 4) < 3);
+        free(p);
+        p = teacup_scan(yaws[k], 0, &n); /* a handleless cup on a saucer */
+        REQUIRE(p);
+        CHECK(!sp_frame_protrusion_yaw(level, p, n, &got));
+        free(p);
+    }
+}
+
 TEST(frame_sensor_below_rules_out_ups)
 {
     size_t n;

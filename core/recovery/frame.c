@@ -266,11 +266,10 @@ static int fit_circle(const float *xz, size_t m, const unsigned char *keep, doub
 #define PROTRUSION_MIN_RESULTANT 0.8
 #define PROTRUSION_SECTORS 36
 
-int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, float *yaw)
+/* sp_frame_protrusion_yaw on m projected points xz (at most FOOTPRINT_POINTS + 1). */
+static int protrusion_of(const float *xz, size_t m, float *yaw)
 {
-    float xz[2 * (FOOTPRINT_POINTS + 1)];
     unsigned char keep[FOOTPRINT_POINTS + 1] = {0};
-    size_t m = footprint_points(level, xyz, n, xz);
     double cx, cz, radius;
     if (fit_circle(xz, m, NULL, &cx, &cz, &radius))
         return 0;
@@ -324,6 +323,37 @@ int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, fl
     double deg = fmod(-phi, 90.0);
     *yaw = (float)((deg < 0 ? deg + 90 : deg) * 3.14159265358979 / 180);
     return 1;
+}
+
+/* The points seen along up above the lowest FOOT_SHARE of the object's height (at most
+ * FOOTPRINT_POINTS of them, every step-th): a cup without its saucer, a body without a
+ * foot wider than itself. */
+#define FOOT_SHARE 0.25
+static size_t points_above_foot(const float level[9], const float *xyz, size_t n, float *xz)
+{
+    size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1, m = 0;
+    float lo = INFINITY, hi = -INFINITY;
+    for (size_t i = 0; i < n; i += step) {
+        float h = dot3(level + 3, xyz + 3 * i);
+        lo = fminf(lo, h), hi = fmaxf(hi, h);
+    }
+    float foot = lo + (float)FOOT_SHARE * (hi - lo);
+    for (size_t i = 0; i < n && m <= FOOTPRINT_POINTS; i += step)
+        if (dot3(level + 3, xyz + 3 * i) > foot) {
+            xz[2 * m] = dot3(level, xyz + 3 * i);
+            xz[2 * m + 1] = dot3(level + 6, xyz + 3 * i);
+            m++;
+        }
+    return m;
+}
+
+int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, float *yaw)
+{
+    float xz[2 * (FOOTPRINT_POINTS + 1)];
+    if (protrusion_of(xz, footprint_points(level, xyz, n, xz), yaw))
+        return 1;
+    /* a teacup's handle stays inside its saucer's circle: look above the foot */
+    return protrusion_of(xz, points_above_foot(level, xyz, n, xz), yaw);
 }
 
 float sp_frame_angle_deg(const float a[3], const float b[3])

@@ -89,8 +89,10 @@ float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n);
 
 /* The yaw (radians, mod pi/2, in [0, pi/2)) that puts what sticks out of a round footprint
  * (a mug's handle, a kettle's spout) on an axis of up's level frame: 1 with *yaw set, 0
- * when the points seen along up are not a circle with one protrusion. The footprint's
- * entropy gives a round body no direction; its handle is the one there is. */
+ * when the points seen along up are not a circle with one protrusion, neither all of them
+ * nor those above the lowest quarter of the height (a teacup's handle lies inside its
+ * saucer's circle). The footprint's entropy gives a round body no direction; its handle
+ * is the one there is. */
 int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, float *yaw);
 
 typedef struct {
