@@ -282,8 +282,9 @@ UNKNOWN_DIR := $(BUILD)/unknown
 
 # From the committed models, never rebuilding them (the classifier's scans and the
 # held-out scans are regenerated from the seed, the former every time, so that they are
-# never those of an older SCANS or database): about 15 minutes on 2 cores (evalposefree,
-# 760 scans, about 4 of them; makescans 1.5).
+# never those of an older SCANS or database): about 20 minutes on 2 cores (evalposefree,
+# 760 scans, about 4 of them and as many again at the sensor's full resolution; makescans
+# 1.5).
 eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makescans \
       $(BUILD)/tools/train $(BUILD)/tools/evalrecovery $(BUILD)/tools/evalscenes \
       $(BUILD)/tools/contactsheet $(BUILD)/tools/evalposefree $(UNKNOWN_DIR)/collection.json \
@@ -305,6 +306,9 @@ eval: $(BUILD)/tools/evalcollection $(BUILD)/tools/fitcheck $(BUILD)/tools/makes
 	    --out reports/scenes.json --per-family 6 --yaw-per-family 4
 	$(BUILD)/tools/evalposefree --models models --collection $(COLLECTION) \
 	    --unknown $(UNKNOWN_DIR) --out reports/posefree.json --per-family 10 --unknown-count 60
+	$(BUILD)/tools/evalposefree --models models --collection $(COLLECTION) --resolution full \
+	    --unknown $(UNKNOWN_DIR) --out reports/posefree_full_resolution.json --per-family 10 \
+	    --unknown-count 60
 
 # Objects of no family (tools/gen/unknown.c): never part of the collection or the models,
 # generated on their own for the out-of-catalogue figures and the calibration (the folder
