@@ -162,22 +162,26 @@ static double footprint_entropy(const float *xz, size_t m, double r, float deg)
     return h;
 }
 
-/* The points seen along up: level x and z of at most FOOTPRINT_POINTS + 1 of them, evenly
- * spaced through the array, into xz; returns how many. */
-static size_t footprint_points(const float level[9], const float *xyz, size_t n, float *xz)
+/* The points seen along up: level x and z of at most FOOTPRINT_POINTS + 1 of them, every
+ * step-th through the array, into xz; returns how many. Only those higher along up than
+ * above (-INFINITY: all of them). */
+static size_t footprint_points(const float level[9], const float *xyz, size_t n, float above,
+                               float *xz)
 {
     size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1, m = 0;
-    for (size_t i = 0; i < n && m <= FOOTPRINT_POINTS; i += step, m++) {
-        xz[2 * m] = dot3(level, xyz + 3 * i);
-        xz[2 * m + 1] = dot3(level + 6, xyz + 3 * i);
-    }
+    for (size_t i = 0; i < n && m <= FOOTPRINT_POINTS; i += step)
+        if (above == -INFINITY || dot3(level + 3, xyz + 3 * i) > above) {
+            xz[2 * m] = dot3(level, xyz + 3 * i);
+            xz[2 * m + 1] = dot3(level + 6, xyz + 3 * i);
+            m++;
+        }
     return m;
 }
 
 float sp_frame_footprint_yaw(const float level[9], const float *xyz, size_t n)
 {
     float xz[2 * (FOOTPRINT_POINTS + 1)];
-    size_t m = footprint_points(level, xyz, n, xz);
+    size_t m = footprint_points(level, xyz, n, -INFINITY, xz);
     double cx = 0, cz = 0, r = 0;
     for (size_t i = 0; i < m; i++)
         cx += xz[2 * i], cz += xz[2 * i + 1];
@@ -325,35 +329,28 @@ static int protrusion_of(const float *xz, size_t m, float *yaw)
     return 1;
 }
 
-/* The points seen along up above the lowest FOOT_SHARE of the object's height (at most
- * FOOTPRINT_POINTS of them, every step-th): a cup without its saucer, a body without a
- * foot wider than itself. */
+/* The height along up under which lies the lowest FOOT_SHARE of the object (looked at on
+ * the points footprint_points takes): above it, a cup without its saucer, a body without
+ * a foot wider than itself. */
 #define FOOT_SHARE 0.25
-static size_t points_above_foot(const float level[9], const float *xyz, size_t n, float *xz)
+static float foot_height(const float level[9], const float *xyz, size_t n)
 {
-    size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1, m = 0;
+    size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1;
     float lo = INFINITY, hi = -INFINITY;
     for (size_t i = 0; i < n; i += step) {
         float h = dot3(level + 3, xyz + 3 * i);
         lo = fminf(lo, h), hi = fmaxf(hi, h);
     }
-    float foot = lo + (float)FOOT_SHARE * (hi - lo);
-    for (size_t i = 0; i < n && m <= FOOTPRINT_POINTS; i += step)
-        if (dot3(level + 3, xyz + 3 * i) > foot) {
-            xz[2 * m] = dot3(level, xyz + 3 * i);
-            xz[2 * m + 1] = dot3(level + 6, xyz + 3 * i);
-            m++;
-        }
-    return m;
+    return lo + (float)FOOT_SHARE * (hi - lo);
 }
 
 int sp_frame_protrusion_yaw(const float level[9], const float *xyz, size_t n, float *yaw)
 {
     float xz[2 * (FOOTPRINT_POINTS + 1)];
-    if (protrusion_of(xz, footprint_points(level, xyz, n, xz), yaw))
+    if (protrusion_of(xz, footprint_points(level, xyz, n, -INFINITY, xz), yaw))
         return 1;
     /* a teacup's handle stays inside its saucer's circle: look above the foot */
-    return protrusion_of(xz, points_above_foot(level, xyz, n, xz), yaw);
+    return protrusion_of(xz, footprint_points(level, xyz, n, foot_height(level, xyz, n), xz), yaw);
 }
 
 float sp_frame_angle_deg(const float a[3], const float b[3])
