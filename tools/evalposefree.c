@@ -432,7 +432,13 @@ int main(int argc, char **argv)
     cJSON_AddNumberToObject(root, "shapes", n_pick);
     cJSON_AddNumberToObject(root, "per_family", per_family);
     cJSON_AddNumberToObject(root, "seed", (double)seed);
-    cJSON_AddStringToObject(root, "scan_resolution", full_resolution ? "640x480" : "160x120");
+    sp_scan_options sensor;
+    sp_scan_options_default(&sensor);
+    char resolution[32];
+    snprintf(resolution, sizeof resolution, "%dx%d",
+             full_resolution ? sensor.width : SP_SCAN_TRAINING_WIDTH,
+             full_resolution ? sensor.height : SP_SCAN_TRAINING_HEIGHT);
+    cJSON_AddStringToObject(root, "scan_resolution", resolution);
     char *text = cJSON_Print(root);
     FILE *f = fopen(out, "w");
     if (!f || !text || fputs(text, f) < 0) {
