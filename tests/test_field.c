@@ -283,6 +283,69 @@ TEST(field_one_ray_per_half_voxel_cell_carves_almost_what_every_ray_does)
     free(pts);
 }
 
+/* The frame search classifies a turn and its half turn; the second field is the first's
+ * mirrored (sp_field_half_turn) instead of a second build. */
+TEST(field_half_turn_is_the_field_of_the_points_turned_half_about_y)
+{
+    size_t n = 4000;
+    float *pts = sphere_cap(n, 21), *turned = malloc(3 * n * sizeof *turned);
+    REQUIRE(pts && turned);
+    for (size_t i = 0; i < n; i++) {   /* off centre and squashed: no symmetry of its own */
+        pts[3 * i] = 0.7f * pts[3 * i] + 0.3f;
+        pts[3 * i + 1] += 0.1f;
+        turned[3 * i] = -pts[3 * i];
+        turned[3 * i + 1] = pts[3 * i + 1];
+        turned[3 * i + 2] = -pts[3 * i + 2];
+    }
+    const float sensor[3] = {0.6f, 0.9f, 3.5f}, sensor_turned[3] = {-0.6f, 0.9f, -3.5f};
+    sp_field_options o;
+    sp_field_options_default(&o);
+    size_t sz = sp_field_size(&o), nv = sz / 2;
+    float *a = malloc(sz * sizeof *a), *b = malloc(sz * sizeof *b), *c = malloc(sz * sizeof *c);
+    REQUIRE(a && b && c);
+    REQUIRE(sp_field_build(pts, n, sensor, &o, a, NULL) == 0);
+    REQUIRE(sp_field_build(turned, n, sensor_turned, &o, b, NULL) == 0);
+    sp_field_half_turn(a, o.resolution, c);
+    /* The distances' raster sweeps run in one order on either grid, so the few voxels
+     * they leave inexact (see field.h) are not all the same ones: there the mirrored field
+     * may differ from the built one, and both are as near the true distance as a build */
+    sp_field_grid g;
+    REQUIRE(sp_field_grid_fit(turned, n, &o, &g, NULL) == 0);
+    int R = o.resolution;
+    size_t mask_differs = 0, known = 0, off = 0;
+    double worst_mirrored = 0;
+    for (int z = 0; z < R; z++)
+        for (int y = 0; y < R; y++)
+            for (int x = 0; x < R; x++) {
+                size_t i = vidx(R, x, y, z);
+                known += b[nv + i] == 1.0f;
+                mask_differs += b[nv + i] != c[nv + i];
+                if (fabsf(b[i] - c[i]) <= 1e-5f)
+                    continue;
+                off++;
+                double want = brute(turned, n, &g, o.truncation_voxels, x, y, z);
+                worst_mirrored = fmax(worst_mirrored, fabs(fabsf(c[i]) - want));
+            }
+    printf("    field_half_turn_mask_differs: %zu of %zu known\n", mask_differs, known);
+    printf("    field_half_turn_distance_differs: %zu of %zu voxels\n", off, nv);
+    printf("    field_half_turn_there_max_error_voxels: %.3f\n",
+           worst_mirrored * o.truncation_voxels);
+    CHECK(known > 1000);
+    CHECK((double)mask_differs < 0.005 * (double)known);
+    CHECK((double)off < 0.01 * (double)nv);
+    CHECK(worst_mirrored * o.truncation_voxels < 0.2);
+    /* and it is not the identity: the cap is off centre */
+    size_t moved = 0;
+    for (size_t i = 0; i < nv; i++)
+        moved += a[i] != c[i];
+    CHECK(moved > nv / 10);
+    free(a);
+    free(b);
+    free(c);
+    free(turned);
+    free(pts);
+}
+
 TEST(field_with_caller_grid_and_workspace_matches_the_fitted_build)
 {
     size_t n = 3000;

@@ -435,3 +435,16 @@ int sp_field_build(const float *xyz, size_t n, const float *sensor_origin,
     free(work);
     return rc;
 }
+
+void sp_field_half_turn(const float *src, int resolution, float *dst)
+{
+    const size_t r = (size_t)resolution;
+    for (size_t c = 0; c < SP_FIELD_CHANNELS; c++)
+        for (size_t z = 0; z < r; z++)
+            for (size_t y = 0; y < r; y++) {
+                const float *row = src + ((c * r + z) * r + y) * r;
+                float *turned = dst + ((c * r + (r - 1 - z)) * r + y) * r;
+                for (size_t x = 0; x < r; x++)
+                    turned[r - 1 - x] = row[x];
+            }
+}

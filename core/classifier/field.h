@@ -97,4 +97,12 @@ int sp_field_build_in(const float *xyz, size_t n, const float *sensor_origin,
                       const sp_field_options *opt, const sp_field_grid *grid, void *work,
                       size_t work_size, float *out, sp_error *err);
 
+/* The field of the same points (and sensor) turned half a turn about the grid's y axis,
+ * x -> -x and z -> -z, from src's (resolution R, SP_FIELD_CHANNELS channels) into dst,
+ * which must not overlap it. The grid is centred on the points' box, so the turned
+ * points' grid is src's mirrored, and each voxel's value is the mirrored voxel's: what
+ * sp_field_build gives on the turned points, up to float rounding where a point lies on a
+ * cell's edge (tests/test_field.c). Costs a copy instead of a build. */
+void sp_field_half_turn(const float *src, int resolution, float *dst);
+
 #endif

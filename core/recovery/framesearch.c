@@ -11,14 +11,17 @@
 
 /* The search, in four steps; each step looks at fewer turns, and more closely.
  * 1. Views: the classifier sees every up candidate considered (sp_frame_up_considered: not
- *    one whose prior is far below the best's) at its footprint yaw and a quarter turn
- *    from it (on at most FRAME_FIELD_POINTS points): which clusters each up looks like.
- * 2. Screening: every up at its four yaws square to the footprint (and the two best ups at
- *    the four between, for round objects, which have no footprint direction; or, where the
- *    points seen along such an up are a circle with one thing sticking out, the four that
- *    put it on an axis: sp_frame_protrusion_yaw) gets a short
- *    fit of its view's most probable template (SCREEN_POINTS points, one start, a share of
- *    the budget); a half turn takes the view of the same axis.
+ *    one whose prior is far below the best's) at its four turns square to its footprint
+ *    (on at most FRAME_FIELD_POINTS points; a half turn's field is the quarter's mirrored,
+ *    sp_models_field_half_turn, so only two fields an up are built): which clusters each
+ *    turn looks like. The classifier learnt objects facing +Z: a mug seen with its handle
+ *    on the wrong side is no mug to it, so a half turn cannot borrow the other's view.
+ * 2. Screening: each of those turns (and the two best ups at the four between, for round
+ *    objects, which have no footprint direction; or, where the points seen along such an
+ *    up are a circle with one thing sticking out, the four that put it on an axis:
+ *    sp_frame_protrusion_yaw, taking the up's best view) whose prior times belief is at
+ *    least BELIEF_SHARE of the best turn's gets a short fit of its view's most probable
+ *    template (SCREEN_POINTS points, one start, a share of the budget).
  * 3. Close look: the CLOSE_TURNS best by the turn score (sp_frame_turn_score: fit energy,
  *    up prior, distance from the collection's shapes, classifier belief) are classified
  *    themselves and fitted again more closely (QUICK_POINTS, CLOSE_STARTS start, the whole
@@ -32,7 +35,12 @@
  * classifier together tell the upright turn. The step sizes and the score's weights were
  * chosen on evalposefree's calibration half (--half 0), never on the half it reports:
  * views of one turn per up lost 10 points of family accuracy there; the prior weight 3
- * and the classifier's 0.4 gained 5 points of up accuracy over 1 and 0.2. */
+ * and the classifier's 0.4 gained 5 points of up accuracy over 1 and 0.2. Views of all
+ * four square turns, against two with the half turns borrowing them, raised conditions
+ * b-d (567 scans) from family 0.963, up within 5 degrees 0.974, yaw within 20 0.872,
+ * part IoU 76.4 to 0.972, 0.988, 0.903, 77.2; screening only the turns of at least half
+ * the best belief then to 0.979, 0.995, 0.905, 77.5 (a share of 0.3 changed nothing, 0.7
+ * lost yaw: 0.890), and it brought the search's time back to what two views an up took. */
 /* The search looks at every n-th point, at most this many: the density of the classifier's
  * own scans (160 x 120 pixels: a few hundred to about 4,000 points) and of evalposefree's,
  * on which every step and weight here was chosen. A depth camera's full 640 x 480 cloud
@@ -51,6 +59,7 @@
 #define PRIOR_WEIGHT 3.0
 #define DIST_WEIGHT 0.5
 #define TOP_WEIGHT 0.4
+#define BELIEF_SHARE 0.5         /* of the likeliest turn's prior x belief, to be screened */
 #define REFINE_DEG 15.0f       /* the best turn is tried this far either way */
 #define PI_F 3.14159265358979f
 
@@ -129,17 +138,23 @@ static double plausible_mass(const sp_models *m, const float *prob, const sp_sca
 
 /* Classifies the turns list[0..n) of the scan (sub: at most FRAME_FIELD_POINTS of its
  * points; work: 3 n_sub floats; fields: n fields) into prob (K per turn, at the turn's
- * index); each becomes its own view. */
+ * index); each becomes its own view. half_of[i] >= 0 says that turn list[i] is turn
+ * list[half_of[i]] (an earlier one) turned half about the same up: its field is that one's
+ * mirrored (sp_field_half_turn), not built again. half_of NULL: every field is built. */
 static int classify_turns(const sp_models *m, const sp_frame_candidates *fc, hypothesis *hyp,
-                          const int *list, int n, const float *sub, size_t n_sub,
-                          const float *sensor, float *work, float *fields, float *prob,
-                          float *batch, sp_error *err)
+                          const int *list, const int *half_of, int n, const float *sub,
+                          size_t n_sub, const float *sensor, float *work, float *fields,
+                          float *prob, float *batch, sp_error *err)
 {
     size_t ff = sp_models_field_floats(m);
     int k = sp_net_n_outputs(m->net);
     for (int i = 0; i < n; i++) {
         hypothesis *h = &hyp[list[i]];
         float pose[16], sens[3];
+        if (half_of && half_of[i] >= 0) {
+            sp_models_field_half_turn(m, fields + (size_t)half_of[i] * ff, fields + (size_t)i * ff);
+            continue;
+        }
         make_level_pose(fc, h->up, h->yaw, 1.0, sub, n_sub, pose);
         sp_affine_apply_points(pose, sub, n_sub, work);
         if (sensor)
@@ -248,25 +263,29 @@ static void scratch_free(search_scratch *w)
     free(w->hyp);
 }
 
-/* Step 1 and the turns of step 2: the views of every up, then its square turns (and the
- * two best ups' turns between) borrowing them. Returns the number of turns. */
+/* Step 1 and the turns of step 2: the views of every up's four square turns (the half
+ * turns' fields mirrored from the quarter's), then the two best ups' turns between
+ * borrowing their best view. Returns the number of turns. */
 static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
                          const sp_scan_input *scan, search_scratch *w,
                          size_t n_sub, int *n_turns, sp_error *err)
 {
-    int k = sp_net_n_outputs(m->net), nh = 0, n_list = 0, list[2 * SP_FRAME_MAX_UPS];
+    int k = sp_net_n_outputs(m->net), nh = 0, n_list = 0;
+    int list[4 * SP_FRAME_MAX_UPS], half_of[4 * SP_FRAME_MAX_UPS];
     hypothesis *hyp = w->hyp;
     /* an up not considered (frame.h) is neither looked at nor screened */
     for (int u = 0; u < fc->n; u++)
-        for (int q = 0; q < 2; q++) {
-            if (sp_frame_up_considered(fc, u))
+        for (int q = 0; q < 4; q++) {
+            if (sp_frame_up_considered(fc, u)) {
+                half_of[n_list] = q >= 2 ? n_list - 2 : -1;
                 list[n_list++] = nh;
-            else
+            } else {
                 memset(w->prob + (size_t)nh * k, 0, (size_t)k * sizeof *w->prob);
+            }
             hyp[nh] = (hypothesis){.up = u, .yaw = wrap_yaw(fc->yaw0[u] + q * PI_F / 2), .view = nh};
             nh++;
         }
-    int rc = classify_turns(m, fc, hyp, list, n_list, w->sub, n_sub,
+    int rc = classify_turns(m, fc, hyp, list, half_of, n_list, w->sub, n_sub,
                             scan->has_sensor ? scan->sensor : NULL, w->work, w->fields, w->prob,
                             w->batch, err);
     if (rc)
@@ -274,22 +293,15 @@ static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
     float up_top[SP_FRAME_MAX_UPS] = {0};
     int best_view[SP_FRAME_MAX_UPS];
     for (int u = 0; u < fc->n; u++)
-        best_view[u] = 2 * u;
+        best_view[u] = 4 * u;
     for (int h = 0; h < nh; h++) {
         hyp[h].top_raw = hypothesis_top(m, w->prob + (size_t)h * k, scan, NAN);
         float t = fc->prior[hyp[h].up] * hyp[h].top_raw;
-        if (h % 2 == 0 || t > up_top[hyp[h].up]) {
+        if (h % 4 == 0 || t > up_top[hyp[h].up]) {
             up_top[hyp[h].up] = t;
             best_view[hyp[h].up] = h;
         }
     }
-    /* the other square turns of each up take the view of the same axis (a half turn's) */
-    for (int u = 0; u < fc->n; u++)
-        for (int q = 2; q < 4; q++) {
-            int v = u * 2 + q % 2;
-            hyp[nh++] = (hypothesis){.up = u, .yaw = wrap_yaw(fc->yaw0[u] + q * PI_F / 2), .view = v,
-                                     .top_raw = hyp[v].top_raw};
-        }
     for (int r = 0; r < ROUND_UPS && r < fc->n; r++) {
         int bu = 0;
         for (int u = 1; u < fc->n; u++)
@@ -325,9 +337,9 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     search_scratch w = {
         .sub = malloc(3 * n_sub * sizeof *w.sub),
         .work = malloc(3 * n_sub * sizeof *w.work),
-        .fields = malloc((size_t)2 * SP_FRAME_MAX_UPS * ff * sizeof *w.fields),
+        .fields = malloc((size_t)4 * SP_FRAME_MAX_UPS * ff * sizeof *w.fields),
         .prob = malloc((size_t)FRAME_MAX_HYP * k * sizeof *w.prob),
-        .batch = malloc((size_t)2 * SP_FRAME_MAX_UPS * k * sizeof *w.batch),
+        .batch = malloc((size_t)4 * SP_FRAME_MAX_UPS * k * sizeof *w.batch),
         .hyp = calloc(FRAME_MAX_HYP, sizeof *w.hyp),
     };
     hypothesis *hyp = w.hyp;
@@ -353,10 +365,16 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     int nh = 0, turn[FRAME_MAX_HYP];
     if ((rc = propose_turns(m, &fc, scan, &w, n_sub, &nh, err)))
         goto done;
+    /* a turn the classifier believes in far less than the likeliest one is not screened */
+    float belief_floor = 0;
+    for (int h = 0; h < nh; h++)
+        if (sp_frame_up_considered(&fc, hyp[h].up))
+            belief_floor = fmaxf(belief_floor, BELIEF_SHARE * fc.prior[hyp[h].up] * hyp[h].top_raw);
     for (int h = 0; h < nh; h++) {
         double e, d;
         turn[h] = h;
-        if (!sp_frame_up_considered(&fc, hyp[h].up)) {
+        if (!sp_frame_up_considered(&fc, hyp[h].up) ||
+            fc.prior[hyp[h].up] * hyp[h].top_raw < belief_floor) {
             hyp[h].score = INFINITY;
             continue;
         }
@@ -375,7 +393,7 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     for (int i = 0; i < n_close; i++)
         if (hyp[turn[i]].view != turn[i])
             unseen[n_unseen++] = turn[i];
-    if ((rc = classify_turns(m, &fc, hyp, unseen, n_unseen, w.sub, n_sub,
+    if ((rc = classify_turns(m, &fc, hyp, unseen, NULL, n_unseen, w.sub, n_sub,
                              scan->has_sensor ? scan->sensor : NULL, w.work, w.fields, w.prob,
                              w.batch, err)))
         goto done;

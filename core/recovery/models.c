@@ -411,6 +411,11 @@ int sp_models_field(const sp_models *m, const float *xyz, size_t n, const float 
     return 0;
 }
 
+void sp_models_field_half_turn(const sp_models *m, const float *src, float *dst)
+{
+    sp_field_half_turn(src, sp_net_get_arch(m->net)->in_size[0], dst);
+}
+
 size_t sp_models_field_floats(const sp_models *m)
 {
     const sp_net_arch *arch = sp_net_get_arch(m->net);

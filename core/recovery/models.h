@@ -123,6 +123,10 @@ size_t sp_models_field_floats(const sp_models *m);
 int sp_models_field(const sp_models *m, const float *xyz, size_t n, const float *sensor,
                     float *field, sp_error *err);
 
+/* The field of the same points turned half a turn about their up (+Y), from src's
+ * (sp_models_field's) into dst: a mirror copy (sp_field_half_turn), not a build. */
+void sp_models_field_half_turn(const sp_models *m, const float *src, float *dst);
+
 /* Class probabilities (one per cluster) of nb fields into prob (nb times K floats). */
 int sp_models_predict(const sp_models *m, const float *fields, int nb, float *prob,
                       sp_error *err);
