@@ -463,6 +463,42 @@ TEST_TIMEOUT(frame_pcn_chair_upright_and_turned_z_up_comes_out_chair_with_its_ba
     sp_cloud_file_clear(&cf);
 }
 
+/* A mug turned so that its handle's side came out of the footprint's half turn: each square
+ * turn needs its own view (framesearch.c, step 1). Before, the turn with the handle where
+ * the classifier learnt it took the view of the turn with the handle on the other side,
+ * fitted a table there, and the answer came 73 degrees off with 130 points called handle
+ * (the test's figures at 7248a96). */
+TEST_TIMEOUT(frame_a_turned_mug_keeps_its_handle_and_its_front, 300)
+{
+    if (!have_models())
+        return;
+    sp_error e = {0};
+    sp_cloud_file cf;
+    REQUIRE(sp_points_read("tests/data/posefree/mug_turned.xyz", NULL, &cf, &e) == 0);
+    sp_models *m = sp_models_load("models", "/nonexistent", &e);
+    REQUIRE(m);
+    sp_scan_input in = {.xyz = cf.xyz, .n = cf.n, .has_sensor = 1,
+                        .sensor = {0.188145f, 0.182021f, -0.172911f}};
+    sp_parse_options po;
+    sp_parse_options_default(&po);
+    po.frame = SP_FRAME_AUTO;
+    po.want_mesh = 0;
+    sp_parse_result r;
+    REQUIRE(sp_parse(m, &in, &po, &r, &e) == 0);
+    float front_yaw = atan2f(-0.7560f, 0.6546f); /* the file's header: the mug's +Z */
+    size_t handle = count_label(&r, "handle");
+    printf("    mug: %s (%s), up (%.2f %.2f %.2f), yaw %.0f (truth %.0f), handle %zu of %zu\n",
+           r.template_name, r.family, r.frame.up[0], r.frame.up[1], r.frame.up[2],
+           r.frame.yaw * 180 / PI, front_yaw * 180 / PI, handle, r.n_points);
+    CHECK(strcmp(r.template_name, "mug_handle") == 0);
+    CHECK(r.frame.up[1] > 0.99f);
+    CHECK(sp_frame_yaw_error_deg(r.frame.yaw, front_yaw, 1) < 20);
+    CHECK(handle > 250 && handle < 420); /* 332 of its points lie on the handle */
+    sp_parse_result_clear(&r);
+    sp_models_destroy(&m);
+    sp_cloud_file_clear(&cf);
+}
+
 TEST(frame_parse_reply_carries_frame_confidence_match_and_alternatives)
 {
     sp_proto_parse_reply *p = calloc(1, sizeof *p);
