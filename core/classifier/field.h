@@ -101,8 +101,10 @@ int sp_field_build_in(const float *xyz, size_t n, const float *sensor_origin,
  * x -> -x and z -> -z, from src's (resolution R, SP_FIELD_CHANNELS channels) into dst,
  * which must not overlap it. The grid is centred on the points' box, so the turned
  * points' grid is src's mirrored, and each voxel's value is the mirrored voxel's: what
- * sp_field_build gives on the turned points, up to float rounding where a point lies on a
- * cell's edge (tests/test_field.c). Costs a copy instead of a build. */
+ * sp_field_build gives on the turned points, but for the few voxels whose distance the
+ * raster sweeps (which run in one order on either grid) leave inexact, where it is as near
+ * the true distance as a build (tests/test_field.c: 43 of 32,768 voxels, within 0.08
+ * voxel). Costs a copy instead of a build. */
 void sp_field_half_turn(const float *src, int resolution, float *dst);
 
 #endif
