@@ -382,6 +382,19 @@ static size_t count_label(const sp_parse_result *r, const char *name)
     return c;
 }
 
+/* sp_parse of in with the frame found (no pose), without a mesh; unscaled for PCN's
+ * normalised files. */
+static int parse_without_a_pose(const sp_models *m, const sp_scan_input *in, int unscaled,
+                                sp_parse_result *r, sp_error *e)
+{
+    sp_parse_options po;
+    sp_parse_options_default(&po);
+    po.frame = SP_FRAME_AUTO;
+    po.unscaled = unscaled;
+    po.want_mesh = 0;
+    return sp_parse(m, in, &po, r, e);
+}
+
 TEST_TIMEOUT(frame_pcn_airplane_without_a_box_has_its_fuselage_as_body, 600)
 {
     if (!have_models())
@@ -392,13 +405,8 @@ TEST_TIMEOUT(frame_pcn_airplane_without_a_box_has_its_fuselage_as_body, 600)
     sp_models *m = sp_models_load("models", "/nonexistent", &e);
     REQUIRE(m);
     sp_scan_input in = {.xyz = cf.xyz, .n = cf.n};
-    sp_parse_options po;
-    sp_parse_options_default(&po);
-    po.frame = SP_FRAME_AUTO;
-    po.unscaled = 1;
-    po.want_mesh = 0;
     sp_parse_result r;
-    REQUIRE(sp_parse(m, &in, &po, &r, &e) == 0);
+    REQUIRE(parse_without_a_pose(m, &in, 1, &r, &e) == 0);
     printf("    airplane: %s (%s), up (%.2f %.2f %.2f), yaw %.0f, body %zu wing %zu\n",
            r.template_name, r.family, r.frame.up[0], r.frame.up[1], r.frame.up[2],
            r.frame.yaw * 180 / PI, count_label(&r, "body"), count_label(&r, "wing"));
@@ -436,13 +444,8 @@ TEST_TIMEOUT(frame_pcn_chair_upright_and_turned_z_up_comes_out_chair_with_its_ba
     for (int c = 0; c < 3; c++) {
         sp_scan_input in = {.xyz = c ? zup : cf.xyz, .n = cf.n, .has_up = c == 2,
                             .up = {0, 0, 1}};
-        sp_parse_options po;
-        sp_parse_options_default(&po);
-        po.frame = SP_FRAME_AUTO;
-        po.unscaled = 1;
-        po.want_mesh = 0;
         sp_parse_result r;
-        REQUIRE(sp_parse(m, &in, &po, &r, &e) == 0);
+        REQUIRE(parse_without_a_pose(m, &in, 1, &r, &e) == 0);
         size_t back = count_label(&r, "back"), arm = count_label(&r, "arm");
         printf("    chair %s: %s (%s), up (%.2f %.2f %.2f) %s, yaw %.0f, back %zu arm %zu\n",
                c == 0 ? "pcn frame" : c == 1 ? "z-up, no hint" : "z-up, up +z", r.template_name,
@@ -479,12 +482,8 @@ TEST_TIMEOUT(frame_a_turned_mug_keeps_its_handle_and_its_front, 300)
     REQUIRE(m);
     sp_scan_input in = {.xyz = cf.xyz, .n = cf.n, .has_sensor = 1,
                         .sensor = {0.188145f, 0.182021f, -0.172911f}};
-    sp_parse_options po;
-    sp_parse_options_default(&po);
-    po.frame = SP_FRAME_AUTO;
-    po.want_mesh = 0;
     sp_parse_result r;
-    REQUIRE(sp_parse(m, &in, &po, &r, &e) == 0);
+    REQUIRE(parse_without_a_pose(m, &in, 0, &r, &e) == 0);
     float front_yaw = atan2f(-0.7560f, 0.6546f); /* the file's header: the mug's +Z */
     size_t handle = count_label(&r, "handle");
     printf("    mug: %s (%s), up (%.2f %.2f %.2f), yaw %.0f (truth %.0f), handle %zu of %zu\n",

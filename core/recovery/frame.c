@@ -162,13 +162,19 @@ static double footprint_entropy(const float *xz, size_t m, double r, float deg)
     return h;
 }
 
+/* The stride through n points that looks at about FOOTPRINT_POINTS of them. */
+static size_t footprint_step(size_t n)
+{
+    return n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1;
+}
+
 /* The points seen along up: level x and z of at most FOOTPRINT_POINTS + 1 of them, every
- * step-th through the array, into xz; returns how many. Only those higher along up than
- * above (-INFINITY: all of them). */
+ * footprint_step-th through the array, into xz; returns how many. Only those higher along
+ * up than above (-INFINITY: all of them). */
 static size_t footprint_points(const float level[9], const float *xyz, size_t n, float above,
                                float *xz)
 {
-    size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1, m = 0;
+    size_t step = footprint_step(n), m = 0;
     for (size_t i = 0; i < n && m <= FOOTPRINT_POINTS; i += step)
         if (above == -INFINITY || dot3(level + 3, xyz + 3 * i) > above) {
             xz[2 * m] = dot3(level, xyz + 3 * i);
@@ -335,7 +341,7 @@ static int protrusion_of(const float *xz, size_t m, float *yaw)
 #define FOOT_SHARE 0.25
 static float foot_height(const float level[9], const float *xyz, size_t n)
 {
-    size_t step = n > FOOTPRINT_POINTS ? n / FOOTPRINT_POINTS : 1;
+    size_t step = footprint_step(n);
     float lo = INFINITY, hi = -INFINITY;
     for (size_t i = 0; i < n; i += step) {
         float h = dot3(level + 3, xyz + 3 * i);

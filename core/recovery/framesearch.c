@@ -52,6 +52,7 @@
 #define FRAME_MAX_HYP (SP_FRAME_MAX_UPS * SP_FRAME_YAWS + 8)
 #define SCREEN_POINTS 250
 #define SCREEN_EVAL_SHARE 0.12
+#define SQUARE_TURNS 4           /* turns an up is classified and screened at */
 #define ROUND_UPS 2              /* ups whose turns between the square ones are screened */
 #define CLOSE_TURNS 3
 #define CLOSE_STARTS 1
@@ -271,13 +272,13 @@ static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
                          size_t n_sub, int *n_turns, sp_error *err)
 {
     int k = sp_net_n_outputs(m->net), nh = 0, n_list = 0;
-    int list[4 * SP_FRAME_MAX_UPS], half_of[4 * SP_FRAME_MAX_UPS];
+    int list[SQUARE_TURNS * SP_FRAME_MAX_UPS], half_of[SQUARE_TURNS * SP_FRAME_MAX_UPS];
     hypothesis *hyp = w->hyp;
     /* an up not considered (frame.h) is neither looked at nor screened */
     for (int u = 0; u < fc->n; u++)
-        for (int q = 0; q < 4; q++) {
+        for (int q = 0; q < SQUARE_TURNS; q++) {
             if (sp_frame_up_considered(fc, u)) {
-                half_of[n_list] = q >= 2 ? n_list - 2 : -1;
+                half_of[n_list] = q >= SQUARE_TURNS / 2 ? n_list - SQUARE_TURNS / 2 : -1;
                 list[n_list++] = nh;
             } else {
                 memset(w->prob + (size_t)nh * k, 0, (size_t)k * sizeof *w->prob);
@@ -293,11 +294,11 @@ static int propose_turns(const sp_models *m, const sp_frame_candidates *fc,
     float up_top[SP_FRAME_MAX_UPS] = {0};
     int best_view[SP_FRAME_MAX_UPS];
     for (int u = 0; u < fc->n; u++)
-        best_view[u] = 4 * u;
+        best_view[u] = SQUARE_TURNS * u;
     for (int h = 0; h < nh; h++) {
         hyp[h].top_raw = hypothesis_top(m, w->prob + (size_t)h * k, scan, NAN);
         float t = fc->prior[hyp[h].up] * hyp[h].top_raw;
-        if (h % 4 == 0 || t > up_top[hyp[h].up]) {
+        if (h % SQUARE_TURNS == 0 || t > up_top[hyp[h].up]) {
             up_top[hyp[h].up] = t;
             best_view[hyp[h].up] = h;
         }
@@ -337,9 +338,9 @@ int sp_frame_search(const sp_models *m, const sp_scan_input *scan, const sp_pars
     search_scratch w = {
         .sub = malloc(3 * n_sub * sizeof *w.sub),
         .work = malloc(3 * n_sub * sizeof *w.work),
-        .fields = malloc((size_t)4 * SP_FRAME_MAX_UPS * ff * sizeof *w.fields),
+        .fields = malloc((size_t)SQUARE_TURNS * SP_FRAME_MAX_UPS * ff * sizeof *w.fields),
         .prob = malloc((size_t)FRAME_MAX_HYP * k * sizeof *w.prob),
-        .batch = malloc((size_t)4 * SP_FRAME_MAX_UPS * k * sizeof *w.batch),
+        .batch = malloc((size_t)SQUARE_TURNS * SP_FRAME_MAX_UPS * k * sizeof *w.batch),
         .hyp = calloc(FRAME_MAX_HYP, sizeof *w.hyp),
     };
     hypothesis *hyp = w.hyp;
