@@ -52,10 +52,12 @@ void sp_job_cancel(sp_job *j)
  * parse and 7 MiB per object of a scene parsed beside others (each OpenMP thread's own
  * arena). */
 #define EST_PARSE_CLASSIFY ((size_t)4 << 20)
-/* A parse without a pose searches its frame first (core/recovery/framesearch.h): two dozen fields
- * (6 MiB) and the classifier's activations for them a batch at a time; measured as above
- * (34 MiB peak for a 200,000-point parse, 18 MiB of it the search's). */
-#define EST_FRAME_SEARCH ((size_t)24 << 20)
+/* A parse without a pose searches its frame first (core/recovery/framesearch.h): four dozen
+ * fields (four turns of up to 12 ups, 12 MiB) and the classifier's activations for them a
+ * batch at a time; measured as above (34 MiB peak for a 200,000-point parse with two dozen
+ * fields, 18 MiB of it the search's; 40.1 MiB with four dozen, against an estimate of 40.0
+ * MiB at 24 MiB here). */
+#define EST_FRAME_SEARCH ((size_t)32 << 20)
 #define EST_SCENE_OBJECT ((size_t)8 << 20)
 
 size_t sp_job_memory_estimate(const sp_proto_request *req, int threads)
