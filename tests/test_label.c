@@ -28,6 +28,18 @@ TEST(part_iou_counts_absent_parts_as_one_and_skips_unlabelled_points)
     CHECK_NEAR(sp_part_iou(half, truth, 5, 3), (0.5 + 2.0 / 3.0 + 1.0) / 3.0, 1e-12);
 }
 
+TEST(part_iou_by_label_gives_each_label_its_own_term_and_marks_absent_ones)
+{
+    int truth[] = {0, 0, 1, 1, -1};
+    int half[] = {0, 1, 1, 1, 0};
+    double per[3] = {9, 9, 9};
+    double mean = sp_part_iou_by_label(half, truth, 5, 3, per);
+    CHECK_NEAR(per[0], 0.5, 1e-12);
+    CHECK_NEAR(per[1], 2.0 / 3.0, 1e-12);
+    CHECK_NEAR(per[2], -1.0, 1e-12); /* neither side has label 2 */
+    CHECK_NEAR(mean, sp_part_iou(half, truth, 5, 3), 1e-15);
+}
+
 TEST(nearest_box_gives_the_part_instance_of_every_point)
 {
     /* two legs of one label: the label cannot tell them apart, the box index can */

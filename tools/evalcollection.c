@@ -13,7 +13,9 @@
  *
  *   evalcollection [--db FILE] [--collection DIR] [--templates DIR] [--out FILE]
  *                  [--points N] [--seed S] [--verbose]
- * --verbose also prints one line per shape: style, type, best template, IoU. */
+ * --verbose also prints one line per shape: style, type, best template, IoU and each label's
+ * IoU. The report gives per family each label's mean IoU over the shapes that have it
+ * (label_iou, label_shapes), to show which part loses. */
 #include <cJSON.h>
 #include <limits.h>
 #include <stdio.h>
@@ -39,6 +41,10 @@ typedef struct {
     int shapes, typed, right;
     double iou_sum, inst_sum, seconds;
     int iou_count;
+    /* per label of the family: the sum of its IoU over the shapes where either side has
+     * it, and their number */
+    double label_sum[SP_FAMILY_MAX_LABELS];
+    int label_shapes[SP_FAMILY_MAX_LABELS];
 } family_stats;
 
 /* ShapeNet-part figures of the paper's Table 1 (its method), for the table. */
@@ -61,9 +67,11 @@ static int label_index(const sp_family *f, const char *name)
 }
 
 /* IoU of one shape, or -1 when it cannot be measured (no labelled faces); its part-instance
- * IoU through *inst. */
+ * IoU through *inst and each of its family's labels' IoU through per_label
+ * (sp_part_iou_by_label). */
 static double shape_iou(const sp_catalogue *c, const sp_cdb *db, const sp_cdb_shape *s,
-                        const char *dir, int points, uint64_t seed, double *inst, sp_error *err)
+                        const char *dir, int points, uint64_t seed, double *inst,
+                        double *per_label, sp_error *err)
 {
     const sp_family *fam = sp_catalogue_family(c, s->family);
     const sp_cdb_fit *fit = &s->fits[s->best_fit];
@@ -109,7 +117,7 @@ static double shape_iou(const sp_catalogue *c, const sp_cdb *db, const sp_cdb_sh
         box_labels[k] = label_index(fam, t->nodes[k].label);
     }
     sp_label_by_boxes(boxes, box_labels, t->n_nodes, smp.xyz, smp.n, pred);
-    iou = sp_part_iou(pred, truth, smp.n, fam->n_labels);
+    iou = sp_part_iou_by_label(pred, truth, smp.n, fam->n_labels, per_label);
     /* instances: the samples' true pieces against their nearest boxes */
     sp_bounds mb = sp_mesh_bounds(&m);
     int n_inst;
@@ -148,6 +156,37 @@ static void add_figures(cJSON *obj, const family_stats *f)
         cJSON_AddNullToObject(obj, "part_instance_iou");
     }
     cJSON_AddNumberToObject(obj, "seconds_per_shape", f->shapes ? f->seconds / f->shapes : 0);
+}
+
+/* Per label, its mean IoU over the shapes where the truth or the boxes have it (so a label
+ * few shapes have reads as those shapes saw it, not as a 1 for every other shape), and
+ * their number. */
+static void add_label_figures(cJSON *obj, const family_stats *f, const sp_family *fam)
+{
+    cJSON *iou = cJSON_AddObjectToObject(obj, "label_iou");
+    cJSON *count = cJSON_AddObjectToObject(obj, "label_shapes");
+    for (int l = 0; fam && l < fam->n_labels; l++) {
+        if (f->label_shapes[l])
+            cJSON_AddNumberToObject(iou, fam->labels[l], 100.0 * f->label_sum[l] / f->label_shapes[l]);
+        else
+            cJSON_AddNullToObject(iou, fam->labels[l]);
+        cJSON_AddNumberToObject(count, fam->labels[l], f->label_shapes[l]);
+    }
+}
+
+/* --verbose: one shape's style, type, best template, IoU and its labels' IoUs ("-" for a
+ * label neither side has). */
+static void print_shape_line(const sp_cdb_shape *s, const char *best, double iou,
+                             const double *per_label, const sp_family *fam)
+{
+    printf("%-16s %-10s type %-20s best %-20s iou %.3f", s->id, s->style, s->type, best, iou);
+    for (int l = 0; fam && iou >= 0 && l < fam->n_labels; l++) {
+        if (per_label[l] >= 0)
+            printf(" %s %.2f", fam->labels[l], per_label[l]);
+        else
+            printf(" %s -", fam->labels[l]);
+    }
+    printf("\n");
 }
 
 static void print_row(const family_stats *f)
@@ -250,7 +289,9 @@ int main(int argc, char **argv)
     snprintf(all->name, sizeof all->name, "overall");
     double *ious = malloc(((size_t)db.n_shapes + 1) * sizeof *ious);
     double *insts = calloc((size_t)db.n_shapes + 1, sizeof *insts);
-    if (!ious || !insts) {
+    double *label_ious = malloc(((size_t)db.n_shapes + 1) * SP_FAMILY_MAX_LABELS *
+                                sizeof *label_ious);
+    if (!ious || !insts || !label_ious) {
         fprintf(stderr, "evalcollection: no memory\n");
         return 1;
     }
@@ -258,7 +299,7 @@ int main(int argc, char **argv)
     for (int i = 0; i < db.n_shapes; i++) {
         sp_error e = {0};
         ious[i] = shape_iou(&c, &db, &db.shapes[i], dir, points, seed + (uint64_t)i, &insts[i],
-                            &e);
+                            &label_ious[(size_t)i * SP_FAMILY_MAX_LABELS], &e);
         if (ious[i] < -1.5) {
 #pragma omp critical
             {
@@ -278,8 +319,9 @@ int main(int argc, char **argv)
             snprintf(f->name, sizeof f->name, "%s", s->family);
         }
         if (verbose)
-            printf("%-16s %-10s type %-20s best %-20s iou %.3f\n", s->id, s->style, s->type,
-                   db.template_names[s->fits[s->best_fit].template_index], ious[i]);
+            print_shape_line(s, db.template_names[s->fits[s->best_fit].template_index], ious[i],
+                             &label_ious[(size_t)i * SP_FAMILY_MAX_LABELS],
+                             sp_catalogue_family(&c, s->family));
         double secs = 0;
         for (int k = 0; k < s->n_fits; k++)
             secs += s->fits[k].seconds;
@@ -297,6 +339,14 @@ int main(int argc, char **argv)
                 both[k]->iou_count++;
             }
         }
+        const sp_family *fam = sp_catalogue_family(&c, s->family);
+        for (int l = 0; ious[i] >= 0 && fam && l < fam->n_labels; l++) {
+            double v = label_ious[(size_t)i * SP_FAMILY_MAX_LABELS + l];
+            if (v >= 0) {
+                f->label_sum[l] += v;
+                f->label_shapes[l]++;
+            }
+        }
     }
     if (rc == 0) {
         printf("%-10s %7s %10s %9s %9s %11s %9s\n", "family", "shapes", "selection", "part_iou",
@@ -304,7 +354,9 @@ int main(int argc, char **argv)
         cJSON *root = cJSON_CreateObject(), *jf = cJSON_AddObjectToObject(root, "families");
         for (int k = 0; k < n_fams; k++) {
             print_row(&fams[k]);
-            add_figures(cJSON_AddObjectToObject(jf, fams[k].name), &fams[k]);
+            cJSON *jfam = cJSON_AddObjectToObject(jf, fams[k].name);
+            add_figures(jfam, &fams[k]);
+            add_label_figures(jfam, &fams[k], sp_catalogue_family(&c, fams[k].name));
         }
         print_row(all);
         add_figures(cJSON_AddObjectToObject(root, "overall"), all);
@@ -328,6 +380,7 @@ int main(int argc, char **argv)
     }
     free(ious);
     free(insts);
+    free(label_ious);
     sp_cdb_clear(&db);
     sp_catalogue_clear(&c);
     return rc;

@@ -81,6 +81,12 @@ void sp_label_by_boxes(const sp_box *boxes, const int *box_labels, int n_boxes,
 
 double sp_part_iou(const int *pred, const int *truth, size_t n, int n_labels)
 {
+    return sp_part_iou_by_label(pred, truth, n, n_labels, NULL);
+}
+
+double sp_part_iou_by_label(const int *pred, const int *truth, size_t n, int n_labels,
+                            double *per_label)
+{
     if (n_labels <= 0)
         return 1.0;
     double sum = 0.0;
@@ -93,7 +99,10 @@ double sp_part_iou(const int *pred, const int *truth, size_t n, int n_labels)
             inter += a && b;
             uni += a || b;
         }
-        sum += uni ? (double)inter / (double)uni : 1.0;
+        double iou = uni ? (double)inter / (double)uni : 1.0;
+        if (per_label)
+            per_label[l] = uni ? iou : -1.0;
+        sum += iou;
     }
     return sum / n_labels;
 }

@@ -56,6 +56,12 @@ void sp_label_fuse(const int *box, const int *mesh, const sp_box *boxes, const i
  * Points whose truth is negative (unlabelled) are left out. */
 double sp_part_iou(const int *pred, const int *truth, size_t n, int n_labels);
 
+/* The same, also writing each label's own IoU to per_label (n_labels values; -1 for a
+ * label absent from both sides, which counts 1 in the mean), so that a report can say
+ * which part loses. */
+double sp_part_iou_by_label(const int *pred, const int *truth, size_t n, int n_labels,
+                            double *per_label);
+
 /* Part-instance IoU of one shape. truth[i] is point i's true instance (any non-negative id;
  * negative: left out), pred[i] its predicted instance (a box index; negative: none).
  * Predicted and true instances are matched one to one, greedily by IoU (the pair of
