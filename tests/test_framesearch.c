@@ -200,7 +200,8 @@ TEST(posefree_shape_fold_finds_the_symmetric_instances_and_no_others)
         const sp_cdb_shape *s = &db.shapes[i];
         int fold = sp_pf_shape_fold(cat, &db, s);
         CHECK(fold == 0 || fold == 1 || fold == 2 || fold == 4);
-        if (!strcmp(s->family, "chair")) { /* a back on one side: never symmetric */
+        if (!strcmp(s->family, "chair") && strcmp(s->type, "chair_stool")) {
+            /* a back on one side: never symmetric (a stool has none: round, below) */
             chairs++;
             chair_folds += fold != 1;
         }
@@ -222,6 +223,7 @@ TEST(posefree_shape_fold_finds_the_symmetric_instances_and_no_others)
     CHECK_INT(sp_pf_yaw_fold("lamp_straight"), 0);
     CHECK_INT(sp_pf_yaw_fold("lamp_pendant"), 0);
     CHECK_INT(sp_pf_yaw_fold("lamp_arm"), 1);
+    CHECK_INT(sp_pf_yaw_fold("chair_stool"), 0); /* three legs at any phase, no back */
     sp_cdb_clear(&db);
     sp_models_destroy(&m);
 }

@@ -252,9 +252,12 @@ TEST(gen_collection_has_every_family_with_template_types_and_family_labels)
         {
             share += jnum(st, "share");
             for (int i = 0; i < fam->n_templates; i++)
-                if (strcmp(cat.templates[fam->templates[i]].name, jstr(st, "type")) == 0)
+                if (strcmp(cat.templates[fam->templates[i]].name, jstr(st, "type")) == 0 ||
+                    strcmp(cat.templates[fam->templates[i]].name, jstr(st, "mirror_type")) == 0)
                     covered[i] = 1;
             CHECK(family_has_template(&cat, fam, jstr(st, "type")));
+            if (cJSON_GetObjectItemCaseSensitive(st, "mirror_type"))
+                CHECK(family_has_template(&cat, fam, jstr(st, "mirror_type")));
         }
         CHECK_NEAR(share, 1.0, 1e-9);
         for (int i = 0; i < fam->n_templates; i++)
@@ -404,6 +407,58 @@ TEST(gen_writes_ply_with_face_labels)
     CHECK(body > 0);
     CHECK(closed_and_oriented(&m));
     sp_mesh_clear(&m);
+}
+
+/* A desk's single pedestal is drawn on either end; the shape's type follows the side it came
+ * out on (desk_side_cabinet or its mirror image desk_side_cabinet_left), as selection's
+ * ground truth must. The side is read off the mesh: where its cabinet faces lie. */
+TEST(gen_desk_type_follows_the_side_its_pedestal_came_out_on)
+{
+    if (!gen_bin())
+        return;
+    const char *s = scratch();
+    REQUIRE(s != NULL);
+    char args[512], log[160], path[512];
+    snprintf(log, sizeof log, "%s/desk.log", s);
+    snprintf(args, sizeof args, "--out %s/desk --per-family 40 --families desk --seed 2018 --format ply",
+             s);
+    REQUIRE(run_gen(args, log) == 0);
+    snprintf(path, sizeof path, "%s/desk/collection.json", s);
+    cJSON *root = read_json(path);
+    REQUIRE(root != NULL);
+    int left = 0, right = 0;
+    const cJSON *sh;
+    cJSON_ArrayForEach(sh, cJSON_GetObjectItemCaseSensitive(root, "shapes"))
+    {
+        const char *type = jstr(sh, "type"), *style = jstr(sh, "style");
+        if (strcmp(style, "side_cabinet") != 0 && strcmp(style, "cabinet_two_legs") != 0)
+            continue;
+        snprintf(path, sizeof path, "%s/desk/%s", s, jstr(sh, "file"));
+        sp_mesh m;
+        sp_error err = {0};
+        REQUIRE(sp_mesh_read(path, &m, &err) == 0);
+        int cabinet = -1;
+        for (int l = 0; l < m.n_labels; l++)
+            if (strcmp(m.label_names[l], "cabinet") == 0)
+                cabinet = l;
+        double sum_x = 0;
+        size_t faces = 0;
+        for (size_t f = 0; f < m.n_faces; f++)
+            if (m.face_label[f] == cabinet) {
+                sum_x += m.v[3 * m.f[3 * f]];
+                faces++;
+            }
+        REQUIRE(faces > 0);
+        int on_left = sum_x / (double)faces < 0;
+        left += on_left;
+        right += !on_left;
+        if (strcmp(type, on_left ? "desk_side_cabinet_left" : "desk_side_cabinet") != 0)
+            sp_test_failf(__FILE__, __LINE__, "%s (%s): pedestal on the %s, type %s",
+                          jstr(sh, "id"), style, on_left ? "left" : "right", type);
+        sp_mesh_clear(&m);
+    }
+    CHECK(left > 0 && right > 0); /* both sides drawn, so the test saw both */
+    cJSON_Delete(root);
 }
 
 static uint32_t crc32_of(const unsigned char *p, size_t n)

@@ -1,5 +1,5 @@
-/* bench.c - benches: backless on four legs, with a back (park benches with slats), and
- * styles no template captures exactly: solid end panels, six legs, a back with armrests. */
+/* bench.c - benches: backless on four legs, with a back (park benches with slats), with a
+ * back and armrests, and styles no template captures exactly: solid end panels, six legs. */
 #include <math.h>
 
 #include "family.h"
@@ -14,8 +14,7 @@ static const sp_gen_style styles[] = {
     {"six_legs", "bench_plain", 0, 0.08,
      "long bench with a middle pair of legs (nearest: four legs)"},
     {"back", "bench_back", 1, 0.30, "slatted seat and a tilted slatted or solid back on four legs"},
-    {"park_arms", "bench_back", 0, 0.15,
-     "park bench with armrests on its side frames (nearest: bench with a back)"},
+    {"park_arms", "bench_back_arms", 1, 0.15, "park bench with armrests on its side frames"},
 };
 
 /* A seat from x = -L/2 to L/2, z from -D/2 to D/2, top at hs: one board or slats. */

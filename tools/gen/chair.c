@@ -16,8 +16,9 @@ static const sp_gen_style styles[] = {
     {"swivel", "chair_swivel", 1, 0.17,
      "office chair: cushions, gas column, five-spoke star base on casters"},
     {"swivel_arms", "chair_swivel_arms", 1, 0.18, "office chair with T-shaped or loop armrests"},
-    {"stool_three_legs", "chair_four_legs", 0, 0.08,
-     "round seat on three splayed legs, no back, a foot ring when tall (nearest: four legs)"},
+    {"stool_three_legs", "chair_stool", 0, 0.08,
+     "round seat on three splayed legs, no back, a foot ring when tall (nearest: a stool's four "
+     "legs)"},
     {"sled_base", "chair_four_legs", 0, 0.07,
      "moulded seat and back on two bent-tube runners (nearest: four legs)"},
     {"sled_base_arms", "chair_arms", 0, 0.05,

@@ -11,7 +11,8 @@ static const char *const labels[] = {"top", "leg", "base", "cabinet"};
 enum { SIDE_CABINET, TWO_PEDESTALS, WRITING, L_SHAPED, CABINET_LEGS };
 static const sp_gen_style styles[] = {
     {"side_cabinet", "desk_side_cabinet", 1, 0.35,
-     "top, a drawer pedestal (full height or hanging) under one end, a leg panel under the other"},
+     "top, a drawer pedestal (full height or hanging) under one end, a leg panel under the "
+     "other (on the left 30% of the time)"},
     {"two_pedestals", "desk_two_pedestals", 1, 0.25,
      "top on two drawer pedestals, knee space between"},
     {"writing_desk", "table_four_legs", 1, 0.22, "top on four legs, maybe a thin drawer apron"},
@@ -20,6 +21,13 @@ static const sp_gen_style styles[] = {
     {"cabinet_two_legs", "desk_side_cabinet", 0, 0.08,
      "a pedestal under one end, two legs under the other (nearest: side cabinet)"},
 };
+
+/* The styles with a single pedestal have the mirror image's structure when it comes out
+ * on the left (sp_gen_family.mirror_structures). */
+static const char *const mirrors[] = {"desk_side_cabinet_left", NULL, NULL,
+                                      "desk_side_cabinet_left", "desk_side_cabinet_left"};
+_Static_assert(sizeof mirrors / sizeof mirrors[0] == sizeof styles / sizeof styles[0],
+               "one mirror entry per desk style");
 
 /* A plinth under a standing pedestal, recessed at the front (labelled base). */
 static void plinth(sp_gen_ctx *g, double x0, double x1, double y0, double z0, double z1)
@@ -70,6 +78,8 @@ static void build(sp_gen_ctx *g, int style)
     double cw = sp_gen_uni(g, 0.38, 0.46); /* a pedestal's width */
     int right = sp_gen_chance(g, 0.7); /* which end the single pedestal is under */
     double side = right ? 1 : -1;
+    if (!right)
+        g->structure = mirrors[style]; /* NULL for the two-sided styles */
     double ret = style == L_SHAPED ? sp_gen_uni(g, 0.7, 1.2) : 0; /* the return's length */
     double ret_w = sp_gen_uni(g, 0.45, 0.6);
 
@@ -174,4 +184,5 @@ const sp_gen_family sp_gen_desk = {
     .styles = styles,
     .n_styles = (int)(sizeof styles / sizeof styles[0]),
     .build = build,
+    .mirror_structures = mirrors,
 };

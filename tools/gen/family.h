@@ -23,6 +23,10 @@ enum { SEG_THIN = 10, SEG_MID = 16, SEG_ROUND = 32, SEG_EDGE = 2 };
 typedef struct {
     sp_rng *rng;
     sp_prim prim; /* faces go to the shape's mesh with prim.label */
+    /* The shape's structural type when a draw inside the style decides it (a desk whose
+     * single pedestal came out on the left has the left-handed template's structure); NULL:
+     * the style's. Setting it draws nothing, so the meshes do not depend on it. */
+    const char *structure;
 } sp_gen_ctx;
 
 typedef struct {
@@ -32,6 +36,10 @@ typedef struct {
     const sp_gen_style *styles;
     int n_styles;
     void (*build)(sp_gen_ctx *g, int style);
+    /* Per style (n_styles entries), the template of a shape drawn the other way round, set
+     * as sp_gen_ctx.structure by the build when its draw says so; NULL (the array or an
+     * entry) for styles without such a draw. */
+    const char *const *mirror_structures;
 } sp_gen_family;
 
 extern const sp_gen_family sp_gen_chair, sp_gen_sofa, sp_gen_bench, sp_gen_table, sp_gen_desk,

@@ -65,6 +65,14 @@ const sp_gen_style *sp_gen_style_at(int family, int i)
     return &family_at(family)->styles[i];
 }
 
+const char *sp_gen_style_mirror(int family, int i)
+{
+    const sp_gen_family *f = family_at(family);
+    if (!f || !f->mirror_structures || i < 0 || i >= f->n_styles)
+        return NULL;
+    return f->mirror_structures[i];
+}
+
 int sp_gen_pick(sp_gen_ctx *g, const double *w, int n)
 {
     double sum = 0;
@@ -167,7 +175,8 @@ int sp_gen_shape(int family, int index, uint64_t seed, const char *style, sp_mes
         snprintf(info->family, sizeof info->family, "%s", fam->name);
         info->index = index;
         info->seed = seed;
-        snprintf(info->structure, sizeof info->structure, "%s", fam->styles[s].structure);
+        snprintf(info->structure, sizeof info->structure, "%s",
+                 g.structure ? g.structure : fam->styles[s].structure);
         snprintf(info->style, sizeof info->style, "%s", fam->styles[s].name);
         info->exact = fam->styles[s].exact;
     }

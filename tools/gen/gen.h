@@ -54,6 +54,10 @@ int sp_gen_family_labels(int family, const char *const **labels);
 int sp_gen_style_count(int family);
 /* Style i of a family, or NULL. */
 const sp_gen_style *sp_gen_style_at(int family, int i);
+/* The template a shape of style i has when drawn the other way round (a desk's single
+ * pedestal under its left end instead of its right; the shape's structure then names it),
+ * or NULL when the style has no such draw. */
+const char *sp_gen_style_mirror(int family, int i);
 
 /* Builds shape `index` (>= 0) of a family from seed into *out, which need not be
  * initialised and belongs to the caller afterwards (sp_mesh_clear); any old content is not

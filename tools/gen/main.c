@@ -235,8 +235,10 @@ static void list_styles(void)
     for (int f = 0; f < sp_gen_family_count(); f++)
         for (int i = 0; i < sp_gen_style_count(f); i++) {
             const sp_gen_style *s = sp_gen_style_at(f, i);
-            printf("%-9s %-18s %-20s %5.0f%% %s  %s\n", sp_gen_family_name(f), s->name,
-                   s->structure, 100 * s->weight, s->exact ? "yes" : "no ", s->note);
+            const char *mirror = sp_gen_style_mirror(f, i);
+            printf("%-9s %-18s %-20s %5.0f%% %s  %s%s%s\n", sp_gen_family_name(f), s->name,
+                   s->structure, 100 * s->weight, s->exact ? "yes" : "no ", s->note,
+                   mirror ? "; mirrored: " : "", mirror ? mirror : "");
         }
 }
 
@@ -397,6 +399,8 @@ static int write_index(const options *o, const shape_rec *recs, int n_recs)
             cJSON_AddBoolToObject(sj, "exact", s->exact);
             cJSON_AddNumberToObject(sj, "share", s->weight);
             cJSON_AddStringToObject(sj, "note", s->note);
+            if (sp_gen_style_mirror(f, k))
+                cJSON_AddStringToObject(sj, "mirror_type", sp_gen_style_mirror(f, k));
             cJSON_AddItemToArray(st, sj);
         }
         cJSON_AddItemToArray(fams, fj);

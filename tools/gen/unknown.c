@@ -59,4 +59,11 @@ static void build(sp_gen_ctx *g, int style)
     }
 }
 
-const sp_gen_family sp_gen_unknown = {"unknown", labels, 1, styles, 4, build};
+const sp_gen_family sp_gen_unknown = {
+    .name = "unknown",
+    .labels = labels,
+    .n_labels = 1,
+    .styles = styles,
+    .n_styles = 4,
+    .build = build,
+};

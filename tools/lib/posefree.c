@@ -103,9 +103,10 @@ int sp_pf_held_out(const char *tool, const char *models_dir, const sp_cdb *db,
 int sp_pf_yaw_fold(const char *s)
 {
     /* lamp_pendant is a straight lamp upside down: lathed shade, cord and canopy, all
-     * round (tools/gen/lamp.c); it joined the catalogue after this list was written */
+     * round (tools/gen/lamp.c); it joined the catalogue after this list was written, as
+     * did chair_stool, whose shapes are round seats on three legs at any phase: no front */
     if (!strcmp(s, "mug_plain") || !strcmp(s, "lamp_straight") || !strcmp(s, "lamp_pendant") ||
-        !strcmp(s, "table_pedestal"))
+        !strcmp(s, "table_pedestal") || !strcmp(s, "chair_stool"))
         return 0;
     if (!strcmp(s, "table_four_legs") || !strcmp(s, "table_trestle") || !strcmp(s, "bench_plain"))
         return 2;
