@@ -59,7 +59,7 @@ TEST(collection_fits_select_the_generating_template_and_cluster_every_shape)
     }
     printf("    best template right for %d of %d shapes\n", right, n);
     CHECK(right >= n * 9 / 10);
-    REQUIRE(sp_collection_cluster(&db, &c, 3, 5, &err) == 0);
+    REQUIRE(sp_collection_cluster(&db, &c, 3, 0, 5, &err) == 0);
     CHECK(db.n_clusters >= fam->n_templates);
     int members = 0;
     for (int j = 0; j < db.n_clusters; j++) {
@@ -72,6 +72,17 @@ TEST(collection_fits_select_the_generating_template_and_cluster_every_shape)
         }
     }
     CHECK_INT(members, n);
+    /* one cluster per 4 shapes of a template, at most 3: each template's count follows
+     * how many shapes chose it */
+    REQUIRE(sp_collection_cluster(&db, &c, 3, 4, 5, &err) == 0);
+    for (int ti = 0; ti < db.n_templates; ti++) {
+        int chose = 0, clusters = 0;
+        for (int i = 0; i < db.n_shapes; i++)
+            chose += db.shapes[i].fits[db.shapes[i].best_fit].template_index == ti;
+        for (int j = 0; j < db.n_clusters; j++)
+            clusters += db.clusters[j].template_index == ti;
+        CHECK_INT(clusters, chose ? sp_collection_cluster_count(chose, 3, 4) : 0);
+    }
     char path[128];
     snprintf(path, sizeof path, "/tmp/sp_collection_%d.db", (int)getpid());
     sp_cdb back;
@@ -96,6 +107,16 @@ static void frame_shapes(float *ext, int n, const double whd[3], double scale, i
         ext[3 * i + up] = (float)(whd[1] * scale);
         ext[3 * i + front] = (float)(whd[2] / jitter * scale);
     }
+}
+
+TEST(collection_cluster_count_follows_the_template_s_shapes)
+{
+    CHECK_INT(sp_collection_cluster_count(16, 10, 20), 1);  /* 0.8 rounds to 1 */
+    CHECK_INT(sp_collection_cluster_count(35, 10, 20), 2);  /* 1.75 */
+    CHECK_INT(sp_collection_cluster_count(121, 10, 20), 6);
+    CHECK_INT(sp_collection_cluster_count(400, 10, 20), 10); /* capped at k */
+    CHECK_INT(sp_collection_cluster_count(3, 10, 20), 1);   /* never none */
+    CHECK_INT(sp_collection_cluster_count(3, 10, 0), 10);   /* the paper's rule: k */
 }
 
 TEST(collection_judge_names_the_unit_and_the_up_axis_of_a_family_s_meshes)

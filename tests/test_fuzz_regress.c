@@ -47,7 +47,12 @@ TEST(fuzz_template_text_after_the_json_value_is_refused)
     REQUIRE(bad != NULL);
     snprintf(bad, len + 16, "%s}\n", good);
     CHECK_INT(sp_template_parse(bad, "mug_plain.json", &t, &e), SP_EFORMAT);
-    CHECK(strstr(e.msg, "mug_plain.json: text after the JSON value (line 11)") != NULL);
+    int line = 1; /* the stray brace's: the line after the file's last newline */
+    for (size_t i = 0; i < len; i++)
+        line += good[i] == '\n';
+    char want[96];
+    snprintf(want, sizeof want, "mug_plain.json: text after the JSON value (line %d)", line);
+    CHECK(strstr(e.msg, want) != NULL);
     snprintf(bad, len + 16, "%s \n\t\r\n", good);   /* white space after it is fine */
     CHECK_INT(sp_template_parse(bad, "mug_plain.json", &t, &e), 0);
     free(bad);

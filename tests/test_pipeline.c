@@ -122,7 +122,7 @@ static int build_models(void)
             }
     }
     snprintf(path, sizeof path, "%s/clusters.db", model_dir);
-    int rc = sp_collection_cluster(&db, &c, 2, 3, &err) || sp_cdb_write(&db, path, &err);
+    int rc = sp_collection_cluster(&db, &c, 2, 0, 3, &err) || sp_cdb_write(&db, path, &err);
     sp_cdb_clear(&db);
     sp_catalogue_clear(&c);
     return rc ? rc : harness_fixture_ready(model_dir);

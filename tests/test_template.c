@@ -228,6 +228,39 @@ TEST(loader_names_file_template_node_and_field_of_each_error)
                  "remove them");
 }
 
+TEST(a_box_marked_a_piece_of_another_node_is_that_node_s_part_instance)
+{
+    /* the chair's back declared a piece of the seat (labelled seat, as it must be) */
+    const char *from = "\"name\": \"back\", \"label\": \"back\", \"parent\": \"seat\"";
+    const char *to = "\"name\": \"back\", \"label\": \"seat\", \"parent\": \"seat\", "
+                     "\"instance\": \"parent\"";
+    const char *at = strstr(chair_json, from);
+    REQUIRE(at);
+    char json[4096];
+    snprintf(json, sizeof json, "%.*s%s%s", (int)(at - chair_json), chair_json, to,
+             at + strlen(from));
+    sp_template t;
+    sp_error err = {0};
+    REQUIRE(sp_template_parse(json, "piece.json", &t, &err) == 0);
+    int seat = sp_template_node_index(&t, "seat"), back = sp_template_node_index(&t, "back");
+    int leg = sp_template_node_index(&t, "leg_lb");
+    CHECK_INT(t.nodes[back].instance, seat);
+    CHECK_INT(t.nodes[seat].instance, seat);
+    CHECK_INT(t.nodes[leg].instance, leg);
+    /* a piece with a label of its own, a root piece, and a value other than "parent" */
+    expect_error(from, "\"name\": \"back\", \"label\": \"back\", \"parent\": \"seat\", "
+                       "\"instance\": \"parent\"", "node back", "has its label (seat)");
+    expect_error("\"name\": \"seat\", \"label\": \"seat\",",
+                 "\"name\": \"seat\", \"label\": \"seat\", \"instance\": \"parent\",",
+                 "node seat", "root node");
+    expect_error(from, "\"name\": \"back\", \"label\": \"seat\", \"parent\": \"seat\", "
+                       "\"instance\": \"own\"", "node back", "unknown node 'own'");
+    /* by name: one leg a piece of another (same label), but not of a piece itself */
+    expect_error("\"name\": \"leg_rf\", \"label\": \"leg\",",
+                 "\"name\": \"leg_rf\", \"label\": \"leg\", \"instance\": \"leg_rf\",",
+                 "node leg_rf", "part of its own");
+}
+
 TEST(loader_reports_cycles_second_roots_and_broken_json)
 {
     /* seat's parent is back and back's parent is seat: no root at all */

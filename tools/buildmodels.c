@@ -1,12 +1,12 @@
 /* buildmodels - organises a shape collection by templates (the first half of `make
  * models`): every template of each shape's family fitted to surface samples of the shape
  * (four starts, one of them the family mean), the best template selected, then the
- * shapes of each template clustered by k-means++ (10 per template) into the cluster
- * database.
+ * shapes of each template clustered by k-means++ (10 per template, or one per M of its
+ * shapes with --cluster-members M) into the cluster database.
  *
  *   buildmodels --collection DIR [--templates DIR] [--out FILE] [--held-out FILE]
- *               [--seed S] [--points N] [--clusters K] [--batch N] [--limit N]
- *               [--bootstrap B] [--no-split] [--zero-seconds] [--fresh]
+ *               [--seed S] [--points N] [--clusters K] [--cluster-members M]
+ *               [--batch N] [--limit N] [--bootstrap B] [--no-split] [--zero-seconds] [--fresh]
  *               [--shard I/N | --merge SHARD...]
  *
  * DIR holds collection.json (as the generator writes it) or, for a user's own
@@ -67,7 +67,7 @@ typedef struct {
     const char *collection, *templates, *out, *held_out;
     const char *sizes;         /* NULL: the default models folder's sizes.json, if any */
     uint64_t seed;
-    int points, clusters, batch, limit, fresh, bootstrap, split, zero_seconds;
+    int points, clusters, cluster_members, batch, limit, fresh, bootstrap, split, zero_seconds;
     int check_only;            /* --check: stop after the checks */
     int shard_i, shard_n;      /* shard_n 0: not a shard run */
     const char **merge;        /* shard files (argv), n_merge of them; NULL: no merge */
@@ -78,11 +78,14 @@ typedef struct {
 static void usage(FILE *f)
 {
     fprintf(f, "usage: buildmodels --collection DIR [--templates DIR] [--out FILE] [--held-out FILE]\n"
-               "                   [--seed S] [--points N] [--clusters K] [--batch N] [--limit N]\n"
-               "                   [--bootstrap B] [--no-split] [--zero-seconds] [--fresh]\n"
+               "                   [--seed S] [--points N] [--clusters K] [--cluster-members M]\n"
+               "                   [--batch N] [--limit N] [--bootstrap B] [--no-split] [--zero-seconds] [--fresh]\n"
                "                   [--sizes FILE] [--check] [--shard I/N | --merge SHARD...]\n"
                "  --points N      surface samples per shape (default 2000)\n"
-               "  --clusters K    clusters per template (default 10)\n"
+               "  --clusters K    clusters per template at most (default 10)\n"
+               "  --cluster-members M  a template gets one cluster per M of its shapes\n"
+               "                  (rounded, at least one, at most K); default 0: K for every\n"
+               "                  template, the paper's rule and the shipped models'\n"
                "  --batch N       shapes per checkpoint (default 32)\n"
                "  --limit N       at most N shapes per family (default all)\n"
                "  --held-out FILE the held-out shapes' fits (default heldout.db beside --out)\n"
@@ -109,7 +112,8 @@ static void usage(FILE *f)
 static int parse_args(int argc, char **argv, options *o)
 {
     *o = (options){.templates = "models/templates", .out = NULL, .seed = 2018, .points = 2000,
-                   .clusters = SP_COLLECTION_CLUSTERS, .batch = 32, .bootstrap = 16, .split = 1};
+                   .clusters = SP_COLLECTION_CLUSTERS,
+                   .cluster_members = 0, .batch = 32, .bootstrap = 16, .split = 1};
     int bad = 0; /* a numeric value was refused (args.h said which) */
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -157,6 +161,8 @@ static int parse_args(int argc, char **argv, options *o)
             bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->points);
         else if (!strcmp(a, "--clusters"))
             bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->clusters);
+        else if (!strcmp(a, "--cluster-members"))
+            bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->cluster_members);
         else if (!strcmp(a, "--batch"))
             bad |= sp_arg_int("buildmodels", a, v, 0, INT_MAX, &o->batch);
         else if (!strcmp(a, "--limit"))
@@ -534,6 +540,8 @@ static char *metadata(const options *o, const plan *p, const char *kind, int i, 
     cJSON_AddNumberToObject(root, "seed", (double)o->seed);
     cJSON_AddNumberToObject(root, "points", o->points);
     cJSON_AddNumberToObject(root, "clusters_per_template", o->clusters);
+    if (o->cluster_members) /* absent for the paper's rule, as in models built before it */
+        cJSON_AddNumberToObject(root, "shapes_per_cluster", o->cluster_members);
     cJSON_AddNumberToObject(root, "bootstrap", o->bootstrap);
     cJSON_AddNumberToObject(root, "limit", o->limit);
     cJSON_AddBoolToObject(root, "zero_seconds", o->zero_seconds);
@@ -737,7 +745,8 @@ static int assemble(const options *o, const sp_catalogue *c, const sp_shape_list
         d->shapes[d->n_shapes] = *at[i];
         d->shapes[d->n_shapes++].cluster = -1;
     }
-    if ((rc = sp_collection_cluster(&train, c, o->clusters, o->seed, err)) ||
+    if ((rc = sp_collection_cluster(&train, c, o->clusters, o->cluster_members, o->seed,
+                                    err)) ||
         (rc = sp_cdb_write(&train, o->out, err)) ||
         (o->split && (rc = sp_cdb_write(&held, o->held_out, err))))
         goto done;

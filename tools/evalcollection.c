@@ -129,6 +129,8 @@ static double shape_iou(const sp_catalogue *c, const sp_cdb *db, const sp_cdb_sh
     for (size_t i = 0; i < smp.n; i++)
         truth[i] = truth[i] >= 0 ? face_inst[smp.face[i]] : -1;
     sp_label_nearest_box(boxes, t->n_nodes, smp.xyz, smp.n, pred);
+    for (size_t i = 0; i < smp.n; i++) /* a box that is a piece of another's part is that part */
+        pred[i] = pred[i] >= 0 ? t->nodes[pred[i]].instance : -1;
     if (sp_part_instance_iou(pred, truth, smp.n, inst, err))
         iou = -2;
 done:

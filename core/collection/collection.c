@@ -111,9 +111,18 @@ int sp_collection_family_mean(const sp_cdb *db, const char *family, int template
     return count;
 }
 
+int sp_collection_cluster_count(int n, int k, int members)
+{
+    int want = members > 0 ? (n + members / 2) / members : k;
+    if (want > k)
+        want = k;
+    return want < 1 ? 1 : want;
+}
+
 /* One template's clusters appended to the list; returns 0 or an error code. */
-static int cluster_template(sp_cdb *db, const sp_template *t, int ti, int k, uint64_t seed,
-                            sp_cdb_cluster **list, int *n_list, int *cap, sp_error *err)
+static int cluster_template(sp_cdb *db, const sp_template *t, int ti, int k, int members,
+                            uint64_t seed, sp_cdb_cluster **list, int *n_list, int *cap,
+                            sp_error *err)
 {
     int np = t->n_params, n = 0, rc = 0;
     int *who = malloc(((size_t)db->n_shapes + 1) * sizeof *who);
@@ -134,7 +143,7 @@ static int cluster_template(sp_cdb *db, const sp_template *t, int ti, int k, uin
     }
     if (n == 0)
         goto done;
-    if ((rc = sp_kmeans_run(x, n, np, k, seed ^ (uint64_t)(ti + 1) * 0x9e3779b97f4a7c15ull, 200,
+    if ((rc = sp_kmeans_run(x, n, np, sp_collection_cluster_count(n, k, members), seed ^ (uint64_t)(ti + 1) * 0x9e3779b97f4a7c15ull, 200,
                             &km, err)))
         goto done;
     if (*n_list + km.k > *cap) {
@@ -181,8 +190,8 @@ done:
     return rc;
 }
 
-int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, uint64_t seed,
-                          sp_error *err)
+int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, int members,
+                          uint64_t seed, sp_error *err)
 {
     for (int i = 0; i < db->n_clusters; i++)
         free(db->clusters[i].members);
@@ -202,7 +211,7 @@ int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, uint64_t see
             return sp_fail(err, SP_EINVAL, "database template %s is not in the catalogue",
                            db->template_names[ti]);
         }
-        int rc = cluster_template(db, t, ti, k, seed, &list, &n_list, &cap, err);
+        int rc = cluster_template(db, t, ti, k, members, seed, &list, &n_list, &cap, err);
         if (rc) {
             for (int q = 0; q < n_list; q++)
                 free(list[q].members);

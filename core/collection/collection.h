@@ -15,7 +15,7 @@
 #include "mesh.h"
 #include "template.h"
 
-#define SP_COLLECTION_CLUSTERS 10 /* per template, as in the paper */
+#define SP_COLLECTION_CLUSTERS 10 /* per template (at most), as in the paper */
 
 /* Fits every template of `family` to one shape's points (xyz, n triples, canonical frame).
  * means[k] (NULL or a parameter vector of the family's k-th template) is an extra start,
@@ -34,11 +34,15 @@ int sp_collection_init_db(sp_cdb *db, const sp_catalogue *c, uint64_t seed, sp_e
 int sp_collection_family_mean(const sp_cdb *db, const char *family, int template_index,
                               int upto, double *mean);
 
-/* Clusters db's shapes: per template, the shapes whose best fit it is, k-means++ with at
- * most `k` clusters on parameters scaled to [0, 1] by their ranges. Replaces db->clusters
- * and every shape's cluster. */
-int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, uint64_t seed,
-                          sp_error *err);
+/* Clusters db's shapes: per template, the shapes whose best fit it is, k-means++ on
+ * parameters scaled to [0, 1] by their ranges, into sp_collection_cluster_count of them.
+ * Replaces db->clusters and every shape's cluster. */
+int sp_collection_cluster(sp_cdb *db, const sp_catalogue *c, int k, int members,
+                          uint64_t seed, sp_error *err);
+
+/* How many clusters a template of n shapes gets: one per `members` shapes (rounded, at
+ * least one), at most k; members 0: k (the paper's rule, 10 for every template). */
+int sp_collection_cluster_count(int n, int k, int members);
 
 /* The cluster a shape outside the database belongs to: among db's clusters of the
  * shape's best template, the one whose mean is nearest its best fit's parameters, in the

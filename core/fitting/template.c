@@ -139,12 +139,13 @@ typedef struct {
     int flip[3];
     int in_group;
     int mirror_axis; /* second member of a mirror group: its axis, else -1 */
+    char piece_of[SP_NAME_MAX]; /* "instance": the node whose part it is a piece of, or "" */
 } raw_node;
 
 static int read_node_header(ctx *c, const cJSON *j, raw_node *r)
 {
     static const char *const allowed[] = {"name", "label", "parent", "face", "size",
-                                          "centre", "offset", NULL};
+                                          "centre", "offset", "instance", NULL};
     if (!cJSON_IsObject(j))
         return fail_at(c, NULL, "nodes", "each node must be an object");
     r->json = j;
@@ -164,11 +165,20 @@ static int read_node_header(ctx *c, const cJSON *j, raw_node *r)
     if (!parent) {
         if (face)
             return fail_at(c, r->name, "face", "the root node has no parent face");
+        if (cJSON_GetObjectItemCaseSensitive(j, "instance"))
+            return fail_at(c, r->name, "instance", "the root node has no parent to be part of");
         return 0;
     }
     r->has_parent = 1;
     if (copy_name(c, r->name, "parent", parent, r->parent, 0))
         return c->err->code;
+    const cJSON *inst = cJSON_GetObjectItemCaseSensitive(j, "instance");
+    if (inst) {
+        if (copy_name(c, r->name, "instance", inst, r->piece_of, 0))
+            return c->err->code;
+        if (!strcmp(r->piece_of, "parent"))
+            memcpy(r->piece_of, r->parent, sizeof r->piece_of);
+    }
     if (!cJSON_IsString(face))
         return fail_at(c, r->name, "face", "a child needs a face (top, bottom, front, "
                                            "back, left, right)");
@@ -366,6 +376,29 @@ static void place_sources_first(const raw_node *raw, int n, int *order)
     }
 }
 
+/* Each node's part instance (sp_template_node.instance): itself, or the node its
+ * "instance" field names ("parent": its parent), which must carry the same label and be a
+ * part of its own. raw in file order, order[k] the raw index of the k-th node. */
+static int resolve_pieces(ctx *c, const raw_node *raw, const int *order, sp_template *t)
+{
+    for (int k = 0; k < t->n_nodes; k++) {
+        const raw_node *r = &raw[order[k]];
+        if (!r->piece_of[0])
+            continue;
+        int j = sp_template_node_index(t, r->piece_of);
+        if (j < 0)
+            return fail_at(c, r->name, "instance", "unknown node '%s'", r->piece_of);
+        if (j == k || raw[order[j]].piece_of[0])
+            return fail_at(c, r->name, "instance", "'%s' must be a part of its own (not "
+                           "this node, nor a piece of another)", r->piece_of);
+        if (strcmp(t->nodes[j].label, t->nodes[k].label) != 0)
+            return fail_at(c, r->name, "instance", "a piece of %s's part has its label (%s), "
+                           "not %s", r->piece_of, t->nodes[j].label, t->nodes[k].label);
+        t->nodes[k].instance = j;
+    }
+    return 0;
+}
+
 /* Reads [lo, hi] or [lo, hi, start] into a new parameter. */
 static int read_range(ctx *c, const char *node, const char *field, const cJSON *v,
                       int kind, int axis, sp_template *t, sp_slot *slot)
@@ -552,12 +585,13 @@ static int build(ctx *c, const cJSON *root, sp_template *t)
         out->normal_sign = r->normal_sign;
         out->copy_of = r->group_source >= 0 ? rank[r->group_source] : -1;
         memcpy(out->flip, r->flip, sizeof out->flip);
+        out->instance = k;
         if (out->copy_of >= 0)
             continue;
         if (read_sizes(c, r, t, out) || read_placement(c, r, t, out))
             return c->err->code;
     }
-    return 0;
+    return resolve_pieces(c, raw, order, t);
 }
 
 /* Whether the boxes are mirror images of each other across the plane x = root centre:

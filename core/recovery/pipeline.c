@@ -355,10 +355,11 @@ static int deform_mesh(const sp_models *m, const sp_template *t, int shape, int 
 }
 
 /* The points' labels from each source, the chosen ones, and each point's part: the nearest
- * box of its label (the nearest box of all when no box has it). xyz canonical, the mesh
- * still in the canonical frame. */
-static int label_points(sp_parse_result *out, const int *box_labels, const float *xyz,
-                        size_t n, float diag, sp_error *err)
+ * box of its label (the nearest box of all when no box has it), as the box of the part
+ * instance it is a piece of (box_instance, sp_template_node.instance). xyz canonical, the
+ * mesh still in the canonical frame. */
+static int label_points(sp_parse_result *out, const int *box_labels, const int *box_instance,
+                        const float *xyz, size_t n, float diag, sp_error *err)
 {
     out->point_labels = malloc(n * sizeof *out->point_labels);
     out->point_parts = malloc(n * sizeof *out->point_parts);
@@ -389,9 +390,7 @@ static int label_points(sp_parse_result *out, const int *box_labels, const float
         memcpy(lf, lb, n * sizeof *lf);
     }
     memcpy(out->point_labels, out->point_labels_by[out->label_source], n * sizeof *lb);
-    if (out->label_source == SP_LABELS_BOXES)
-        return 0;
-    for (size_t i = 0; i < n; i++) {
+    for (size_t i = 0; out->label_source != SP_LABELS_BOXES && i < n; i++) {
         const float *p = xyz + 3 * i;
         int best = -1;
         float bd = INFINITY;
@@ -406,6 +405,9 @@ static int label_points(sp_parse_result *out, const int *box_labels, const float
         if (best >= 0)
             out->point_parts[i] = best;
     }
+    for (size_t i = 0; i < n; i++)
+        if (out->point_parts[i] >= 0)
+            out->point_parts[i] = box_instance[out->point_parts[i]];
     return 0;
 }
 
@@ -755,11 +757,14 @@ int sp_parse(const sp_models *m, const sp_scan_input *scan, const sp_parse_optio
     out->seconds.deform = now() - t;
     /* labels */
     t = now();
-    int box_labels[SP_TEMPLATE_MAX_NODES];
-    for (int i = 0; i < tp->n_nodes; i++)
+    int box_labels[SP_TEMPLATE_MAX_NODES], box_instance[SP_TEMPLATE_MAX_NODES];
+    for (int i = 0; i < tp->n_nodes; i++) {
         box_labels[i] = label_index(out, tp->nodes[i].label);
+        box_instance[i] = tp->nodes[i].instance;
+    }
     sp_bounds lb = sp_bounds_of_points(xyz, scan->n); /* the chosen frame's points */
-    if ((rc = label_points(out, box_labels, xyz, scan->n, sp_bounds_diagonal(&lb), err)))
+    if ((rc = label_points(out, box_labels, box_instance, xyz, scan->n,
+                           sp_bounds_diagonal(&lb), err)))
         goto done;
     if (!opt->want_mesh)
         sp_mesh_clear(&out->mesh);

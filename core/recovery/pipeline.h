@@ -139,7 +139,9 @@ typedef struct {
     int *point_labels;                        /* n input points, owned */
     int *point_parts;                         /* n input points: the part instance, an
                                                  index into boxes (-1 for none): the
-                                                 nearest box of the point's label, owned */
+                                                 nearest box of the point's label, or the
+                                                 box whose part it is a piece of
+                                                 (sp_template_node.instance), owned */
     int label_source;                         /* sp_label_source point_labels came from */
     int *point_labels_by[3];                  /* n input points each, owned: the labels from
                                                  the boxes, the mesh and fused (label.h);
