@@ -69,6 +69,16 @@ static int run_gen(const char *args, const char *log)
     return st == -1 || !WIFEXITED(st) ? -1 : WEXITSTATUS(st);
 }
 
+/* Runs the generator into the folder s/sub with the further arguments `more`, its output
+ * to s/sub.log; returns run_gen's status. */
+static int gen_into(const char *s, const char *sub, const char *more)
+{
+    char args[512], log[256];
+    snprintf(log, sizeof log, "%s/%s.log", s, sub);
+    snprintf(args, sizeof args, "--out %s/%s %s", s, sub, more);
+    return run_gen(args, log);
+}
+
 static char *slurp(const char *path, size_t *n)
 {
     sp_error err = {0};
@@ -351,11 +361,9 @@ TEST(gen_shape_depends_only_on_family_index_and_seed)
         return;
     const char *dir = collection(), *s = scratch();
     REQUIRE(dir != NULL && s != NULL);
-    char args[512], log[160], a[256], b[256];
+    char a[256], b[256];
     /* Fewer shapes, other families first: the same meshes. */
-    snprintf(log, sizeof log, "%s/b.log", s);
-    snprintf(args, sizeof args, "--out %s/b --per-family 2 --families lamp,mug,chair --seed 5", s);
-    REQUIRE(run_gen(args, log) == 0);
+    REQUIRE(gen_into(s, "b", "--per-family 2 --families lamp,mug,chair --seed 5") == 0);
     static const char *const files[] = {"mug/mug_0000.obj", "mug/mug_0001.obj",
                                         "chair/chair_0001.obj", "lamp/lamp_0000.obj"};
     for (int i = 0; i < 4; i++) {
@@ -373,8 +381,7 @@ TEST(gen_shape_depends_only_on_family_index_and_seed)
     CHECK(strcmp(jstr(cJSON_GetArrayItem(shapes, 5), "id"), "chair_0001") == 0);
     cJSON_Delete(root);
     /* Another seed: other shapes. */
-    snprintf(args, sizeof args, "--out %s/c --per-family 1 --families chair,airplane --seed 6", s);
-    REQUIRE(run_gen(args, log) == 0);
+    REQUIRE(gen_into(s, "c", "--per-family 1 --families chair,airplane --seed 6") == 0);
     snprintf(a, sizeof a, "%s/chair/chair_0000.obj", dir);
     snprintf(b, sizeof b, "%s/c/chair/chair_0000.obj", s);
     CHECK(!same_file(a, b));
@@ -389,11 +396,8 @@ TEST(gen_writes_ply_with_face_labels)
         return;
     const char *s = scratch();
     REQUIRE(s != NULL);
-    char args[512], log[160], path[256];
-    snprintf(log, sizeof log, "%s/d.log", s);
-    snprintf(args, sizeof args, "--out %s/d --per-family 1 --families mug --seed 5 --format ply",
-             s);
-    REQUIRE(run_gen(args, log) == 0);
+    char path[256];
+    REQUIRE(gen_into(s, "d", "--per-family 1 --families mug --seed 5 --format ply") == 0);
     snprintf(path, sizeof path, "%s/d/mug/mug_0000.ply", s);
     sp_mesh m;
     sp_error err = {0};
@@ -418,11 +422,8 @@ TEST(gen_desk_type_follows_the_side_its_pedestal_came_out_on)
         return;
     const char *s = scratch();
     REQUIRE(s != NULL);
-    char args[512], log[160], path[512];
-    snprintf(log, sizeof log, "%s/desk.log", s);
-    snprintf(args, sizeof args, "--out %s/desk --per-family 40 --families desk --seed 2018 --format ply",
-             s);
-    REQUIRE(run_gen(args, log) == 0);
+    char path[512];
+    REQUIRE(gen_into(s, "desk", "--per-family 40 --families desk --seed 2018 --format ply") == 0);
     snprintf(path, sizeof path, "%s/desk/collection.json", s);
     cJSON *root = read_json(path);
     REQUIRE(root != NULL);

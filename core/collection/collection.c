@@ -143,7 +143,8 @@ static int cluster_template(sp_cdb *db, const sp_template *t, int ti, int k, int
     }
     if (n == 0)
         goto done;
-    if ((rc = sp_kmeans_run(x, n, np, sp_collection_cluster_count(n, k, members), seed ^ (uint64_t)(ti + 1) * 0x9e3779b97f4a7c15ull, 200,
+    uint64_t tseed = seed ^ (uint64_t)(ti + 1) * 0x9e3779b97f4a7c15ull;
+    if ((rc = sp_kmeans_run(x, n, np, sp_collection_cluster_count(n, k, members), tseed, 200,
                             &km, err)))
         goto done;
     if (*n_list + km.k > *cap) {

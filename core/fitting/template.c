@@ -162,23 +162,22 @@ static int read_node_header(ctx *c, const cJSON *j, raw_node *r)
     const cJSON *face = cJSON_GetObjectItemCaseSensitive(j, "face");
     r->normal_axis = -1;
     r->normal_sign = 0;
+    const cJSON *inst = cJSON_GetObjectItemCaseSensitive(j, "instance");
+    if (inst && copy_name(c, r->name, "instance", inst, r->piece_of, 0))
+        return c->err->code;
+    int of_parent = inst && !strcmp(r->piece_of, "parent");
     if (!parent) {
         if (face)
             return fail_at(c, r->name, "face", "the root node has no parent face");
-        if (cJSON_GetObjectItemCaseSensitive(j, "instance"))
-            return fail_at(c, r->name, "instance", "the root node has no parent to be part of");
+        if (of_parent)
+            return fail_at(c, r->name, "instance", "the root node has no parent");
         return 0;
     }
     r->has_parent = 1;
     if (copy_name(c, r->name, "parent", parent, r->parent, 0))
         return c->err->code;
-    const cJSON *inst = cJSON_GetObjectItemCaseSensitive(j, "instance");
-    if (inst) {
-        if (copy_name(c, r->name, "instance", inst, r->piece_of, 0))
-            return c->err->code;
-        if (!strcmp(r->piece_of, "parent"))
-            memcpy(r->piece_of, r->parent, sizeof r->piece_of);
-    }
+    if (of_parent)
+        memcpy(r->piece_of, r->parent, sizeof r->piece_of);
     if (!cJSON_IsString(face))
         return fail_at(c, r->name, "face", "a child needs a face (top, bottom, front, "
                                            "back, left, right)");

@@ -41,8 +41,8 @@ typedef struct {
     sp_slot place[3]; /* root: centre per axis; child: offset u per in-face axis */
     int copy_of;      /* group member copying another node's size and offsets, else -1 */
     int flip[3];      /* for copies: offset u becomes 1 - u on these axes */
-    int instance;     /* the node whose part instance this box is: itself, or (file field
-                         "instance": "parent") its parent's, a piece of the same part */
+    int instance;     /* the node whose part instance this box is: itself, or the node
+                         its file field "instance" names (a piece of that node's part) */
 } sp_template_node;
 
 enum { SP_PARAM_SIZE, SP_PARAM_CENTRE, SP_PARAM_OFFSET };

@@ -390,7 +390,8 @@ static int label_points(sp_parse_result *out, const int *box_labels, const int *
         memcpy(lf, lb, n * sizeof *lf);
     }
     memcpy(out->point_labels, out->point_labels_by[out->label_source], n * sizeof *lb);
-    for (size_t i = 0; out->label_source != SP_LABELS_BOXES && i < n; i++) {
+    /* a point whose label is not its nearest box's: the nearest box of its label */
+    for (size_t i = 0; i < n && out->label_source != SP_LABELS_BOXES; i++) {
         const float *p = xyz + 3 * i;
         int best = -1;
         float bd = INFINITY;
